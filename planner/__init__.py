@@ -1,0 +1,21 @@
+"""Pure-numpy planning for the six-joint suction-cup arm.
+
+Arm model, FK/IK, trajectories, the task plan, the limit check, the Robot
+contract and the state machine. This package imports numpy and the standard
+library only; the twin and the hardware adapter depend on it, never the
+other way round.
+"""
+from .arm import DEFAULT_ARM, N_JOINTS, ArmModel
+from .errors import IKError, InputError, LimitError, PlanError, PlannerError, RobotFault
+from .ik import ik_all, ik_branches, solve, solve_near, solve_path
+from .kinematics import fk, fk_frames, jacobian, matrix_to_pose, pose_to_matrix
+from .robot import Feedback, KinematicRobot, Robot
+
+__all__ = [
+    "DEFAULT_ARM", "N_JOINTS", "ArmModel",
+    "PlannerError", "InputError", "IKError", "PlanError", "LimitError", "RobotFault",
+    "fk", "fk_frames", "jacobian", "pose_to_matrix", "matrix_to_pose",
+    "ik_all", "ik_branches", "solve", "solve_near", "solve_path",
+    "Feedback", "Robot", "KinematicRobot",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,324 @@
+"""Closed-form inverse kinematics for the UR-like arm with an offset wrist.
+
+Joints 2, 3 and 4 have parallel axes; the wrist is offset sideways by ``d4``
+and along the forearm by ``d5``; the suction point sits ``d6`` out of the
+last joint. Such an arm has up to eight solutions per pose, indexed
+
+``branch = 4 * shoulder + 2 * wrist + elbow``  (each of the three is 0 or 1)
+
+where ``shoulder`` picks one of the two base angles that put the wrist plane
+through the wrist centre, ``wrist`` the sign of ``sin(theta5)`` and ``elbow``
+the sign of ``theta3``.
+
+Derivation, all in the base frame with ``x6, y6, z6, p6`` the columns of the
+target transform and ``theta_i = q_i + offset_i``:
+
+1. wrist centre ``p5 = p6 - d6 z6``; the axis of joint 2 is
+   ``z1 = (-sin th1, cos th1, 0)`` and ``p5 . z1 = d4`` gives ``th1``;
+2. ``z6 . z1 = -cos th5`` and ``|sin th5| = |(x6 . z1, y6 . z1)|`` give ``th5``;
+3. ``(x6 . z1, y6 . z1) = sin th5 (cos th6, -sin th6)`` gives ``th6``
+   (undefined when ``sin th5 = 0``: the wrist singularity);
+4. ``z4 = sin th6 x6 + cos th6 y6``, joint-4 origin ``p4 = p5 - d5 z4``;
+   projected on the arm plane this is a planar 2R problem for ``th2, th3``;
+5. ``x4 = cos th5 (cos th6 x6 - sin th6 y6) + sin th5 z6`` gives
+   ``th2 + th3 + th4``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arm import DEFAULT_ARM, N_JOINTS, ArmModel
+from .errors import IKError, InputError
+from .kinematics import as_transforms, matrix_to_pose
+
+N_BRANCHES = 8
+
+#: Status codes of :func:`ik_branches`, per pose and branch.
+OK, OUT_OF_REACH, WRIST_SINGULAR, JOINT_LIMITS = 0, 1, 2, 3
+STATUS_NAMES = {OK: "ok", OUT_OF_REACH: "out_of_reach", WRIST_SINGULAR: "wrist_singular",
+                JOINT_LIMITS: "joint_limits"}
+
+#: |sin(theta5)| below this is treated as the wrist singularity.
+SINGULAR_EPS = 1e-9
+
+_ALPHA = np.array([-np.pi / 2, 0.0, 0.0, np.pi / 2, np.pi / 2, 0.0])
+
+
+def _check_structure(arm: ArmModel) -> None:
+    ok = (np.allclose(arm.alpha, _ALPHA) and arm.a[0] == 0 and np.all(arm.a[3:] == 0)
+          and np.all(arm.d[1:3] == 0) and arm.a[1] > 0 and arm.a[2] > 0)
+    if not ok:
+        raise InputError(
+            f"closed-form IK: arm {arm.name!r} does not have the UR-like structure it solves "
+            "(alpha = [-pi/2, 0, 0, pi/2, pi/2, 0], a1 = a4 = a5 = a6 = 0, d2 = d3 = 0, a2, a3 > 0)"
+        )
+
+
+def _wrap(x: np.ndarray) -> np.ndarray:
+    """Wrap angles into (-pi, pi]."""
+    return np.pi - np.mod(np.pi - x, 2 * np.pi)
+
+
+def ik_branches(poses, arm: ArmModel = DEFAULT_ARM) -> tuple[np.ndarray, np.ndarray]:
+    """All eight IK branches with a status per branch.
+
+    ``poses``: ``(N, 4, 4)`` transforms or ``(N, 6)`` ``[x, y, z, rx, ry, rz]``
+    (a single pose is accepted too and is returned with ``N = 1``).
+
+    Returns ``q`` of shape ``(N, 8, 6)`` and ``status`` of shape ``(N, 8)``
+    (``OK``, ``OUT_OF_REACH``, ``WRIST_SINGULAR``, ``JOINT_LIMITS``). Every
+    angle is wrapped into ``(-pi, pi]``; a branch whose wrapped angles break a
+    limit is marked ``JOINT_LIMITS`` (its angles are kept so a caller can say
+    by how much); unreachable and singular branches are NaN.
+    """
+    _check_structure(arm)
+    T, _ = as_transforms(poses, "ik(poses)")
+    a2, a3 = arm.a[1], arm.a[2]
+    d1, d4, d5, d6 = arm.d[0], arm.d[3], arm.d[4], arm.d[5]
+    n = T.shape[0]
+    x6, y6, z6, p6 = T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3]
+
+    # 1. base angle, two choices (shoulder axis)
+    p5 = p6 - d6 * z6
+    r = np.hypot(p5[:, 0], p5[:, 1])
+    reach1 = r >= abs(d4) - 1e-12
+    alpha = np.arcsin(np.clip(d4 / np.where(r > 0, r, 1.0), -1.0, 1.0))
+    phi = np.arctan2(p5[:, 1], p5[:, 0])
+    th1 = np.stack([phi - alpha, phi - np.pi + alpha], axis=1)  # (N, 2)
+    z1 = np.stack([-np.sin(th1), np.cos(th1), np.zeros_like(th1)], axis=-1)  # (N, 2, 3)
+
+    # 2./3. wrist angles, two choices of the sign of sin(th5)
+    xz = np.einsum("nk,nsk->ns", x6, z1)
+    yz = np.einsum("nk,nsk->ns", y6, z1)
+    zz = np.einsum("nk,nsk->ns", z6, z1)
+    s5_abs = np.hypot(xz, yz)
+    sign = np.array([1.0, -1.0])
+    s5 = s5_abs[:, :, None] * sign  # (N, 2, 2)
+    th5 = np.arctan2(s5, -zz[:, :, None])
+    singular = s5_abs < SINGULAR_EPS
+    th6 = np.arctan2(-yz[:, :, None] * sign, xz[:, :, None] * sign)
+    c5, s5v = np.cos(th5), np.sin(th5)
+    c6, s6 = np.cos(th6), np.sin(th6)
+
+    # 4. planar 2R problem in the arm plane
+    z4 = s6[..., None] * x6[:, None, None, :] + c6[..., None] * y6[:, None, None, :]
+    p4 = p5[:, None, None, :] - d5 * z4  # (N, 2, 2, 3)
+    x1 = np.stack([np.cos(th1), np.sin(th1), np.zeros_like(th1)], axis=-1)  # (N, 2, 3)
+    px = np.einsum("nswk,nsk->nsw", p4, x1)
+    py = -(p4[..., 2] - d1)
+    D = (px**2 + py**2 - a2**2 - a3**2) / (2 * a2 * a3)
+    reach2 = np.abs(D) <= 1 + 1e-12
+    th3_abs = np.arccos(np.clip(D, -1.0, 1.0))
+    th3 = th3_abs[..., None] * np.array([1.0, -1.0])  # (N, 2, 2, 2)
+    th2 = np.arctan2(py, px)[..., None] - np.arctan2(a3 * np.sin(th3), a2 + a3 * np.cos(th3))
+
+    # 5. th2 + th3 + th4 from x4
+    x4 = (c5[..., None] * (c6[..., None] * x6[:, None, None, :] - s6[..., None] * y6[:, None, None, :])
+          + s5v[..., None] * z6[:, None, None, :])
+    y1 = np.array([0.0, 0.0, -1.0])
+    th234 = np.arctan2(x4 @ y1, np.einsum("nswk,nsk->nsw", x4, x1))
+    th4 = th234[..., None] - th2 - th3
+
+    shape = (n, 2, 2, 2)
+    theta = np.stack([
+        np.broadcast_to(th1[:, :, None, None], shape),
+        th2, th3, th4,
+        np.broadcast_to(th5[..., None], shape),
+        np.broadcast_to(th6[..., None], shape),
+    ], axis=-1).reshape(n, N_BRANCHES, N_JOINTS)
+    q = _wrap(theta - arm.offset)
+
+    status = np.full((n, N_BRANCHES), OK, dtype=np.int8)
+    sing = np.broadcast_to(singular[:, :, None, None], shape).reshape(n, N_BRANCHES)
+    unreach = ~(np.broadcast_to(reach1[:, None, None, None], shape)
+                & np.broadcast_to(reach2[..., None], shape)).reshape(n, N_BRANCHES)
+    limits = ~arm.within_limits(q)
+    status[limits] = JOINT_LIMITS
+    status[sing] = WRIST_SINGULAR
+    status[unreach] = OUT_OF_REACH
+    q[(status == OUT_OF_REACH) | (status == WRIST_SINGULAR)] = np.nan
+    return q, status
+
+
+def ik_all(poses, arm: ArmModel = DEFAULT_ARM, respect_limits: bool = True) -> np.ndarray:
+    """Every IK branch, ``(N, 8, 6)``, NaN where a branch is not usable.
+
+    With ``respect_limits`` (default) a branch outside the joint limits is NaN
+    too. Joint 1 is reported in ``(-pi, pi]``; see :func:`joint_alternatives`
+    for its second representation inside +-200 deg.
+    """
+    q, status = ik_branches(poses, arm)
+    if respect_limits:
+        q = q.copy()
+        q[status != OK] = np.nan
+    return q
+
+
+def joint_alternatives(q, arm: ArmModel = DEFAULT_ARM) -> np.ndarray:
+    """All representations of joint vectors ``(K, 6)`` inside the limits, shifting joints by 2 pi.
+
+    Returns ``(M, 6)`` with every combination of ``q_j + 2 pi k`` that stays
+    in limits (for this arm only joint 1 can have two).
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    out = [q]
+    for j in range(N_JOINTS):
+        if arm.q_max[j] - arm.q_min[j] <= 2 * np.pi:
+            continue
+        grown = []
+        for cand in out:
+            for k in (-1, 1):
+                alt = cand.copy()
+                alt[:, j] += 2 * np.pi * k
+                grown.append(alt)
+        out = out + grown
+    allq = np.concatenate(out, axis=0)
+    return allq[arm.within_limits(allq)]
+
+
+def _describe(pose_row: np.ndarray) -> str:
+    x, y, z, rx, ry, rz = pose_row
+    return (f"[x={x:.4f}, y={y:.4f}, z={z:.4f} m, rx={np.degrees(rx):.1f}, "
+            f"ry={np.degrees(ry):.1f}, rz={np.degrees(rz):.1f} deg]")
+
+
+def _limit_detail(q: np.ndarray, arm: ArmModel) -> str:
+    """Say which joint of the closest branch is outside its limit, and by how much."""
+    over = np.maximum(q - arm.q_max, arm.q_min - q)
+    # the branch whose worst excess is smallest, and its worst joint
+    worst = np.nanmax(over, axis=1)
+    b = int(np.nanargmin(worst))
+    j = int(np.nanargmax(over[b]))
+    return (f"closest branch {b} needs joint{j + 1} = {np.degrees(q[b, j]):.1f} deg, limit "
+            f"[{np.degrees(arm.q_min[j]):.0f}, {np.degrees(arm.q_max[j]):.0f}] deg")
+
+
+def explain_failure(pose_row: np.ndarray, q: np.ndarray, status: np.ndarray, arm: ArmModel,
+                    index=None) -> IKError:
+    """Build the IKError for one pose whose branches are all unusable."""
+    where = f"pose {index} " if index is not None else "pose "
+    desc = where + _describe(pose_row)
+    if np.all(status == OUT_OF_REACH):
+        return IKError(f"IK: {desc} is out of reach of arm {arm.name!r}", reason="out_of_reach",
+                       pose=pose_row, index=index)
+    if np.any(status == WRIST_SINGULAR) and not np.any(status == JOINT_LIMITS):
+        return IKError(f"IK: {desc} is at the wrist singularity (joint 5 at 0 or 180 deg: "
+                       "joints 4 and 6 align and joint 6 is undefined); tilt the cup slightly",
+                       reason="wrist_singular", pose=pose_row, index=index)
+    qa = q[status == JOINT_LIMITS]
+    return IKError(f"IK: {desc} is reachable only outside the joint limits: "
+                   f"{_limit_detail(qa, arm)}", reason="joint_limits", pose=pose_row, index=index)
+
+
+def _poses_of(T: np.ndarray) -> np.ndarray:
+    return matrix_to_pose(T)
+
+
+def solve(pose, arm: ArmModel = DEFAULT_ARM) -> np.ndarray:
+    """Seed-compatible call: every valid solution of one pose as a ``6 x k`` matrix.
+
+    Columns are solutions inside the joint limits, including the second
+    representation of joint 1 where it exists. Unlike the seed, the column
+    order carries no meaning; pick by :func:`solve_near`, not by index.
+    Raises :class:`IKError` when there is none.
+    """
+    T, single = as_transforms(pose, "solve(pose)")
+    if not single:
+        raise InputError(f"solve(pose): expects one pose, got {T.shape[0]}; use ik_all for batches")
+    q, status = ik_branches(T, arm)
+    ok = q[0][status[0] == OK]
+    if ok.shape[0] == 0:
+        raise explain_failure(_poses_of(T)[0], q[0], status[0], arm)
+    return joint_alternatives(ok, arm).T
+
+
+def solve_near(pose, q_prev, arm: ArmModel = DEFAULT_ARM) -> np.ndarray:
+    """The solution inside the limits closest (max-abs joint distance) to ``q_prev``, shape ``(6,)``."""
+    q_prev = np.asarray(q_prev, dtype=float)
+    if q_prev.shape != (N_JOINTS,):
+        raise InputError(f"solve_near(q_prev): expected shape (6,), got {q_prev.shape}")
+    cands = solve(pose, arm).T
+    dist = np.max(np.abs(cands - q_prev), axis=1)
+    return cands[int(np.argmin(dist))]
+
+
+@dataclass
+class PathSolution:
+    """Joint path for a sequence of poses, from :func:`solve_path`.
+
+    ``q``: ``(N, 6)``; ``branch``: the IK branch followed; ``max_step``: the
+    largest joint change between consecutive samples (rad) and
+    ``max_step_index``/``max_step_joint`` where it is; ``held``: indices of
+    samples that copied the previous solution (only with ``on_unreachable="hold"``).
+    """
+
+    q: np.ndarray
+    branch: int
+    max_step: float
+    max_step_index: int
+    max_step_joint: int
+    held: list
+
+
+def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = np.radians(5.0),
+               on_unreachable: str = "raise") -> PathSolution:
+    """Solve a dense pose sequence ``(N, 6)`` or ``(N, 4, 4)`` with branch continuity.
+
+    The branch is the one closest to ``q_prev`` at the first pose and is kept
+    along the whole path; joints with a range above 360 deg are unwrapped so
+    they move continuously. Raises :class:`IKError` when a sample has no
+    solution on that branch (``on_unreachable="raise"``, the default) or when a
+    step between samples exceeds ``max_step`` (the branch would flip).
+    ``on_unreachable="hold"`` is the seed's behaviour, an explicit opt-in: an
+    unreachable sample copies the previous solution and is listed in ``held``.
+    """
+    if on_unreachable not in ("raise", "hold"):
+        raise InputError(f"solve_path(on_unreachable): expected 'raise' or 'hold', got {on_unreachable!r}")
+    T, _ = as_transforms(poses, "solve_path(poses)")
+    q_all, status = ik_branches(T, arm)
+    first = solve_near(T[0], q_prev, arm)
+    # which branch produced ``first`` (up to a 2 pi shift of a joint)
+    diff = np.abs(_wrap(q_all[0] - first))
+    branch = int(np.nanargmin(np.where(status[0] == OK, diff.max(axis=1), np.inf)))
+    q = q_all[:, branch, :].copy()
+    held = []
+    bad = np.flatnonzero(status[:, branch] != OK)
+    if bad.size:
+        if on_unreachable == "raise":
+            i = int(bad[0])
+            err = explain_failure(_poses_of(T[i:i + 1])[0], q_all[i], status[i], arm, index=i)
+            if np.any(status[i] == OK):
+                raise IKError(f"IK path: sample {i} of {len(T)} cannot stay on branch {branch} "
+                              f"({STATUS_NAMES[int(status[i, branch])]}); following the path would "
+                              "flip the arm to another branch", reason="branch_flip",
+                              pose=err.pose, index=i)
+            raise err
+        for i in bad:
+            if i == 0:
+                raise IKError("IK path: the first sample has no solution to hold", reason="out_of_reach",
+                              pose=_poses_of(T[:1])[0], index=0)
+            q[i] = q[i - 1]
+            held.append(int(i))
+    # continuous unwrapping, starting from the representation chosen at sample 0
+    q[0] = first
+    steps = _wrap(np.diff(q, axis=0))
+    q[1:] = first + np.cumsum(steps, axis=0)
+    if not np.all(arm.within_limits(q)):
+        i = int(np.argmin(arm.within_limits(q)))
+        j = int(np.argmax((q[i] < arm.q_min) | (q[i] > arm.q_max)))
+        raise IKError(f"IK path: sample {i} needs joint{j + 1} = {np.degrees(q[i, j]):.1f} deg, "
+                      f"outside [{np.degrees(arm.q_min[j]):.0f}, {np.degrees(arm.q_max[j]):.0f}] deg",
+                      reason="joint_limits", pose=_poses_of(T[i:i + 1])[0], index=i)
+    absteps = np.abs(steps)
+    k = int(np.argmax(absteps.max(axis=1))) if len(steps) else 0
+    j = int(np.argmax(absteps[k])) if len(steps) else 0
+    biggest = float(absteps[k, j]) if len(steps) else 0.0
+    if biggest > max_step:
+        raise IKError(f"IK path: joint{j + 1} jumps {np.degrees(biggest):.2f} deg between samples "
+                      f"{k} and {k + 1} (allowed {np.degrees(max_step):.2f} deg): the path passes "
+                      "near a singularity or the branch flips; sample more densely or move the path",
+                      reason="branch_flip", pose=_poses_of(T[k + 1:k + 2])[0], index=k + 1)
+    return PathSolution(q=q, branch=branch, max_step=biggest, max_step_index=k,
+                        max_step_joint=j, held=held)
