@@ -9,7 +9,11 @@ from .arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from .errors import IKError, InputError, LimitError, PlanError, PlannerError, RobotFault
 from .ik import ik_all, ik_branches, solve, solve_near, solve_path
 from .kinematics import fk, fk_frames, jacobian, matrix_to_pose, pose_to_matrix
+from .limits import Violation, check_limits
 from .robot import Feedback, KinematicRobot, Robot
+from .statemachine import RunResult, Tick, run_plan
+from .task import Plan, Samples, Task, build_plan, default_task
+from .trajectory import CartesianLine, Dwell, Quintic, SeedThreePoint, ViaQuintic
 
 __all__ = [
     "DEFAULT_ARM", "N_JOINTS", "ArmModel",
@@ -17,5 +21,9 @@ __all__ = [
     "fk", "fk_frames", "jacobian", "pose_to_matrix", "matrix_to_pose",
     "ik_all", "ik_branches", "solve", "solve_near", "solve_path",
     "Feedback", "Robot", "KinematicRobot",
+    "Quintic", "SeedThreePoint", "ViaQuintic", "Dwell", "CartesianLine",
+    "Task", "default_task", "build_plan", "Plan", "Samples",
+    "Violation", "check_limits",
+    "Tick", "RunResult", "run_plan",
 ]
 __version__ = "0.1.0"

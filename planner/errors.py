@@ -61,7 +61,7 @@ class RobotFault(PlannerError):
         self.segment: str | None = None
         self.time: float | None = None
 
-    def __str__(self) -> str:  # pragma: no cover - trivial
+    def __str__(self) -> str:
         base = super().__str__()
         if self.segment is not None:
             return f"{base} (during segment {self.segment!r} at t={self.time:.3f} s)"

@@ -1,0 +1,355 @@
+"""The pick-slot-place task and the plan built from it.
+
+Per block, the seed's seven states ``q0 -> start -> lift -> A => B -> lay ->
+end`` become labelled segments (times in seconds):
+
+====================  ===========  ============================================
+segment               duration key what it is
+====================  ===========  ============================================
+``q0->start``         to_start     quintic, rest to rest, suction off
+``grip``              grip         dwell on the block, suction on
+``start->lift->A``    to_a         via ``lift`` (or ``start->A`` without it),
+                                   ends with the line's velocity at A
+``A=>B``              line         straight line through IK, cup held down
+``B->lay->end``       to_end       via ``lay`` (or ``B->end``), starts with the
+                                   line's velocity at B
+``release``           release      dwell, suction off
+``end->lay->q0``      to_q0        back up through ``lay`` and home (or
+                                   ``end->q0`` with ``retreat = False``)
+====================  ===========  ============================================
+
+The defaults are the seed's fixed plan on the default scene of ``arm.md``;
+every waypoint and path option can be switched off to reproduce a failure.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .arm import DEFAULT_ARM, N_JOINTS, ArmModel
+from .errors import IKError, InputError, PlanError
+from .ik import solve_near
+from .limits import check_limits, raise_if_violated
+from .trajectory import CartesianLine, Dwell, Quintic, SeedThreePoint, ViaQuintic
+
+DURATION_KEYS = ("to_start", "grip", "to_a", "line", "to_end", "release", "to_q0")
+VIA_PATHS = ("via", "seed3")
+LINE_ENDS = ("velocity", "rest")
+BOUNDARY_METHODS = ("jacobian", "difference")
+
+DEFAULT_DURATIONS = {"to_start": 3.0, "grip": 0.5, "to_a": 3.0, "line": 3.0, "to_end": 3.5,
+                     "release": 0.5, "to_q0": 5.0}
+
+
+@dataclass(frozen=True)
+class Task:
+    """What the arm must do, in metres, radians and seconds.
+
+    ``picks``: ``(x, y)`` of each block's centre where the cup picks it, in
+    the order they are moved; ``pick_z``: height of the cup point on a block
+    top. ``place_xy``/``place_z``: where the first block's top ends; each next
+    block stacks ``block_size`` higher. ``slot_a``/``slot_b``: the line's ends
+    (cup point). ``cup_rpy``: cup orientation (X-Y'-Z' Euler) everywhere.
+    ``lift``/``lay``: use the waypoints ``lift_height`` above the pick and
+    ``lay_height`` above the place. ``retreat``: go home through the lay point.
+    ``via_path``: ``"via"`` (two quintics, C2) or ``"seed3"`` (the seed's single
+    three-point quintic) for the arrows through lift and lay; ``via_fraction``
+    is the via time over the arrow's duration. ``line_ends``: ``"velocity"``
+    (fix 3.1: enter and leave the line at its speed) or ``"rest"``;
+    ``place_yaw``: the cup's ``rz`` at the lay and end points (a cube looks
+    the same turned by 90 deg; the default keeps joint 6 well inside its
+    range at the pad, where ``rz = -pi/2`` would put it at 176 deg);
+    ``via_fraction``: None (default) times the via point by the share of
+    joint travel before it, clipped to [0.25, 0.75];
+    ``boundary_velocity``: ``"jacobian"`` or the seed's ``"difference"``.
+    """
+
+    q0: tuple = (0.0,) * N_JOINTS
+    picks: tuple = ((0.40, 0.12), (0.40, -0.12))
+    pick_z: float = 0.15
+    place_xy: tuple = (-0.35, 0.0)
+    place_z: float = 0.20
+    block_size: float = 0.05
+    slot_a: tuple = (0.15, 0.35, 0.20)
+    slot_b: tuple = (-0.15, 0.35, 0.20)
+    cup_rpy: tuple = (np.pi, 0.0, -np.pi / 2)
+    place_yaw: float = -np.pi
+    lift: bool = True
+    lift_height: float = 0.05
+    lay: bool = True
+    lay_height: float = 0.04
+    retreat: bool = True
+    via_path: str = "via"
+    via_fraction: float | None = None
+    line_ends: str = "velocity"
+    boundary_velocity: str = "jacobian"
+    line_samples: int = 1000
+    durations: dict = field(default_factory=lambda: dict(DEFAULT_DURATIONS))
+
+    def __post_init__(self):
+        bad = set(self.durations) - set(DURATION_KEYS)
+        if bad:
+            raise InputError(f"Task.durations: unknown key(s) {sorted(bad)}; expected {list(DURATION_KEYS)}")
+        merged = dict(DEFAULT_DURATIONS)
+        merged.update(self.durations)
+        for k, v in merged.items():
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise InputError(f"Task.durations.{k}: expected a positive number of seconds, got {v!r}")
+        object.__setattr__(self, "durations", merged)
+        for name, allowed in (("via_path", VIA_PATHS), ("line_ends", LINE_ENDS),
+                              ("boundary_velocity", BOUNDARY_METHODS)):
+            if getattr(self, name) not in allowed:
+                raise InputError(f"Task.{name}: expected one of {list(allowed)}, got {getattr(self, name)!r}")
+        if self.via_fraction is not None and not 0 < self.via_fraction < 1:
+            raise InputError(f"Task.via_fraction: expected a number in (0, 1), got {self.via_fraction}")
+        if len(self.picks) == 0:
+            raise InputError("Task.picks: need at least one block to move")
+        for i, p in enumerate(self.picks):
+            if len(p) != 2:
+                raise InputError(f"Task.picks[{i}]: expected (x, y), got {p!r}")
+        for name in ("lift_height", "lay_height", "block_size"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"Task.{name}: expected a positive length in metres, got {getattr(self, name)}")
+        if int(self.line_samples) < 2:
+            raise InputError(f"Task.line_samples: need at least 2, got {self.line_samples}")
+
+    def replace(self, **changes) -> "Task":
+        """A copy with some fields changed (``durations`` merges with the current ones)."""
+        if "durations" in changes:
+            changes["durations"] = {**self.durations, **changes["durations"]}
+        return dataclasses.replace(self, **changes)
+
+    def pose(self, xyz, yaw: float | None = None) -> np.ndarray:
+        """Cup pose ``[x, y, z, rx, ry, rz]`` at ``xyz`` with the task's cup orientation.
+
+        ``yaw`` replaces ``rz`` (used at the place).
+        """
+        rpy = np.asarray(self.cup_rpy, dtype=float).copy()
+        if yaw is not None:
+            rpy[2] = yaw
+        return np.concatenate([np.asarray(xyz, dtype=float), rpy])
+
+
+def default_task() -> Task:
+    """The seed's fixed plan on the lab's default scene."""
+    return Task()
+
+
+@dataclass
+class Segment:
+    """One labelled piece of the plan: ``traj`` runs from ``t0`` for ``traj.duration``."""
+
+    name: str
+    block: int
+    traj: object
+    suction: bool
+    t0: float = 0.0
+
+    @property
+    def duration(self) -> float:
+        return self.traj.duration
+
+    @property
+    def t1(self) -> float:
+        return self.t0 + self.traj.duration
+
+    @property
+    def kind(self) -> str:
+        return self.traj.kind
+
+
+@dataclass
+class Samples:
+    """The plan sampled at a fixed control period.
+
+    ``t`` ``(K,)``; ``q``, ``qd``, ``qdd`` ``(K, 6)`` (rad, rad/s, rad/s^2,
+    analytic); ``suction`` ``(K,)`` bool; ``segment`` ``(K,)`` index into
+    ``segment_names``; ``block`` ``(K,)`` 1-based block number.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    suction: np.ndarray
+    segment: np.ndarray
+    block: np.ndarray
+    segment_names: list
+    control_period: float
+
+    def __len__(self) -> int:
+        return self.t.size
+
+    @property
+    def labels(self) -> np.ndarray:
+        """Segment name per sample, ``(K,)`` of str."""
+        return np.asarray(self.segment_names, dtype=object)[self.segment]
+
+
+@dataclass
+class Plan:
+    """The labelled segments for every block, back to back, and the waypoints they join."""
+
+    segments: list
+    waypoints: list  # per block: {"q0": q, "start": q, "lift": q, "A": q, "B": q, "lay": q, "end": q}
+    task: Task
+    arm: ArmModel
+    lines: list  # the CartesianLine of each block
+
+    @property
+    def duration(self) -> float:
+        return self.segments[-1].t1
+
+    def sample(self, control_period: float = 0.01) -> Samples:
+        """Sample every segment at ``control_period`` seconds (last sample at the very end)."""
+        dt = float(control_period)
+        if not (np.isfinite(dt) and dt > 0):
+            raise InputError(f"Plan.sample(control_period): must be > 0 s, got {control_period}")
+        n = int(np.floor(self.duration / dt + 1e-9))
+        t = np.arange(n + 1) * dt
+        starts = np.array([s.t0 for s in self.segments])
+        idx = np.clip(np.searchsorted(starts, t + 1e-12, side="right") - 1, 0, len(self.segments) - 1)
+        q, qd, qdd = (np.empty((t.size, N_JOINTS)) for _ in range(3))
+        for i, seg in enumerate(self.segments):
+            m = idx == i
+            if m.any():
+                q[m], qd[m], qdd[m] = seg.traj.evaluate(t[m] - seg.t0)
+        suction = np.array([s.suction for s in self.segments])[idx]
+        block = np.array([s.block for s in self.segments])[idx]
+        return Samples(t=t, q=q, qd=qd, qdd=qdd, suction=suction, segment=idx, block=block,
+                       segment_names=[s.name for s in self.segments], control_period=dt)
+
+    def check(self, control_period: float = 0.01, samples: Samples | None = None):
+        """Every limit violation of the sampled plan (see :mod:`planner.limits`)."""
+        s = samples if samples is not None else self.sample(control_period)
+        return check_limits(s.t, s.q, s.control_period, self.arm, s.segment_names, s.segment, s.block)
+
+    def summary(self, control_period: float = 0.01) -> list[dict]:
+        """One row per segment: name, block, kind, start, duration, peak speed and acceleration.
+
+        Peaks are of the sampled commands by differences (as the limit check
+        sees them), in deg/s and deg/s^2, with the joint (1-based) where they occur.
+        """
+        from .limits import differenced
+
+        s = self.sample(control_period)
+        v, a = differenced(s.q, s.control_period)
+        rows = []
+        for i, seg in enumerate(self.segments):
+            m = s.segment == i
+            av, aa = np.abs(v[m]), np.abs(a[m])
+            jv, ja = np.unravel_index(np.argmax(av), av.shape)[1], np.unravel_index(np.argmax(aa), aa.shape)[1]
+            rows.append({"segment": seg.name, "block": seg.block, "kind": seg.kind, "t0": seg.t0,
+                         "duration": seg.duration, "suction": seg.suction,
+                         "peak_speed_deg_s": float(np.degrees(av.max())), "peak_speed_joint": int(jv) + 1,
+                         "peak_acc_deg_s2": float(np.degrees(aa.max())), "peak_acc_joint": int(ja) + 1})
+        return rows
+
+
+def via_velocity(q0, qm, q1, t1: float, T: float) -> np.ndarray:
+    """Velocity at a via point by the usual heuristic (Craig, *Introduction to Robotics*, 7.3).
+
+    Per joint: the mean of the slopes before and after the via point where
+    both have the same sign, zero where the joint turns back or stands still.
+    """
+    d1 = (np.asarray(qm) - q0) / t1
+    d2 = (np.asarray(q1) - qm) / (T - t1)
+    same = (np.sign(d1) == np.sign(d2)) & (np.abs(d1) > 1e-9) & (np.abs(d2) > 1e-9)
+    return np.where(same, 0.5 * (d1 + d2), 0.0)
+
+
+def via_time_fraction(q0, qm, q1, fraction: float | None) -> float:
+    """Via time over the arrow's duration: given, or by the share of joint travel before the via."""
+    if fraction is not None:
+        return float(fraction)
+    a = np.max(np.abs(np.asarray(qm) - q0))
+    b = np.max(np.abs(np.asarray(q1) - qm))
+    return float(np.clip(a / (a + b), 0.25, 0.75)) if a + b > 0 else 0.5
+
+
+def _ik(task: Task, name: str, block: int, xyz, q_prev, arm: ArmModel, yaw=None) -> np.ndarray:
+    try:
+        return solve_near(task.pose(xyz, yaw), q_prev, arm)
+    except IKError as e:
+        raise PlanError(f"block {block}: waypoint {name!r} at {tuple(np.round(xyz, 4))} m: {e}") from e
+
+
+def build_plan(task: Task | None = None, arm: ArmModel = DEFAULT_ARM, *, check: bool = True,
+               control_period: float = 0.01) -> Plan:
+    """Turn a task into labelled segments for every block.
+
+    With ``check`` (default) the sampled plan is run through the lab's limit
+    check at ``control_period`` and a :class:`planner.errors.LimitError`
+    listing every violation is raised: a plan that breaks a limit is refused
+    before anything moves.
+    """
+    task = task if task is not None else default_task()
+    dur = task.durations
+    q0 = np.asarray(task.q0, dtype=float)
+    if q0.shape != (N_JOINTS,) or not arm.within_limits(q0):
+        raise PlanError(f"Task.q0: expected 6 joint angles inside the limits, got {task.q0!r}")
+    segments, waypoints, lines = [], [], []
+    t = 0.0
+
+    def add(name, block, traj, suction):
+        nonlocal t
+        segments.append(Segment(name, block, traj, suction, t0=t))
+        t += traj.duration
+
+    for b, (px, py) in enumerate(task.picks, start=1):
+        place_z = task.place_z + (b - 1) * task.block_size
+        wp = {"q0": q0}
+        wp["start"] = _ik(task, "start", b, (px, py, task.pick_z), q0, arm)
+        if task.lift:
+            wp["lift"] = _ik(task, "lift", b, (px, py, task.pick_z + task.lift_height), wp["start"], arm)
+        wp["A"] = _ik(task, "A", b, task.slot_a, wp.get("lift", wp["start"]), arm)
+        try:
+            line = CartesianLine(task.pose(task.slot_a), task.pose(task.slot_b), dur["line"], wp["A"], arm,
+                                 n_samples=task.line_samples,
+                                 time_law="constant" if task.line_ends == "velocity" else "rest")
+        except IKError as e:
+            raise PlanError(f"block {b}: line A=>B: {e}") from e
+        wp["A"], wp["B"] = line.q_samples[0], line.q_samples[-1]
+        end_xyz = (task.place_xy[0], task.place_xy[1], place_z)
+        if task.lay:
+            wp["lay"] = _ik(task, "lay", b, (end_xyz[0], end_xyz[1], place_z + task.lay_height), wp["B"], arm,
+                            yaw=task.place_yaw)
+        wp["end"] = _ik(task, "end", b, end_xyz, wp.get("lay", wp["B"]), arm, yaw=task.place_yaw)
+        if task.line_ends == "velocity":
+            vA = line.boundary_velocity("start", task.boundary_velocity)
+            vB = line.boundary_velocity("end", task.boundary_velocity)
+        else:
+            vA = vB = np.zeros(N_JOINTS)
+
+        def through(q_from, q_via, q_to, T, v0, v1):
+            t1 = via_time_fraction(q_from, q_via, q_to, task.via_fraction) * T
+            if task.via_path == "via":
+                return ViaQuintic(q_from, q_via, q_to, t1, T, v0=v0, v1=v1,
+                                  vm=via_velocity(q_from, q_via, q_to, t1, T))
+            return SeedThreePoint(q_from, q_via, q_to, t1, T, vm=(q_to - q_from) / T, v0=v0, v1=v1)
+
+        add("q0->start", b, Quintic(q0, wp["start"], dur["to_start"]), False)
+        add("grip", b, Dwell(wp["start"], dur["grip"]), True)
+        if task.lift:
+            add("start->lift->A", b, through(wp["start"], wp["lift"], wp["A"], dur["to_a"], 0.0, vA), True)
+        else:
+            add("start->A", b, Quintic(wp["start"], wp["A"], dur["to_a"], v1=vA), True)
+        add("A=>B", b, line, True)
+        if task.lay:
+            add("B->lay->end", b, through(wp["B"], wp["lay"], wp["end"], dur["to_end"], vB, 0.0), True)
+        else:
+            add("B->end", b, Quintic(wp["B"], wp["end"], dur["to_end"], v0=vB), True)
+        add("release", b, Dwell(wp["end"], dur["release"]), False)
+        if task.retreat and task.lay:
+            add("end->lay->q0", b, through(wp["end"], wp["lay"], q0, dur["to_q0"], 0.0, 0.0), False)
+        else:
+            add("end->q0", b, Quintic(wp["end"], q0, dur["to_q0"]), False)
+        waypoints.append(wp)
+        lines.append(line)
+
+    plan = Plan(segments=segments, waypoints=waypoints, task=task, arm=arm, lines=lines)
+    if check:
+        raise_if_violated(plan.check(control_period), "plan")
+    return plan
