@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+
+from planner import KinematicRobot, LimitError, PlanError, RobotFault, build_plan, run_plan
+from planner.robot import Robot
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return build_plan()
+
+
+def test_default_task_runs_on_the_kinematic_backend(plan):
+    ticks = []
+    with KinematicRobot() as robot:
+        res = run_plan(plan, robot, ticks.append)
+        final = robot.read_feedback()
+    s = plan.sample(0.01)
+    assert res.ticks == len(s) == len(ticks)
+    np.testing.assert_allclose(np.stack([t.q_cmd for t in ticks]), s.q)
+    # the ideal robot measures, one tick later, what was commanded
+    np.testing.assert_allclose(ticks[10].feedback.q, ticks[9].q_cmd)
+    np.testing.assert_allclose(final.q, s.q[-1])
+    assert [t.segment for t in ticks[::50]][:3] == ["q0->start"] * 3
+    assert not final.suction
+
+
+class FailingRobot(KinematicRobot):
+    """The ideal robot with a link that dies at a given tick (fault injection for the state machine)."""
+
+    def __init__(self, fail_at):
+        super().__init__()
+        self.fail_at, self.sent, self.stopped = fail_at, 0, False
+
+    def send_setpoint(self, q, suction):
+        super().send_setpoint(q, suction)
+        self.sent += 1
+
+    def wait_tick(self):
+        if self.sent == self.fail_at:
+            raise RobotFault("link: 3 feedback frames missed", kind="timeout")
+        super().wait_tick()
+
+    def stop(self):
+        self.stopped = True
+        super().stop()
+
+
+def test_fault_stops_streaming_keeps_suction_and_reraises(plan):
+    s = plan.sample(0.01)
+    k = int(np.flatnonzero(s.labels == "A=>B")[10])  # carrying block 1 through the slot
+    robot = FailingRobot(fail_at=k + 1)
+    with robot:
+        with pytest.raises(RobotFault) as e:
+            run_plan(plan, robot)
+        assert robot.stopped and robot.sent == k + 1
+        assert robot.read_feedback().suction  # the block is not dropped
+    assert e.value.segment == "A=>B" and e.value.time == pytest.approx(s.t[k])
+    assert "during segment 'A=>B'" in str(e.value)
+
+
+def test_plan_breaking_limits_is_refused_before_any_setpoint():
+    s = build_plan().sample(0.01)
+    s.q[100:, 0] += np.radians(3)  # a 3 deg jump: 300 deg/s
+    robot = FailingRobot(fail_at=-1)
+    with robot, pytest.raises(LimitError, match="joint1"):
+        run_plan(s, robot)
+    assert robot.sent == 0
+
+
+def test_robot_away_from_start_is_refused(plan):
+    with KinematicRobot(q0=np.radians([30, 0, 0, 0, 0, 0])) as robot, pytest.raises(PlanError, match="joint1"):
+        run_plan(plan, robot)
+
+
+def test_robot_contract_is_abstract():
+    with pytest.raises(TypeError):
+        Robot()
+    assert KinematicRobot().metadata()["backend"] == "kinematic"
+
+
+def test_kinematic_robot_refuses_out_of_limit_setpoint():
+    from planner import InputError
+
+    with KinematicRobot() as r, pytest.raises(InputError, match=r"joint2 = 95.00 deg is outside \[-90, 90\]"):
+        r.send_setpoint(np.radians([0, 95, 0, 0, 0, 0]), False)

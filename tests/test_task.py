@@ -1,0 +1,147 @@
+import numpy as np
+import pytest
+
+from planner import DEFAULT_ARM, InputError, LimitError, PlanError, build_plan, default_task, fk
+from planner.limits import check_limits, differenced
+
+DT = 0.01
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return build_plan()
+
+
+@pytest.fixture(scope="module")
+def samples(plan):
+    return plan.sample(DT)
+
+
+def test_default_plan_has_the_seed_states_for_each_block(plan):
+    names = [(s.block, s.name) for s in plan.segments]
+    per_block = ["q0->start", "grip", "start->lift->A", "A=>B", "B->lay->end", "release", "end->lay->q0"]
+    assert names == [(b, n) for b in (1, 2) for n in per_block]
+    assert plan.duration == pytest.approx(2 * sum(default_task().durations.values()))
+
+
+def test_waypoints_put_the_cup_where_the_task_says(plan):
+    task = plan.task
+    for b, wp in enumerate(plan.waypoints):
+        px, py = task.picks[b]
+        place_z = task.place_z + b * task.block_size
+        want = {"start": (px, py, task.pick_z), "lift": (px, py, task.pick_z + task.lift_height),
+                "A": task.slot_a, "B": task.slot_b,
+                "lay": (*task.place_xy, place_z + task.lay_height), "end": (*task.place_xy, place_z)}
+        for name, xyz in want.items():
+            T = fk(wp[name])
+            np.testing.assert_allclose(T[:3, 3], xyz, atol=1e-9, err_msg=f"block {b + 1} {name}")
+            np.testing.assert_allclose(T[:3, 2], [0, 0, -1], atol=1e-9)  # cup down
+
+
+def test_default_plan_passes_the_lab_limit_check(plan, samples):
+    assert plan.check(DT) == []
+    v, a = differenced(samples.q, DT)
+    assert np.degrees(np.abs(v)).max() < 100 and np.degrees(np.abs(a)).max() < 500
+
+
+def test_samples_are_uniform_and_labelled(samples, plan):
+    assert np.allclose(np.diff(samples.t), DT)
+    assert samples.t[-1] == pytest.approx(plan.duration)
+    labels = samples.labels
+    # suction is on exactly from the grip to the release of each block
+    on = samples.suction
+    carry = np.isin(labels, ["grip", "start->lift->A", "A=>B", "B->lay->end"])
+    np.testing.assert_array_equal(on, carry)
+    assert set(np.unique(samples.block)) == {1, 2}
+
+
+def test_velocity_is_continuous_through_A_and_B(plan, samples):
+    v, _ = differenced(samples.q, DT)
+    for b in (1, 2):
+        line = next(s for s in plan.segments if s.name == "A=>B" and s.block == b)
+        for t_join in (line.t0, line.t1):
+            k = int(round(t_join / DT))
+            jump = np.abs(v[k + 1] - v[k - 1]).max()
+            assert jump < np.radians(2.0)
+            assert np.abs(v[k]).max() > np.radians(10)  # moving, not stopped, at A and B
+
+
+def test_rest_to_rest_line_stops_at_A_and_B():
+    p = build_plan(default_task().replace(line_ends="rest"))
+    s = p.sample(DT)
+    line = next(seg for seg in p.segments if seg.name == "A=>B")
+    for t_join in (line.t0, line.t1):
+        k = int(round(t_join / DT))
+        assert np.abs(s.qd[k]).max() < 1e-9
+
+
+def test_waypoints_can_be_switched_off():
+    p = build_plan(default_task().replace(lift=False, lay=False))
+    names = [s.name for s in p.segments[:7]]
+    assert names == ["q0->start", "grip", "start->A", "A=>B", "B->end", "release", "end->q0"]
+    assert "lift" not in p.waypoints[0] and "lay" not in p.waypoints[0]
+
+
+def test_seed_three_point_option_is_used():
+    p = build_plan(default_task().replace(via_path="seed3", durations={"to_q0": 6.0}))
+    assert {s.kind for s in p.segments if "lift" in s.name or "lay" in s.name} == {"seed3"}
+
+
+def test_too_fast_plan_is_refused_with_every_violation():
+    with pytest.raises(LimitError) as e:
+        build_plan(default_task().replace(durations={"to_q0": 2.0}))
+    v = e.value.violations
+    assert v and all(x.segment == "end->lay->q0" for x in v)
+    assert {x.block for x in v} == {1, 2}
+    assert {x.kind for x in v} >= {"velocity"}
+    first = v[0]
+    assert first.joint == 0 and abs(first.value) > np.radians(100)
+    assert "joint1" in str(e.value) and "deg/s" in str(e.value) and "end->lay->q0" in str(e.value)
+
+
+def test_limit_check_differences_like_the_lab():
+    t = np.arange(5) * DT
+    q = np.zeros((5, 6))
+    q[2:, 1] = np.radians(1.5)  # a 1.5 deg step in one tick: 150 deg/s, 15000 deg/s^2
+    viol = check_limits(t, q, DT)
+    kinds = {(x.kind, x.joint) for x in viol}
+    assert kinds == {("velocity", 1), ("acceleration", 1)}
+    vel = next(x for x in viol if x.kind == "velocity")
+    assert vel.time == pytest.approx(0.02) and np.degrees(vel.value) == pytest.approx(150)
+
+
+def test_position_limit_violation():
+    t = np.arange(3) * DT
+    q = np.zeros((3, 6))
+    q[:, 1] = np.radians(95)
+    viol = check_limits(t, q, 1.0)
+    assert [(x.kind, x.joint) for x in viol if x.kind == "position"] == [("position", 1)]
+    assert np.degrees(viol[0].limit) == pytest.approx(90)
+
+
+def test_unreachable_waypoint_names_block_and_waypoint():
+    with pytest.raises(PlanError, match=r"block 2: waypoint 'start' .*out of reach"):
+        build_plan(default_task().replace(picks=((0.40, 0.12), (0.90, 0.0))))
+
+
+@pytest.mark.parametrize("change,match", [
+    (dict(durations={"warp": 1.0}), "unknown key"),
+    (dict(durations={"line": -1.0}), "durations.line"),
+    (dict(line_ends="stop"), "line_ends"),
+    (dict(via_fraction=1.5), "via_fraction"),
+    (dict(picks=()), "picks"),
+])
+def test_bad_task_values_are_named(change, match):
+    with pytest.raises(InputError, match=match):
+        default_task().replace(**change)
+
+
+def test_summary_rows(plan):
+    rows = plan.summary(DT)
+    assert len(rows) == len(plan.segments)
+    line = next(r for r in rows if r["segment"] == "A=>B")
+    assert 0 < line["peak_speed_deg_s"] < 100 and line["kind"] == "line"
+
+
+def test_arm_limits_come_from_the_model():
+    assert DEFAULT_ARM.v_max[0] == pytest.approx(np.radians(100))
