@@ -61,7 +61,7 @@ def _wrap(x: np.ndarray) -> np.ndarray:
     return np.pi - np.mod(np.pi - x, 2 * np.pi)
 
 
-def ik_branches(poses, arm: ArmModel = DEFAULT_ARM) -> tuple[np.ndarray, np.ndarray]:
+def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndarray, np.ndarray]:
     """All eight IK branches with a status per branch.
 
     ``poses``: ``(N, 4, 4)`` transforms or ``(N, 6)`` ``[x, y, z, rx, ry, rz]``
@@ -71,7 +71,13 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM) -> tuple[np.ndarray, np.ndar
     (``OK``, ``OUT_OF_REACH``, ``WRIST_SINGULAR``, ``JOINT_LIMITS``). Every
     angle is wrapped into ``(-pi, pi]``; a branch whose wrapped angles break a
     limit is marked ``JOINT_LIMITS`` (its angles are kept so a caller can say
-    by how much); unreachable and singular branches are NaN.
+    by how much); unreachable branches are NaN.
+
+    At the wrist singularity (``sin th5 = 0``: the axes of joints 4 and 6
+    align) the pose fixes only a combination of joints, so joint 6 is set to
+    ``q6_ref`` (scalar or ``(N,)``, rad) and the rest solved around it; such
+    branches are exact solutions marked ``WRIST_SINGULAR`` (a limit breach
+    there still reads ``JOINT_LIMITS``).
     """
     _check_structure(arm)
     T, _ = as_transforms(poses, "ik(poses)")
@@ -99,6 +105,9 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM) -> tuple[np.ndarray, np.ndar
     th5 = np.arctan2(s5, -zz[:, :, None])
     singular = s5_abs < SINGULAR_EPS
     th6 = np.arctan2(-yz[:, :, None] * sign, xz[:, :, None] * sign)
+    ref6 = np.broadcast_to(np.asarray(q6_ref, dtype=float), (n,))[:, None, None] + arm.offset[5]
+    th6 = np.where(singular[:, :, None], ref6, th6)
+    th5 = np.where(singular[:, :, None], np.arctan2(0.0 * s5, -zz[:, :, None]), th5)
     c5, s5v = np.cos(th5), np.sin(th5)
     c6, s6 = np.cos(th6), np.sin(th6)
 
@@ -135,24 +144,32 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM) -> tuple[np.ndarray, np.ndar
     unreach = ~(np.broadcast_to(reach1[:, None, None, None], shape)
                 & np.broadcast_to(reach2[..., None], shape)).reshape(n, N_BRANCHES)
     limits = ~arm.within_limits(q)
-    status[limits] = JOINT_LIMITS
     status[sing] = WRIST_SINGULAR
+    status[limits] = JOINT_LIMITS
     status[unreach] = OUT_OF_REACH
-    q[(status == OUT_OF_REACH) | (status == WRIST_SINGULAR)] = np.nan
+    q[status == OUT_OF_REACH] = np.nan
     return q, status
 
 
-def ik_all(poses, arm: ArmModel = DEFAULT_ARM, respect_limits: bool = True) -> np.ndarray:
+def _usable(status: np.ndarray, allow_singular: bool) -> np.ndarray:
+    return (status == OK) | ((status == WRIST_SINGULAR) if allow_singular else False)
+
+
+def ik_all(poses, arm: ArmModel = DEFAULT_ARM, respect_limits: bool = True, *,
+           allow_singular: bool = True, q6_ref=0.0) -> np.ndarray:
     """Every IK branch, ``(N, 8, 6)``, NaN where a branch is not usable.
 
     With ``respect_limits`` (default) a branch outside the joint limits is NaN
-    too. Joint 1 is reported in ``(-pi, pi]``; see :func:`joint_alternatives`
-    for its second representation inside +-200 deg.
+    too; with ``allow_singular=False`` so is a wrist-singular one (whose joint
+    6 is ``q6_ref``). Joint 1 is reported in ``(-pi, pi]``; see
+    :func:`joint_alternatives` for its second representation inside +-200 deg.
     """
-    q, status = ik_branches(poses, arm)
-    if respect_limits:
-        q = q.copy()
-        q[status != OK] = np.nan
+    q, status = ik_branches(poses, arm, q6_ref)
+    keep = _usable(status, allow_singular)
+    if not respect_limits:
+        keep |= status == JOINT_LIMITS
+    q = q.copy()
+    q[~keep] = np.nan
     return q
 
 
@@ -204,8 +221,9 @@ def explain_failure(pose_row: np.ndarray, q: np.ndarray, status: np.ndarray, arm
         return IKError(f"IK: {desc} is out of reach of arm {arm.name!r}", reason="out_of_reach",
                        pose=pose_row, index=index)
     if np.any(status == WRIST_SINGULAR) and not np.any(status == JOINT_LIMITS):
-        return IKError(f"IK: {desc} is at the wrist singularity (joint 5 at 0 or 180 deg: "
-                       "joints 4 and 6 align and joint 6 is undefined); tilt the cup slightly",
+        return IKError(f"IK: {desc} is at the wrist singularity (theta5 = q5 + 90 deg at 0 or 180 deg: "
+                       "joints 4 and 6 align and joint 6 is undefined); allow singular solutions "
+                       "or tilt the cup slightly",
                        reason="wrist_singular", pose=pose_row, index=index)
     qa = q[status == JOINT_LIMITS]
     return IKError(f"IK: {desc} is reachable only outside the joint limits: "
@@ -216,30 +234,34 @@ def _poses_of(T: np.ndarray) -> np.ndarray:
     return matrix_to_pose(T)
 
 
-def solve(pose, arm: ArmModel = DEFAULT_ARM) -> np.ndarray:
+def solve(pose, arm: ArmModel = DEFAULT_ARM, *, allow_singular: bool = True, q6_ref: float = 0.0) -> np.ndarray:
     """Seed-compatible call: every valid solution of one pose as a ``6 x k`` matrix.
 
     Columns are solutions inside the joint limits, including the second
     representation of joint 1 where it exists. Unlike the seed, the column
     order carries no meaning; pick by :func:`solve_near`, not by index.
-    Raises :class:`IKError` when there is none.
+    At the wrist singularity joint 6 is ``q6_ref`` (refused with
+    ``allow_singular=False``). Raises :class:`IKError` when there is none.
     """
     T, single = as_transforms(pose, "solve(pose)")
     if not single:
         raise InputError(f"solve(pose): expects one pose, got {T.shape[0]}; use ik_all for batches")
-    q, status = ik_branches(T, arm)
-    ok = q[0][status[0] == OK]
+    q, status = ik_branches(T, arm, q6_ref)
+    ok = q[0][_usable(status[0], allow_singular)]
     if ok.shape[0] == 0:
         raise explain_failure(_poses_of(T)[0], q[0], status[0], arm)
     return joint_alternatives(ok, arm).T
 
 
-def solve_near(pose, q_prev, arm: ArmModel = DEFAULT_ARM) -> np.ndarray:
-    """The solution inside the limits closest (max-abs joint distance) to ``q_prev``, shape ``(6,)``."""
+def solve_near(pose, q_prev, arm: ArmModel = DEFAULT_ARM, *, allow_singular: bool = True) -> np.ndarray:
+    """The solution inside the limits closest (max-abs joint distance) to ``q_prev``, shape ``(6,)``.
+
+    At the wrist singularity joint 6 keeps ``q_prev``'s value.
+    """
     q_prev = np.asarray(q_prev, dtype=float)
     if q_prev.shape != (N_JOINTS,):
         raise InputError(f"solve_near(q_prev): expected shape (6,), got {q_prev.shape}")
-    cands = solve(pose, arm).T
+    cands = solve(pose, arm, allow_singular=allow_singular, q6_ref=float(q_prev[5])).T
     dist = np.max(np.abs(cands - q_prev), axis=1)
     return cands[int(np.argmin(dist))]
 
@@ -277,19 +299,19 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
     if on_unreachable not in ("raise", "hold"):
         raise InputError(f"solve_path(on_unreachable): expected 'raise' or 'hold', got {on_unreachable!r}")
     T, _ = as_transforms(poses, "solve_path(poses)")
-    q_all, status = ik_branches(T, arm)
     first = solve_near(T[0], q_prev, arm)
+    q_all, status = ik_branches(T, arm, first[5])
     # which branch produced ``first`` (up to a 2 pi shift of a joint)
     diff = np.abs(_wrap(q_all[0] - first))
-    branch = int(np.nanargmin(np.where(status[0] == OK, diff.max(axis=1), np.inf)))
+    branch = int(np.nanargmin(np.where(_usable(status[0], True), diff.max(axis=1), np.inf)))
     q = q_all[:, branch, :].copy()
     held = []
-    bad = np.flatnonzero(status[:, branch] != OK)
+    bad = np.flatnonzero(~_usable(status[:, branch], True))
     if bad.size:
         if on_unreachable == "raise":
             i = int(bad[0])
             err = explain_failure(_poses_of(T[i:i + 1])[0], q_all[i], status[i], arm, index=i)
-            if np.any(status[i] == OK):
+            if np.any(_usable(status[i], True)):
                 raise IKError(f"IK path: sample {i} of {len(T)} cannot stay on branch {branch} "
                               f"({STATUS_NAMES[int(status[i, branch])]}); following the path would "
                               "flip the arm to another branch", reason="branch_flip",
