@@ -1,0 +1,461 @@
+"""Scenario files: TOML read with :mod:`tomllib`, ``extends``, validation.
+
+A scenario says what to run and what must hold::
+
+    name = "seed_fixed"
+    description = "the seed's final plan, nominal arm"
+    extends = "base"              # another scenario: a library name or a path
+
+    profile = "nominal"           # a shipped twin profile or a profile file, or a [profile] table
+    [scene]                       # the twin's scene (twin.SceneDescription fields)
+    [task]                        # planner.Task fields; the layout defaults come from [scene]
+    [task.durations]              # seconds per arrow: to_start, grip, to_a, line, to_end, release, to_q0
+    [timing]                      # control_period (s), physics_step (s)
+    [backend]                     # kind = "twin" | "kinematic" | "serial", port, gui
+    [expect]                      # metric = "<= 2", "== 0", ">= 10", or true/false
+
+Unknown keys, wrong types, missing fields and impossible values raise
+:class:`ScenarioFileError`, which names the file, the key path, the line
+where it can be found, and what was expected.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from planner import InputError, PlannerError, Task
+from planner.task import DURATION_KEYS
+
+from .errors import ScenarioFileError
+
+TOP_KEYS = {"name", "description", "extends", "profile", "scene", "task", "timing", "backend", "expect"}
+BACKENDS = ("twin", "kinematic", "serial")
+BACKEND_KEYS = {"kind", "port", "gui", "baud", "timeout"}
+TIMING_KEYS = {"control_period", "physics_step"}
+#: Task fields that may be given in degrees with a ``_deg`` suffix instead.
+DEG_FIELDS = {"q0": "q0_deg", "cup_rpy": "cup_rpy_deg", "place_yaw": "place_yaw_deg"}
+#: Task fields that default to the scene's numbers when the task does not set them.
+FROM_SCENE = ("picks", "pick_z", "place_xy", "place_z", "block_size", "slot_a", "slot_b")
+OPS = {"<=": lambda a, b: a <= b, "<": lambda a, b: a < b, ">=": lambda a, b: a >= b,
+       ">": lambda a, b: a > b, "==": lambda a, b: a == b, "!=": lambda a, b: a != b}
+_EXPR = re.compile(r"^\s*(<=|>=|==|!=|<|>)\s*([-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)\s*$")
+
+
+@dataclass(frozen=True)
+class Expectation:
+    """One ``[expect]`` line: ``metric op value`` (or a flag that must be true/false)."""
+
+    metric: str
+    op: str
+    value: float | bool
+    source: str = ""
+
+    def holds(self, actual) -> bool:
+        if isinstance(self.value, bool):
+            return bool(actual) == self.value
+        if actual is None or (isinstance(actual, float) and math.isnan(actual)):
+            return False
+        return OPS[self.op](float(actual), float(self.value))
+
+    def __str__(self) -> str:
+        if isinstance(self.value, bool):
+            return f"{self.metric} is {str(self.value).lower()}"
+        return f"{self.metric} {self.op} {self.value:g}"
+
+
+@dataclass
+class Scenario:
+    """A resolved scenario: the merged table after ``extends``, and the objects built from it."""
+
+    path: Path
+    name: str
+    description: str
+    data: dict
+    task: Task
+    control_period: float
+    physics_step: float
+    backend: dict
+    expect: list = field(default_factory=list)
+    chain: list = field(default_factory=list)  # files merged, base first
+
+    @property
+    def scene_data(self) -> dict:
+        return self.data.get("scene", {})
+
+    def profile(self):
+        """The twin's :class:`twin.ArmProfile` this scenario asks for."""
+        return build_profile(self)
+
+    def scene(self):
+        """The twin's :class:`twin.SceneDescription` this scenario asks for."""
+        return build_scene(self)
+
+
+def library_dir():
+    return resources.files("scenarios") / "library"
+
+
+def library() -> list[tuple[str, str]]:
+    """``(name, description)`` of every scenario shipped in the package, sorted by name."""
+    out = []
+    for entry in sorted(library_dir().iterdir(), key=lambda p: p.name):
+        if entry.name.endswith(".toml"):
+            data = tomllib.loads(entry.read_text(encoding="utf-8"))
+            out.append((entry.name[:-5], data.get("description", "")))
+    return out
+
+
+def find_scenario(name_or_path, base_dir: Path | None = None) -> Path:
+    """A scenario path from a path, a path relative to ``base_dir``, or a library name."""
+    raw = str(name_or_path)
+    candidates = [Path(raw)]
+    if base_dir is not None:
+        candidates.insert(0, base_dir / raw)
+    for c in candidates:
+        if c.is_file():
+            return c
+    stem = raw[:-5] if raw.endswith(".toml") else raw
+    lib = library_dir() / f"{stem}.toml"
+    if "/" not in stem and lib.is_file():
+        return Path(str(lib))
+    names = ", ".join(n for n, _ in library())
+    raise ScenarioFileError(raw, "", f"no such scenario file, and no library scenario of that name "
+                            f"(library: {names}; `rig list` shows them)")
+
+
+def _line_of(text: str, keypath: str) -> int | None:
+    """Best-effort line number of ``keypath`` (``a.b.c``) in TOML ``text``."""
+    parts = keypath.split(".")
+    lines = text.splitlines()
+    for split in range(len(parts) - 1, -1, -1):
+        section, key = parts[:split], parts[split:]
+        start = 0
+        if section:
+            hdr = re.compile(r"^\s*\[\s*" + r"\s*\.\s*".join(map(re.escape, section)) + r"\s*\]\s*(#.*)?$")
+            hits = [i for i, ln in enumerate(lines) if hdr.match(ln)]
+            if not hits:
+                continue
+            start = hits[0] + 1
+        pat = re.compile(r"^\s*" + r"\s*\.\s*".join(map(re.escape, key)) + r"\s*=")
+        for i in range(start, len(lines)):
+            if section and re.match(r"^\s*\[", lines[i]):
+                break
+            if pat.match(lines[i]):
+                return i + 1
+        if section:
+            return start  # the section header
+    return None
+
+
+class _Reader:
+    """Reads one file and remembers its text so errors can point at lines."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        try:
+            self.text = path.read_text(encoding="utf-8")
+        except OSError as e:
+            raise ScenarioFileError(path, "", f"cannot read: {e.strerror}") from e
+        except UnicodeDecodeError as e:
+            raise ScenarioFileError(path, "", f"not UTF-8 text: {e}") from e
+        try:
+            self.data = tomllib.loads(self.text)
+        except tomllib.TOMLDecodeError as e:
+            raise ScenarioFileError(path, "", f"not valid TOML: {e}") from e
+
+    def error(self, key: str, message: str) -> ScenarioFileError:
+        return ScenarioFileError(self.path, key, message, _line_of(self.text, key))
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _resolve(path: Path, chain: tuple = ()) -> tuple[dict, list, dict]:
+    """Merge ``path`` over whatever it extends. Returns (data, files base-first, key -> reader)."""
+    path = path.resolve()
+    if path in chain:
+        loop = " -> ".join(str(p) for p in (*chain, path))
+        raise ScenarioFileError(path, "extends", f"extends loops back on itself: {loop}")
+    rd = _Reader(path)
+    unknown = set(rd.data) - TOP_KEYS
+    if unknown:
+        k = sorted(unknown)[0]
+        raise rd.error(k, f"unknown key; expected one of {sorted(TOP_KEYS)}")
+    owners = {}
+    data = rd.data
+    files = [path]
+    if "extends" in data:
+        ext = data["extends"]
+        if not isinstance(ext, str):
+            raise rd.error("extends", f"expected a scenario name or path (a string), got {ext!r}")
+        parent_path = find_scenario(ext, base_dir=path.parent)
+        parent, pfiles, powners = _resolve(parent_path, (*chain, path))
+        owners.update(powners)
+        files = pfiles + files
+        data = _merge(parent, {k: v for k, v in data.items() if k != "extends"})
+        # a profile given as a string replaces a parent's table and vice versa: no half merge
+        if "profile" in rd.data:
+            data["profile"] = copy.deepcopy(rd.data["profile"])
+    for keypath in _keypaths(rd.data):
+        owners[keypath] = rd
+    return data, files, owners
+
+
+def _keypaths(d: dict, prefix: str = ""):
+    for k, v in d.items():
+        kp = f"{prefix}{k}"
+        yield kp
+        if isinstance(v, dict):
+            yield from _keypaths(v, kp + ".")
+
+
+def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
+    """Read, merge (``extends``) and validate a scenario file or library name.
+
+    ``overrides`` is merged last (e.g. ``{"backend": {"kind": "kinematic"}}``
+    from the command line).
+    """
+    path = find_scenario(name_or_path)
+    data, files, owners = _resolve(path)
+    if overrides:
+        data = _merge(data, overrides)
+    last = _Reader(path)
+
+    def err(key: str, message: str) -> ScenarioFileError:
+        rd = owners.get(key)
+        if rd is None:  # fall back to the closest parent key, then the file asked for
+            parts = key.split(".")
+            while parts and rd is None:
+                parts.pop()
+                rd = owners.get(".".join(parts))
+        return (rd or last).error(key, message)
+
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise err("name", f"expected a non-empty string, got {name!r}")
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise err("description", f"expected a string, got {desc!r}")
+    for sec in ("scene", "task", "timing", "backend", "expect"):
+        if sec in data and not isinstance(data[sec], dict):
+            raise err(sec, f"expected a table [{sec}], got {data[sec]!r}")
+    prof = data.get("profile", "nominal")
+    if not isinstance(prof, (str, dict)):
+        raise err("profile", f"expected a profile name, a profile file path, or a [profile] table, got {prof!r}")
+
+    control_period, physics_step = _timing(data.get("timing", {}), err)
+    backend = _backend(data.get("backend", {}), err)
+    task = _task(data.get("task", {}), data.get("scene", {}), err)
+    expect = _expect(data.get("expect", {}), err)
+    scn = Scenario(path=path, name=name, description=desc, data=data, task=task,
+                   control_period=control_period, physics_step=physics_step, backend=backend,
+                   expect=expect, chain=files)
+    # the twin's own validators check the profile and scene now, so a typo fails before anything runs
+    if backend["kind"] == "twin" or "scene" in data:
+        build_scene(scn)
+    if backend["kind"] == "twin" or "profile" in data:
+        build_profile(scn)
+    return scn
+
+
+def _positive(value, key, err, unit="s"):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise err(key, f"expected a positive number of {unit}, got {value!r}")
+    return float(value)
+
+
+def _timing(t: dict, err) -> tuple[float, float]:
+    for k in t:
+        if k not in TIMING_KEYS:
+            raise err(f"timing.{k}", f"unknown key; expected one of {sorted(TIMING_KEYS)}")
+    cp = _positive(t.get("control_period", 0.01), "timing.control_period", err)
+    ps = _positive(t.get("physics_step", 0.001), "timing.physics_step", err)
+    if ps > cp:
+        raise err("timing.physics_step", f"{ps} s is longer than the control period {cp} s")
+    ratio = cp / ps
+    if abs(ratio - round(ratio)) > 1e-6:
+        raise err("timing.physics_step", f"the control period {cp} s must be a whole number of physics "
+                                         f"steps; {cp} / {ps} = {ratio:.4f}")
+    return cp, ps
+
+
+def _backend(b: dict, err) -> dict:
+    for k in b:
+        if k not in BACKEND_KEYS:
+            raise err(f"backend.{k}", f"unknown key; expected one of {sorted(BACKEND_KEYS)}")
+    kind = b.get("kind", "twin")
+    if kind not in BACKENDS:
+        raise err("backend.kind", f"expected one of {list(BACKENDS)}, got {kind!r}")
+    out = {"kind": kind, "port": b.get("port"), "gui": b.get("gui", False), "baud": b.get("baud", 115200),
+           "timeout": b.get("timeout", 0.2)}
+    if out["port"] is not None and not isinstance(out["port"], str):
+        raise err("backend.port", f"expected a pyserial URL or device path (a string), got {out['port']!r}")
+    if not isinstance(out["gui"], bool):
+        raise err("backend.gui", f"expected true or false, got {out['gui']!r}")
+    if isinstance(out["baud"], bool) or not isinstance(out["baud"], int) or out["baud"] <= 0:
+        raise err("backend.baud", f"expected a positive whole number of baud, got {out['baud']!r}")
+    _positive(out["timeout"], "backend.timeout", err)
+    return out
+
+
+def _task(t: dict, scene: dict, err) -> Task:
+    fields = {f.name: f for f in dataclasses.fields(Task)}
+    allowed = set(fields) | set(DEG_FIELDS.values())
+    for k in t:
+        if k not in allowed:
+            raise err(f"task.{k}", f"unknown key; expected one of {sorted(allowed)}")
+    kw = {}
+    for name, deg in DEG_FIELDS.items():
+        if name in t and deg in t:
+            raise err(f"task.{deg}", f"give either {name} (rad) or {deg}, not both")
+        if deg in t:
+            v = t[deg]
+            if isinstance(v, list):
+                kw[name] = tuple(np.radians(_numbers(v, f"task.{deg}", err)))
+            else:
+                kw[name] = math.radians(_number(v, f"task.{deg}", err))
+    # the layout comes from the scene unless the task says otherwise (the scene is where blocks are;
+    # the task is where the cup expects them: the seed's 3.3 is a difference between the two)
+    sd = _scene_layout(scene)
+    for name in FROM_SCENE:
+        if name not in t and name in sd:
+            kw[name] = sd[name]
+    for k, v in t.items():
+        if k in DEG_FIELDS.values():
+            continue
+        key = f"task.{k}"
+        default = fields[k].default if fields[k].default is not dataclasses.MISSING else None
+        if k == "durations":
+            if not isinstance(v, dict):
+                raise err(key, f"expected a table of seconds per arrow ({', '.join(DURATION_KEYS)})")
+            for dk in v:
+                if dk not in DURATION_KEYS:
+                    raise err(f"{key}.{dk}", f"unknown arrow; expected one of {list(DURATION_KEYS)}")
+                _positive(v[dk], f"{key}.{dk}", err)
+            kw[k] = dict(v)
+        elif k == "picks":
+            if not isinstance(v, list) or not v or not all(isinstance(r, list) and len(r) == 2 for r in v):
+                raise err(key, f"expected a list of [x, y] block centres in metres, got {v!r}")
+            kw[k] = tuple(tuple(_numbers(r, key, err)) for r in v)
+        elif isinstance(default, bool):
+            if not isinstance(v, bool):
+                raise err(key, f"expected true or false, got {v!r}")
+            kw[k] = v
+        elif isinstance(default, str):
+            if not isinstance(v, str):
+                raise err(key, f"expected a string, got {v!r}")
+            kw[k] = v
+        elif isinstance(default, tuple):
+            nums = _numbers(v, key, err)
+            if len(nums) != len(default):
+                raise err(key, f"expected a list of {len(default)} numbers, got {v!r}")
+            kw[k] = tuple(nums)
+        elif k == "line_samples":
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise err(key, f"expected a whole number of samples, got {v!r}")
+            kw[k] = v
+        else:
+            kw[k] = _number(v, key, err)
+    try:
+        return Task(**kw)
+    except (InputError, PlannerError) as e:
+        msg = str(e)
+        m = re.match(r"Task\.([\w.]+):\s*(.*)", msg)
+        if m:
+            raise err(f"task.{m.group(1)}", m.group(2)) from e
+        raise err("task", msg) from e
+
+
+def _scene_layout(scene: dict) -> dict:
+    """Task layout numbers implied by a [scene] table (with the scene defaults from twin)."""
+    from twin.scene import SceneDescription
+
+    s = SceneDescription()
+    get = lambda k: scene.get(k, getattr(s, k))  # noqa: E731
+    size = float(get("block_size"))
+    out = {"block_size": size,
+           "picks": tuple(tuple(map(float, b)) for b in get("blocks")),
+           "pick_z": float(get("platform_top")) + size,
+           "place_xy": tuple(map(float, get("pad_center"))),
+           "place_z": float(get("pad_top")) + size,
+           "slot_a": tuple(map(float, get("slot_a"))),
+           "slot_b": tuple(map(float, get("slot_b")))}
+    return out
+
+
+def _number(v, key, err):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise err(key, f"expected a finite number, got {v!r}")
+    return float(v)
+
+
+def _numbers(v, key, err):
+    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise err(key, f"expected a list of numbers, got {v!r}")
+    return [float(x) for x in v]
+
+
+def _expect(e: dict, err) -> list[Expectation]:
+    out = []
+    for k, v in e.items():
+        key = f"expect.{k}"
+        if isinstance(v, bool):
+            out.append(Expectation(k, "==", v, key))
+            continue
+        if isinstance(v, (int, float)):
+            out.append(Expectation(k, "==", float(v), key))
+            continue
+        if not isinstance(v, str):
+            raise err(key, f"expected a bound like \"<= 2\" or true/false, got {v!r}")
+        m = _EXPR.match(v)
+        if not m:
+            raise err(key, f"expected a bound like \"<= 2\", \">= 10\" or \"== 0\" "
+                           f"(operators {', '.join(OPS)}), got {v!r}")
+        out.append(Expectation(k, m.group(1), float(m.group(2)), key))
+    return out
+
+
+def build_profile(scn: Scenario):
+    """The twin profile for a scenario: a shipped name, a file (relative to the scenario) or a table."""
+    from twin.errors import ConfigError
+    from twin.profile import load_profile, profile_from_dict
+
+    prof = scn.data.get("profile", "nominal")
+    try:
+        if isinstance(prof, str):
+            p = Path(prof)
+            if not p.is_absolute() and p.suffix:
+                # relative to the scenario that named it
+                for f in reversed(scn.chain):
+                    if (f.parent / p).is_file():
+                        p = f.parent / p
+                        break
+            return load_profile(str(p) if p.suffix else prof)
+        return profile_from_dict(prof, source=f"{scn.path} [profile]")
+    except ConfigError as e:
+        raise ScenarioFileError(scn.path, "profile", str(e), _line_of(scn.path.read_text(), "profile")) from e
+
+
+def build_scene(scn: Scenario):
+    from twin.errors import ConfigError
+    from twin.scene import scene_from_dict
+
+    try:
+        return scene_from_dict(scn.data.get("scene", {}), source=f"{scn.path} [scene]")
+    except ConfigError as e:
+        raise ScenarioFileError(scn.path, "scene", str(e), _line_of(scn.path.read_text(), "scene")) from e
