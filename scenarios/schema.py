@@ -448,7 +448,7 @@ def build_profile(scn: Scenario):
             return load_profile(str(p) if p.suffix else prof)
         return profile_from_dict(prof, source=f"{scn.path} [profile]")
     except ConfigError as e:
-        raise ScenarioFileError(scn.path, "profile", str(e), _line_of(scn.path.read_text(), "profile")) from e
+        raise _from_twin(scn, "profile", e, f"{scn.path} [profile]") from e
 
 
 def build_scene(scn: Scenario):
@@ -458,4 +458,18 @@ def build_scene(scn: Scenario):
     try:
         return scene_from_dict(scn.data.get("scene", {}), source=f"{scn.path} [scene]")
     except ConfigError as e:
-        raise ScenarioFileError(scn.path, "scene", str(e), _line_of(scn.path.read_text(), "scene")) from e
+        raise _from_twin(scn, "scene", e, f"{scn.path} [scene]") from e
+
+
+def _from_twin(scn: Scenario, section: str, e: Exception, source: str) -> ScenarioFileError:
+    """Re-word a twin ConfigError as a scenario error at ``section.key`` with its line."""
+    msg = str(e)
+    if msg.startswith(source + ": "):
+        msg = msg[len(source) + 2:]
+    m = re.search(r"key '([\w.]+)'", msg)
+    key = f"{section}.{m.group(1)}" if m and isinstance(scn.data.get(section), dict) else section
+    for f in reversed(scn.chain):
+        line = _line_of(f.read_text(encoding="utf-8"), key)
+        if line:
+            return ScenarioFileError(f, key, msg, line)
+    return ScenarioFileError(scn.path, key, msg, _line_of(scn.path.read_text(encoding="utf-8"), section))
