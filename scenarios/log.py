@@ -196,6 +196,22 @@ class Log:
         return all(c in self.df.columns for c in cols)
 
 
+def write_log_frame(df, path, metadata: dict | None = None, *, parquet: bool = True) -> Log:
+    """Write a whole DataFrame in log format (CSV + metadata sidecar, Parquet if possible), read it back."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"log_format": LOG_FORMAT_VERSION, "units": UNITS, **(metadata or {}),
+            "columns": list(df.columns), "rows": int(len(df)), "complete": True}
+    df.to_csv(path, index=False, float_format="%.17g")
+    tmp = meta_path_for(path).with_suffix(".tmp")
+    tmp.write_text(json.dumps(meta, indent=2, default=_json_default))
+    os.replace(tmp, meta_path_for(path))
+    log = read_log(path)
+    if parquet and parquet_available():
+        write_parquet(log, path.with_suffix(".parquet"))
+    return log
+
+
 def write_parquet(log: Log, path) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
