@@ -1,0 +1,359 @@
+"""Fit twin profile parameters so that replaying a log reproduces the measured motion.
+
+The parameters (``--params``):
+
+- ``kpJ``, ``kdJ``, ``tau_maxJ``, ``coulombJ``, ``viscousJ``: one joint's
+  servo stiffness (N m/rad), damping, torque limit (N m) and friction;
+  without ``J`` (``kp``) every joint at once, each its own parameter;
+- ``offset_x``, ``offset_y``, ``offset_z``: the suction-cup grip offset (mm,
+  cup frame, +z = the block hangs low);
+- ``latency``: feedback latency (s), estimated by cross-correlating the
+  replayed and the measured joint velocities, then rounded to whole ticks
+  (the twin delays feedback by whole control ticks).
+
+The fit is :func:`scipy.optimize.least_squares` (trust-region reflective,
+bounds) on the measured joint angles of the twin against the log's, every
+tick. scipy is a dependency for this: a well-kept bounded nonlinear
+least-squares solver with a trust region is not something to write by
+hand. Each residual evaluation is one replay of the whole log on the twin;
+the finite-difference Jacobian's replays run in parallel worker processes.
+
+Identifiability: after the fit, a parameter whose Jacobian column is tiny
+against the others, or whose standard error (from ``(J^T J)^-1`` and the
+residual variance) exceeds half its value, is flagged: the log does not
+pin it down (a torque limit that was never reached, an offset whose effect
+is below the noise).
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from planner import N_JOINTS, fk, run_plan
+
+from .errors import ScenarioError
+from .log import Log, read_log
+from .progress import Progress
+from .replay import log_to_samples, tick_period
+
+SERVO_KEYS = ("kp", "kd", "tau_max", "coulomb", "viscous")
+_PARAM = re.compile(r"^(?:(?P<servo>kp|kd|tau_max|coulomb|viscous)(?P<joint>[1-6])?|offset_(?P<axis>[xyz])|"
+                    r"(?P<latency>latency))$")
+
+
+class CalibrationError(ScenarioError):
+    """A calibration cannot be set up (unknown parameter, unusable log, ...)."""
+
+
+@dataclass
+class Param:
+    """One fitted number: ``name`` as the user wrote it, where it lives in the profile, and its bounds."""
+
+    name: str
+    section: str      # "servo", "suction" or "feedback"
+    key: str
+    index: int | None
+    start: float
+    lower: float
+    upper: float
+    log_scale: bool
+
+
+def parse_params(spec, profile) -> list[Param]:
+    """``"kp2,tau_max2,offset_z,latency"`` -> parameters, with start values from ``profile``."""
+    names = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
+    if not names:
+        raise CalibrationError("calibrate --params: name at least one parameter, e.g. kp2,kp3,tau_max2,latency")
+    prof = profile.to_dict()
+    out = []
+    for name in names:
+        m = _PARAM.match(name)
+        if not m:
+            raise CalibrationError(f"calibrate --params: unknown parameter {name!r}; expected kpJ, kdJ, tau_maxJ, "
+                                   "coulombJ, viscousJ (J = 1..6, or none for all joints), offset_x, offset_y, "
+                                   "offset_z, latency")
+        if m.group("servo"):
+            key = m.group("servo")
+            joints = [int(m.group("joint")) - 1] if m.group("joint") else range(N_JOINTS)
+            for j in joints:
+                v = float(prof["servo"][key][j])
+                pos = v > 0
+                out.append(Param(f"{key}{j + 1}", "servo", key, j, v, v / 5 if pos else 0.0,
+                                 v * 5 if pos else 1.0, pos))
+        elif m.group("axis"):
+            axis = "xyz".index(m.group("axis"))
+            v = float(prof["suction"]["offset_mm"][axis])
+            out.append(Param(name, "suction", "offset_mm", axis, v, -20.0, 20.0, False))
+        else:
+            out.append(Param("latency", "feedback", "latency_ticks", None, 0.0, 0.0, 0.5, False))
+    seen = set()
+    for p in out:
+        if p.name in seen:
+            raise CalibrationError(f"calibrate --params: {p.name} is named twice")
+        seen.add(p.name)
+    return out
+
+
+def profile_with(profile, params, values, latency_ticks: int | None = None) -> dict:
+    """The profile as a dict with the fitted values written in."""
+    d = profile.to_dict()
+    for p, v in zip(params, values):
+        if p.section == "feedback":
+            continue
+        vec = list(d[p.section][p.key])
+        vec[p.index] = float(v)
+        d[p.section][p.key] = vec
+    if latency_ticks is not None:
+        d["feedback"]["latency_ticks"] = int(latency_ticks)
+    return d
+
+
+def _replay_q(args):
+    """One replay in a worker: the twin's measured joints at every tick. Top level so it pickles."""
+    profile_dict, scene, samples, physics_step = args
+    from twin import TwinRobot
+    from twin.profile import profile_from_dict
+
+    robot = TwinRobot(profile=profile_from_dict(profile_dict, source="<calibration>"), scene=scene,
+                      physics_step=physics_step, control_period=samples.control_period, q0=samples.q[0],
+                      check_rates=False)
+    qs = []
+    with robot:
+        run_plan(samples, robot, lambda tick: qs.append(tick.feedback.q), check_limits=False)
+    return np.asarray(qs)
+
+
+@dataclass
+class CalibrationResult:
+    params: list
+    start: np.ndarray
+    fitted: np.ndarray
+    identifiable: list
+    std_error: np.ndarray
+    latency_s: float
+    latency_ticks: int
+    cup_rms_before_mm: float
+    cup_rms_after_mm: float
+    joint_rms_before_deg: float
+    joint_rms_after_deg: float
+    replays: int
+    wall_time: float
+    profile: dict
+    notes: list = field(default_factory=list)
+
+    @property
+    def time_per_replay(self) -> float:
+        return self.wall_time / max(self.replays, 1)
+
+    def table(self) -> str:
+        lines = [f"{'parameter':<12}{'start':>12}{'fitted':>12}{'std err':>11}  identifiable"]
+        for p, a, b, s, ok in zip(self.params, self.start, self.fitted, self.std_error, self.identifiable):
+            if p.section == "feedback":
+                lines.append(f"{p.name:<12}{'0 ms':>12}{self.latency_s * 1000:>9.1f} ms{'':>11}  "
+                             f"yes ({self.latency_ticks} ticks)")
+                continue
+            lines.append(f"{p.name:<12}{a:>12.4g}{b:>12.4g}{s:>11.2g}  {'yes' if ok else 'NO: the log does not pin it down'}")
+        lines += ["",
+                  f"suction-point RMS error: {self.cup_rms_before_mm:.2f} mm before, {self.cup_rms_after_mm:.2f} mm "
+                  f"after ({self.cup_rms_before_mm / max(self.cup_rms_after_mm, 1e-12):.1f}x better)",
+                  f"joint RMS error: {self.joint_rms_before_deg:.3f} deg before, {self.joint_rms_after_deg:.3f} deg after",
+                  f"{self.replays} replays in {self.wall_time:.1f} s ({self.time_per_replay:.2f} s per replay)"]
+        lines += [f"note: {n}" for n in self.notes]
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        return {"parameters": [{"name": p.name, "start": float(a), "fitted": float(b), "std_error": float(s),
+                                "identifiable": bool(ok)}
+                               for p, a, b, s, ok in zip(self.params, self.start, self.fitted, self.std_error,
+                                                         self.identifiable)],
+                "latency_s": self.latency_s, "latency_ticks": self.latency_ticks,
+                "cup_rms_before_mm": self.cup_rms_before_mm, "cup_rms_after_mm": self.cup_rms_after_mm,
+                "joint_rms_before_deg": self.joint_rms_before_deg, "joint_rms_after_deg": self.joint_rms_after_deg,
+                "replays": self.replays, "wall_time_s": self.wall_time, "notes": self.notes}
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v)) if isinstance(v, float) else str(v)
+
+
+def write_profile(profile: dict, path, header: str = "") -> Path:
+    """Write a profile dict as TOML that :func:`twin.profile.load_profile` reads back."""
+    path = Path(path)
+    lines = [f"# {ln}" for ln in header.splitlines()]
+    for k in ("name", "description"):
+        if k in profile:
+            lines.append(f"{k} = {_toml_value(profile[k])}")
+    for sec, vals in profile.items():
+        if isinstance(vals, dict):
+            lines += ["", f"[{sec}]"] + [f"{k} = {_toml_value(v)}" for k, v in vals.items()]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _identifiable(p: Param, column_norm: float, largest_norm: float, std: float, value: float) -> bool:
+    """Whether the log pins ``p`` down: it moves the residual, and its standard error is small.
+
+    Positive (log-scaled) parameters need a standard error under half their
+    value; offsets (mm) under half their value or 0.5 mm, whichever is larger.
+    """
+    if column_norm <= 1e-3 * largest_norm:
+        return False
+    allowed = 0.5 * abs(value) if p.log_scale else max(0.5 * abs(value), 0.5)
+    return bool(std < allowed)
+
+
+def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, physics_step: float = 0.001,
+              workers: int = 2, max_replays: int = 80, progress: bool = True) -> CalibrationResult:
+    """Fit ``params`` (see the module docstring) so the twin's replay matches the log's measured joints."""
+    from scipy.optimize import least_squares
+
+    from twin.profile import load_profile
+
+    from .compare import estimate_latency
+
+    hw = log if isinstance(log, Log) else read_log(log)
+    base = load_profile(profile)
+    plist = parse_params(params, base)
+    fit = [p for p in plist if p.section != "feedback"]
+    want_latency = any(p.section == "feedback" for p in plist)
+    dt = tick_period(hw, physics_step)
+    src = log_to_samples(hw, dt)
+    notes = list(src.notes)
+    s = src.samples
+    t_hw = hw.t - hw.t[0]
+    q_hw_all = hw.joints("q")
+    t0 = time.monotonic()
+    replays = 0
+    bar = Progress(max_replays, "calibrate", unit="replays", enabled=progress)
+    latency_ticks = 0 if want_latency else int(base.feedback.latency_ticks)
+
+    def target(shift: float) -> np.ndarray:
+        # the log's measured joints on the replay's ticks; shift > 0: the log is that much late
+        return np.stack([np.interp(s.t + shift, t_hw, q_hw_all[:, j]) for j in range(N_JOINTS)], axis=1)
+
+    def unpack(x):
+        return np.array([p.start * math.exp(v) if p.log_scale else p.start + v * 5.0 for p, v in zip(fit, x)])
+
+    def pack(values):
+        return np.array([math.log(v / p.start) if p.log_scale else (v - p.start) / 5.0 for p, v in zip(fit, values)])
+
+    pool = ProcessPoolExecutor(max_workers=max(1, workers)) if workers > 1 else None
+
+    def replay_many(value_sets, lat_ticks):
+        nonlocal replays
+        jobs = [(profile_with(base, fit, v, lat_ticks), scene, s, physics_step) for v in value_sets]
+        res = list(pool.map(_replay_q, jobs)) if pool is not None and len(jobs) > 1 else [_replay_q(j) for j in jobs]
+        replays += len(jobs)
+        bar.update(replays)
+        return res
+
+    try:
+        start = np.array([p.start for p in fit])
+        q_start = replay_many([start], 0)[0]
+        before = q_start  # the profile as given, no latency: what a plain replay shows
+        shift = 0.0
+        if want_latency:
+            v_tw = np.gradient(q_start, dt, axis=0)
+            v_hw = np.gradient(q_hw_all, t_hw, axis=0)
+            shift, corr, at_bound = estimate_latency(s.t, v_tw, t_hw, v_hw, dt, 0.3)
+            latency_ticks = max(0, int(round(shift / dt)))
+            if at_bound:
+                notes.append("latency estimate hit the search window (0.3 s); check the log's timing")
+            if latency_ticks:
+                q_start = replay_many([start], latency_ticks)[0]
+        q_target = target(0.0)
+        scale = np.ones(N_JOINTS)
+        weights = 1.0 / scale
+
+        def resid(q_tw):
+            return ((q_tw - q_target) * weights).ravel()
+
+        if fit:
+            def fun(x):
+                return resid(replay_many([unpack(x)], latency_ticks)[0])
+
+            def jac(x, f0=None):
+                h = 0.03
+                pts = []
+                for i in range(len(x)):
+                    xp = x.copy()
+                    xp[i] += h
+                    pts.append(unpack(xp))
+                cols = [(resid(q) - f0) / h for q in replay_many(pts, latency_ticks)]
+                return np.stack(cols, axis=1)
+
+            cache = {}
+
+            def fun_cached(x):
+                r = fun(x)
+                cache["f"] = (x.copy(), r)
+                return r
+
+            def jac_cached(x):
+                fx = cache["f"][1] if "f" in cache and np.array_equal(cache["f"][0], x) else fun(x)
+                return jac(x, fx)
+
+            lo = np.array([math.log(p.lower / p.start) if p.log_scale else (p.lower - p.start) / 5 for p in fit])
+            hi = np.array([math.log(p.upper / p.start) if p.log_scale else (p.upper - p.start) / 5 for p in fit])
+            budget = max(2, max_replays // (len(fit) + 1))
+            sol = least_squares(fun_cached, np.zeros(len(fit)), jac=jac_cached, bounds=(lo, hi), method="trf",
+                                x_scale="jac", max_nfev=budget, xtol=1e-3, ftol=1e-4)
+            fitted = unpack(sol.x)
+            J = sol.jac
+            dof = max(1, sol.fun.size - len(fit))
+            sigma2 = float(sol.fun @ sol.fun) / dof
+            # a column the log never moves (a torque limit never reached) has no information at all:
+            # leave it out of the covariance instead of letting it make J^T J singular
+            col = np.linalg.norm(J, axis=0)
+            live = col > 1e-3 * col.max()
+            std_x = np.full(len(fit), np.inf)
+            if live.any():
+                Jl = J[:, live]
+                std_x[live] = np.sqrt(np.clip(np.diag(np.linalg.pinv(Jl.T @ Jl)) * sigma2, 0, None))
+            # back to parameter units
+            std = np.array([abs(v) * sx if p.log_scale else 5.0 * sx for p, v, sx in zip(fit, fitted, std_x)])
+            ident = [_identifiable(p, c, col.max(), sd, v) for p, c, sd, v in zip(fit, col, std, fitted)]
+            after = replay_many([fitted], latency_ticks)[0]
+        else:
+            fitted, std, ident, after = np.array([]), np.array([]), [], q_start
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.shutdown()
+    cup_t = fk(q_target)[:, :3, 3]
+    rms = lambda q: float(np.sqrt(np.mean(np.sum((fk(q)[:, :3, 3] - cup_t) ** 2, axis=1)))) * 1000  # noqa: E731
+    jrms = lambda q: float(np.degrees(np.sqrt(np.mean((q - q_target) ** 2))))  # noqa: E731
+    all_start = [p.start for p in plist]
+    all_fit, all_std, all_ok, it = [], [], [], iter(zip(fitted, std, ident))
+    for p in plist:
+        if p.section == "feedback":
+            all_fit.append(latency_ticks * dt)
+            all_std.append(0.0)
+            all_ok.append(True)
+        else:
+            f, sd, ok = next(it)
+            all_fit.append(f)
+            all_std.append(sd)
+            all_ok.append(bool(ok))
+    prof = profile_with(base, fit, fitted, latency_ticks)
+    prof["name"] = f"{base.name}-fitted"
+    prof["description"] = f"fitted to {hw.path} by rig calibrate"
+    return CalibrationResult(params=plist, start=np.array(all_start), fitted=np.array(all_fit),
+                             identifiable=all_ok, std_error=np.array(all_std), latency_s=latency_ticks * dt,
+                             latency_ticks=latency_ticks, cup_rms_before_mm=rms(before), cup_rms_after_mm=rms(after),
+                             joint_rms_before_deg=jrms(before), joint_rms_after_deg=jrms(after), replays=replays,
+                             wall_time=time.monotonic() - t0, profile=prof, notes=notes)
