@@ -93,8 +93,10 @@ def make_robot(scn: Scenario, kind: str, *, port: str | None = None, gui: bool =
         if not url:
             raise ScenarioError(f"{scn.path}: backend 'serial' needs a port: pass --port URL "
                                 "(a device path, a pty, socket://host:port) or set backend.port")
-        return SerialRobot(url, DEFAULT_ARM, control_period=scn.control_period,
-                           feedback_timeout=scn.backend.get("timeout", 0.2))
+        # feedback_timeout None: the adapter's default (twice the control period, at least 20 ms),
+        # well inside the firmware watchdog
+        return SerialRobot(url, DEFAULT_ARM, control_period=scn.control_period, baudrate=scn.backend["baud"],
+                           feedback_timeout=scn.backend.get("timeout"))
     raise ScenarioError(f"unknown backend {kind!r}; expected one of {list(BACKENDS)}")
 
 

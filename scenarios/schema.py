@@ -301,15 +301,16 @@ def _backend(b: dict, err) -> dict:
     kind = b.get("kind", "twin")
     if kind not in BACKENDS:
         raise err("backend.kind", f"expected one of {list(BACKENDS)}, got {kind!r}")
-    out = {"kind": kind, "port": b.get("port"), "gui": b.get("gui", False), "baud": b.get("baud", 115200),
-           "timeout": b.get("timeout", 0.2)}
+    out = {"kind": kind, "port": b.get("port"), "gui": b.get("gui", False), "baud": b.get("baud", 1_000_000),
+           "timeout": b.get("timeout")}
     if out["port"] is not None and not isinstance(out["port"], str):
         raise err("backend.port", f"expected a pyserial URL or device path (a string), got {out['port']!r}")
     if not isinstance(out["gui"], bool):
         raise err("backend.gui", f"expected true or false, got {out['gui']!r}")
     if isinstance(out["baud"], bool) or not isinstance(out["baud"], int) or out["baud"] <= 0:
         raise err("backend.baud", f"expected a positive whole number of baud, got {out['baud']!r}")
-    _positive(out["timeout"], "backend.timeout", err)
+    if out["timeout"] is not None:
+        _positive(out["timeout"], "backend.timeout", err)
     return out
 
 

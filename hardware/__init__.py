@@ -1,0 +1,27 @@
+"""Serial hardware adapter for the arm: frame codec, a Robot over any pyserial URL,
+a firmware emulator on a pseudo-terminal, and an adapter for vendor SDK objects.
+
+Imports :mod:`planner` (never the other way round). The twin is imported only
+by the emulator's ``--twin`` backend, lazily.
+
+``from hardware import SerialRobot, VendorRobot, Emulator, FaultConfig`` work;
+the submodules are loaded on first use (so ``python -m hardware.emulator``
+runs cleanly).
+"""
+from .errors import CodecError, ConfigError, HardwareError, HardwareFault
+
+_LAZY = {
+    "SerialRobot": "serial_robot", "VendorRobot": "vendor", "Emulator": "emulator",
+    "FaultConfig": "emulator", "IdealServo": "backends", "RobotBackend": "backends",
+}
+
+__all__ = ["SerialRobot", "VendorRobot", "Emulator", "FaultConfig", "IdealServo", "RobotBackend",
+           "HardwareError", "ConfigError", "CodecError", "HardwareFault"]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'hardware' has no attribute {name!r}")

@@ -1,0 +1,451 @@
+"""Frame codec of the arm's serial protocol (``docs/serial-protocol.md``).
+
+Pure functions and a pure streaming parser: no port I/O here, so the codec
+is tested on its own and the same bytes serve the host, the emulator and any
+firmware test bench (DynamixelSDK keeps ``protocol2_packet_handler`` apart
+from ``port_handler`` for the same reason).
+
+Frame layout, little-endian::
+
+    +------+------+---------+------+-----+--------+---------+--------+
+    | 0xAA | 0x55 | version | type | seq | length | payload | CRC-16 |
+    |  1   |  1   |    1    |  1   |  1  | 2 (LE) | length  | 2 (LE) |
+    +------+------+---------+------+-----+--------+---------+--------+
+
+The CRC is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no
+final xor; check value ``0x29B1`` for ``b"123456789"``) over everything after
+the two sync bytes: version, type, seq, length and payload.
+
+Units on the wire: joint angles int32 micro-radians, joint velocities int32
+micro-radians per second, firmware time uint32 microseconds (wraps after
+about 71.6 minutes), watchdog uint16 milliseconds.
+"""
+from __future__ import annotations
+
+import binascii
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import CodecError
+
+SYNC = b"\xAA\x55"
+PROTOCOL_VERSION = 1
+MAX_PAYLOAD = 240
+HEADER_SIZE = 7           # sync(2) version type seq length(2)
+OVERHEAD = HEADER_SIZE + 2  # + CRC
+MAX_FRAME = OVERHEAD + MAX_PAYLOAD
+MAX_FIRMWARE_ID = 32
+URAD = 1e-6
+
+# Message types. Host -> firmware below 0x40, firmware -> host from 0x80.
+HELLO = 0x01
+ENABLE = 0x02
+DISABLE = 0x03
+SETPOINT = 0x04
+STOP = 0x05
+CLEAR_FAULT = 0x06
+GET_FEEDBACK = 0x07
+HELLO_REPLY = 0x81
+FEEDBACK = 0x82
+ACK = 0x83
+HEARTBEAT = 0x84
+
+TYPE_NAMES = {
+    HELLO: "HELLO", ENABLE: "ENABLE", DISABLE: "DISABLE", SETPOINT: "SETPOINT", STOP: "STOP",
+    CLEAR_FAULT: "CLEAR_FAULT", GET_FEEDBACK: "GET_FEEDBACK",
+    HELLO_REPLY: "HELLO_REPLY", FEEDBACK: "FEEDBACK", ACK: "ACK", HEARTBEAT: "HEARTBEAT",
+}
+EMPTY_TYPES = (ENABLE, DISABLE, STOP, CLEAR_FAULT, GET_FEEDBACK)
+
+# ACK status codes.
+ST_OK = 0
+ST_FAULT_LATCHED = 1
+ST_BAD_PAYLOAD = 2
+ST_NOT_ENABLED = 3
+ST_LIMIT = 4
+ST_UNKNOWN_TYPE = 5
+ST_VERSION = 6
+STATUS_NAMES = {
+    ST_OK: "OK", ST_FAULT_LATCHED: "FAULT_LATCHED", ST_BAD_PAYLOAD: "BAD_PAYLOAD",
+    ST_NOT_ENABLED: "NOT_ENABLED", ST_LIMIT: "LIMIT", ST_UNKNOWN_TYPE: "UNKNOWN_TYPE",
+    ST_VERSION: "VERSION",
+}
+
+# FEEDBACK state flags.
+FLAG_SUCTION = 0x01       # pump/valve on
+FLAG_GRIPPING = 0x02      # vacuum sensed (a block is held)
+FLAG_GRIP_KNOWN = 0x04    # the firmware has a vacuum sensor (else FLAG_GRIPPING means nothing)
+FLAG_ENABLED = 0x08       # torque on
+FLAG_STREAMING = 0x10     # watchdog armed (setpoints are being streamed)
+
+# SETPOINT flags.
+SP_SUCTION = 0x01
+
+# FEEDBACK fault bits (all latch until CLEAR_FAULT).
+FAULT_WATCHDOG = 0x0001
+FAULT_LIMIT = 0x0002
+FAULT_SERVO = 0x0004
+FAULT_OVERHEAT = 0x0008
+FAULT_VACUUM = 0x0010
+FAULT_ESTOP = 0x0020
+FAULT_NAMES = {
+    FAULT_WATCHDOG: "watchdog", FAULT_LIMIT: "setpoint_limit", FAULT_SERVO: "servo_error",
+    FAULT_OVERHEAT: "overheat", FAULT_VACUUM: "vacuum_lost", FAULT_ESTOP: "estop",
+}
+
+
+def type_name(t: int) -> str:
+    return TYPE_NAMES.get(t, f"0x{t:02X}")
+
+
+def fault_names(bits: int) -> tuple:
+    """Names of the set fault bits, in bit order; unknown bits as ``bitN``."""
+    return tuple(FAULT_NAMES.get(1 << i, f"bit{i}") for i in range(16) if bits & (1 << i))
+
+
+def crc16(data) -> int:
+    """CRC-16/CCITT-FALSE of ``data`` (``binascii.crc_hqx`` with init 0xFFFF)."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+# --------------------------------------------------------------------------- frames
+
+@dataclass(frozen=True)
+class Frame:
+    """One decoded frame: header fields and the raw payload."""
+
+    version: int
+    type: int
+    seq: int
+    payload: bytes
+
+    @property
+    def name(self) -> str:
+        return type_name(self.type)
+
+    @property
+    def size(self) -> int:
+        return OVERHEAD + len(self.payload)
+
+
+def encode_frame(msg_type: int, seq: int, payload: bytes = b"", version: int = PROTOCOL_VERSION) -> bytes:
+    """Bytes of one frame. Raises :class:`CodecError` on a field out of range."""
+    for name, value in (("version", version), ("type", msg_type), ("seq", seq)):
+        if not isinstance(value, (int, np.integer)) or not 0 <= value <= 0xFF:
+            raise CodecError(f"encode_frame: {name} must be an int in 0..255, got {value!r}")
+    payload = bytes(payload)
+    if len(payload) > MAX_PAYLOAD:
+        raise CodecError(f"encode_frame({type_name(msg_type)}): payload is {len(payload)} bytes, "
+                         f"the maximum is {MAX_PAYLOAD}")
+    body = struct.pack("<BBBH", version, msg_type, seq, len(payload)) + payload
+    return SYNC + body + struct.pack("<H", crc16(body))
+
+
+def decode_frame(data) -> Frame:
+    """Decode exactly one frame from ``data``. Raises :class:`CodecError` on anything wrong."""
+    data = bytes(data)
+    if len(data) < OVERHEAD:
+        raise CodecError(f"decode_frame: {len(data)} bytes is shorter than the {OVERHEAD}-byte minimum frame")
+    if data[:2] != SYNC:
+        raise CodecError(f"decode_frame: expected sync bytes AA 55, got {data[:2].hex(' ').upper()}")
+    version, msg_type, seq, length = struct.unpack_from("<BBBH", data, 2)
+    if length > MAX_PAYLOAD:
+        raise CodecError(f"decode_frame: length field {length} exceeds the maximum payload {MAX_PAYLOAD}")
+    if len(data) != OVERHEAD + length:
+        raise CodecError(f"decode_frame({type_name(msg_type)}): length field says a {OVERHEAD + length}-byte "
+                         f"frame, got {len(data)} bytes")
+    body = data[2:HEADER_SIZE + length]
+    (crc_rx,) = struct.unpack_from("<H", data, HEADER_SIZE + length)
+    crc = crc16(body)
+    if crc != crc_rx:
+        raise CodecError(f"decode_frame({type_name(msg_type)}): CRC mismatch, computed 0x{crc:04X}, "
+                         f"frame carries 0x{crc_rx:04X}")
+    return Frame(version, msg_type, seq, data[HEADER_SIZE:HEADER_SIZE + length])
+
+
+class FrameParser:
+    """Streaming frame parser over arbitrary byte chunks.
+
+    ``feed(chunk)`` returns the complete, CRC-valid frames found so far, in
+    order. Garbage between frames is skipped; a bad CRC or an impossible
+    length discards only the first sync byte, so a good frame that starts
+    inside the bad one is still found. While the frame at the head of the
+    buffer is incomplete, a complete valid frame further on proves the head
+    was noise and is delivered at once (no waiting for a bogus length).
+
+    Counters: ``frames`` (good frames), ``crc_errors``, ``length_errors``,
+    ``bytes_skipped`` (garbage and discarded candidates), ``gaps`` (missing
+    sequence numbers, mod 256, over all frames received) and ``gap_events``.
+    """
+
+    def __init__(self):
+        self._buf = bytearray()
+        self.frames = 0
+        self.crc_errors = 0
+        self.length_errors = 0
+        self.bytes_skipped = 0
+        self.gaps = 0
+        self.gap_events = 0
+        self.last_seq: int | None = None
+
+    def reset_sequence(self) -> None:
+        """Forget the last sequence number (after a reconnect or a firmware reboot)."""
+        self.last_seq = None
+
+    def counters(self) -> dict:
+        return {"frames": self.frames, "crc_errors": self.crc_errors, "length_errors": self.length_errors,
+                "bytes_skipped": self.bytes_skipped, "gaps": self.gaps, "gap_events": self.gap_events}
+
+    def _check(self, start: int):
+        """Candidate at ``start`` (sync found there): a Frame, 'short', or 'bad'."""
+        buf = self._buf
+        if len(buf) - start < HEADER_SIZE:
+            return "short"
+        length = buf[start + 5] | (buf[start + 6] << 8)
+        if length > MAX_PAYLOAD:
+            return "badlen"
+        end = start + OVERHEAD + length
+        if len(buf) < end:
+            return "short"
+        body = bytes(buf[start + 2:end - 2])
+        if crc16(body) != (buf[end - 2] | (buf[end - 1] << 8)):
+            return "bad"
+        return Frame(body[0], body[1], body[2], body[5:])
+
+    def _emit(self, frame: Frame, out: list) -> None:
+        if self.last_seq is not None:
+            missing = (frame.seq - self.last_seq - 1) & 0xFF
+            if missing:
+                self.gaps += missing
+                self.gap_events += 1
+        self.last_seq = frame.seq
+        self.frames += 1
+        out.append(frame)
+
+    def feed(self, chunk) -> list:
+        self._buf += chunk
+        buf = self._buf
+        out: list = []
+        while True:
+            i = buf.find(SYNC)
+            if i < 0:
+                # keep a trailing first sync byte: it may pair with the next chunk
+                keep = 1 if buf and buf[-1] == SYNC[0] else 0
+                self.bytes_skipped += len(buf) - keep
+                del buf[:len(buf) - keep]
+                return out
+            if i:
+                self.bytes_skipped += i
+                del buf[:i]
+            res = self._check(0)
+            if isinstance(res, Frame):
+                del buf[:res.size]
+                self._emit(res, out)
+                continue
+            if res in ("bad", "badlen"):
+                if res == "bad":
+                    self.crc_errors += 1
+                else:
+                    self.length_errors += 1
+                self.bytes_skipped += 1
+                del buf[:1]
+                continue
+            # head candidate incomplete: is there a complete valid frame further on?
+            j = buf.find(SYNC, 1)
+            while j >= 0:
+                later = self._check(j)
+                if isinstance(later, Frame):
+                    self.bytes_skipped += j
+                    del buf[:j]
+                    break
+                j = buf.find(SYNC, j + 1)
+            else:
+                return out
+
+
+# --------------------------------------------------------------------------- messages
+
+def _rad_to_urad(q, field_name: str) -> list:
+    arr = np.asarray(q, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise CodecError(f"{field_name}: values must be finite, got {arr.tolist()}")
+    u = np.rint(arr / URAD)
+    if np.any(np.abs(u) > 2**31 - 1):
+        raise CodecError(f"{field_name}: {arr.tolist()} overflows int32 micro-radians (|value| <= 2147 rad)")
+    return [int(v) for v in u]
+
+
+@dataclass(frozen=True)
+class Hello:
+    """HELLO (host -> firmware): the joint count the host expects, the watchdog it asks for."""
+
+    n_joints: int
+    watchdog_ms: int = 0  # 0: keep the firmware's default
+
+
+@dataclass(frozen=True)
+class HelloReply:
+    """HELLO_REPLY (firmware -> host): also sent unsolicited once after every boot."""
+
+    version: int
+    n_joints: int
+    watchdog_ms: int
+    boot_id: int
+    q_min: tuple
+    q_max: tuple
+    firmware_id: str
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    q: tuple
+    suction: bool
+
+
+@dataclass(frozen=True)
+class FeedbackMsg:
+    time_us: int
+    ack_seq: int
+    q: tuple
+    qd: tuple
+    flags: int
+    faults: int
+
+    @property
+    def suction(self) -> bool:
+        return bool(self.flags & FLAG_SUCTION)
+
+    @property
+    def gripping(self):
+        return bool(self.flags & FLAG_GRIPPING) if self.flags & FLAG_GRIP_KNOWN else None
+
+
+@dataclass(frozen=True)
+class Ack:
+    acked_type: int
+    acked_seq: int
+    status: int
+
+    @property
+    def status_name(self) -> str:
+        return STATUS_NAMES.get(self.status, f"status {self.status}")
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """HEARTBEAT (firmware -> host, every 100 ms by default): alive, clock, fault bits, state flags."""
+
+    time_us: int
+    faults: int
+    flags: int
+
+
+@dataclass(frozen=True)
+class Empty:
+    """ENABLE, DISABLE, STOP, CLEAR_FAULT, GET_FEEDBACK: no payload."""
+
+    type: int = field(default=STOP)
+
+
+def encode_payload(msg) -> tuple:
+    """``(type, payload bytes)`` of a message object."""
+    if isinstance(msg, Setpoint):
+        return SETPOINT, struct.pack(f"<{len(msg.q)}iB", *_rad_to_urad(msg.q, "SETPOINT.q"),
+                                     SP_SUCTION if msg.suction else 0)
+    if isinstance(msg, FeedbackMsg):
+        n = len(msg.q)
+        if len(msg.qd) != n:
+            raise CodecError(f"FEEDBACK: q has {n} joints but qd has {len(msg.qd)}")
+        return FEEDBACK, struct.pack(f"<IB{n}i{n}iBH", msg.time_us & 0xFFFFFFFF, msg.ack_seq & 0xFF,
+                                     *_rad_to_urad(msg.q, "FEEDBACK.q"), *_rad_to_urad(msg.qd, "FEEDBACK.qd"),
+                                     msg.flags & 0xFF, msg.faults & 0xFFFF)
+    if isinstance(msg, Hello):
+        return HELLO, struct.pack("<BH", msg.n_joints, msg.watchdog_ms)
+    if isinstance(msg, HelloReply):
+        n = msg.n_joints
+        if len(msg.q_min) != n or len(msg.q_max) != n:
+            raise CodecError(f"HELLO_REPLY: n_joints is {n} but limits have {len(msg.q_min)}/{len(msg.q_max)} values")
+        fid = msg.firmware_id.encode("utf-8")
+        if len(fid) > MAX_FIRMWARE_ID:
+            raise CodecError(f"HELLO_REPLY.firmware_id: {len(fid)} bytes, the maximum is {MAX_FIRMWARE_ID}")
+        lim = []
+        for lo, hi in zip(_rad_to_urad(msg.q_min, "HELLO_REPLY.q_min"), _rad_to_urad(msg.q_max, "HELLO_REPLY.q_max")):
+            lim += [lo, hi]
+        return HELLO_REPLY, (struct.pack("<BBHI", msg.version, n, msg.watchdog_ms, msg.boot_id & 0xFFFFFFFF)
+                             + struct.pack(f"<{2 * n}i", *lim) + bytes([len(fid)]) + fid)
+    if isinstance(msg, Heartbeat):
+        return HEARTBEAT, struct.pack("<IHB", msg.time_us & 0xFFFFFFFF, msg.faults & 0xFFFF, msg.flags & 0xFF)
+    if isinstance(msg, Ack):
+        return ACK, struct.pack("<BBB", msg.acked_type, msg.acked_seq, msg.status)
+    if isinstance(msg, Empty):
+        if msg.type not in EMPTY_TYPES:
+            raise CodecError(f"Empty message: type {type_name(msg.type)} carries a payload")
+        return msg.type, b""
+    raise CodecError(f"encode_payload: not a protocol message: {msg!r}")
+
+
+def encode_message(msg, seq: int) -> bytes:
+    """Bytes of one frame carrying ``msg`` with sequence number ``seq``."""
+    t, payload = encode_payload(msg)
+    return encode_frame(t, seq & 0xFF, payload)
+
+
+def _need(frame: Frame, size_ok: bool, expected: str):
+    if not size_ok:
+        raise CodecError(f"{frame.name}: payload is {len(frame.payload)} bytes, expected {expected}")
+
+
+def decode_message(frame: Frame):
+    """The message object carried by ``frame``. Raises :class:`CodecError` on a bad payload."""
+    p, t = frame.payload, frame.type
+    if frame.version != PROTOCOL_VERSION:
+        raise CodecError(f"{frame.name}: protocol version {frame.version}, this host speaks {PROTOCOL_VERSION}")
+    if t == SETPOINT:
+        _need(frame, len(p) >= 5 and (len(p) - 1) % 4 == 0, "4*n_joints + 1")
+        n = (len(p) - 1) // 4
+        vals = struct.unpack(f"<{n}iB", p)
+        return Setpoint(tuple(v / 1e6 for v in vals[:n]), bool(vals[n] & SP_SUCTION))
+    if t == FEEDBACK:
+        _need(frame, len(p) >= 16 and (len(p) - 8) % 8 == 0, "8*n_joints + 8")
+        n = (len(p) - 8) // 8
+        vals = struct.unpack(f"<IB{n}i{n}iBH", p)
+        return FeedbackMsg(vals[0], vals[1], tuple(v / 1e6 for v in vals[2:2 + n]),
+                           tuple(v / 1e6 for v in vals[2 + n:2 + 2 * n]), vals[-2], vals[-1])
+    if t == HELLO:
+        _need(frame, len(p) == 3, "3")
+        n, wd = struct.unpack("<BH", p)
+        return Hello(n, wd)
+    if t == HELLO_REPLY:
+        _need(frame, len(p) >= 9, "at least 9")
+        version, n, wd, boot = struct.unpack_from("<BBHI", p)
+        _need(frame, len(p) >= 9 + 8 * n, f"at least {9 + 8 * n} for {n} joints")
+        lim = struct.unpack_from(f"<{2 * n}i", p, 8)
+        id_len = p[8 + 8 * n]
+        _need(frame, len(p) == 9 + 8 * n + id_len, f"{9 + 8 * n + id_len} (firmware id of {id_len} bytes)")
+        fid = p[9 + 8 * n:].decode("utf-8", errors="replace")
+        return HelloReply(version, n, wd, boot, tuple(v / 1e6 for v in lim[0::2]),
+                          tuple(v / 1e6 for v in lim[1::2]), fid)
+    if t == HEARTBEAT:
+        _need(frame, len(p) == 7, "7")
+        return Heartbeat(*struct.unpack("<IHB", p))
+    if t == ACK:
+        _need(frame, len(p) == 3, "3")
+        return Ack(*struct.unpack("<BBB", p))
+    if t in EMPTY_TYPES:
+        _need(frame, len(p) == 0, "0")
+        return Empty(t)
+    raise CodecError(f"unknown message type 0x{t:02X} (seq {frame.seq}, {len(p)}-byte payload)")
+
+
+def frame_size(msg_type: int, n_joints: int = 6, firmware_id_len: int = 16) -> int:
+    """Size in bytes of a frame of ``msg_type`` on the wire."""
+    payload = {SETPOINT: 4 * n_joints + 1, FEEDBACK: 8 * n_joints + 8, HELLO: 3, ACK: 3, HEARTBEAT: 7,
+               HELLO_REPLY: 9 + 8 * n_joints + firmware_id_len}.get(msg_type, 0)
+    return OVERHEAD + payload
+
+
+def wire_rate(frame_bytes: int, baud: int, bits_per_byte: int = 10) -> float:
+    """Frames per second one way at ``baud`` (8N1: 10 bits per byte)."""
+    return baud / bits_per_byte / frame_bytes

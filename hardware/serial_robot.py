@@ -1,0 +1,454 @@
+"""A planner ``Robot`` over the arm's serial protocol, on any pyserial URL.
+
+``SerialRobot("/dev/ttyUSB0")``, ``SerialRobot("/dev/pts/7")`` (a ``rig
+emulate`` pty), ``SerialRobot("socket://host:port")``: the port is opened with
+``serial.serial_for_url`` and an exclusive lock, so two runs cannot share an
+arm. A reader thread owns the port's read side (like pyserial's
+``threaded.ReaderThread``): it feeds a :class:`hardware.protocol.FrameParser`
+and hands frames, or the exception that ended it, to the control thread
+through a queue. Framing stays in :mod:`hardware.protocol`.
+
+One control tick, as the state machine drives it::
+
+    read_feedback()     latest FEEDBACK (raises a pending fault)
+    send_setpoint(q,s)  one SETPOINT frame
+    wait_tick()         wait for the FEEDBACK that answers it, then pace to the control period
+
+Every fault is a :class:`hardware.errors.HardwareFault` (a planner
+``RobotFault``) whose ``kind`` and message say what happened. Nothing here
+ever commands the suction off: ``stop()`` sends STOP (hold, suction as is).
+"""
+from __future__ import annotations
+
+import errno
+import queue
+import threading
+import time
+
+import numpy as np
+import serial
+
+from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
+from planner.robot import Feedback, Robot, check_setpoint
+
+from . import protocol as P
+from .errors import ConfigError, HardwareFault
+
+_ERROR = object()
+
+
+class SerialRobot(Robot):
+    """The arm (or ``rig emulate``) behind a serial link.
+
+    ``url``: any pyserial URL or device path. ``baudrate``: line rate (a pty
+    ignores it). ``control_period``: seconds per tick. ``feedback_timeout``:
+    how long one tick waits for its FEEDBACK (default ``max(0.02, 2 *
+    control_period)``); ``miss_budget``: consecutive ticks without it before a
+    fault (default 10). ``watchdog_ms``: asked of the firmware in HELLO (0:
+    keep its default, 200 ms). ``clear_faults``: on connect, clear faults the
+    firmware latched (e.g. a watchdog trip of an earlier run); otherwise such a
+    firmware refuses the run. ``pace``: sleep to the control period after each
+    feedback (False: as fast as the link answers, for benchmarks).
+    ``exclusive``: lock the port (default True).
+    """
+
+    name = "serial"
+
+    def __init__(self, url: str, arm: ArmModel = DEFAULT_ARM, control_period: float = 0.01, *,
+                 baudrate: int = 1_000_000, feedback_timeout: float | None = None, miss_budget: int = 10,
+                 watchdog_ms: int = 0, handshake_timeout: float = 1.0, clear_faults: bool = False,
+                 pace: bool = True, exclusive: bool = True):
+        if not isinstance(url, str) or not url:
+            raise ConfigError(f"SerialRobot(url): expected a device path or pyserial URL, got {url!r}")
+        if not (isinstance(control_period, (int, float)) and control_period > 0):
+            raise ConfigError(f"SerialRobot(control_period): expected seconds > 0, got {control_period!r}")
+        if feedback_timeout is None:
+            feedback_timeout = max(0.02, 2.0 * control_period)
+        if not feedback_timeout > 0:
+            raise ConfigError(f"SerialRobot(feedback_timeout): expected seconds > 0, got {feedback_timeout!r}")
+        if not isinstance(miss_budget, int) or miss_budget < 0:
+            raise ConfigError(f"SerialRobot(miss_budget): expected an integer >= 0, got {miss_budget!r}")
+        if not isinstance(watchdog_ms, int) or not (watchdog_ms == 0 or 10 <= watchdog_ms <= 60000):
+            raise ConfigError(f"SerialRobot(watchdog_ms): expected 0 (firmware default) or 10..60000, got {watchdog_ms!r}")
+        self.url = url
+        self.arm = arm
+        self.control_period = float(control_period)
+        self.baudrate = int(baudrate)
+        self.feedback_timeout = float(feedback_timeout)
+        self.miss_budget = miss_budget
+        self.watchdog_ms = watchdog_ms
+        self.handshake_timeout = float(handshake_timeout)
+        self.clear_faults = bool(clear_faults)
+        self.pace = bool(pace)
+        self.exclusive = bool(exclusive)
+        self._ser = None
+        self._reader = None
+        self._rx: queue.Queue = queue.Queue()
+        self._running = False
+        self.hello: P.HelloReply | None = None
+        self._reset_counters()
+
+    # ------------------------------------------------------------------ counters
+    def _reset_counters(self):
+        self._parser = P.FrameParser()
+        self._tx_seq = 0
+        self._sp_seq = None
+        self.frames_sent = 0
+        self.bytes_out = 0
+        self.bytes_in = 0
+        self.timeouts = 0
+        self.late_frames = 0
+        self.overruns = 0
+        self.max_consecutive_misses = 0
+        self._misses = 0
+        self._fb: P.FeedbackMsg | None = None
+        self._fb_time = None
+        self._t_wrap = 0
+        self._last_t_us = None
+        self._window = self._window_start()
+        self._next_tick = None
+        self.stop_acked = None
+
+    def _window_start(self) -> dict:
+        p = self._parser
+        return {"bytes": self.bytes_in, "frames": p.frames, "crc": p.crc_errors + p.length_errors,
+                "late": self.late_frames, "gaps": p.gaps, "t": time.monotonic(),
+                "first_seq": self._sp_seq}
+
+    def metadata(self) -> dict:
+        p = self._parser
+        h = self.hello
+        return {"backend": self.name, "control_period": self.control_period, "port": self.url,
+                "baudrate": self.baudrate, "protocol_version": P.PROTOCOL_VERSION,
+                "firmware_id": h.firmware_id if h else None, "boot_id": h.boot_id if h else None,
+                "watchdog_ms": h.watchdog_ms if h else None,
+                "frames_sent": self.frames_sent, "frames_received": p.frames, "crc_errors": p.crc_errors,
+                "length_errors": p.length_errors, "gaps": p.gaps, "gap_events": p.gap_events,
+                "timeouts": self.timeouts, "late_frames": self.late_frames, "bytes_out": self.bytes_out,
+                "bytes_in": self.bytes_in, "bytes_skipped": p.bytes_skipped, "overruns": self.overruns,
+                "max_consecutive_misses": self.max_consecutive_misses}
+
+    # ------------------------------------------------------------------ port
+    def _fault(self, kind: str, text: str) -> HardwareFault:
+        return HardwareFault(f"serial {self.url}: {text}", kind=kind)
+
+    def _open(self):
+        try:
+            ser = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05, write_timeout=1.0,
+                                        exclusive=self.exclusive)
+        except serial.SerialException as e:
+            if getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK) or "exclusively lock" in str(e):
+                raise self._fault("port_busy", "the port is in use by another process (exclusive lock held); "
+                                  "stop the other rig run or client of this port first") from e
+            raise self._fault("port_unavailable", f"cannot open the port: {e}") from e
+        except (ValueError, OSError) as e:
+            raise self._fault("port_unavailable", f"cannot open the port: {e}") from e
+        return ser
+
+    def _reader_loop(self, ser, stop: threading.Event):
+        parser = self._parser
+        try:
+            while not stop.is_set():
+                data = ser.read(ser.in_waiting or 1)
+                if data:
+                    self.bytes_in += len(data)
+                    for frame in parser.feed(data):
+                        self._rx.put(frame)
+        except Exception as e:  # noqa: BLE001 - handed to the control thread, like connection_lost(exc)
+            if not stop.is_set():
+                self._rx.put((_ERROR, e))
+
+    def _write(self, msg, what: str) -> int:
+        seq = self._tx_seq
+        data = P.encode_message(msg, seq)
+        try:
+            self._ser.write(data)
+        except (serial.SerialException, OSError) as e:
+            raise self._fault("device_gone", f"writing {what} failed: {e}") from e
+        self._tx_seq = (seq + 1) & 0xFF
+        self.frames_sent += 1
+        self.bytes_out += len(data)
+        return seq
+
+    # ------------------------------------------------------------------ frames
+    def _next(self, timeout: float):
+        """The next decoded message (or None on timeout). Raises device_gone on a reader error."""
+        try:
+            item = self._rx.get(timeout=max(0.0, timeout))
+        except queue.Empty:
+            return None
+        if isinstance(item, tuple) and item and item[0] is _ERROR:
+            e = item[1]
+            self._rx.put(item)  # keep it: every later call reports the same loss
+            raise self._fault("device_gone", f"the device went away ({type(e).__name__}: {e})") from e
+        frame = item
+        if frame.version != P.PROTOCOL_VERSION:
+            if frame.type == P.HELLO_REPLY:
+                raise self._fault("handshake", f"the firmware speaks protocol version {frame.version}, "
+                                  f"this host speaks {P.PROTOCOL_VERSION}")
+            return ("bad_version", frame)
+        try:
+            return P.decode_message(frame)
+        except P.CodecError as e:
+            return ("bad_payload", frame, e)
+
+    def _fb_seconds(self, t_us: int) -> float:
+        if self._last_t_us is not None and t_us < self._last_t_us:
+            if self._last_t_us - t_us > 2**31:
+                self._t_wrap += 2**32
+            elif self._running:
+                raise self._fault("firmware_reset", f"the firmware clock went backwards from "
+                                  f"{self._last_t_us / 1e6:.6f} s to {t_us / 1e6:.6f} s: the firmware restarted")
+        self._last_t_us = t_us
+        return (self._t_wrap + t_us) / 1e6
+
+    def _check_faults(self, bits: int, where: str):
+        if bits and self._running:
+            names = ", ".join(P.fault_names(bits))
+            if bits & P.FAULT_WATCHDOG:
+                raise self._fault("watchdog", f"{where} reports the firmware watchdog fault ({names}): it saw no "
+                                  f"SETPOINT for {self.hello.watchdog_ms} ms and holds position with the suction "
+                                  "as it was; clear it before the next run (clear_faults=True)")
+            raise self._fault("fault_bits", f"{where} reports firmware fault bits 0x{bits:04X} ({names}); "
+                              "the firmware holds position, clear the cause and then the fault")
+
+    def _dispatch(self, msg):
+        """Apply one message from the firmware during a run."""
+        if isinstance(msg, P.FeedbackMsg):
+            t = self._fb_seconds(msg.time_us)
+            if self._sp_seq is not None and self._running:
+                ahead = (msg.ack_seq - self._sp_seq) & 0xFF
+                if 0 < ahead < 128:
+                    raise self._fault("sequence_jump", f"FEEDBACK acknowledges SETPOINT #{msg.ack_seq} but the last "
+                                      f"one sent was #{self._sp_seq}: the firmware's sequence jumped")
+                if ahead:
+                    self.late_frames += 1
+            self._fb, self._fb_time = msg, t
+            self._check_faults(msg.faults, f"FEEDBACK #{msg.ack_seq}")
+        elif isinstance(msg, P.Heartbeat):
+            self._fb_seconds(msg.time_us)
+            self._check_faults(msg.faults, "HEARTBEAT")
+        elif isinstance(msg, P.HelloReply):
+            if self._running and self.hello is not None and msg.boot_id != self.hello.boot_id:
+                raise self._fault("firmware_reset", f"the firmware rebooted (HELLO_REPLY with boot id "
+                                  f"0x{msg.boot_id:08X}, was 0x{self.hello.boot_id:08X}); torque and pump are off "
+                                  "after a reboot: check the arm before a new run")
+        elif isinstance(msg, P.Ack):
+            if msg.status != P.ST_OK and self._running:
+                hint = " (torque is off: was the firmware reset?)" if msg.status == P.ST_NOT_ENABLED else ""
+                raise self._fault("refused", f"the firmware refused {P.type_name(msg.acked_type)} "
+                                  f"#{msg.acked_seq}: {msg.status_name}{hint}")
+
+    def _request(self, msg, what: str, match, timeout: float, retries: int = 0, kind: str = "handshake"):
+        """Send ``msg`` and return the first reply for which ``match(reply)`` is true."""
+        seen = []
+        for attempt in range(retries + 1):
+            seq = self._write(msg, what)
+            deadline = time.monotonic() + timeout
+            while True:
+                reply = self._next(deadline - time.monotonic())
+                if reply is None:
+                    break
+                if match(reply, seq):
+                    return reply
+                seen.append(reply)
+                if isinstance(reply, P.FeedbackMsg):
+                    self._fb, self._fb_time = reply, self._fb_seconds(reply.time_us)
+        names = sorted({type(r).__name__ if not isinstance(r, tuple) else r[0] for r in seen})
+        hint = ""
+        if any(isinstance(r, P.Hello) for r in seen):
+            hint = "; it echoed our own HELLO back: the port is a loopback (loop://), not a firmware"
+        elif not self.bytes_in:
+            hint = (f"; not a single byte came back: is the firmware (or `rig emulate`) serving this port, "
+                    f"at {self.baudrate} baud?")
+        raise self._fault(kind, f"no reply to {what} within {timeout:.2f} s x {retries + 1} "
+                          f"({self.bytes_in} bytes, {self._parser.frames} frames received: {names or 'none'}, "
+                          f"{self._parser.crc_errors} CRC errors){hint}")
+
+    @staticmethod
+    def _is_ack(msg_type):
+        return lambda r, seq: isinstance(r, P.Ack) and r.acked_type == msg_type and r.acked_seq == seq
+
+    # ------------------------------------------------------------------ Robot API
+    def connect(self) -> None:
+        if self._ser is not None:
+            return
+        self._reset_counters()
+        self._rx = queue.Queue()
+        self._ser = self._open()
+        try:
+            self._ser.reset_input_buffer()
+            stop = threading.Event()
+            self._reader_stop = stop
+            self._reader = threading.Thread(target=self._reader_loop, args=(self._ser, stop),
+                                            name=f"serial reader {self.url}", daemon=True)
+            self._reader.start()
+            self._handshake()
+        except BaseException:
+            self.close()
+            raise
+
+    def _handshake(self):
+        hello = self._request(P.Hello(N_JOINTS, self.watchdog_ms), "HELLO",
+                              lambda r, s: isinstance(r, P.HelloReply), self.handshake_timeout, retries=2)
+        if hello.n_joints != N_JOINTS:
+            raise self._fault("handshake", f"HELLO_REPLY.n_joints: the firmware ({hello.firmware_id!r}) drives "
+                              f"{hello.n_joints} joints, the arm model {self.arm.name!r} has {N_JOINTS}")
+        for j in range(N_JOINTS):
+            lo, hi = hello.q_min[j], hello.q_max[j]
+            if self.arm.q_min[j] < lo - 2e-6 or self.arm.q_max[j] > hi + 2e-6:
+                raise self._fault("handshake", f"HELLO_REPLY joint limits: joint{j + 1} of the arm model "
+                                  f"{self.arm.name!r} allows [{np.degrees(self.arm.q_min[j]):.2f}, "
+                                  f"{np.degrees(self.arm.q_max[j]):.2f}] deg but the firmware enforces "
+                                  f"[{np.degrees(lo):.2f}, {np.degrees(hi):.2f}] deg")
+        if self.feedback_timeout >= hello.watchdog_ms / 2000.0:
+            raise ConfigError(f"serial {self.url}: feedback_timeout {self.feedback_timeout * 1000:.0f} ms is not below "
+                              f"half the firmware watchdog ({hello.watchdog_ms} ms): one lost FEEDBACK would pause "
+                              "the setpoint stream long enough to trip the watchdog; use a feedback_timeout <= "
+                              f"{hello.watchdog_ms / 2000.0 * 0.8:.3f} s or ask for a longer watchdog (watchdog_ms=...)")
+        self.hello = hello
+        fb = self._request(P.Empty(P.GET_FEEDBACK), "GET_FEEDBACK", lambda r, s: isinstance(r, P.FeedbackMsg),
+                           self.handshake_timeout, retries=1)
+        if fb.faults:
+            names = ", ".join(P.fault_names(fb.faults))
+            if not self.clear_faults:
+                raise self._fault("fault_latched", f"the firmware has latched fault(s) {names} and refuses a new "
+                                  "run until they are cleared: check the arm, then connect with "
+                                  "clear_faults=True (rig run ... --clear-faults)")
+            self._request(P.Empty(P.CLEAR_FAULT), "CLEAR_FAULT", self._is_ack(P.CLEAR_FAULT), self.handshake_timeout)
+            fb = self._request(P.Empty(P.GET_FEEDBACK), "GET_FEEDBACK", lambda r, s: isinstance(r, P.FeedbackMsg),
+                               self.handshake_timeout, retries=1)
+        ack = self._request(P.Empty(P.ENABLE), "ENABLE", self._is_ack(P.ENABLE), self.handshake_timeout)
+        if ack.status == P.ST_FAULT_LATCHED:
+            raise self._fault("fault_latched", "the firmware refused ENABLE: a fault is latched; connect with "
+                              "clear_faults=True after checking the arm")
+        if ack.status != P.ST_OK:
+            raise self._fault("refused", f"the firmware refused ENABLE: {ack.status_name}")
+        self._fb = fb
+        self._fb_time = self._fb_seconds(fb.time_us)
+        self._running = True
+        self._misses = 0
+        self._window = self._window_start()
+
+    def _require(self):
+        if self._ser is None or not self._running:
+            raise HardwareFault(f"serial {self.url}: not connected (use it as a context manager or call connect())",
+                                kind="not_connected")
+
+    def _drain(self):
+        while True:
+            msg = self._next(0)
+            if msg is None:
+                return
+            self._dispatch(msg)
+
+    def read_feedback(self) -> Feedback:
+        self._require()
+        self._drain()
+        fb = self._fb
+        return Feedback(time=self._fb_time, q=np.array(fb.q), qd=np.array(fb.qd), suction=fb.suction,
+                        gripping=fb.gripping, faults=P.fault_names(fb.faults),
+                        extra={"ack_seq": float(fb.ack_seq), "fw_enabled": float(bool(fb.flags & P.FLAG_ENABLED))})
+
+    def send_setpoint(self, q, suction: bool) -> None:
+        self._require()
+        q = check_setpoint(self.arm, q)
+        self._sp_seq = self._write(P.Setpoint(tuple(q), bool(suction)), "SETPOINT")
+
+    def wait_tick(self) -> None:
+        self._require()
+        target = self._sp_seq
+        deadline = time.monotonic() + self.feedback_timeout
+        got = target is None
+        while not got:
+            msg = self._next(deadline - time.monotonic())
+            if msg is None:
+                break
+            self._dispatch(msg)
+            got = isinstance(msg, P.FeedbackMsg) and msg.ack_seq == target
+        if got:
+            self._misses = 0
+            self._window = self._window_start()
+        else:
+            self.timeouts += 1
+            self._misses += 1
+            self.max_consecutive_misses = max(self.max_consecutive_misses, self._misses)
+            if self._misses > self.miss_budget:
+                raise self._timeout_fault()
+        now = time.monotonic()
+        if self.pace:
+            if self._next_tick is None or now > self._next_tick + self.control_period:
+                if self._next_tick is not None:
+                    self.overruns += 1
+                self._next_tick = now + self.control_period
+            else:
+                time.sleep(max(0.0, self._next_tick - now))
+                self._next_tick += self.control_period
+
+    def _timeout_fault(self) -> HardwareFault:
+        w, p = self._window, self._parser
+        span = time.monotonic() - w["t"]
+        nbytes, frames = self.bytes_in - w["bytes"], p.frames - w["frames"]
+        crc = p.crc_errors + p.length_errors - w["crc"]
+        late = self.late_frames - w["late"]
+        gaps = p.gaps - w["gaps"]
+        what = (f"{self._misses} consecutive ticks without the FEEDBACK answering them "
+                f"(budget {self.miss_budget}, {self.feedback_timeout * 1000:.0f} ms each, {span:.2f} s, "
+                f"last SETPOINT #{self._sp_seq})")
+        if late:
+            return self._fault("feedback_late", f"{what}: {late} FEEDBACK frames arrived answering older "
+                               "setpoints; the link or firmware is slower than the control period")
+        if frames == 0 and crc == 0:
+            return self._fault("device_silent", f"{what}: not a single frame ({nbytes} stray bytes) from the "
+                               "device in that time, not even a HEARTBEAT; the firmware is stalled, powered off "
+                               "or its TX line is broken")
+        if frames == 0 and crc:
+            return self._fault("link_corrupt", f"{what}: {nbytes} bytes arrived but {crc} frames failed their "
+                               "CRC and none was valid; check the cable, ground and baud rate")
+        return self._fault("feedback_timeout", f"{what}: the firmware is alive ({frames} frames, e.g. "
+                           f"heartbeats) but its FEEDBACK frames are lost ({gaps} sequence numbers missing, "
+                           f"{crc} CRC errors)")
+
+    def clear_fault(self) -> None:
+        """Send CLEAR_FAULT (after checking the arm) without a full reconnect."""
+        if self._ser is None:
+            raise self._fault("not_connected", "clear_fault() needs an open port")
+        self._request(P.Empty(P.CLEAR_FAULT), "CLEAR_FAULT", self._is_ack(P.CLEAR_FAULT), self.handshake_timeout,
+                      kind="no_reply")
+
+    def stop(self) -> None:
+        """Send STOP (hold position, suction unchanged). Best effort: never raises on a dead link."""
+        if self._ser is None:
+            return
+        was = self._running
+        self._running = False  # no fault raising from here on
+        try:
+            ack = self._request(P.Empty(P.STOP), "STOP", self._is_ack(P.STOP), 0.2, kind="no_reply")
+            self.stop_acked = ack.status == P.ST_OK
+        except HardwareFault:
+            self.stop_acked = False
+        self._running = was and self.stop_acked
+        self._sp_seq = None
+        self._next_tick = None
+
+    def close(self) -> None:
+        if self._ser is None:
+            return
+        if self._running:
+            self.stop()
+        self._running = False
+        stop = getattr(self, "_reader_stop", None)
+        if stop is not None:
+            stop.set()
+        try:
+            self._ser.cancel_read()
+        except Exception:  # noqa: BLE001 - not every URL handler supports it
+            pass
+        if self._reader is not None:
+            self._reader.join(timeout=2)
+        try:
+            self._ser.close()
+        except Exception:  # noqa: BLE001 - closing a dead port
+            pass
+        self._ser = None
+        self._reader = None

@@ -1,0 +1,141 @@
+"""Frame codec and streaming parser of the serial protocol (pure, no port)."""
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hardware import protocol as P
+from hardware.errors import CodecError, HardwareError
+
+payloads = st.binary(min_size=0, max_size=P.MAX_PAYLOAD)
+bytes8 = st.integers(0, 255)
+
+
+def test_crc_check_value():
+    assert P.crc16(b"123456789") == 0x29B1  # CRC-16/CCITT-FALSE
+
+
+def test_frame_sizes_match_the_document():
+    assert P.frame_size(P.SETPOINT) == 34
+    assert P.frame_size(P.FEEDBACK) == 65
+    assert P.frame_size(P.HEARTBEAT) == 16
+    assert P.frame_size(P.STOP) == 9
+    assert len(P.encode_message(P.Setpoint((0.0,) * 6, True), 0)) == 34
+    fb = P.FeedbackMsg(1, 2, (0.0,) * 6, (0.0,) * 6, 0, 0)
+    assert len(P.encode_message(fb, 0)) == 65
+    assert P.wire_rate(32, 115200) == pytest.approx(360.0)
+
+
+def test_layout_is_little_endian_with_crc_after_sync():
+    f = P.encode_frame(P.SETPOINT, 7, b"\x01\x02\x03")
+    assert f[:2] == b"\xAA\x55"
+    assert f[2:7] == bytes([1, P.SETPOINT, 7, 3, 0])
+    assert struct.unpack("<H", f[-2:])[0] == P.crc16(f[2:-2])
+
+
+@given(st.sampled_from(sorted(P.TYPE_NAMES)), bytes8, payloads)
+def test_any_payload_round_trips(t, seq, payload):
+    f = P.decode_frame(P.encode_frame(t, seq, payload))
+    assert (f.type, f.seq, f.payload, f.version) == (t, seq, payload, P.PROTOCOL_VERSION)
+
+
+@given(payloads, st.lists(st.integers(1, 50), min_size=1, max_size=20))
+def test_parser_reassembles_arbitrary_chunks(payload, cuts):
+    data = P.encode_frame(P.SETPOINT, 1, payload) + P.encode_frame(P.FEEDBACK, 2, payload[::-1])
+    parser, out, i = P.FrameParser(), [], 0
+    for c in cuts * 40:
+        out += parser.feed(data[i:i + c])
+        i += c
+        if i >= len(data):
+            break
+    out += parser.feed(data[i:])
+    assert [(f.type, f.payload) for f in out] == [(P.SETPOINT, payload), (P.FEEDBACK, payload[::-1])]
+    assert parser.crc_errors == 0 and parser.gaps == 0
+
+
+@given(st.binary(max_size=400))
+def test_random_bytes_raise_only_the_codec_error(data):
+    try:
+        P.decode_frame(data)
+    except CodecError:
+        pass
+    parser = P.FrameParser()
+    for f in parser.feed(data):  # never raises
+        try:
+            P.decode_message(f)
+        except CodecError as e:
+            assert isinstance(e, HardwareError)
+
+
+@settings(max_examples=300)
+@given(st.binary(max_size=300), st.binary(max_size=300), payloads, bytes8)
+def test_valid_frame_buried_in_noise_is_found(noise1, noise2, payload, seq):
+    frame = P.encode_frame(P.FEEDBACK, seq, payload)
+    found = P.FrameParser().feed(noise1 + frame + noise2)
+    assert any(f.type == P.FEEDBACK and f.seq == seq and f.payload == payload for f in found)
+
+
+def test_bad_crc_counts_and_next_frame_survives():
+    good1 = P.encode_message(P.Setpoint((0.1,) * 6, False), 0)
+    bad = bytearray(P.encode_message(P.Setpoint((0.2,) * 6, False), 1))
+    bad[10] ^= 0xFF
+    good2 = P.encode_message(P.Setpoint((0.3,) * 6, True), 2)
+    parser = P.FrameParser()
+    frames = parser.feed(good1 + bytes(bad) + good2)
+    assert [f.seq for f in frames] == [0, 2]
+    assert parser.crc_errors == 1
+    assert parser.gaps == 1 and parser.gap_events == 1
+
+
+def test_truncated_frame_then_good_frame():
+    good = P.encode_message(P.Setpoint((0.3,) * 6, True), 5)
+    parser = P.FrameParser()
+    assert parser.feed(good[:20]) == []
+    frames = parser.feed(good)  # the partial frame is abandoned, the good one delivered at once
+    assert [f.seq for f in frames] == [5]
+
+
+def test_oversize_length_is_rejected():
+    f = bytearray(P.encode_frame(P.STOP, 0))
+    f[5:7] = struct.pack("<H", P.MAX_PAYLOAD + 1)
+    with pytest.raises(CodecError, match="exceeds the maximum payload"):
+        P.decode_frame(bytes(f))
+    with pytest.raises(CodecError, match="maximum is 240"):
+        P.encode_frame(P.SETPOINT, 0, bytes(P.MAX_PAYLOAD + 1))
+
+
+def test_messages_round_trip_in_fixed_point():
+    q = (0.1, -0.2, 1.5, -3.4906585, 2.6, 3.14159265)
+    sp = P.decode_message(P.decode_frame(P.encode_message(P.Setpoint(q, True), 3)))
+    assert sp.suction and np.allclose(sp.q, q, atol=0.6e-6)
+    fb = P.FeedbackMsg(123456, 3, q, tuple(-v for v in q), P.FLAG_SUCTION | P.FLAG_ENABLED, P.FAULT_WATCHDOG)
+    back = P.decode_message(P.decode_frame(P.encode_message(fb, 9)))
+    assert back.time_us == 123456 and back.ack_seq == 3 and back.suction and back.gripping is None
+    assert np.allclose(back.qd, fb.qd, atol=0.6e-6)
+    assert P.fault_names(back.faults) == ("watchdog",)
+    hr = P.HelloReply(1, 6, 200, 0xDEADBEEF, (-1.0,) * 6, (1.0,) * 6, "fw 1.2")
+    assert P.decode_message(P.decode_frame(P.encode_message(hr, 0))) == hr
+    for m in (P.Hello(6, 150), P.Ack(P.ENABLE, 4, P.ST_FAULT_LATCHED), P.Heartbeat(5, 1, 8), P.Empty(P.STOP)):
+        assert P.decode_message(P.decode_frame(P.encode_message(m, 1))) == m
+
+
+def test_codec_errors_name_the_field():
+    with pytest.raises(CodecError, match="SETPOINT.q: values must be finite"):
+        P.encode_message(P.Setpoint((np.nan,) * 6, False), 0)
+    with pytest.raises(CodecError, match=r"SETPOINT: payload is 3 bytes, expected 4\*n_joints \+ 1"):
+        P.decode_message(P.Frame(1, P.SETPOINT, 0, b"abc"))
+    with pytest.raises(CodecError, match="protocol version 2"):
+        P.decode_message(P.Frame(2, P.STOP, 0, b""))
+    with pytest.raises(CodecError, match="unknown message type 0x7E"):
+        P.decode_message(P.Frame(1, 0x7E, 0, b""))
+    with pytest.raises(CodecError, match="seq must be an int in 0..255"):
+        P.encode_frame(P.STOP, 256)
+
+
+def test_sequence_gaps_wrap_mod_256():
+    parser = P.FrameParser()
+    data = b"".join(P.encode_frame(P.STOP, s) for s in (254, 255, 0, 3))
+    assert len(parser.feed(data)) == 4
+    assert parser.gaps == 2 and parser.gap_events == 1

@@ -1,0 +1,38 @@
+"""Hardware in the loop: the PyBullet twin behind the emulated firmware, against the twin run directly."""
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+
+from hardware.emulator import Emulator, make_backend  # noqa: E402
+from hardware.serial_robot import SerialRobot  # noqa: E402
+from planner import build_plan, run_plan  # noqa: E402
+from twin import TwinRobot  # noqa: E402
+
+#: Joint agreement between the twin run directly and the twin behind the link.
+#: The link quantizes every setpoint to 1 micro-radian (<= 0.5 urad error); the
+#: twin's PD servos and contacts carry such differences on, and we saw at most
+#: ~7e-5 rad over the whole default plan. 1e-3 rad (0.057 deg, < 0.7 mm at the
+#: cup at full reach) stays 15x above that and 15x below the 1-2 cm defects the
+#: rig exists to find. Latency aside: the link is lockstep, tick k's feedback
+#: is the same physics step on both paths.
+JOINT_TOL = 1e-3
+
+
+@pytest.mark.slow
+def test_twin_behind_the_emulator_matches_the_twin_direct():
+    samples = build_plan().sample(0.01)
+    direct, linked = [], []
+    with TwinRobot("nominal") as robot:
+        run_plan(samples, robot, direct.append)
+    with Emulator(make_backend("twin", "nominal")) as emu:
+        with SerialRobot(emu.port, pace=False, feedback_timeout=0.08) as robot:
+            run_plan(samples, robot, linked.append)
+            meta = robot.metadata()
+    assert len(direct) == len(linked) == len(samples)
+    qa = np.stack([t.feedback.q for t in direct])
+    qb = np.stack([t.feedback.q for t in linked])
+    assert np.abs(qa - qb).max() < JOINT_TOL
+    assert [t.feedback.suction for t in direct] == [t.feedback.suction for t in linked]
+    assert [t.feedback.gripping for t in direct] == [t.feedback.gripping for t in linked]
+    assert meta["timeouts"] == 0 and meta["crc_errors"] == 0
