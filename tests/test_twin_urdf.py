@@ -1,0 +1,86 @@
+"""The generated URDF against the planner's DH model, and two twins in one process."""
+import dataclasses
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from planner import DEFAULT_ARM, fk
+from twin import TwinRobot, load_profile
+from twin.fastfk import FastFK
+from twin.urdf import CUP_LINK, arm_urdf, joint_origins
+
+
+def _set_q(tw, q):
+    for j in range(6):
+        p.resetJointState(tw.arm_id, j, float(q[j]), 0.0, physicsClientId=tw.cid)
+
+
+def test_suction_point_matches_planner_fk_over_random_joint_vectors():
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(DEFAULT_ARM.q_min, DEFAULT_ARM.q_max, size=(400, 6))
+    T = fk(Q)
+    with TwinRobot("nominal") as tw:
+        pos_err = rot_err = 0.0
+        for q, Tq in zip(Q, T):
+            _set_q(tw, q)
+            ls = p.getLinkState(tw.arm_id, CUP_LINK, computeForwardKinematics=True, physicsClientId=tw.cid)
+            R = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+            pos_err = max(pos_err, float(np.max(np.abs(np.array(ls[4]) - Tq[:3, 3]))))
+            rot_err = max(rot_err, float(np.max(np.abs(R - Tq[:3, :3]))))
+    assert pos_err < 1e-6, f"suction point off planner FK by {pos_err * 1e3:.6f} mm"
+    assert rot_err < 1e-5
+
+
+def test_urdf_is_derived_from_the_arm_model_not_copied():
+    arm2 = dataclasses.replace(DEFAULT_ARM, a=DEFAULT_ARM.a + np.array([0, 0.02, -0.01, 0, 0, 0]),
+                               d=DEFAULT_ARM.d + np.array([0.01, 0, 0, 0, 0, 0.005]))
+    prof = load_profile("nominal")
+    assert arm_urdf(arm2, prof) != arm_urdf(DEFAULT_ARM, prof)
+    q = np.radians([20, 30, -40, 10, 50, -60])
+    with TwinRobot(prof, arm=arm2, q0=q) as tw:
+        ls = p.getLinkState(tw.arm_id, CUP_LINK, computeForwardKinematics=True, physicsClientId=tw.cid)
+        assert np.allclose(ls[4], fk(q, arm2)[:3, 3], atol=1e-6)
+    # joint 1's origin carries only its offset; the last origin is the fixed DH part of joint 6
+    origins = joint_origins(DEFAULT_ARM)
+    assert len(origins) == 7 and np.allclose(origins[0], np.eye(4))
+    assert np.isclose(origins[6][2, 3], DEFAULT_ARM.d[5])
+
+
+def test_profile_masses_go_into_the_urdf():
+    prof = load_profile("nominal")
+    heavy = prof.with_overrides({"links": {"mass": [0.6, 1.1, 0.35, 0.12, 0.12, 0.08]}})
+    with TwinRobot(prof) as a, TwinRobot(heavy) as b:
+        ma = p.getDynamicsInfo(a.arm_id, 1, physicsClientId=a.cid)[0]
+        mb = p.getDynamicsInfo(b.arm_id, 1, physicsClientId=b.cid)[0]
+    assert ma == pytest.approx(0.55) and mb == pytest.approx(1.1)
+
+
+def test_fast_fk_agrees_with_planner_fk():
+    rng = np.random.default_rng(3)
+    f = FastFK(DEFAULT_ARM)
+    for q in rng.uniform(-np.pi, np.pi, size=(200, 6)):
+        T = fk(q)
+        assert np.allclose(f(q.tolist()), [*T[:3, 3], *T[:3, 2]], atol=1e-12)
+
+
+def test_two_twins_in_one_process_are_independent():
+    q_a = np.radians([10, 20, 30, 0, 40, 0])
+    with TwinRobot("nominal", q0=q_a) as a, TwinRobot("weak") as b:
+        assert a.cid != b.cid
+        for _ in range(30):
+            a.send_setpoint(q_a, False)
+            a.wait_tick()
+            b.send_setpoint(np.zeros(6), False)
+            b.wait_tick()
+        fa, fb = a.read_feedback(), b.read_feedback()
+        assert np.allclose(fa.q, q_a, atol=np.radians(1.0))
+        assert np.allclose(fb.q, 0.0, atol=np.radians(0.5))
+        assert a.ticks == b.ticks == 30
+
+
+def test_shipped_urdf_is_the_generated_one():
+    from twin.urdf import shipped_urdf
+
+    assert shipped_urdf() == arm_urdf(DEFAULT_ARM, load_profile("nominal")), \
+        "twin/desk_arm.urdf is stale: regenerate with python -m twin.urdf > twin/desk_arm.urdf"

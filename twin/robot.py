@@ -1,0 +1,468 @@
+"""The PyBullet twin as a :class:`planner.robot.Robot`.
+
+One control tick (``wait_tick``) runs ``control_period / physics_step``
+physics steps; in each, every joint's servo computes
+
+    tau = clip(kp (q_cmd - q') - kd qd, +-tau_max) - viscous qd - coulomb qd / max(|qd|, 0.01)
+
+(``q_cmd - q'`` is the error with the deadband taken off; see
+:mod:`twin.servo`, which compiles this loop per profile) and applies it in
+TORQUE_CONTROL, PyBullet's own velocity motors being switched off. After the
+steps the suction cup and the probes update once and the feedback for the
+next :meth:`read_feedback` is built (with the profile's noise and latency).
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections import deque
+
+import numpy as np
+import pybullet as p
+
+from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
+from planner.errors import InputError
+from planner.robot import Feedback, Robot, check_setpoint
+
+from .errors import ConfigError, TwinFault
+from .fastfk import FastFK
+from .profile import ArmProfile, load_profile
+from .scene import SceneDescription, build_scene
+from .servo import compile_servo
+from .suction import SuctionCup
+from .urdf import CUP_LINK, arm_urdf
+
+#: Contacts closer than this (m, negative = penetration) count as touching.
+CONTACT_DISTANCE = 1e-4
+#: A block-block contact whose normal is within this of horizontal (|n_z| below) is a side strike.
+SIDE_NORMAL_Z = 0.5
+#: Seconds after a release before a block's knock reference is taken (it settles first).
+SETTLE_TIME = 0.3
+#: A block that moved less than this (m, summed over x, y, z) since its last contact query is at rest.
+MOVE_EPS = 2e-6
+#: Joint speed (rad/s) above which the physics is considered to have blown up.
+QD_BLOWUP = 200.0
+
+
+class TwinRobot(Robot):
+    """The arm, scene and suction cup in PyBullet, driven like the real arm.
+
+    ``profile``: an :class:`~twin.profile.ArmProfile`, a shipped profile name
+    (``"nominal"``, ``"weak"``) or a TOML path. ``scene``: a
+    :class:`~twin.scene.SceneDescription` (the lab layout by default).
+    ``physics_step`` and ``control_period`` in seconds (the tick must be a
+    whole number of steps). ``q0``: start joints (rest pose by default).
+    ``gui``: open PyBullet's GUI instead of DIRECT. ``check_rates``: refuse
+    (``RobotFault(kind="limit")``) a setpoint that moves a joint faster than
+    its velocity limit, as the lab's checker did.
+    """
+
+    name = "twin"
+
+    def __init__(self, profile="nominal", scene: SceneDescription | None = None, arm: ArmModel = DEFAULT_ARM,
+                 *, physics_step: float = 1e-3, control_period: float = 0.01, q0=None, gui: bool = False,
+                 check_rates: bool = True, rate_tolerance: float = 0.02):
+        self.profile: ArmProfile = load_profile(profile)
+        self.scene = scene if scene is not None else SceneDescription()
+        if not isinstance(self.scene, SceneDescription):
+            raise ConfigError(f"TwinRobot(scene): expected a SceneDescription, got {type(self.scene).__name__}")
+        self.arm = arm
+        if not (physics_step > 0 and control_period > 0):
+            raise ConfigError(f"TwinRobot: physics_step ({physics_step}) and control_period ({control_period}) "
+                              "must be > 0 s")
+        n = control_period / physics_step
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            raise ConfigError(f"TwinRobot: control_period {control_period} s must be a whole number of "
+                              f"physics steps of {physics_step} s (got {n:.4f})")
+        self.physics_step = float(physics_step)
+        self.control_period = float(control_period)
+        self.substeps = int(round(n))
+        try:
+            self.q0 = np.zeros(N_JOINTS) if q0 is None else check_setpoint(arm, q0).copy()
+        except InputError as e:
+            raise ConfigError(f"TwinRobot(q0): {e}") from e
+        self.gui = bool(gui)
+        self.check_rates = bool(check_rates)
+        self.rate_tolerance = float(rate_tolerance)
+        self.cid = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def connect(self) -> None:
+        if self.cid is not None:
+            self.close()
+        cid = p.connect(p.GUI if self.gui else p.DIRECT)
+        if cid < 0:
+            raise TwinFault("twin: could not start PyBullet" + (" GUI (is there a display?)" if self.gui else ""),
+                            kind="connect")
+        self.cid = cid
+        try:
+            self._load(cid)
+        except BaseException:
+            self.close()
+            raise
+
+    def _load(self, cid: int) -> None:
+        p.setGravity(0, 0, -self.scene.gravity, physicsClientId=cid)
+        p.setTimeStep(self.physics_step, physicsClientId=cid)
+        fd, path = tempfile.mkstemp(suffix=".urdf", prefix="twin_arm_")
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(arm_urdf(self.arm, self.profile))
+            self.arm_id = p.loadURDF(path, [0, 0, 0], useFixedBase=True,
+                                     flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
+                                     physicsClientId=cid)
+        finally:
+            os.unlink(path)
+        self.bodies = build_scene(cid, self.scene)
+        self._jidx = list(range(N_JOINTS))
+        p.setJointMotorControlArray(self.arm_id, self._jidx, p.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS,
+                                    physicsClientId=cid)
+        for link in range(-1, CUP_LINK + 1):
+            p.changeDynamics(self.arm_id, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                             physicsClientId=cid)
+        for link in (-1, 0):  # the fixed base and the column stand on the table
+            p.setCollisionFilterPair(self.arm_id, self.bodies.table, link, -1, 0, physicsClientId=cid)
+        for j in range(N_JOINTS):
+            p.resetJointState(self.arm_id, j, float(self.q0[j]), 0.0, physicsClientId=cid)
+        self._setup_state()
+
+    def close(self) -> None:
+        if self.cid is not None:
+            try:
+                p.disconnect(physicsClientId=self.cid)
+            finally:
+                self.cid = None
+
+    def _require(self):
+        if self.cid is None:
+            raise TwinFault("twin: not connected (use it as a context manager or call connect())",
+                            kind="not_connected")
+
+    def _setup_state(self) -> None:
+        prof = self.profile
+        sv = prof.servo_arrays()
+        self._kp, self._kd, self._tm = sv["kp"].tolist(), sv["kd"].tolist(), sv["tau_max"].tolist()
+        self._cf, self._vf, self._db = sv["coulomb"].tolist(), sv["viscous"].tolist(), sv["deadband"].tolist()
+        self._servo = compile_servo(self._kp, self._kd, self._tm, self._cf, self._vf, self._db)
+        self._nosat = [0] * N_JOINTS
+        self.t = 0.0
+        self.ticks = 0
+        self.steps = 0
+        self._cmd = self.q0.tolist()
+        self._cmd_arr = self.q0.copy()
+        self._cmd_suction = False
+        self._cmd_changed = True
+        self._fk = FastFK(self.arm)
+        self._qlo, self._qhi = self.arm.q_min - 1e-9, self.arm.q_max + 1e-9
+        self._dq_max = self.arm.v_max * (1 + self.rate_tolerance) * self.control_period
+        self._tau = [0.0] * N_JOINTS
+        self._sat = [0] * N_JOINTS
+        self._st = p.getJointStates(self.arm_id, self._jidx, physicsClientId=self.cid)
+        self.events: list[dict] = []
+        nb = len(self.bodies.blocks)
+        self.cup = SuctionCup(self.cid, self.arm_id, CUP_LINK, self.bodies.blocks, prof.suction,
+                              self.scene.block_size / 2, no_collide_links=(CUP_LINK - 1,), log=self._log)
+        # probes
+        self._block_ids = {b: k for k, b in enumerate(self.bodies.blocks)}
+        self._supports = set(self.bodies.supports)
+        self._walls = set(self.bodies.walls)
+        self._knock_ref = [p.getBasePositionAndOrientation(b, physicsClientId=self.cid)[0]
+                           for b in self.bodies.blocks]
+        self._knock_ref_time = [0.0] * nb
+        self._last_pos = [(math.inf,) * 3] * nb
+        self._flags = [(0, 0, 0, 0, 0)] * nb
+        self._knocked = [0.0] * nb
+        self._drag_done = [0.0] * nb
+        self._drag_open = [None] * nb     # (start_xy, max_so_far) of an open drag episode
+        self._support_ticks = [0] * nb
+        self._wall_ticks = [0] * nb
+        self._bb_ticks = [0] * nb
+        self._bb_side_ticks = [0] * nb
+        self._arm_knock_ticks = [0] * nb
+        self._sag_max = 0.0
+        self._sag_steady_max = 0.0
+        self._err_max = 0.0
+        self._err_sq = 0.0
+        self._sat_ticks = [0] * N_JOINTS
+        self._stall_ticks = [0] * N_JOINTS
+        self._stalled = [False] * N_JOINTS
+        fbp = prof.feedback
+        self._rng = np.random.default_rng(fbp.seed)
+        self._noise_q = math.radians(fbp.noise_q_deg)
+        self._noise_qd = math.radians(fbp.noise_qd_deg_s)
+        self._noisy = bool(self._noise_q or self._noise_qd)
+        self._latency = deque(maxlen=fbp.latency_ticks + 1)
+        self._bkeys = [tuple(f"block{k + 1}_{n}" for n in ("x", "y", "z", "carried", "support_contact",
+                                                           "wall_contact", "block_contact", "drag_mm",
+                                                           "knocked_mm")) for k in range(nb)]
+        self._cmd_pose = None
+        self._prev_gripped = None
+        self._release_sag = {}
+        self._probe()
+
+    def _log(self, t, kind, block, message):
+        self.events.append({"time": round(t, 6), "kind": kind,
+                            "block": None if block is None else block + 1, "message": message})
+
+    # ------------------------------------------------------------------ Robot API
+    def read_feedback(self) -> Feedback:
+        self._require()
+        return self._latency[0]  # latency_ticks old once the buffer is full
+
+    def send_setpoint(self, q, suction: bool) -> None:
+        self._require()
+        q = np.asarray(q, dtype=float)
+        if q.shape != (N_JOINTS,) or not ((q >= self._qlo).all() and (q <= self._qhi).all()):
+            try:  # the slow path names the joint and the limit (NaN fails the test above too)
+                check_setpoint(self.arm, q)
+            except InputError as e:
+                raise TwinFault(f"twin: {e}", kind="limit") from e
+        dq = q - self._cmd_arr
+        if self.check_rates and (np.abs(dq) > self._dq_max).any():
+            v = np.abs(dq) / self.control_period
+            j = int(np.argmax(np.abs(dq) > self._dq_max))
+            raise TwinFault(f"twin: setpoint moves joint{j + 1} at {math.degrees(v[j]):.1f} deg/s, over its "
+                            f"limit {math.degrees(self.arm.v_max[j]):.0f} deg/s (from "
+                            f"{math.degrees(self._cmd_arr[j]):.2f} to {math.degrees(q[j]):.2f} deg in one "
+                            f"{self.control_period * 1000:.0f} ms tick)", kind="limit")
+        if dq.any():
+            self._cmd_arr = q.copy()
+            self._cmd = self._cmd_arr.tolist()
+            self._cmd_changed = True
+        else:
+            self._cmd_changed = False
+        self._cmd_suction = bool(suction)
+
+    def wait_tick(self) -> None:
+        self._require()
+        st, self._tau, sat = self._servo(self.substeps, self._st, self._cmd, p.getJointStates,
+                                         p.setJointMotorControlArray, p.stepSimulation, self.arm_id,
+                                         self._jidx, p.TORQUE_CONTROL, self.cid)
+        self._st = st
+        self._sat = [(sat >> j) & 1 for j in range(N_JOINTS)] if sat else self._nosat
+        self.steps += self.substeps
+        self.ticks += 1
+        self.t = self.ticks * self.control_period
+        self._probe()
+
+    def stop(self) -> None:
+        """Hold where the arm is now (the measured joints); the suction is left as it is."""
+        self._require()
+        q = np.array([s[0] for s in self._st])
+        q = np.clip(q, self.arm.q_min, self.arm.q_max)
+        self._cmd_arr = q
+        self._cmd = q.tolist()
+        self._cmd_changed = True
+        self._log(self.t, "stop", None, "stop: holding the measured position, suction unchanged")
+
+    def metadata(self) -> dict:
+        pr = self.profile
+        return {"backend": self.name, "control_period": self.control_period, "physics_step": self.physics_step,
+                "profile": pr.name, "profile_source": pr.source, "profile_values": pr.to_dict(),
+                "scene": {k: v for k, v in vars(self.scene).items()}, "arm": self.arm.name,
+                "pybullet_api_version": p.getAPIVersion(), "numpy": np.__version__}
+
+    # ------------------------------------------------------------------ probes
+    def _probe(self) -> None:
+        cid = self.cid
+        st = self._st
+        q = [s[0] for s in st]
+        qd = [s[1] for s in st]
+        for v in qd:
+            if not (abs(v) < QD_BLOWUP):
+                raise TwinFault(f"twin: physics blew up at t={self.t:.3f} s (joint speeds {qd}); lower "
+                                "physics_step or the servo gains", kind="physics")
+        ls = p.getLinkState(self.arm_id, CUP_LINK, computeForwardKinematics=1, physicsClientId=cid)
+        cx, cy, cz = ls[4]
+        Rm = p.getMatrixFromQuaternion(ls[5])  # row-major 3x3
+        if self._cmd_changed:
+            self._cmd_pose = self._fk(self._cmd)
+        kx, ky, kz, zx, zy, zz = self._cmd_pose
+        t = self.t
+        cup = self.cup
+        if self._cmd_suction or cup.vacuum or cup.commanded:
+            cup.update(t, self._cmd_suction, np.array((cx, cy, cz)), np.array(Rm).reshape(3, 3))
+        dx, dy, sag = kx - cx, ky - cy, kz - cz
+        err = math.sqrt(dx * dx + dy * dy + sag * sag)
+        cosz = zx * Rm[2] + zy * Rm[5] + zz * Rm[8]
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, cosz))))
+        if self.ticks > 0:
+            if err > self._err_max:
+                self._err_max = err
+            self._err_sq += err * err
+            if sag > self._sag_max:
+                self._sag_max = sag
+            if not self._cmd_changed and sag > self._sag_steady_max:
+                self._sag_steady_max = sag
+        if self._prev_gripped is not None and cup.gripped is None and self.events[-1]["kind"] == "release":
+            self._release_sag[self._prev_gripped] = sag  # where the cup was when it let go
+        self._prev_gripped = cup.gripped
+        sat = self._sat
+        if any(sat) or any(self._stall_ticks):
+            self._track_saturation(t, q, sat)
+        tau = self._tau
+        carried = cup.gripped
+        # the suction point itself is not repeated here: the log has it from FK of q and q_cmd
+        extra = {"cup_err_mm": err * 1000, "sag_mm": sag * 1000, "cup_tilt_err_deg": tilt,
+                 "suction_vacuum": 1.0 if cup.vacuum else 0.0,
+                 "gripped_block": 0.0 if carried is None else float(carried + 1), "grip_lost": float(cup.lost),
+                 "tau1": tau[0], "tau2": tau[1], "tau3": tau[2], "tau4": tau[3], "tau5": tau[4], "tau6": tau[5],
+                 "sat1": float(sat[0]), "sat2": float(sat[1]), "sat3": float(sat[2]), "sat4": float(sat[3]),
+                 "sat5": float(sat[4]), "sat6": float(sat[5])}
+        supports, walls, blocks_ids, arm_id = self._supports, self._walls, self._block_ids, self.arm_id
+        getc, getb = p.getContactPoints, p.getBasePositionAndOrientation
+        for k, b in enumerate(self.bodies.blocks):
+            pos = getb(b, physicsClientId=cid)[0]
+            px, py, pz = pos
+            is_carried = carried == k
+            last = self._last_pos[k]
+            if is_carried or abs(px - last[0]) + abs(py - last[1]) + abs(pz - last[2]) > MOVE_EPS \
+                    or t <= self._knock_ref_time[k]:
+                sup = wall = bb = side = armc = 0
+                for c in getc(bodyA=b, physicsClientId=cid):
+                    if c[8] > CONTACT_DISTANCE:
+                        continue
+                    other = c[2]
+                    if other in supports:
+                        sup = 1
+                    elif other in walls:
+                        wall = 1
+                    elif other in blocks_ids:
+                        bb = 1
+                        if abs(c[7][2]) < SIDE_NORMAL_Z:
+                            side = 1
+                    elif other == arm_id:
+                        armc = 1
+                self._flags[k] = (sup, wall, bb, side, armc)
+                self._last_pos[k] = pos
+            else:  # a block at rest keeps its contacts: skip the query
+                sup, wall, bb, side, armc = self._flags[k]
+            ep = self._drag_open[k]
+            if is_carried:
+                self._knock_ref_time[k] = t + SETTLE_TIME
+                if sup:
+                    self._support_ticks[k] += 1
+                    if ep is None:
+                        self._drag_open[k] = [px, py, 0.0]
+                    else:
+                        d = math.hypot(px - ep[0], py - ep[1])
+                        if d > ep[2]:
+                            ep[2] = d
+                elif ep is not None:
+                    self._drag_done[k] += ep[2]
+                    self._drag_open[k] = None
+            else:
+                if ep is not None:
+                    self._drag_done[k] += ep[2]
+                    self._drag_open[k] = None
+                if t < self._knock_ref_time[k]:
+                    self._knock_ref[k] = pos
+                else:
+                    r = self._knock_ref[k]
+                    d = math.sqrt((px - r[0]) ** 2 + (py - r[1]) ** 2 + (pz - r[2]) ** 2)
+                    if d > self._knocked[k]:
+                        self._knocked[k] = d
+                if armc:
+                    self._arm_knock_ticks[k] += 1
+            if wall:
+                self._wall_ticks[k] += 1
+            if bb:
+                self._bb_ticks[k] += 1
+                if side:
+                    self._bb_side_ticks[k] += 1
+            kx_, ky_, kz_, kc, ks, kw, kb, kd_, kk = self._bkeys[k]
+            extra[kx_] = px
+            extra[ky_] = py
+            extra[kz_] = pz
+            extra[kc] = 1.0 if is_carried else 0.0
+            extra[ks] = 1.0 if (sup and is_carried) else 0.0
+            extra[kw] = float(wall)
+            extra[kb] = float(bb)
+            extra[kd_] = self._drag_mm(k) * 1000
+            extra[kk] = self._knocked[k] * 1000
+        if self._noisy:
+            qm = np.array(q) + self._rng.normal(0.0, self._noise_q, N_JOINTS)
+            qdm = np.array(qd) + self._rng.normal(0.0, self._noise_qd, N_JOINTS)
+        else:
+            qm, qdm = np.array(q), np.array(qd)
+        faults = tuple(f"stall_joint{j + 1}" for j in range(N_JOINTS) if self._stalled[j]) \
+            if True in self._stalled else ()
+        self._latency.append(Feedback(time=t, q=qm, qd=qdm, suction=cup.vacuum,
+                                      gripping=carried is not None, faults=faults, extra=extra))
+
+    def _track_saturation(self, t, q, sat) -> None:
+        for j in range(N_JOINTS):
+            if sat[j]:
+                self._sat_ticks[j] += 1
+                self._stall_ticks[j] += 1
+                if self._stall_ticks[j] * self.control_period >= 0.5 and not self._stalled[j]:
+                    self._stalled[j] = True
+                    self._log(t, "stall", None, f"joint{j + 1} saturated at tau_max = {self._tm[j]} N m for 0.5 s "
+                                                f"(error {math.degrees(self._cmd[j] - q[j]):.2f} deg): stalled")
+            else:
+                self._stall_ticks[j] = 0
+                self._stalled[j] = False
+
+    def _drag_mm(self, k) -> float:
+        ep = self._drag_open[k]
+        return self._drag_done[k] + (ep[2] if ep is not None else 0.0)
+
+    # ------------------------------------------------------------------ results
+    def block_poses(self) -> np.ndarray:
+        """Current block poses ``(n_blocks, 7)``: x, y, z, qx, qy, qz, qw."""
+        self._require()
+        out = []
+        for b in self.bodies.blocks:
+            pos, quat = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
+            out.append([*pos, *quat])
+        return np.array(out)
+
+    def metrics(self) -> dict:
+        """Summary of the run so far (flat ``name -> float``, lengths in mm); see ``docs/twin.md``."""
+        self._require()
+        m = {"sim_time_s": self.t, "ticks": float(self.ticks), "physics_steps": float(self.steps),
+             "sag_mm_max": self._sag_max * 1000, "sag_mm_steady_max": self._sag_steady_max * 1000,
+             "cup_err_mm_max": self._err_max * 1000,
+             "cup_err_mm_rms": math.sqrt(self._err_sq / max(self.ticks, 1)) * 1000,
+             "grips": float(self.cup.grips), "grip_lost": float(self.cup.lost),
+             "suction_misses": float(self.cup.misses),
+             "stall_events": float(sum(e["kind"] == "stall" for e in self.events))}
+        for j in range(N_JOINTS):
+            m[f"saturated_s_joint{j + 1}"] = self._sat_ticks[j] * self.control_period
+        poses = self.block_poses()
+        tot = {"drag_mm": 0.0, "support_contact_carried_ticks": 0.0, "wall_contact_ticks": 0.0,
+               "block_contact_ticks": 0.0, "block_strike_ticks": 0.0}
+        for k in range(len(self.bodies.blocks)):
+            n = f"_block{k + 1}"
+            goal = self.scene.goal(k)
+            pos = poses[k, :3]
+            R = np.array(p.getMatrixFromQuaternion(poses[k, 3:].tolist())).reshape(3, 3)
+            up = float(np.max(np.abs(R[2, :])))
+            vals = {"drag_mm": self._drag_mm(k) * 1000,
+                    "support_contact_carried_ticks": float(self._support_ticks[k]),
+                    "wall_contact_ticks": float(self._wall_ticks[k]),
+                    "block_contact_ticks": float(self._bb_ticks[k]),
+                    "block_strike_ticks": float(self._bb_side_ticks[k])}
+            for key, v in vals.items():
+                m[key + n] = v
+                tot[key] += v
+            m["place_err_mm" + n] = float(np.hypot(*(pos[:2] - goal[:2]))) * 1000
+            m["place_dz_mm" + n] = float(pos[2] - goal[2]) * 1000
+            m["place_err3d_mm" + n] = float(np.linalg.norm(pos - goal)) * 1000
+            m["tilt_deg" + n] = math.degrees(math.acos(min(1.0, up)))
+            m["knocked_mm" + n] = self._knocked[k] * 1000
+            m["arm_contact_ticks" + n] = float(self._arm_knock_ticks[k])
+            m["grip_offset_mm" + n] = self.cup.grip_offset_mm.get(k, float("nan"))
+            m["sag_mm_at_release" + n] = self._release_sag.get(k, float("nan")) * 1000
+        m.update(tot)
+        m["block_contact_ticks"] /= 2.0  # each block-block contact is seen from both blocks
+        return m
+
+    def snapshot(self, path, width: int = 640, height: int = 480, *, target=(-0.05, 0.05, 0.25),
+                 distance: float = 1.3, yaw: float = 140.0, pitch: float = -30.0) -> str:
+        """Write a PNG of the scene with the tiny (software) renderer; no display needed. Returns the path."""
+        self._require()
+        from .snapshot import render_png
+
+        return render_png(self.cid, path, width, height, target, distance, yaw, pitch)
