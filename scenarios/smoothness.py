@@ -56,11 +56,13 @@ from .errors import ScenarioError
 
 #: Segments where the arm stands still on purpose (a join into or out of them may stop).
 DWELL_SEGMENTS = ("grip", "release")
-#: ``(from, to, point)``: joins that must not stop (the seed's A and B, failure 3.1).
-NO_STOP_JOINS = (("start->lift->A", "A=>B", "A"), ("start->A", "A=>B", "A"),
-                 ("A=>B", "B->lay->end", "B"), ("A=>B", "B->end", "B"))
-#: Segments whose interior must not stop.
+#: ``(from, to, point)``: further joins that must not stop. The joins into and out of every
+#: segment of ``NO_STOP_SEGMENTS`` are checked whatever their neighbours are called.
+NO_STOP_JOINS = ()
+#: Segments that must not stop inside nor at either end: the line, whose ends are the seed's
+#: A and B (failure 3.1), whichever path leads into it and out of it.
 NO_STOP_SEGMENTS = ("A=>B",)
+_LINE_ENDS = {"A=>B": ("A", "B")}
 
 CHECKS = ("position_limit", "velocity_limit", "acceleration_limit", "jerk_peak", "jerk_rms",
           "velocity_continuity", "stall", "sparc", "ldlj")
@@ -93,7 +95,8 @@ class GateBounds:
     - ``ldlj_min``: lowest LDLJ of a movement, ``None`` = report only;
     - ``measured_smoothing_s``: Gaussian sigma for measured positions (0.05 s);
     - ``dwell_segments``, ``no_stop_joins``, ``no_stop_segments``: which
-      segment labels may or may not stop.
+      segment labels may or may not stop (the joins into and out of a
+      no-stop segment are no-stop joins too).
     """
 
     arm: ArmModel = DEFAULT_ARM
@@ -543,8 +546,17 @@ def check_samples(t, q, segment_labels, dt: float | None = None, arm: ArmModel =
             bound=bounds.stall_cup_speed_mm_s, passed=val >= bounds.stall_cup_speed_mm_s,
             detail=f"{point}; fastest joint {joint_speed[i]:.2f} deg/s there")
 
+    def join_point(la, lb):
+        if (la, lb) in no_stop:
+            return no_stop[(la, lb)]
+        if lb in bounds.no_stop_segments:
+            return _LINE_ENDS.get(lb, (f"the start of {lb}",))[0]
+        if la in bounds.no_stop_segments:
+            return _LINE_ENDS.get(la, (None, f"the end of {la}"))[-1]
+        return None
+
     for (la, ba, _, _), (lb, bb, k, _) in zip(runs[:-1], runs[1:]):
-        point = no_stop.get((la, lb))
+        point = join_point(la, lb)
         if point is None or ba != bb:
             continue
         stall(f"{la} | {lb}", bb, np.abs(t - t[k]) <= w + 1e-9, f"the arm must not stop at {point}")
