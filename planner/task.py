@@ -35,7 +35,7 @@ from .limits import check_limits, raise_if_violated
 from .trajectory import CartesianLine, Dwell, Quintic, SeedThreePoint, ViaQuintic
 
 DURATION_KEYS = ("to_start", "grip", "to_a", "line", "to_end", "release", "to_q0")
-VIA_PATHS = ("via", "seed3")
+VIA_PATHS = ("vertical", "via", "seed3")
 LINE_ENDS = ("velocity", "rest")
 BOUNDARY_METHODS = ("jacobian", "difference")
 
@@ -53,7 +53,11 @@ class Task:
     block stacks ``block_size`` higher. ``slot_a``/``slot_b``: the line's ends
     (cup point). ``cup_rpy``: cup orientation (X-Y'-Z' Euler) everywhere.
     ``lift``/``lay``: use the waypoints ``lift_height`` above the pick and
-    ``lay_height`` above the place. ``retreat``: go home through the lay point.
+    ``lay_height`` above the place; ``True``/``False`` for every block, or one
+    flag per block (``lay = (True, False)``: only block 2 without it).
+    ``approach``: come down onto the pick through the lift point (where there
+    is one), so the cup meets the block straight from above.
+    ``retreat``: go home through the lay point (where there is one).
     ``via_path``: ``"via"`` (two quintics, C2) or ``"seed3"`` (the seed's single
     three-point quintic) for the arrows through lift and lay; ``via_fraction``
     is the via time over the arrow's duration. ``line_ends``: ``"velocity"``
@@ -76,12 +80,13 @@ class Task:
     slot_b: tuple = (-0.15, 0.35, 0.20)
     cup_rpy: tuple = (np.pi, 0.0, -np.pi / 2)
     place_yaw: float = -np.pi
-    lift: bool = True
+    lift: bool | tuple = True
     lift_height: float = 0.05
-    lay: bool = True
+    lay: bool | tuple = True
     lay_height: float = 0.04
     retreat: bool = True
-    via_path: str = "via"
+    approach: bool = True
+    via_path: str = "vertical"
     via_fraction: float | None = None
     line_ends: str = "velocity"
     boundary_velocity: str = "jacobian"
@@ -112,8 +117,22 @@ class Task:
         for name in ("lift_height", "lay_height", "block_size"):
             if not getattr(self, name) > 0:
                 raise InputError(f"Task.{name}: expected a positive length in metres, got {getattr(self, name)}")
+        for name in ("lift", "lay"):
+            v = getattr(self, name)
+            if isinstance(v, (list, tuple)):
+                if len(v) != len(self.picks) or not all(isinstance(x, bool) for x in v):
+                    raise InputError(f"Task.{name}: expected true/false or one flag per block "
+                                     f"({len(self.picks)} blocks), got {v!r}")
+                object.__setattr__(self, name, tuple(v))
+            elif not isinstance(v, bool):
+                raise InputError(f"Task.{name}: expected true/false or one flag per block, got {v!r}")
         if int(self.line_samples) < 2:
             raise InputError(f"Task.line_samples: need at least 2, got {self.line_samples}")
+
+    def uses(self, waypoint: str, block: int) -> bool:
+        """Whether ``waypoint`` (``"lift"`` or ``"lay"``) is used for ``block`` (1-based)."""
+        v = getattr(self, waypoint)
+        return v[block - 1] if isinstance(v, tuple) else v
 
     def replace(self, **changes) -> "Task":
         """A copy with some fields changed (``durations`` merges with the current ones)."""
@@ -302,7 +321,8 @@ def build_plan(task: Task | None = None, arm: ArmModel = DEFAULT_ARM, *, check: 
         place_z = task.place_z + (b - 1) * task.block_size
         wp = {"q0": q0}
         wp["start"] = _ik(task, "start", b, (px, py, task.pick_z), q0, arm)
-        if task.lift:
+        lift, lay = task.uses("lift", b), task.uses("lay", b)
+        if lift:
             wp["lift"] = _ik(task, "lift", b, (px, py, task.pick_z + task.lift_height), wp["start"], arm)
         wp["A"] = _ik(task, "A", b, task.slot_a, wp.get("lift", wp["start"]), arm)
         try:
@@ -313,7 +333,7 @@ def build_plan(task: Task | None = None, arm: ArmModel = DEFAULT_ARM, *, check: 
             raise PlanError(f"block {b}: line A=>B: {e}") from e
         wp["A"], wp["B"] = line.q_samples[0], line.q_samples[-1]
         end_xyz = (task.place_xy[0], task.place_xy[1], place_z)
-        if task.lay:
+        if lay:
             wp["lay"] = _ik(task, "lay", b, (end_xyz[0], end_xyz[1], place_z + task.lay_height), wp["B"], arm,
                             yaw=task.place_yaw)
         wp["end"] = _ik(task, "end", b, end_xyz, wp.get("lay", wp["B"]), arm, yaw=task.place_yaw)
@@ -323,27 +343,59 @@ def build_plan(task: Task | None = None, arm: ArmModel = DEFAULT_ARM, *, check: 
         else:
             vA = vB = np.zeros(N_JOINTS)
 
-        def through(q_from, q_via, q_to, T, v0, v1):
-            t1 = via_time_fraction(q_from, q_via, q_to, task.via_fraction) * T
-            if task.via_path == "via":
-                return ViaQuintic(q_from, q_via, q_to, t1, T, v0=v0, v1=v1,
-                                  vm=via_velocity(q_from, q_via, q_to, t1, T))
-            return SeedThreePoint(q_from, q_via, q_to, t1, T, vm=(q_to - q_from) / T, v0=v0, v1=v1)
+        poses = {"start": task.pose((px, py, task.pick_z)), "end": task.pose(end_xyz, task.place_yaw)}
+        if lift:
+            poses["lift"] = task.pose((px, py, task.pick_z + task.lift_height))
+        if lay:
+            poses["lay"] = task.pose((end_xyz[0], end_xyz[1], place_z + task.lay_height), task.place_yaw)
 
-        add("q0->start", b, Quintic(q0, wp["start"], dur["to_start"]), False)
+        def through(a, via, c, T, v0, v1, suction):
+            """The arrow a -> via -> c, by the task's via path; adds one segment, or two for vertical legs."""
+            q_from, q_via, q_to = wp.get(a, q0), wp[via], wp.get(c, q0)
+            t1 = via_time_fraction(q_from, q_via, q_to, task.via_fraction) * T
+            if task.via_path == "vertical":
+                # the vertical leg is the short one next to the pick or the place: a straight line at rest
+                # on both ends, so the block leaves and meets the surface straight down
+                leg_first = a in ("start", "end")  # the leg is the end of the arrow at the pick or the place
+                t_leg = t1 if leg_first else T - t1
+                pa, pb = (poses[a], poses[via]) if leg_first else (poses[via], poses[c])
+                qa = q_from if leg_first else q_via
+                try:
+                    leg = CartesianLine(pa, pb, t_leg, qa, arm, n_samples=100, time_law="rest")
+                except IKError as e:
+                    raise PlanError(f"block {b}: vertical leg {a if leg_first else via}->"
+                                    f"{via if leg_first else c}: {e}") from e
+                if leg_first:
+                    add(f"{a}->{via}", b, leg, suction)
+                    add(f"{via}->{c}", b, Quintic(q_via, q_to, T - t_leg, v1=v1), suction)
+                else:
+                    add(f"{a}->{via}", b, Quintic(q_from, q_via, T - t_leg, v0=v0), suction)
+                    add(f"{via}->{c}", b, leg, suction)
+                return
+            if task.via_path == "via":
+                traj = ViaQuintic(q_from, q_via, q_to, t1, T, v0=v0, v1=v1,
+                                  vm=via_velocity(q_from, q_via, q_to, t1, T))
+            else:
+                traj = SeedThreePoint(q_from, q_via, q_to, t1, T, vm=(q_to - q_from) / T, v0=v0, v1=v1)
+            add(f"{a}->{via}->{c}", b, traj, suction)
+
+        if task.approach and lift:
+            through("q0", "lift", "start", dur["to_start"], 0.0, 0.0, False)
+        else:
+            add("q0->start", b, Quintic(q0, wp["start"], dur["to_start"]), False)
         add("grip", b, Dwell(wp["start"], dur["grip"]), True)
-        if task.lift:
-            add("start->lift->A", b, through(wp["start"], wp["lift"], wp["A"], dur["to_a"], 0.0, vA), True)
+        if lift:
+            through("start", "lift", "A", dur["to_a"], 0.0, vA, True)
         else:
             add("start->A", b, Quintic(wp["start"], wp["A"], dur["to_a"], v1=vA), True)
         add("A=>B", b, line, True)
-        if task.lay:
-            add("B->lay->end", b, through(wp["B"], wp["lay"], wp["end"], dur["to_end"], vB, 0.0), True)
+        if lay:
+            through("B", "lay", "end", dur["to_end"], vB, 0.0, True)
         else:
             add("B->end", b, Quintic(wp["B"], wp["end"], dur["to_end"], v0=vB), True)
         add("release", b, Dwell(wp["end"], dur["release"]), False)
-        if task.retreat and task.lay:
-            add("end->lay->q0", b, through(wp["end"], wp["lay"], q0, dur["to_q0"], 0.0, 0.0), False)
+        if task.retreat and lay:
+            through("end", "lay", "q0", dur["to_q0"], 0.0, 0.0, False)
         else:
             add("end->q0", b, Quintic(wp["end"], q0, dur["to_q0"]), False)
         waypoints.append(wp)

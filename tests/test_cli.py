@@ -34,7 +34,7 @@ def test_no_command_prints_help_and_exits_2():
 def test_plan_default_prints_segments_and_peaks():
     r = rig("plan")
     assert r.returncode == 0, r.stderr
-    assert "A=>B" in r.stdout and "start->lift->A" in r.stdout and "peak deg/s" in r.stdout
+    assert "A=>B" in r.stdout and "lift->A" in r.stdout and "lay->end" in r.stdout and "peak deg/s" in r.stdout
     assert "within 100 deg/s and 500 deg/s^2" in r.stdout
     assert r.stdout.startswith("Plan for"), "nothing may be printed before the plan (e.g. an import banner)"
 
@@ -43,7 +43,7 @@ def test_plan_json_is_parseable():
     r = rig("plan", "seed_fixed", "--json")
     assert r.returncode == 0, r.stderr
     data = json.loads(r.stdout)
-    assert len(data["segments"]) == 14 and data["violations"] == []
+    assert len(data["segments"]) == 22 and data["violations"] == []
 
 
 def test_plan_that_breaks_limits_exits_1_and_lists_them(tmp_path):
@@ -51,7 +51,7 @@ def test_plan_that_breaks_limits_exits_1_and_lists_them(tmp_path):
     p.write_text('extends = "seed_fixed"\n[task.durations]\nto_q0 = 2.0\n')
     r = rig("plan", p)
     assert r.returncode == 1
-    assert "LIMITS BROKEN" in r.stdout and "joint1" in r.stdout and "end->lay->q0" in r.stdout
+    assert "LIMITS BROKEN" in r.stdout and "joint1" in r.stdout and "lay->q0" in r.stdout
 
 
 def test_list_shows_library_and_profiles():

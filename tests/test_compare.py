@@ -41,7 +41,7 @@ def test_known_time_shift_is_found_within_a_tick_and_leaves_no_error(base_log, t
     assert res.cup_rms_mm < 0.01
     # events: 50 ms apart in raw time, aligned after the shift
     seg = [e for e in res.events if e["kind"] == "segment"]
-    assert len(seg) == 13
+    assert len(seg) == len(build_plan().segments) - 1  # every segment change, matched
     assert all(abs(e["dt_ms"] - 50.0) < 1e-6 for e in seg)
     assert all(abs(e["dt_aligned_ms"]) < 10.0 for e in res.events)
     assert res.metrics()["missing_events"] == 0

@@ -41,7 +41,7 @@ def test_default_plan_passes(default_plan):
     # the joins at A and B keep the line's speed (0.30 m in 3 s = 100 mm/s)
     joins = rep.select(check="stall")
     at = {(f.block, f.segment) for f in joins}
-    assert (1, "start->lift->A | A=>B") in at and (2, "A=>B | B->lay->end") in at
+    assert (1, "lift->A | A=>B") in at and (2, "A=>B | B->lay") in at
     for f in joins:
         assert f.value == pytest.approx(100.0, abs=5.0)
     assert "PASSED" in rep.text()
@@ -52,13 +52,12 @@ def test_rest_to_rest_line_fails_on_the_stall_at_A_and_B(rest_plan):
     assert not rep.passed
     assert {f.check for f in rep.failures} == {"stall"}
     joins = {(f.block, f.segment): f for f in rep.failures if "|" in f.segment}
-    assert set(joins) == {(b, s) for b in (1, 2) for s in ("start->lift->A | A=>B", "A=>B | B->lay->end")}
+    assert set(joins) == {(b, s) for b in (1, 2) for s in ("lift->A | A=>B", "A=>B | B->lay")}
     for (b, seg), f in joins.items():
         assert f.value < 1.0  # mm/s: the arm stops
         assert f.bound == 10.0
-        t_join = rest_plan.segments[[s.name for s in rest_plan.segments].index("A=>B") + 7 * (b - 1)].t0
-        if seg.startswith("A=>B"):
-            t_join += rest_plan.task.durations["line"]
+        line = next(s for s in rest_plan.segments if s.name == "A=>B" and s.block == b)
+        t_join = line.t1 if seg.startswith("A=>B") else line.t0
         assert abs(f.time - t_join) <= 0.02
     text = rep.text()
     assert "FAILED" in text and "must not stop at A" in text and "must not stop at B" in text
@@ -121,11 +120,11 @@ def test_velocity_discontinuity_at_a_join():
 def test_limit_violations_come_from_the_lab_checker(default_plan):
     s = default_plan.sample(0.01)
     q = s.q.copy()
-    m = s.labels == "end->lay->q0"
+    m = s.labels == "lay->q0"
     q[m, 0] *= 1.3  # a faster return: joint 1 over 100 deg/s
     rep = check_samples(s.t, q, s.labels, 0.01, block=s.block)
     v = rep.select(check="velocity_limit", passed=False)
-    assert v and all(f.segment == "end->lay->q0" and f.joint == 1 for f in v)
+    assert v and all(f.segment == "lay->q0" and f.joint == 1 for f in v)
     assert all(f.value > 100.0 and f.bound == 100.0 for f in v)
 
 
@@ -141,7 +140,7 @@ def test_junit_round_trip(rest_plan, tmp_path):
     assert len(failed) == int(root.get("failures")) == 6
     assert {c.get("classname") for c in failed} == {"smoothness.plan.stall"}
     names = {c.get("name") for c in failed}
-    assert "block 1: start->lift->A | A=>B" in names and "block 2: A=>B | B->lay->end" in names
+    assert "block 1: lift->A | A=>B" in names and "block 2: A=>B | B->lay" in names
     msg = failed[0].find("failure").get("message")
     assert "stall" in msg and "mm/s" in msg
     ok = check_plan(build_plan()).to_junit(tmp_path / "ok.xml")

@@ -21,7 +21,7 @@ def test_default_task_runs_on_the_kinematic_backend(plan):
     # the ideal robot measures, one tick later, what was commanded
     np.testing.assert_allclose(ticks[10].feedback.q, ticks[9].q_cmd)
     np.testing.assert_allclose(final.q, s.q[-1])
-    assert [t.segment for t in ticks[::50]][:3] == ["q0->start"] * 3
+    assert [t.segment for t in ticks[::50]][:3] == ["q0->lift"] * 3
     assert not final.suction
 
 

@@ -19,7 +19,8 @@ def samples(plan):
 
 def test_default_plan_has_the_seed_states_for_each_block(plan):
     names = [(s.block, s.name) for s in plan.segments]
-    per_block = ["q0->start", "grip", "start->lift->A", "A=>B", "B->lay->end", "release", "end->lay->q0"]
+    per_block = ["q0->lift", "lift->start", "grip", "start->lift", "lift->A", "A=>B", "B->lay", "lay->end",
+                 "release", "end->lay", "lay->q0"]
     assert names == [(b, n) for b in (1, 2) for n in per_block]
     assert plan.duration == pytest.approx(2 * sum(default_task().durations.values()))
 
@@ -50,7 +51,7 @@ def test_samples_are_uniform_and_labelled(samples, plan):
     labels = samples.labels
     # suction is on exactly from the grip to the release of each block
     on = samples.suction
-    carry = np.isin(labels, ["grip", "start->lift->A", "A=>B", "B->lay->end"])
+    carry = np.isin(labels, ["grip", "start->lift", "lift->A", "A=>B", "B->lay", "lay->end"])
     np.testing.assert_array_equal(on, carry)
     assert set(np.unique(samples.block)) == {1, 2}
 
@@ -82,21 +83,43 @@ def test_waypoints_can_be_switched_off():
     assert "lift" not in p.waypoints[0] and "lay" not in p.waypoints[0]
 
 
-def test_seed_three_point_option_is_used():
-    p = build_plan(default_task().replace(via_path="seed3", durations={"to_q0": 6.0}))
-    assert {s.kind for s in p.segments if "lift" in s.name or "lay" in s.name} == {"seed3"}
+def test_waypoints_per_block():
+    p = build_plan(default_task().replace(lay=(True, False)))
+    assert "lay" in p.waypoints[0] and "lay" not in p.waypoints[1]
+    assert [s.name for s in p.segments if s.block == 2][-3:] == ["B->end", "release", "end->q0"]
+    with pytest.raises(InputError, match="one flag per block"):
+        default_task().replace(lay=(True,))
+
+
+def test_vertical_legs_are_straight_up_and_down(plan, samples):
+    for name in ("lift->start", "start->lift", "lay->end", "end->lay"):
+        for b in (1, 2):
+            m = (samples.labels == name) & (samples.block == b)
+            T = fk(samples.q[m])
+            xy = T[:, :2, 3]
+            assert np.abs(xy - xy[0]).max() < 1e-6, (name, b)
+            assert np.ptp(T[:, 2, 3]) > 0.03  # it really moves vertically
+            np.testing.assert_allclose(T[:, :3, 2], np.broadcast_to([0, 0, -1], (m.sum(), 3)), atol=1e-6)
+
+
+@pytest.mark.parametrize("path,kind", [("via", "via"), ("seed3", "seed3")])
+def test_through_the_waypoint_options(path, kind):
+    p = build_plan(default_task().replace(via_path=path, durations={"to_q0": 6.0}))
+    names = [s.name for s in p.segments[:7]]
+    assert names == ["q0->lift->start", "grip", "start->lift->A", "A=>B", "B->lay->end", "release", "end->lay->q0"]
+    assert {s.kind for s in p.segments if "lift" in s.name or "lay" in s.name} == {kind}
 
 
 def test_too_fast_plan_is_refused_with_every_violation():
     with pytest.raises(LimitError) as e:
         build_plan(default_task().replace(durations={"to_q0": 2.0}))
     v = e.value.violations
-    assert v and all(x.segment == "end->lay->q0" for x in v)
+    assert v and all(x.segment == "lay->q0" for x in v)
     assert {x.block for x in v} == {1, 2}
     assert {x.kind for x in v} >= {"velocity"}
     first = v[0]
     assert first.joint == 0 and abs(first.value) > np.radians(100)
-    assert "joint1" in str(e.value) and "deg/s" in str(e.value) and "end->lay->q0" in str(e.value)
+    assert "joint1" in str(e.value) and "deg/s" in str(e.value) and "lay->q0" in str(e.value)
 
 
 def test_limit_check_differences_like_the_lab():

@@ -3,10 +3,8 @@
 Each plan runs once per module (fixtures); the tests read its metrics and
 per-tick probes. Run with ``-s`` to see the numbers.
 
-The "fixed plan" here is the planner's default task with a 10 cm lay point:
-with the default 4 cm one the B -> lay -> end path already passes block 2's
-corner within a millimetre of block 1 in the plan itself (FK of the
-commands), so any servo lag makes it strike (see docs/twin.md).
+The "fixed plan" here is the planner's default task: the seed's fixed plan,
+with vertical legs at the lift and lay points.
 """
 import numpy as np
 import pytest
@@ -14,11 +12,11 @@ import pytest
 from planner.statemachine import run_plan
 from planner.task import build_plan, default_task
 from twin import SceneDescription, TwinRobot, load_profile
-from twin.record import Recorder, splice_blocks
+from twin.record import Recorder
 
 pytestmark = pytest.mark.slow
 
-FIXED = default_task().replace(lay_height=0.10)
+FIXED = default_task()
 ONE_BLOCK = FIXED.replace(picks=(FIXED.picks[0],))
 
 
@@ -42,7 +40,7 @@ def _samples(task):
 @pytest.fixture(scope="module")
 def no_lay_for_block2():
     """Block 1 placed with the fixed plan, block 2 lifted from B onto it without ``lay``."""
-    return splice_blocks([(_samples(FIXED), 1), (_samples(FIXED.replace(lay=False)), 2)])
+    return _samples(FIXED.replace(lay=(True, False)))
 
 
 @pytest.fixture(scope="module")

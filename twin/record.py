@@ -3,9 +3,6 @@
 :class:`Recorder` is a ``recorder`` for :func:`planner.statemachine.run_plan`;
 it keeps the segment label, the commanded and measured joints and every
 ``Feedback.extra`` probe of every tick, and answers questions by segment.
-:func:`splice_blocks` builds one sample stream from several plans, block by
-block (for instance block 1 from the fixed plan and block 2 from a plan
-without ``lay``), to isolate one block's failure.
 """
 from __future__ import annotations
 
@@ -74,32 +71,3 @@ class Recorder:
         if idx.size == 0:
             raise KeyError(f"no ticks in segment {segment!r} (block {block})")
         return self.extra(name)[idx[-ticks:]]
-
-
-def splice_blocks(parts):
-    """One :class:`planner.task.Samples` stream from ``[(samples, block), ...]`` taken in order.
-
-    Every part must start and end at the same rest pose (every plan of
-    :func:`planner.task.build_plan` does), so the joins are continuous.
-    """
-    from planner.task import Samples
-
-    names, chunks = [], []
-    for samples, block in parts:
-        m = samples.block == block
-        if not m.any():
-            raise ValueError(f"splice_blocks: no samples of block {block}")
-        seg = samples.segment[m]
-        local = {}
-        for s in np.unique(seg):
-            local[int(s)] = len(names)
-            names.append(samples.segment_names[int(s)])
-        chunks.append((samples, m, np.array([local[int(s)] for s in seg])))
-    dt = parts[0][0].control_period
-    q = np.concatenate([s.q[m] for s, m, _ in chunks])
-    return Samples(t=np.arange(len(q)) * dt, q=q, qd=np.concatenate([s.qd[m] for s, m, _ in chunks]),
-                   qdd=np.concatenate([s.qdd[m] for s, m, _ in chunks]),
-                   suction=np.concatenate([s.suction[m] for s, m, _ in chunks]),
-                   segment=np.concatenate([g for _, _, g in chunks]),
-                   block=np.concatenate([s.block[m] for s, m, _ in chunks]),
-                   segment_names=names, control_period=dt)

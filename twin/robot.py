@@ -41,6 +41,11 @@ SIDE_NORMAL_Z = 0.5
 SETTLE_TIME = 0.3
 #: A block that moved less than this (m, summed over x, y, z) since its last contact query is at rest.
 MOVE_EPS = 2e-6
+#: An episode of a carried block sliding on a support shorter than this (m) is slip, not drag:
+#: the compliant arm settling as it takes the block's load at lift-off, or as it lands it. It is
+#: reported as ``slip_mm``; the seed's dragging is centimetres.
+DRAG_SLIP = 1e-3
+
 #: Joint speed (rad/s) above which the physics is considered to have blown up.
 QD_BLOWUP = 200.0
 
@@ -174,6 +179,7 @@ class TwinRobot(Robot):
         self._flags = [(0, 0, 0, 0, 0)] * nb
         self._knocked = [0.0] * nb
         self._drag_done = [0.0] * nb
+        self._slip_done = [0.0] * nb      # episodes under DRAG_SLIP: lift-off and landing slip
         self._drag_open = [None] * nb     # (start_xy, max_so_far) of an open drag episode
         self._support_ticks = [0] * nb
         self._wall_ticks = [0] * nb
@@ -350,12 +356,10 @@ class TwinRobot(Robot):
                         if d > ep[2]:
                             ep[2] = d
                 elif ep is not None:
-                    self._drag_done[k] += ep[2]
-                    self._drag_open[k] = None
+                    self._close_drag(k, ep)
             else:
                 if ep is not None:
-                    self._drag_done[k] += ep[2]
-                    self._drag_open[k] = None
+                    self._close_drag(k, ep)
                 if t < self._knock_ref_time[k]:
                     self._knock_ref[k] = pos
                 else:
@@ -404,9 +408,17 @@ class TwinRobot(Robot):
                 self._stall_ticks[j] = 0
                 self._stalled[j] = False
 
+    def _close_drag(self, k, ep) -> None:
+        """End a carried-block-on-a-support episode: drag if it slid DRAG_SLIP or more, else slip."""
+        if ep[2] >= DRAG_SLIP:
+            self._drag_done[k] += ep[2]
+        else:
+            self._slip_done[k] += ep[2]
+        self._drag_open[k] = None
+
     def _drag_mm(self, k) -> float:
         ep = self._drag_open[k]
-        return self._drag_done[k] + (ep[2] if ep is not None else 0.0)
+        return self._drag_done[k] + (ep[2] if ep is not None and ep[2] >= DRAG_SLIP else 0.0)
 
     # ------------------------------------------------------------------ results
     def block_poses(self) -> np.ndarray:
@@ -431,7 +443,7 @@ class TwinRobot(Robot):
         for j in range(N_JOINTS):
             m[f"saturated_s_joint{j + 1}"] = self._sat_ticks[j] * self.control_period
         poses = self.block_poses()
-        tot = {"drag_mm": 0.0, "support_contact_carried_ticks": 0.0, "wall_contact_ticks": 0.0,
+        tot = {"drag_mm": 0.0, "slip_mm": 0.0, "support_contact_carried_ticks": 0.0, "wall_contact_ticks": 0.0,
                "block_contact_ticks": 0.0, "block_strike_ticks": 0.0}
         for k in range(len(self.bodies.blocks)):
             n = f"_block{k + 1}"
@@ -439,7 +451,9 @@ class TwinRobot(Robot):
             pos = poses[k, :3]
             R = np.array(p.getMatrixFromQuaternion(poses[k, 3:].tolist())).reshape(3, 3)
             up = float(np.max(np.abs(R[2, :])))
-            vals = {"drag_mm": self._drag_mm(k) * 1000,
+            ep = self._drag_open[k]
+            open_slip = ep[2] if ep is not None and ep[2] < DRAG_SLIP else 0.0
+            vals = {"drag_mm": self._drag_mm(k) * 1000, "slip_mm": (self._slip_done[k] + open_slip) * 1000,
                     "support_contact_carried_ticks": float(self._support_ticks[k]),
                     "wall_contact_ticks": float(self._wall_ticks[k]),
                     "block_contact_ticks": float(self._bb_ticks[k]),
