@@ -66,7 +66,9 @@ class Task:
     the same turned by 90 deg; the default keeps joint 6 well inside its
     range at the pad, where ``rz = -pi/2`` would put it at 176 deg);
     ``via_fraction``: None (default) times the via point by the share of
-    joint travel before it, clipped to [0.25, 0.75];
+    joint travel before it, clipped to [0.25, 0.75]; ``leg_time``: seconds of
+    each vertical leg (``via_path = "vertical"``), taken from its arrow's
+    duration;
     ``boundary_velocity``: ``"jacobian"`` or the seed's ``"difference"``.
     """
 
@@ -88,6 +90,7 @@ class Task:
     approach: bool = True
     via_path: str = "vertical"
     via_fraction: float | None = None
+    leg_time: float = 1.0
     line_ends: str = "velocity"
     boundary_velocity: str = "jacobian"
     line_samples: int = 1000
@@ -114,7 +117,7 @@ class Task:
         for i, p in enumerate(self.picks):
             if len(p) != 2:
                 raise InputError(f"Task.picks[{i}]: expected (x, y), got {p!r}")
-        for name in ("lift_height", "lay_height", "block_size"):
+        for name in ("lift_height", "lay_height", "block_size", "leg_time"):
             if not getattr(self, name) > 0:
                 raise InputError(f"Task.{name}: expected a positive length in metres, got {getattr(self, name)}")
         for name in ("lift", "lay"):
@@ -352,12 +355,14 @@ def build_plan(task: Task | None = None, arm: ArmModel = DEFAULT_ARM, *, check: 
         def through(a, via, c, T, v0, v1, suction):
             """The arrow a -> via -> c, by the task's via path; adds one segment, or two for vertical legs."""
             q_from, q_via, q_to = wp.get(a, q0), wp[via], wp.get(c, q0)
-            t1 = via_time_fraction(q_from, q_via, q_to, task.via_fraction) * T
             if task.via_path == "vertical":
                 # the vertical leg is the short one next to the pick or the place: a straight line at rest
                 # on both ends, so the block leaves and meets the surface straight down
                 leg_first = a in ("start", "end")  # the leg is the end of the arrow at the pick or the place
-                t_leg = t1 if leg_first else T - t1
+                t_leg = task.leg_time
+                if t_leg >= T:
+                    raise PlanError(f"block {b}: arrow {a}->{via}->{c} lasts {T} s, not more than its vertical "
+                                    f"leg (leg_time {t_leg} s); lengthen the arrow or shorten leg_time")
                 pa, pb = (poses[a], poses[via]) if leg_first else (poses[via], poses[c])
                 qa = q_from if leg_first else q_via
                 try:
@@ -372,6 +377,7 @@ def build_plan(task: Task | None = None, arm: ArmModel = DEFAULT_ARM, *, check: 
                     add(f"{a}->{via}", b, Quintic(q_from, q_via, T - t_leg, v0=v0), suction)
                     add(f"{via}->{c}", b, leg, suction)
                 return
+            t1 = via_time_fraction(q_from, q_via, q_to, task.via_fraction) * T
             if task.via_path == "via":
                 traj = ViaQuintic(q_from, q_via, q_to, t1, T, v0=v0, v1=v1,
                                   vm=via_velocity(q_from, q_via, q_to, t1, T))

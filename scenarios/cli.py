@@ -141,6 +141,9 @@ def print_outcome(o, out=sys.stdout) -> None:
     if o.expectations:
         w = max(len(str(e.expectation)) for e in o.expectations)
         for e in o.expectations:
+            if e.skipped:
+                out.write(f"  [skip] {str(e.expectation):<{w}}   not measured by the {o.backend} backend\n")
+                continue
             a = e.actual
             shown = f"{a:.3f}" if isinstance(a, float) else str(a)
             out.write(f"  [{'pass' if e.passed else 'FAIL'}] {str(e.expectation):<{w}}   actual {shown}\n")

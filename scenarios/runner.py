@@ -29,13 +29,19 @@ _BLOCK_SUFFIX = re.compile(r"^(.*)_block\d+$")
 
 @dataclass
 class ExpectationResult:
+    """One expectation checked: ``passed`` is None when this backend does not measure the metric."""
+
     expectation: Expectation
     actual: object
-    passed: bool
+    passed: bool | None
 
     @property
     def name(self) -> str:
         return self.expectation.metric
+
+    @property
+    def skipped(self) -> bool:
+        return self.passed is None
 
     def to_dict(self) -> dict:
         return {"metric": self.name, "expect": str(self.expectation), "actual": self.actual, "passed": self.passed}
@@ -57,7 +63,7 @@ class RunOutcome:
 
     @property
     def passed(self) -> bool:
-        return self.fault is None and all(e.passed for e in self.expectations)
+        return self.fault is None and all(e.passed is not False for e in self.expectations)
 
     def to_dict(self) -> dict:
         return {"scenario": self.scenario, "backend": self.backend, "passed": self.passed, "fault": self.fault,
@@ -161,15 +167,38 @@ def aggregate(metrics: dict) -> dict:
     return out
 
 
-def evaluate(expectations, metrics: dict, where: str = "") -> list[ExpectationResult]:
-    """Check each expectation against the metrics; an unknown metric is a :class:`ScenarioError`."""
+LOG_METRICS = ("duration_s", "ticks", "tracking_rms_deg", "tracking_max_deg", "cup_err_mm_max_log", "smooth",
+               "smooth_failures", "line_speed_ratio_min")
+
+
+def known_metrics(n_blocks: int) -> set:
+    """Every metric name some backend can produce for a task of ``n_blocks`` blocks."""
+    from twin import TwinRobot
+
+    names = set(LOG_METRICS) | TwinRobot.metric_names(n_blocks)
+    names |= {f"line_speed_ratio_{end}_block{k + 1}" for end in "AB" for k in range(n_blocks)}
+    return set(aggregate(dict.fromkeys(names, 0.0)))
+
+
+def check_expectations(scn: Scenario) -> None:
+    """Refuse (before anything runs) an ``[expect]`` metric that no backend produces."""
+    import difflib
+
+    known = known_metrics(len(scn.task.picks))
+    for e in scn.expect:
+        if e.metric not in known:
+            close = difflib.get_close_matches(e.metric, known, n=3)
+            hint = f" (did you mean {' or '.join(close)}?)" if close else ""
+            raise ScenarioError(f"{scn.path}: [expect] {e.metric}: no backend measures such a metric{hint}; "
+                                f"known metrics: {', '.join(sorted(known))}")
+
+
+def evaluate(expectations, metrics: dict, backend: str = "") -> list[ExpectationResult]:
+    """Check each expectation; one on a metric this backend does not measure is skipped (passed None)."""
     out = []
     for e in expectations:
-        if e.metric not in metrics:
-            names = ", ".join(sorted(metrics))
-            raise ScenarioError(f"{where}: [expect] {e.metric}: this run has no such metric; available: {names}")
-        actual = metrics[e.metric]
-        out.append(ExpectationResult(e, actual, e.holds(actual)))
+        actual = metrics.get(e.metric)
+        out.append(ExpectationResult(e, actual, e.holds(actual) if e.metric in metrics else None))
     return out
 
 
@@ -191,6 +220,7 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     """
     kind = backend or scn.backend["kind"]
     t_wall = time.monotonic()
+    check_expectations(scn)
     plan = build_plan(scn.task, DEFAULT_ARM, control_period=scn.control_period)
     samples = plan.sample(scn.control_period)
     run_dir = Path(out) if out is not None else default_run_dir(scn, kind)
@@ -223,7 +253,7 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     log = read_log(log_path)
     metrics.update(log_metrics(log, samples))
     metrics = aggregate(metrics)
-    results = evaluate(scn.expect, metrics, str(scn.path)) if fault is None else \
+    results = evaluate(scn.expect, metrics, kind) if fault is None else \
         [ExpectationResult(e, metrics.get(e.metric), False) for e in scn.expect]
     outcome = RunOutcome(scenario=scn.name, backend=kind, run_dir=run_dir, log_path=log_path, metrics=metrics,
                          expectations=results, fault=fault, files=files)
@@ -249,4 +279,4 @@ def _jsonable(o):
 
 
 __all__ = ["run_scenario", "RunOutcome", "ExpectationResult", "make_robot", "evaluate", "log_metrics",
-           "aggregate", "PlanError"]
+           "aggregate", "known_metrics", "check_expectations", "PlanError"]

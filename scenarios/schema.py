@@ -4,7 +4,8 @@ A scenario says what to run and what must hold::
 
     name = "seed_fixed"
     description = "the seed's final plan, nominal arm"
-    extends = "base"              # another scenario: a library name or a path
+    extends = "base"              # another scenario: a library name or a path; its tables are merged,
+                                  # except profile and [expect], which a child replaces whole
 
     profile = "nominal"           # a shipped twin profile or a profile file, or a [profile] table
     [scene]                       # the twin's scene (twin.SceneDescription fields)
@@ -12,7 +13,7 @@ A scenario says what to run and what must hold::
     [task.durations]              # seconds per arrow: to_start, grip, to_a, line, to_end, release, to_q0
     [timing]                      # control_period (s), physics_step (s)
     [backend]                     # kind = "twin" | "kinematic" | "serial", port, gui
-    [expect]                      # metric = "<= 2", "== 0", ">= 10", or true/false
+    [expect]                      # metric = "<= 2", "== 0", ">= 10", "in [10, 20]", or true/false
 
 Unknown keys, wrong types, missing fields and impossible values raise
 :class:`ScenarioFileError`, which names the file, the key path, the line
@@ -46,7 +47,9 @@ DEG_FIELDS = {"q0": "q0_deg", "cup_rpy": "cup_rpy_deg", "place_yaw": "place_yaw_
 FROM_SCENE = ("picks", "pick_z", "place_xy", "place_z", "block_size", "slot_a", "slot_b")
 OPS = {"<=": lambda a, b: a <= b, "<": lambda a, b: a < b, ">=": lambda a, b: a >= b,
        ">": lambda a, b: a > b, "==": lambda a, b: a == b, "!=": lambda a, b: a != b}
-_EXPR = re.compile(r"^\s*(<=|>=|==|!=|<|>)\s*([-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)\s*$")
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_EXPR = re.compile(rf"^\s*(<=|>=|==|!=|<|>)\s*({_NUM})\s*$")
+_RANGE = re.compile(rf"^\s*in\s*\[\s*({_NUM})\s*,\s*({_NUM})\s*\]\s*$")
 
 
 @dataclass(frozen=True)
@@ -54,8 +57,8 @@ class Expectation:
     """One ``[expect]`` line: ``metric op value`` (or a flag that must be true/false)."""
 
     metric: str
-    op: str
-    value: float | bool
+    op: str  # one of OPS, or "in" with value (low, high), both inclusive
+    value: float | bool | tuple
     source: str = ""
 
     def holds(self, actual) -> bool:
@@ -63,11 +66,15 @@ class Expectation:
             return bool(actual) == self.value
         if actual is None or (isinstance(actual, float) and math.isnan(actual)):
             return False
+        if self.op == "in":
+            return self.value[0] <= float(actual) <= self.value[1]
         return OPS[self.op](float(actual), float(self.value))
 
     def __str__(self) -> str:
         if isinstance(self.value, bool):
             return f"{self.metric} is {str(self.value).lower()}"
+        if self.op == "in":
+            return f"{self.metric} in [{self.value[0]:g}, {self.value[1]:g}]"
         return f"{self.metric} {self.op} {self.value:g}"
 
 
@@ -208,9 +215,12 @@ def _resolve(path: Path, chain: tuple = ()) -> tuple[dict, list, dict]:
         owners.update(powners)
         files = pfiles + files
         data = _merge(parent, {k: v for k, v in data.items() if k != "extends"})
-        # a profile given as a string replaces a parent's table and vice versa: no half merge
-        if "profile" in rd.data:
-            data["profile"] = copy.deepcopy(rd.data["profile"])
+        # a profile given as a string replaces a parent's table and vice versa: no half merge;
+        # and [expect] says what must hold for this scenario, so a child's replaces the parent's whole
+        # (a fixed scenario must not inherit its failure's bounds)
+        for whole in ("profile", "expect"):
+            if whole in rd.data:
+                data[whole] = copy.deepcopy(rd.data[whole])
     for keypath in _keypaths(rd.data):
         owners[keypath] = rd
     return data, files, owners
@@ -353,6 +363,10 @@ def _task(t: dict, scene: dict, err) -> Task:
             if not isinstance(v, list) or not v or not all(isinstance(r, list) and len(r) == 2 for r in v):
                 raise err(key, f"expected a list of [x, y] block centres in metres, got {v!r}")
             kw[k] = tuple(tuple(_numbers(r, key, err)) for r in v)
+        elif k in ("lift", "lay"):
+            if not (isinstance(v, bool) or (isinstance(v, list) and all(isinstance(x, bool) for x in v))):
+                raise err(key, f"expected true or false, or one true/false per block, got {v!r}")
+            kw[k] = tuple(v) if isinstance(v, list) else v
         elif isinstance(default, bool):
             if not isinstance(v, bool):
                 raise err(key, f"expected true or false, got {v!r}")
@@ -423,9 +437,16 @@ def _expect(e: dict, err) -> list[Expectation]:
             continue
         if not isinstance(v, str):
             raise err(key, f"expected a bound like \"<= 2\" or true/false, got {v!r}")
+        r = _RANGE.match(v)
+        if r:
+            lo, hi = float(r.group(1)), float(r.group(2))
+            if lo > hi:
+                raise err(key, f"range [{lo:g}, {hi:g}] is empty: the low end is above the high end")
+            out.append(Expectation(k, "in", (lo, hi), key))
+            continue
         m = _EXPR.match(v)
         if not m:
-            raise err(key, f"expected a bound like \"<= 2\", \">= 10\" or \"== 0\" "
+            raise err(key, f"expected a bound like \"<= 2\", \">= 10\", \"== 0\" or \"in [10, 20]\" "
                            f"(operators {', '.join(OPS)}), got {v!r}")
         out.append(Expectation(k, m.group(1), float(m.group(2)), key))
     return out

@@ -65,6 +65,7 @@ def test_run_on_the_kinematic_backend_writes_the_run_folder(tmp_path):
     r = rig("run", "seed_fixed", "--backend", "kinematic", "--out", out, "--quiet")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "PASSED" in r.stdout and "[pass] smooth is true" in r.stdout
+    assert "[skip] drag_mm == 0   " in r.stdout and "not measured by the kinematic backend" in r.stdout
     for f in ("log.csv", "log.meta.json", "summary.json", "joints.png", "cup_path.png"):
         assert (out / f).exists(), f
     summary = json.loads((out / "summary.json").read_text())
@@ -85,7 +86,8 @@ def test_unknown_metric_in_expect_exits_2(tmp_path):
     p = tmp_path / "typo.toml"
     p.write_text('extends = "seed_fixed"\n[expect]\nsmoth = true\n')
     r = rig("run", p, "--backend", "kinematic", "--out", tmp_path / "run", "--quiet", "--no-plots")
-    assert r.returncode == 2 and "smoth" in r.stderr and "available" in r.stderr
+    assert r.returncode == 2 and "smoth" in r.stderr and "did you mean smooth" in r.stderr
+    assert not (tmp_path / "run").exists(), "a typo in [expect] is refused before anything runs"
 
 
 @pytest.fixture(scope="module")

@@ -49,7 +49,9 @@ def test_extends_changes_one_knob_and_resolves_relative(tmp_path):
     """)
     scn = load_scenario(p)
     assert scn.task.lift_height == 0.06 and not scn.task.lay and scn.task.durations["line"] == 4.0
-    assert [e.metric for e in scn.expect] == ["smooth"]
+    assert [e.metric for e in scn.expect] == ["smooth"]  # inherited: the child has no [expect]
+    q = write(tmp_path, "grandchild.toml", 'extends = "child.toml"\n[expect]\ndrag_mm = "== 0"\n')
+    assert [e.metric for e in load_scenario(q).expect] == ["drag_mm"]  # replaced whole, not merged
     assert [c.name for c in scn.chain] == ["base.toml", "child.toml"]
 
 
@@ -71,6 +73,15 @@ def test_scene_layout_feeds_the_task_unless_the_task_overrides(tmp_path):
     assert scn.task.picks[0] == (0.40, 0.12)      # the cup expects the nominal spot
     assert scn.scene().blocks[0] == (0.41, 0.12)  # the block really is 10 mm off
     assert scn.task.place_z == pytest.approx(0.17)
+
+
+def test_per_block_waypoints(tmp_path):
+    p = write(tmp_path, "w.toml", "[task]\nlay = [true, false]\n")
+    assert load_scenario(p).task.lay == (True, False)
+    bad = write(tmp_path, "b.toml", "[task]\nlay = [true]\n")
+    with pytest.raises(ScenarioFileError, match="one flag per block") as e:
+        load_scenario(bad)
+    assert e.value.key == "task.lay"
 
 
 def test_degrees_variants(tmp_path):
@@ -132,10 +143,16 @@ def test_invalid_toml_and_missing_file(tmp_path):
 
 
 def test_expect_parsing(tmp_path):
-    p = write(tmp_path, "e.toml", '[expect]\ndrag_mm = "== 0"\nsag = "<= 2.5"\nbig = ">= 1e1"\nsmooth = true\n')
+    p = write(tmp_path, "e.toml", '[expect]\ndrag_mm = "== 0"\nsag = "<= 2.5"\nbig = ">= 1e1"\nsmooth = true\n'
+                                  'band = "in [10, 20]"\n')
     ex = {e.metric: e for e in load_scenario(p).expect}
     assert ex["drag_mm"].holds(0.0) and not ex["drag_mm"].holds(0.1)
     assert ex["sag"].holds(2.5) and not ex["sag"].holds(2.51)
     assert ex["big"].holds(10) and not ex["big"].holds(9.9)
     assert ex["smooth"].holds(True) and not ex["smooth"].holds(False)
     assert not ex["sag"].holds(float("nan"))
+    assert ex["band"].holds(10) and ex["band"].holds(20) and not ex["band"].holds(20.1) and not ex["band"].holds(9)
+    assert str(ex["band"]) == "band in [10, 20]"
+    bad = write(tmp_path, "r.toml", '[expect]\nband = "in [20, 10]"\n')
+    with pytest.raises(ScenarioFileError, match="empty"):
+        load_scenario(bad)

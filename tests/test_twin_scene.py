@@ -51,3 +51,11 @@ def test_snapshot_writes_a_png_of_the_scene(tmp_path):
     assert img.std() > 10  # a scene, not a blank frame
     red = (img[..., 0] > 150) & (img[..., 1] < 90) & (img[..., 2] < 90)
     assert red.sum() > 5, "block 1 (red) should be in view"
+
+
+def test_metric_names_are_what_metrics_returns():
+    with TwinRobot("nominal") as tw:
+        for _ in range(3):
+            tw.send_setpoint(tw.q0, False)
+            tw.wait_tick()
+        assert set(tw.metrics()) == TwinRobot.metric_names(len(tw.scene.blocks))

@@ -46,6 +46,15 @@ MOVE_EPS = 2e-6
 #: reported as ``slip_mm``; the seed's dragging is centimetres.
 DRAG_SLIP = 1e-3
 
+#: Names of :meth:`TwinRobot.metrics`: whole-run ones, per-block ones (``<name>_block<k>``), and the
+#: per-block ones that are also summed over the blocks (no suffix).
+RUN_METRICS = ("sim_time_s", "ticks", "physics_steps", "sag_mm_max", "sag_mm_steady_max", "cup_err_mm_max",
+               "cup_err_mm_rms", "grips", "grip_lost", "suction_misses", "stall_events")
+SUMMED_BLOCK_METRICS = ("drag_mm", "slip_mm", "support_contact_carried_ticks", "wall_contact_ticks",
+                        "block_contact_ticks", "block_strike_ticks")
+BLOCK_METRICS = SUMMED_BLOCK_METRICS + ("place_err_mm", "place_dz_mm", "place_err3d_mm", "tilt_deg", "knocked_mm",
+                                        "arm_contact_ticks", "grip_offset_mm", "sag_mm_at_release")
+
 #: Joint speed (rad/s) above which the physics is considered to have blown up.
 QD_BLOWUP = 200.0
 
@@ -430,6 +439,14 @@ class TwinRobot(Robot):
             out.append([*pos, *quat])
         return np.array(out)
 
+    @staticmethod
+    def metric_names(n_blocks: int) -> set:
+        """Every name :meth:`metrics` returns for a scene of ``n_blocks`` blocks (no robot needed)."""
+        names = set(RUN_METRICS) | set(SUMMED_BLOCK_METRICS)
+        names |= {f"saturated_s_joint{j + 1}" for j in range(N_JOINTS)}
+        names |= {f"{m}_block{k + 1}" for m in BLOCK_METRICS for k in range(n_blocks)}
+        return names
+
     def metrics(self) -> dict:
         """Summary of the run so far (flat ``name -> float``, lengths in mm); see ``docs/twin.md``."""
         self._require()
@@ -443,8 +460,7 @@ class TwinRobot(Robot):
         for j in range(N_JOINTS):
             m[f"saturated_s_joint{j + 1}"] = self._sat_ticks[j] * self.control_period
         poses = self.block_poses()
-        tot = {"drag_mm": 0.0, "slip_mm": 0.0, "support_contact_carried_ticks": 0.0, "wall_contact_ticks": 0.0,
-               "block_contact_ticks": 0.0, "block_strike_ticks": 0.0}
+        tot = dict.fromkeys(SUMMED_BLOCK_METRICS, 0.0)
         for k in range(len(self.bodies.blocks)):
             n = f"_block{k + 1}"
             goal = self.scene.goal(k)
