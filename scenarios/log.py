@@ -9,6 +9,7 @@ point. Metadata (scenario, backend, profile, versions, units) is written to
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -74,7 +75,8 @@ class LogWriter:
         self.flush_interval = float(flush_interval)
         self.parquet = parquet
         self._file = open(self.path, "w", newline="")
-        self._csv = csv.writer(self._file)
+        self._buf = io.StringIO()
+        self._csv = csv.writer(self._buf)
         self._columns: list | None = None
         self._extra_keys: list = []
         self._last_flush = time.monotonic()
@@ -100,6 +102,7 @@ class LogWriter:
             self._columns = BASE_COLUMNS + self._extra_keys
             self._csv.writerow(self._columns)
             self.write_metadata(columns=self._columns)
+            self.flush()
         self._pending.append(tick)
         if len(self._pending) >= self.batch or time.monotonic() - self._last_flush >= self.flush_interval:
             self.flush()
@@ -123,8 +126,13 @@ class LogWriter:
         self.rows += len(ticks)
 
     def flush(self) -> None:
-        """Write what is buffered and push it to disk."""
+        """Write what is buffered, whole rows in one write, and push it to disk."""
         self._drain()
+        text = self._buf.getvalue()
+        if text:
+            self._file.write(text)
+            self._buf.seek(0)
+            self._buf.truncate()
         self._file.flush()
         os.fsync(self._file.fileno())
         self._last_flush = time.monotonic()
@@ -257,8 +265,14 @@ def read_log(path, *, validate: bool = True) -> Log:
         meta = json.loads(raw) if raw else {}
         df = table.to_pandas()
     else:
+        raw = p.read_bytes()
+        cut = raw.rfind(b"\n") + 1
+        partial = raw[cut:].strip()
+        if partial:
+            # a run killed mid-write leaves at most one incomplete row: read up to the last whole one
+            meta["partial_last_row_dropped"] = True
         try:
-            df = pd.read_csv(p, dtype={c: str for c in TEXT_COLUMNS}, keep_default_na=True)
+            df = pd.read_csv(io.BytesIO(raw[:cut]), dtype={c: str for c in TEXT_COLUMNS}, keep_default_na=True)
         except pd.errors.EmptyDataError as e:
             raise LogError(f"{p}: the file is empty (no header row)") from e
         except (pd.errors.ParserError, UnicodeDecodeError) as e:
@@ -266,7 +280,7 @@ def read_log(path, *, validate: bool = True) -> Log:
         mp = meta_path_for(p)
         if mp.exists():
             try:
-                meta = json.loads(mp.read_text())
+                meta = {**json.loads(mp.read_text()), **meta}
             except json.JSONDecodeError as e:
                 raise LogError(f"{mp}: metadata is not valid JSON: {e}") from e
     log = Log(df=df, meta=meta, path=p)

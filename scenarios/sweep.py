@@ -84,7 +84,8 @@ DISTS = {"uniform": (("low", "high"), ()), "loguniform": (("low", "high"), ()),
 GRID_RANGE_KEYS = {"start", "stop", "step", "num"}
 STATUSES = ("passed", "failed", "error", "lost", "timeout")
 #: columns of the result table besides the parameters and the metrics
-RUN_COLUMNS = ("run", "run_id", "seed", "status", "passed", "failed", "fault", "error", "log", "wall_time_s")
+RUN_COLUMNS = ("run", "run_id", "seed", "status", "passed", "failed", "skipped", "fault", "error", "log",
+               "wall_time_s")
 #: columns that differ between two executions of the same sweep (timing); everything else is reproducible
 NONDETERMINISTIC_COLUMNS = ("wall_time_s",)
 LOG_POLICIES = ("all", "failed", "none")
@@ -530,7 +531,28 @@ def load_sweep(path, *, backend: str | None = None) -> Sweep:
     sweep = Sweep(path=path.resolve(), name=name, description=desc, base=base, base_path=base_path, seed=seed,
                   backend=be, axes=axes, n_random=n_random, expect=expect, report=report, text=f.text)
     sweep.runs = _expand(sweep, f)
+    _check_metrics(sweep, f)
     return sweep
+
+
+def _check_metrics(sweep: Sweep, f: _File) -> None:
+    """Refuse an [expect] metric that no backend measures (a typo would otherwise be skipped in every run)."""
+    from . import runner
+    from .schema import _expect, load_scenario
+
+    check = getattr(runner, "check_expectations", None)
+    if check is None or not sweep.runs:
+        return
+    scn = load_scenario(sweep.base_path, overrides=sweep.runs[0].overrides)
+    if sweep.expect is not None:
+        scn.expect = _expect(sweep.expect, lambda k, m: f.error(None, k, m))
+    try:
+        check(scn)
+    except ScenarioError as e:
+        m = re.search(r"\[expect\] (\S+?): (.*)", str(e), re.S)
+        if m and sweep.expect is not None:
+            raise f.error(None, f"expect.{m.group(1)}", m.group(2)) from e
+        raise f.error(None, "base", f"the base scenario's [expect]: {str(e)}") from e
 
 
 def _report(f: _File, rep: dict, axes: list[Axis]) -> dict:
@@ -546,9 +568,11 @@ def _report(f: _File, rep: dict, axes: list[Axis]) -> dict:
 
     out = {}
     if "metric" in rep:
-        if not isinstance(rep["metric"], str) or not rep["metric"]:
-            raise f.error("report", "metric", f"expected a metric name, got {rep['metric']!r}")
-        out["metric"] = rep["metric"]
+        m = rep["metric"]
+        m = [m] if isinstance(m, str) else m
+        if not isinstance(m, list) or not m or not all(isinstance(x, str) and x for x in m):
+            raise f.error("report", "metric", f"expected a metric name or a list of them, got {rep['metric']!r}")
+        out["metric"] = m
     if "monotonic" in rep:
         m = rep["monotonic"]
         if isinstance(m, str):
@@ -777,7 +801,7 @@ def execute_run(payload: dict) -> dict:
         try:
             outcome = run_scenario(scn, backend=payload["backend"], out=run_dir, progress=False, plots=False)
         except ScenarioError as e:
-            if "[expect]" in str(e) and "no such metric" in str(e):
+            if "[expect]" in str(e) and ("no such metric" in str(e) or "no backend measures" in str(e)):
                 rec["error_kind"] = "expect"
             raise
         rec["status"] = "passed" if outcome.passed else "failed"
@@ -786,7 +810,8 @@ def execute_run(payload: dict) -> dict:
         rec["metrics"] = {k: _plain(v) for k, v in outcome.metrics.items()}
         rec["expectations"] = [{k: _plain(v) for k, v in e.to_dict().items()} for e in outcome.expectations]
         rec["failed"] = "; ".join(f"{e.expectation} (actual {_fmt(e.actual)})"
-                                  for e in outcome.expectations if not e.passed)
+                                  for e in outcome.expectations if e.passed is False)
+        rec["skipped"] = "; ".join(str(e.expectation) for e in outcome.expectations if e.passed is None)
         policy = payload.get("logs", "all")
         if policy == "none" or (policy == "failed" and outcome.passed):
             for name in ("log.csv", "log.parquet"):
@@ -967,7 +992,7 @@ def dask_client(address):
     if isinstance(address, distributed.Client):
         return address, False
     try:
-        return distributed.Client(address, timeout="20s"), True
+        return distributed.Client(address, timeout="10s"), True
     except (OSError, TimeoutError) as e:
         raise SweepError(f"--dask {address}: cannot reach a Dask scheduler there ({e}); start one with "
                          "`dask scheduler` and workers with `dask worker ADDRESS --nthreads 1`") from e
@@ -1148,8 +1173,7 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
         rec = abort[0]
         metric = re.search(r"\[expect\] (\S+):", rec["error"] or "")
         raise SweepFileError(sweep.path, f"expect.{metric.group(1) if metric else ''}",
-                             f"runs on {sweep.backend} have no such metric; "
-                             + rec["error"].split("no such metric; ", 1)[-1]) from None
+                             f"runs on {sweep.backend}: {rec['error'].split(': ', 2)[-1]}") from None
     finally:
         if bar is not None:
             bar.close()
@@ -1195,7 +1219,8 @@ def results_table(sweep: Sweep, records: dict):
         for k in sweep.param_keys:
             row[k] = _cell(r.params[k])
         row.update({"seed": r.seed, "status": rec.get("status"), "passed": bool(rec.get("passed")),
-                    "failed": rec.get("failed") or "", "fault": rec.get("fault") or "",
+                    "failed": rec.get("failed") or "", "skipped": rec.get("skipped") or "",
+                    "fault": rec.get("fault") or "",
                     "error": rec.get("error") or "", "log": rec.get("log") or "",
                     "wall_time_s": rec.get("wall_time_s")})
         for k, v in (rec.get("metrics") or {}).items():
@@ -1205,8 +1230,8 @@ def results_table(sweep: Sweep, records: dict):
                 seen.add(col)
                 metric_names.append(col)
         rows.append(row)
-    cols = ["run", "run_id", *sweep.param_keys, "seed", "status", "passed", "failed", "fault", "error", "log",
-            "wall_time_s", *sorted(metric_names)]
+    cols = ["run", "run_id", *sweep.param_keys, "seed", "status", "passed", "failed", "skipped", "fault", "error",
+            "log", "wall_time_s", *sorted(metric_names)]
     df = pd.DataFrame(rows, columns=cols)
     for c in sorted(metric_names):
         vals = [v for v in df[c] if v is not None and not (isinstance(v, float) and math.isnan(v))]
@@ -1331,7 +1356,8 @@ def summarise(sweep: Sweep, df, *, out: Path | None = None, ran: int = 0, skippe
                                                   **({"values": list(a.values)} if a.section == "grid"
                                                      else {"dist": a.dist})} for a in sweep.axes},
             "n_random": sweep.n_random, "expect": exps, "counts": counts, "ran_now": ran,
-            "skipped_done": skipped, "elapsed_s": elapsed, "executor": executor}
+            "skipped_done": skipped, "elapsed_s": elapsed, "executor": executor,
+            "not_measured": sorted({x for v in (df["skipped"] if len(df) else []) for x in str(v).split("; ") if x})}
     mono = sweep.report.get("monotonic")
     if mono and len(df):
         axis, direction = mono[0]
@@ -1354,6 +1380,8 @@ def summary_text(result: SweepResult) -> str:
              + (f"  [{s['elapsed_s']:.1f} s on {s['executor']}]" if result.ran else "")]
     if s["expect"]:
         lines.append(f"a run passes when: {', '.join(s['expect'])}")
+    if s.get("not_measured"):
+        lines.append(f"not measured on {s['backend']} (skipped): {', '.join(s['not_measured'])}")
     b = s.get("boundary")
     if b:
         rel = ">=" if b["direction"] == "increasing" else "<="
@@ -1403,14 +1431,15 @@ def _threshold(sweep: Sweep, metric: str):
     return None
 
 
-def _plot_metric(sweep: Sweep, df) -> str | None:
-    m = sweep.report.get("metric")
-    if m and m in df.columns:
-        return m
+def _plot_metrics(sweep: Sweep, df) -> list[str]:
+    """The metrics to draw: the [report] ones this table has, else the first numeric [expect] metric."""
+    ms = [m for m in sweep.report.get("metric", []) if m in df.columns]
+    if ms:
+        return ms
     for e in sweep.expectations():
         if e.metric in df.columns and not isinstance(e.value, bool):
-            return e.metric
-    return None
+            return [e.metric]
+    return []
 
 
 def _label(key: str) -> str:
@@ -1423,15 +1452,16 @@ def _label(key: str) -> str:
 def make_plots(sweep: Sweep, df, out: Path) -> list[Path]:
     """The heatmap over two axes and the metric-vs-axis plot the sweep's [report] asks for (or defaults)."""
     made = []
-    metric = _plot_metric(sweep, df)
+    metrics = _plot_metrics(sweep, df)
     numeric = _numeric_axes(sweep)
-    hm = sweep.report.get("heatmap") or (numeric[:2] if len(numeric) >= 2 else None)
-    line = sweep.report.get("line") or (numeric[0] if numeric else None)
-    known = df[df["status"].isin(["passed", "failed", "error", "lost", "timeout"])]
-    if hm and metric:
-        made.append(plot_heatmap(sweep, known, hm[0], hm[1], metric, out / "heatmap.png"))
-    if line and metric:
-        made.append(plot_metric_vs_axis(sweep, known, line, metric, out / f"{metric}_vs_{_slug(line)}.png"))
+    multi = [a for a in numeric if sweep.axis(a).section == "random" or len(sweep.axis(a).values) > 1]
+    hm = sweep.report.get("heatmap") or (multi[:2] if len(multi) >= 2 else None)
+    line = sweep.report.get("line") or (multi[0] if multi else None)
+    if hm and metrics:
+        made.append(plot_heatmap(sweep, df, hm[0], hm[1], metrics[0], out / "heatmap.png"))
+    if line:
+        for m in metrics:
+            made.append(plot_metric_vs_axis(sweep, df, line, m, out / f"{m}_vs_{_slug(line)}.png"))
     return made
 
 
@@ -1551,8 +1581,15 @@ def plot_metric_vs_axis(sweep: Sweep, df, x: str, metric: str, path: Path) -> Pa
         ax.scatter(xs[~ok], ys[~ok], color="#d1001f", marker="x", s=46, zorder=4)
     exp = _threshold(sweep, metric)
     if exp is not None:
-        ax.axhline(float(exp.value), color="#d1001f", ls="--", lw=1.5,
-                   label=f"threshold: pass if {exp}")
+        for i, v in enumerate(exp.value if isinstance(exp.value, tuple) else (exp.value,)):
+            ax.axhline(float(v), color="#d1001f", ls="--", lw=1.5, label=None if i else f"threshold: pass if {exp}")
+    ally = pd_numeric(k[metric]) if len(k) else np.array([])
+    ally = ally[np.isfinite(ally)]
+    if ally.size and ally.min() >= 0:
+        ref = max([abs(float(v)) for v in (exp.value if exp is not None and isinstance(exp.value, tuple)
+                                            else (exp.value,) if exp is not None else ())] + [1.0])
+        if ally.max() > 30 * ref:  # a few huge values would flatten the threshold region
+            ax.set_yscale("symlog", linthresh=ref)
     ax.scatter([], [], color="gray", marker="o", label="run passed")
     ax.scatter([], [], color="#d1001f", marker="x", label="run failed")
     ax.set_xlabel(_label(x))

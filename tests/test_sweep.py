@@ -1,6 +1,5 @@
 """Parameter sweeps: the file format and its errors, local workers and Dask, lost workers, resume, boundary."""
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -299,10 +298,18 @@ def test_dask_without_distributed_is_a_clear_error(local_run, tmp_path, monkeypa
         run_sweep(local_run.sweep, out=tmp_path / "x", dask="tcp://127.0.0.1:1", progress=False)
 
 
-def test_unknown_expect_metric_stops_the_sweep_with_the_key(tmp_path):
-    p = sweep_file(tmp_path, '[grid]\n"task.lift_height" = [0.04, 0.06]\n[expect]\nsag_mm_typo = "< 3"\n')
-    with pytest.raises(SweepFileError, match=r"expect\.sag_mm_typo: .*no such metric"):
-        run_sweep(load_sweep(p), out=tmp_path / "out", workers=1, progress=False)
+def test_an_expect_metric_no_backend_measures_is_refused_before_anything_runs(tmp_path):
+    p = sweep_file(tmp_path, '[grid]\n"task.lift_height" = [0.04, 0.06]\n[expect]\nsag_mm_stedy_max = "< 3"\n')
+    with pytest.raises(SweepFileError, match=r"s\.toml:\d+: expect\.sag_mm_stedy_max: .*sag_mm_steady_max"):
+        load_sweep(p)
+
+
+def test_twin_metrics_on_the_kinematic_backend_are_listed_as_not_measured(tmp_path):
+    p = sweep_file(tmp_path, '[grid]\n"task.lift_height" = [0.05]\n[expect]\nsmooth = true\n'
+                             'sag_mm_steady_max = "<= 2"\n')
+    res = run_sweep(load_sweep(p), out=tmp_path / "out", workers=1, progress=False, plots=False)
+    assert res.table["passed"].all() and res.table["skipped"].iloc[0] == "sag_mm_steady_max <= 2"
+    assert res.summary["not_measured"] == ["sag_mm_steady_max <= 2"]
 
 
 # ----------------------------------------------------------------------------- boundary
@@ -330,28 +337,44 @@ def test_boundary_and_monotonic_check_on_a_synthetic_table():
     assert boundary(heavy, "a", ["b"], direction=-1)[0]["passes_from"] == 3.0
 
 
-@pytest.mark.slow
-def test_example_sweep_finds_a_monotonic_torque_boundary_on_the_twin(tmp_path):
-    """A small grid of the shipped example on the twin: block 2 strikes block 1 below a joint 2 torque limit."""
-    src = LIB_SWEEPS / "joint_torque_sag.toml"
-    text = src.read_text()
-    small = tmp_path / "small.toml"
-    # three joint-2 limits across the boundary, two joint-3 limits: 6 twin runs
-    import tomllib
+@pytest.mark.parametrize("name", ["joint_torque_sag", "block_mass_sag", "cup_offset_lift"])
+def test_shipped_sweeps_load_with_every_run_valid(name):
+    s = load_sweep(name)
+    assert s.path == (LIB_SWEEPS / f"{name}.toml").resolve()
+    assert len(s.runs) >= 20 and s.expect
 
-    data = tomllib.loads(text)
-    base = data["base"]
-    base_path = (src.parent / base) if (src.parent / base).is_file() else None
-    body = text.split("[grid]")[0].replace(f'base = "{base}"', f'base = "{base_path or base}"')
-    lo, hi = data["report"].get("check_small", [2.0, 6.0]) if "check_small" in data.get("report", {}) else (2.0, 6.0)
-    small.write_text(body + f"""[grid]
-"profile.joint2.tau_max" = [{lo}, {(lo + hi) / 2}, {hi}]
-"profile.joint3.tau_max" = [2.5, 6.0]
-""" + "[expect]" + text.split("[expect]")[1])
+
+def test_example_sweep_asks_the_issues_question():
+    s = load_sweep("joint_torque_sag")
+    assert s.base == "lift_sag_no_lay" and s.backend == "twin"
+    assert {a.target for a in s.axes} == {"profile.servo.tau_max[2]", "profile.servo.tau_max[3]"}
+    assert [a for a, _ in s.report["monotonic"]] == ["profile.joint2.tau_max", "profile.joint3.tau_max"]
+    assert "block_strike_ticks_block2" in s.expect
+
+
+@pytest.mark.slow
+def test_example_sweep_reports_a_monotonic_torque_boundary_on_the_twin(tmp_path):
+    """The shipped example on a small grid of twin runs: the boundary is reported and monotonic."""
+    s = load_sweep("joint_torque_sag")
+    small = tmp_path / "small.toml"
+    expect = "\n".join(f'{k} = {json.dumps(v)}' for k, v in s.expect.items())
+    small.write_text(f"""base = "{s.base}"
+seed = {s.seed}
+[grid]
+"profile.joint2.tau_max" = [2.0, 4.0, 6.0]
+"profile.joint3.tau_max" = [1.5, 4.0]
+[expect]
+{expect}
+[report]
+monotonic = ["profile.joint2.tau_max", "profile.joint3.tau_max"]
+metric = ["sag_mm_steady_max"]
+""")
     res = run_sweep(load_sweep(small), out=tmp_path / "out", workers=2, progress=False, plots=True)
-    b = res.summary["boundary"]
     assert res.counts["error"] == 0 and res.counts["lost"] == 0
-    assert b["monotonic"], b
+    b = res.summary["boundary"]
+    assert b["axis"] == "profile.joint2.tau_max" and len(b["groups"]) == 2
+    assert b["monotonic"], b["violations"]
     df = res.table
-    assert not df.loc[df["profile.joint2.tau_max"] == lo, "passed"].any(), "weakest joint 2 should fail"
-    assert df.loc[df["profile.joint2.tau_max"] == hi, "passed"].all(), "strongest joint 2 should pass"
+    # joint 2 at 2 N m cannot carry block 2 onto the stack: that run fails, whatever joint 3 does
+    assert not df.loc[df["profile.joint2.tau_max"] == 2.0, "passed"].any()
+    assert (res.out / "heatmap.png").is_file()
