@@ -386,7 +386,10 @@ def ldlj(pos, dt: float) -> float:
 def smooth(q, dt: float, sigma_s: float) -> np.ndarray:
     """Gaussian smoothing of the columns of ``q`` ``(K, n)``, sigma ``sigma_s`` seconds.
 
-    Each end is padded with a straight line fitted to its first (last) samples.
+    Each end is padded by odd reflection about its end sample
+    (``2 q[0] - q[r..1]``), which continues both the value and the slope: a
+    log that starts at rest or is cut mid-motion gets no kink at its ends, and
+    so no spurious acceleration there.
     """
     q = np.asarray(q, dtype=float)
     s = sigma_s / dt
@@ -399,14 +402,8 @@ def smooth(q, dt: float, sigma_s: float) -> np.ndarray:
         r = q.shape[0] - 1
         k = k[k.size // 2 - r:k.size // 2 + r + 1]
         k /= k.sum()
-    # pad each end with a straight line fitted to its first (last) 2r samples: a log cut mid-motion
-    # keeps its trend, and the noise of a single end sample is not copied into the padding
-    n = min(2 * r + 1, q.shape[0])
-    x = np.arange(n, dtype=float)
-    head = np.polyfit(x, q[:n], 1)
-    tail = np.polyfit(x, q[-n:], 1)
-    before = np.outer(np.arange(-r, 0, dtype=float), head[0]) + head[1]
-    after = np.outer(np.arange(n, n + r, dtype=float), tail[0]) + tail[1]
+    before = 2 * q[0] - q[r:0:-1]
+    after = 2 * q[-1] - q[-2:-r - 2:-1]
     padded = np.vstack([before, q, after])
     return np.column_stack([np.convolve(padded[:, i], k, mode="valid") for i in range(q.shape[1])])
 
