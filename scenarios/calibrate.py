@@ -44,6 +44,8 @@ from .progress import Progress
 from .replay import log_to_samples, tick_period
 
 SERVO_KEYS = ("kp", "kd", "tau_max", "coulomb", "viscous")
+#: Fractions of a torque limit's start value tried before the fit (see :func:`calibrate`).
+SCAN_FRACTIONS = (0.7, 0.5, 0.35, 0.25, 0.17, 0.12, 0.08)
 _PARAM = re.compile(r"^(?:(?P<servo>kp|kd|tau_max|coulomb|viscous)(?P<joint>[1-6])?|offset_(?P<axis>[xyz])|"
                     r"(?P<latency>latency))$")
 
@@ -276,43 +278,71 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
             if latency_ticks:
                 q_start = replay_many([start], latency_ticks)[0]
         q_target = target(0.0)
-        scale = np.ones(N_JOINTS)
-        weights = 1.0 / scale
 
         def resid(q_tw):
-            return ((q_tw - q_target) * weights).ravel()
+            return (q_tw - q_target).ravel()
 
-        if fit:
+        lo_all = np.array([math.log(p.lower / p.start) if p.log_scale else (p.lower - p.start) / 5 for p in fit])
+        hi_all = np.array([math.log(p.upper / p.start) if p.log_scale else (p.upper - p.start) / 5 for p in fit])
+        cache = {}
+
+        def lsq(values, active, budget):
+            """least_squares over the ``active`` parameters, the others held at ``values``."""
+            x_all = pack(values)
+            idx = np.flatnonzero(active)
+
+            def full(x):
+                xa = x_all.copy()
+                xa[idx] = x
+                return xa
+
             def fun(x):
-                return resid(replay_many([unpack(x)], latency_ticks)[0])
+                r = resid(replay_many([unpack(full(x))], latency_ticks)[0])
+                cache["f"] = (x.copy(), r)
+                return r
 
-            def jac(x, f0=None):
+            def jac(x):
+                f0 = cache["f"][1] if "f" in cache and np.array_equal(cache["f"][0], x) else fun(x)
                 h = 0.03
                 pts = []
                 for i in range(len(x)):
                     xp = x.copy()
                     xp[i] += h
-                    pts.append(unpack(xp))
-                cols = [(resid(q) - f0) / h for q in replay_many(pts, latency_ticks)]
-                return np.stack(cols, axis=1)
+                    pts.append(unpack(full(xp)))
+                return np.stack([(resid(q) - f0) / h for q in replay_many(pts, latency_ticks)], axis=1)
 
-            cache = {}
+            x0 = np.clip(x_all[idx], lo_all[idx] + 1e-9, hi_all[idx] - 1e-9)
+            sol = least_squares(fun, x0, jac=jac, bounds=(lo_all[idx], hi_all[idx]), method="trf",
+                                x_scale="jac", max_nfev=max(2, budget), xtol=1e-3, ftol=1e-4)
+            cache.clear()
+            return unpack(full(sol.x)), sol
 
-            def fun_cached(x):
-                r = fun(x)
-                cache["f"] = (x.copy(), r)
-                return r
+        def cost(q):
+            return float(np.sum(resid(q) ** 2))
 
-            def jac_cached(x):
-                fx = cache["f"][1] if "f" in cache and np.array_equal(cache["f"][0], x) else fun(x)
-                return jac(x, fx)
-
-            lo = np.array([math.log(p.lower / p.start) if p.log_scale else (p.lower - p.start) / 5 for p in fit])
-            hi = np.array([math.log(p.upper / p.start) if p.log_scale else (p.upper - p.start) / 5 for p in fit])
-            budget = max(2, max_replays // (len(fit) + 1))
-            sol = least_squares(fun_cached, np.zeros(len(fit)), jac=jac_cached, bounds=(lo, hi), method="trf",
-                                x_scale="jac", max_nfev=budget, xtol=1e-3, ftol=1e-4)
-            fitted = unpack(sol.x)
+        if fit:
+            per_round = len(fit) + 1
+            is_tau = np.array([p.key == "tau_max" for p in fit])
+            values = start.copy()
+            # 1. the smooth parameters first (stiffness, damping, friction, offsets), torque limits held
+            if (~is_tau).any():
+                values, _ = lsq(values, ~is_tau, max_replays // (3 * per_round))
+            # 2. a torque limit above every torque the log needed leaves the residual flat (no gradient
+            #    to follow): scan each on a geometric grid below its start, one after the other
+            best_cost = cost(replay_many([values], latency_ticks)[0])
+            for i in np.flatnonzero(is_tau):
+                trials = [values.copy() for _ in SCAN_FRACTIONS]
+                for tr, f in zip(trials, SCAN_FRACTIONS):
+                    tr[i] = fit[i].start * f
+                costs = [cost(q) for q in replay_many(trials, latency_ticks)]
+                k = int(np.argmin(costs))
+                if costs[k] < best_cost:
+                    values, best_cost = trials[k], costs[k]
+                    notes.append(f"{fit[i].name}: coarse scan picked {values[i]:.3g} to start the fit from")
+            # 3. everything together with what is left of the budget
+            left = max(2, (max_replays - replays) // per_round)
+            values, sol = lsq(values, np.ones(len(fit), bool), left)
+            fitted = values
             J = sol.jac
             dof = max(1, sol.fun.size - len(fit))
             sigma2 = float(sol.fun @ sol.fun) / dof

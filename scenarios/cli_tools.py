@@ -119,6 +119,59 @@ def cmd_import(args) -> int:
     return EXIT_OK
 
 
+# ----------------------------------------------------------------------------- replay, calibrate
+def _scene_of(arg):
+    """A twin scene from a scenario (name or file) or a scene TOML file, or the lab layout."""
+    if arg is None:
+        return None
+    from twin.scene import load_scene
+
+    from .schema import load_scenario
+
+    p = Path(arg)
+    if p.is_file():
+        import tomllib
+
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        if "scene" not in data and not any(k in data for k in ("task", "expect", "extends", "profile")):
+            return load_scene(p)  # a bare scene file
+    return load_scenario(arg).scene()
+
+
+def cmd_replay(args) -> int:
+    from .log import read_log
+    from .replay import replay
+
+    log = read_log(args.log)
+    out = Path(args.out) if args.out else log.path.parent / "replay"
+    res = replay(log, profile=args.profile, scene=_scene_of(args.scene), out=out, progress=not args.quiet,
+                 tolerances=_tolerances(args.tolerance))
+    for note in res.source.notes:
+        print(f"note: {note}")
+    if res.fault:
+        print(f"the twin stopped on a fault: {res.fault}")
+    print(res.compare.table())
+    print("\nwritten: " + ", ".join(str(p) for p in res.files.values()))
+    return EXIT_OK if res.compare.passed and not res.fault else EXIT_FAIL
+
+
+def cmd_calibrate(args) -> int:
+    from .calibrate import calibrate, write_profile
+    from .log import read_log
+
+    log = read_log(args.log)
+    res = calibrate(log, args.params, profile=args.profile, scene=_scene_of(args.scene), workers=args.workers,
+                    max_replays=args.max_replays, progress=not args.quiet)
+    print(res.table())
+    out = Path(args.out) if args.out else log.path.parent / "fitted.toml"
+    write_profile(res.profile, out, header=f"fitted by rig calibrate to {log.path}\n"
+                                           f"{res.replays} replays; suction-point RMS {res.cup_rms_before_mm:.2f} -> "
+                                           f"{res.cup_rms_after_mm:.2f} mm")
+    (out.with_suffix(".json")).write_text(json.dumps(res.to_dict(), indent=2))
+    print(f"\nwritten: {out} (use it in a scenario: profile = \"{out}\"), {out.with_suffix('.json')}")
+    return EXIT_OK
+
+
 def _cols(text):
     return [c.strip() for c in text.split(",")] if text else None
 
@@ -198,4 +251,44 @@ def add_import(sub) -> None:
     p.set_defaults(func=cmd_import)
 
 
-REGISTER = [add_check, add_compare, add_plot, add_import]
+def add_replay(sub) -> None:
+    p = sub.add_parser("replay", help="drive the twin with a log's commands and compare what each did",
+                       formatter_class=_FMT, description=(
+                           "Drive the twin with the log's commanded trajectory at the log's own timing (its "
+                           "median period, whole physics steps); without commands, with the measured joints, "
+                           "and it says so. Suction follows the log. Then compare the twin's measured motion "
+                           "with the log's, per joint, at the suction point and per state, and write the twin's "
+                           "log, compare.json, compare.png and replay.json. Exit 1 when a --tolerance is "
+                           "exceeded (see rig compare --help for the keys)."))
+    p.add_argument("log", help="log file or run folder (rig import turns a foreign CSV into one)")
+    p.add_argument("--profile", default="nominal", help="twin profile: a shipped name or a profile file")
+    p.add_argument("--scene", help="scene: a scenario (name or file) whose [scene] to use, or a scene file")
+    p.add_argument("--tolerance", action="append", metavar="KEY=VALUE")
+    p.add_argument("--out", type=Path, help="folder for the replay (default: <log folder>/replay)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_replay)
+
+
+def add_calibrate(sub) -> None:
+    p = sub.add_parser("calibrate", help="fit twin profile parameters so that a replay matches the log",
+                       formatter_class=_FMT, description=(
+                           "Fit twin parameters by replaying the log (scipy.optimize.least_squares on the "
+                           "measured joints, every tick). Reports the fitted values with their standard errors, "
+                           "the suction-point RMS before and after, flags parameters the log cannot pin down, "
+                           "and writes a profile file a scenario can use (profile = \"fitted.toml\").\n\n"
+                           "parameters: kpJ kdJ tau_maxJ coulombJ viscousJ (J = 1..6; without J every joint), "
+                           "offset_x offset_y offset_z (mm), latency (s, whole ticks). Torque limits are first "
+                           "scanned on a coarse grid, since a limit the log never reached gives no gradient."))
+    p.add_argument("log", help="log file or run folder with measured (and ideally commanded) joints")
+    p.add_argument("--params", default="kp2,kp3,tau_max2,tau_max3,offset_z,latency",
+                   help="comma-separated parameters to fit (default: %(default)s)")
+    p.add_argument("--profile", default="nominal", help="profile to start from (default: %(default)s)")
+    p.add_argument("--scene", help="scene: a scenario (name or file) whose [scene] to use, or a scene file")
+    p.add_argument("--workers", type=int, default=2, help="parallel replays for the Jacobian (default: 2)")
+    p.add_argument("--max-replays", type=int, default=120, help="replay budget (default: %(default)s)")
+    p.add_argument("--out", type=Path, help="profile file to write (default: <log folder>/fitted.toml)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_calibrate)
+
+
+REGISTER = [add_check, add_compare, add_plot, add_import, add_replay, add_calibrate]

@@ -49,14 +49,47 @@ def tick_period(log: Log, physics_step: float = 0.001) -> float:
     return n * physics_step
 
 
+def regular_times(t: np.ndarray, gap_factor: float = 3.0) -> tuple[np.ndarray, float]:
+    """Timestamps with their jitter removed: a straight line through each gap-free stretch.
+
+    A logger stamps samples a little early or late, but the samples were taken
+    on a fixed tick; interpolating commands at the jittered stamps would turn
+    the jitter into acceleration noise. Gaps (steps over ``gap_factor`` times
+    the median) are kept: each stretch between them gets its own line.
+    Returns the regular times and the largest correction (s).
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 3:
+        return t.copy(), 0.0
+    dt = np.diff(t)
+    breaks = np.flatnonzero(dt > gap_factor * np.median(dt)) + 1
+    out = np.empty_like(t)
+    for a, b in zip(np.r_[0, breaks], np.r_[breaks, t.size]):
+        i = np.arange(b - a, dtype=float)
+        if b - a >= 3:
+            slope, icpt = np.polyfit(i, t[a:b], 1)
+            out[a:b] = icpt + slope * i
+        else:
+            out[a:b] = t[a:b]
+    return out, float(np.max(np.abs(out - t)))
+
+
 def log_to_samples(log: Log, control_period: float, *, prefer: str = "q_cmd") -> ReplaySource:
-    """Resample a log's trajectory onto a fixed control period (linear in time; suction and labels held)."""
+    """Resample a log's trajectory onto a fixed control period (linear in time; suction and labels held).
+
+    Jittered timestamps are regularised first (:func:`regular_times`) when
+    the jitter is under a third of the period; the result says by how much.
+    """
     df = log.df
     notes = []
     source = prefer if log.has(*[f"{prefer}_{j}" for j in range(1, N_JOINTS + 1)]) else "q"
     if source != prefer:
         notes.append(f"the log has no {prefer} columns: the twin is driven with the measured joints (q)")
     t_log = log.t - log.t[0]
+    t_reg, fix = regular_times(t_log)
+    if 0 < fix < control_period / 3:
+        t_log = t_reg - t_reg[0]
+        notes.append(f"timestamps jittered by up to {fix * 1000:.2f} ms were put on their regular tick")
     q_log = log.joints(source)
     t = np.arange(0.0, t_log[-1] + 1e-9, control_period)
     q = np.stack([np.interp(t, t_log, q_log[:, j]) for j in range(N_JOINTS)], axis=1)
