@@ -189,3 +189,15 @@ def test_malformed_log_exits_2_naming_row_and_column(tmp_path, two_runs):
     df.to_csv(tmp_path / "log.csv", index=False)
     r = rig("check", tmp_path / "log.csv")
     assert r.returncode == 2 and "row 20" in r.stderr and "'t'" in r.stderr
+
+
+def test_the_example_ci_workflow_gate_passes_on_the_fixed_scenarios(tmp_path):
+    import pathlib
+    import re
+
+    wf = (pathlib.Path(__file__).resolve().parents[1] / ".github" / "workflows" / "rig-gate.yml").read_text()
+    names = re.search(r"for s in ([\w ]+); do", wf).group(1).split()
+    assert "seed_fixed" in names
+    for name in names:
+        r = rig("check", name, "--junit", tmp_path / f"{name}.xml")
+        assert r.returncode == 0, r.stdout
