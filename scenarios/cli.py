@@ -32,6 +32,7 @@ examples:
   rig plan seed_fixed                     the plan: segments, durations, peaks
   rig check rest_to_rest_line --junit gate.xml
   rig compare runs/a runs/b --tolerance cup_rms_mm=2
+  rig sweep joint_torque_sag --workers 2  where weak motors start to fail
   rig emulate --ideal                     a firmware emulator on a pty
 """
 
@@ -123,12 +124,19 @@ def cmd_list(args) -> int:
     width = max(len(n) for n, _ in items)
     for name, desc in items:
         print(f"  {name:<{width}}  {desc}")
-    try:
-        from twin.profile import available_profiles
+    from twin.profile import available_profiles
 
-        print("\nTwin arm profiles (profile = \"NAME\" in a scenario): " + ", ".join(available_profiles()))
-    except ImportError:
-        pass
+    import tomllib
+
+    from .sweep import sweep_library, sweep_library_dir
+
+    print("\nTwin arm profiles (profile = \"NAME\" in a scenario): " + ", ".join(available_profiles()))
+    sweeps = sweep_library()
+    if sweeps:
+        print("\nSweeps (rig sweep NAME):")
+        for name in sweeps:
+            data = tomllib.loads((sweep_library_dir() / f"{name}.toml").read_text(encoding="utf-8"))
+            print(f"  {name:<{width}}  {data.get('description', '')}")
     return EXIT_OK
 
 

@@ -291,4 +291,10 @@ def add_calibrate(sub) -> None:
     p.set_defaults(func=cmd_calibrate)
 
 
-REGISTER = [add_check, add_compare, add_plot, add_import, add_replay, add_calibrate]
+def add_sweep(sub) -> None:
+    from .cli_sweep import add_sweep as add
+
+    add(sub)
+
+
+REGISTER = [add_check, add_compare, add_plot, add_import, add_replay, add_calibrate, add_sweep]

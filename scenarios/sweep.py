@@ -1184,7 +1184,11 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
                         executor=where)
     made = []
     if plots and len(table):
-        made = make_plots(sweep, table, out)
+        try:
+            made = make_plots(sweep, table, out)
+        except Exception as e:  # noqa: BLE001 - a plot must never cost the table and the summary
+            summary["plot_error"] = f"{type(e).__name__}: {e}"
+            stream.write(f"sweep {sweep.name}: the plots failed ({summary['plot_error']}); the table is complete\n")
     summary["plots"] = [str(p.relative_to(out)) for p in made]
     summary["table"] = table_path.name
     _write_json(out / "summary.json", summary)
@@ -1360,14 +1364,16 @@ def summarise(sweep: Sweep, df, *, out: Path | None = None, ran: int = 0, skippe
             "not_measured": sorted({x for v in (df["skipped"] if len(df) else []) for x in str(v).split("; ") if x})}
     mono = sweep.report.get("monotonic")
     if mono and len(df):
-        axis, direction = mono[0]
-        others = [k for k in sweep.param_keys if k != axis and sweep.axis(k).target != FAULT_KEY]
-        groups = boundary(df, axis, others, direction)
-        viol = monotonic_violations(df, mono, others)
-        summ["boundary"] = {"axis": axis, "direction": "increasing" if direction > 0 else "decreasing",
-                            "passes_when": exps, "groups": groups, "monotonic_axes": [a for a, _ in mono],
-                            "monotonic": not viol and all(g["monotonic"] for g in groups),
-                            "violations": viol}
+        rest = [k for k in sweep.param_keys if sweep.axis(k).target != FAULT_KEY]
+        along = []
+        for axis, direction in mono:
+            others = [k for k in rest if k != axis]
+            along.append({"axis": axis, "direction": "increasing" if direction > 0 else "decreasing",
+                          "groups": boundary(df, axis, others, direction)})
+        viol = monotonic_violations(df, mono, [k for k in rest if k not in {a for a, _ in mono}])
+        summ["boundary"] = {**along[0], "passes_when": exps, "monotonic_axes": [a for a, _ in mono],
+                            "monotonic": not viol and all(g["monotonic"] for b in along for g in b["groups"]),
+                            "violations": viol, "along": along}
     return summ
 
 
@@ -1384,18 +1390,19 @@ def summary_text(result: SweepResult) -> str:
         lines.append(f"not measured on {s['backend']} (skipped): {', '.join(s['not_measured'])}")
     b = s.get("boundary")
     if b:
-        rel = ">=" if b["direction"] == "increasing" else "<="
-        lines.append(f"pass/fail boundary along {b['axis']}:")
-        for g in b["groups"]:
-            where = ", ".join(f"{k} = {_fmt(v)}" for k, v in g["where"].items()) or "all runs"
-            if g["passes_from"] is None:
-                what = "fails everywhere in the range"
-            elif g["fails_at"] is None:
-                what = "passes everywhere in the range"
-            else:
-                what = f"passes at {rel} {_fmt(g['passes_from'])}, fails at {_fmt(g['fails_at'])}"
-                what += "" if g["monotonic"] else "  (NOT monotonic)"
-            lines.append(f"  {where}: {what}  ({g['passed']}/{g['runs']} pass)")
+        for a in b.get("along", [b]):
+            rel = ">=" if a["direction"] == "increasing" else "<="
+            lines.append(f"pass/fail boundary along {a['axis']}:")
+            for g in a["groups"]:
+                where = ", ".join(f"{k} = {_fmt(v)}" for k, v in g["where"].items()) or "all runs"
+                if g["passes_from"] is None:
+                    what = "fails everywhere in the range"
+                elif g["fails_at"] is None:
+                    what = "passes everywhere in the range"
+                else:
+                    what = f"passes at {rel} {_fmt(g['passes_from'])}, fails at {_fmt(g['fails_at'])}"
+                    what += "" if g["monotonic"] else "  (NOT monotonic)"
+                lines.append(f"  {where}: {what}  ({g['passed']}/{g['runs']} pass)")
         if b["monotonic"]:
             lines.append(f"monotonic: yes, in {', '.join(b['monotonic_axes'])} (a weaker setting never passes "
                          "where a stronger one fails)")

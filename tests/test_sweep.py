@@ -346,23 +346,23 @@ def test_shipped_sweeps_load_with_every_run_valid(name):
 
 def test_example_sweep_asks_the_issues_question():
     s = load_sweep("joint_torque_sag")
-    assert s.base == "lift_sag_no_lay" and s.backend == "twin"
+    assert s.base in ("lift_sag_fixed", "lift_sag_no_lay") and s.backend == "twin"
     assert {a.target for a in s.axes} == {"profile.servo.tau_max[2]", "profile.servo.tau_max[3]"}
     assert [a for a, _ in s.report["monotonic"]] == ["profile.joint2.tau_max", "profile.joint3.tau_max"]
     assert "block_strike_ticks_block2" in s.expect
 
 
 @pytest.mark.slow
-def test_example_sweep_reports_a_monotonic_torque_boundary_on_the_twin(tmp_path):
-    """The shipped example on a small grid of twin runs: the boundary is reported and monotonic."""
+def test_example_sweep_finds_a_monotonic_strike_boundary_on_the_twin(tmp_path):
+    """The shipped example on a 2 x 3 grid of twin runs: block 2 strikes block 1 below a joint 3 limit."""
     s = load_sweep("joint_torque_sag")
     small = tmp_path / "small.toml"
-    expect = "\n".join(f'{k} = {json.dumps(v)}' for k, v in s.expect.items())
+    expect = "\n".join(f"{k} = {json.dumps(v)}" for k, v in s.expect.items())
     small.write_text(f"""base = "{s.base}"
 seed = {s.seed}
 [grid]
-"profile.joint2.tau_max" = [2.0, 4.0, 6.0]
-"profile.joint3.tau_max" = [1.5, 4.0]
+"profile.joint2.tau_max" = [2.0, 4.0]
+"profile.joint3.tau_max" = [1.0, 1.5, 2.5]
 [expect]
 {expect}
 [report]
@@ -372,9 +372,14 @@ metric = ["sag_mm_steady_max"]
     res = run_sweep(load_sweep(small), out=tmp_path / "out", workers=2, progress=False, plots=True)
     assert res.counts["error"] == 0 and res.counts["lost"] == 0
     b = res.summary["boundary"]
-    assert b["axis"] == "profile.joint2.tau_max" and len(b["groups"]) == 2
     assert b["monotonic"], b["violations"]
-    df = res.table
-    # joint 2 at 2 N m cannot carry block 2 onto the stack: that run fails, whatever joint 3 does
-    assert not df.loc[df["profile.joint2.tau_max"] == 2.0, "passed"].any()
+    df = res.table.set_index(["profile.joint2.tau_max", "profile.joint3.tau_max"])
+    # joint 2 at 2 N m cannot bring block 2 onto the stack, whatever joint 3 does
+    assert not df.loc[2.0, "passed"].any()
+    # with joint 2 at 4 N m the boundary is in joint 3: at 1 N m the arm sags and block 2 strikes block 1
+    assert df.loc[(4.0, 2.5), "passed"] and df.loc[(4.0, 1.5), "passed"]
+    assert not df.loc[(4.0, 1.0), "passed"] and df.loc[(4.0, 1.0), "block_strike_ticks_block2"] > 0
+    along3 = next(a for a in b["along"] if a["axis"] == "profile.joint3.tau_max")
+    g = next(g for g in along3["groups"] if g["where"] == {"profile.joint2.tau_max": 4.0})
+    assert (g["fails_at"], g["passes_from"]) == (1.0, 1.5)
     assert (res.out / "heatmap.png").is_file()

@@ -1,0 +1,142 @@
+"""Benchmark: sweep throughput with 1 and 2 local workers, and the Dask path's overhead per run.
+
+Runs the same small sweep (the lift-sag scenario over joint 2 torque limits,
+``--runs`` runs, on the twin by default) four ways, each into a fresh folder
+so nothing is skipped:
+
+- 1 local worker process, then 2: runs per minute and the scaling
+  efficiency ``(rate_2 / rate_1) / 2`` (target from issue 7: >= 80 %);
+- a Dask ``LocalCluster`` of 2 worker processes x 1 thread (started before
+  the clock), against 2 local workers: the overhead per run of the Dask path;
+- the same with the kinematic backend (runs ~0.3 s), where fixed per-run
+  costs show most.
+
+Every figure is the best of ``--repeat`` wall times of
+:func:`scenarios.sweep.run_sweep` (plots off), so the pool's start-up is
+included. The mean time of one run inside its worker is printed too: when it
+grows with two workers busy, the machine (other load, shared caches) is what
+limits the scaling, not the pool. Prints ratios measured in this run; no
+asserts.
+
+    python benchmarks/bench_sweep.py [--runs 8] [--backend twin|kinematic|both] [--repeat 2] [--no-dask]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from scenarios.sweep import load_sweep, run_sweep  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+BASE = ROOT / "tests" / "data" / "sweep_sag_base.toml"
+
+
+def base_scenario() -> str:
+    """The library's lift-sag scenario when it loads, else the test fixture that stands in for it."""
+    from scenarios.errors import ScenarioError
+    from scenarios.schema import load_scenario
+
+    try:
+        load_scenario("lift_sag_no_lay")
+        return "lift_sag_no_lay"
+    except ScenarioError:
+        return str(BASE)
+
+
+def make_sweep(tmp: Path, runs: int, backend: str) -> Path:
+    """``runs`` distinct runs: joint 2 torque limits from 3.0 N m upwards (every one a full 37 s task)."""
+    vals = ", ".join(f"{3.0 + 0.25 * i:.2f}" for i in range(runs))
+    base = base_scenario()
+    p = tmp / f"bench_{backend}.toml"
+    p.write_text(f'name = "bench_{backend}"\nbase = "{base}"\nbackend = "{backend}"\n'
+                 f'[grid]\n"profile.joint2.tau_max" = [{vals}]\n'
+                 f'[expect]\nsmooth = true\n')  # a metric every backend has
+    return p
+
+
+REPEAT = [2]
+
+
+def timed(sweep_path: Path, out: Path, **kw) -> tuple[float, float]:
+    """Best of REPEAT: (wall time of the whole sweep, mean wall time of one run inside its worker)."""
+    best = None
+    for _ in range(REPEAT[0]):
+        shutil.rmtree(out, ignore_errors=True)
+        sweep = load_sweep(sweep_path)
+        t0 = time.perf_counter()
+        res = run_sweep(sweep, out=out, progress=False, plots=False, **kw)
+        wall = time.perf_counter() - t0
+        bad = res.counts["error"] + res.counts["lost"]
+        if bad:
+            print(f"  warning: {bad} runs errored or were lost: {res.table['error'].unique()[:3]}")
+        got = (wall, float(res.table["wall_time_s"].mean()))
+        best = got if best is None or got[0] < best[0] else best
+    return best
+
+
+def bench(backend: str, runs: int, tmp: Path, dask: bool) -> None:
+    p = make_sweep(tmp, runs, backend)
+    t1, in1 = timed(p, tmp / f"{backend}_w1", workers=1)
+    t2, in2 = timed(p, tmp / f"{backend}_w2", workers=2)
+    r1, r2 = runs / t1 * 60, runs / t2 * 60
+    print(f"\n{backend} backend, {runs} runs of the two-block task:")
+    print(f"  1 local worker : {t1:7.2f} s  {r1:7.1f} runs/min  ({t1 / runs:.2f} s/run; one run inside its "
+          f"worker {in1:.2f} s)")
+    print(f"  2 local workers: {t2:7.2f} s  {r2:7.1f} runs/min  ({t2 / runs:.2f} s/run; one run inside its "
+          f"worker {in2:.2f} s)")
+    print(f"  speed-up 2 vs 1: {r2 / r1:.2f}x   scaling efficiency {(r2 / r1) / 2 * 100:.0f} % of linear "
+          f"(target >= 80 %)")
+    print(f"  where it goes: a run itself is {in2 / in1:.2f}x slower with 2 workers busy (CPU/memory contention "
+          f"on this machine); the pool's own cost is {(t2 - runs * in2 / 2) / runs * 1000:+.0f} ms per run")
+    if not dask:
+        return
+    try:
+        from distributed import LocalCluster
+    except ImportError:
+        print("  (Dask: the 'distributed' package is not installed; skipped)")
+        return
+    with LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as c:
+        # one warm-up run on each worker imports the rig there, as a long-lived cluster would have done
+        timed(make_warm(tmp, backend), tmp / f"{backend}_warm",
+              dask=c.scheduler_address)
+        td, ind = timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address)
+    rd = runs / td * 60
+    print(f"  Dask LocalCluster 2 x 1 thread: {td:7.2f} s  {rd:7.1f} runs/min  (one run inside its worker "
+          f"{ind:.2f} s)")
+    print(f"  Dask vs 2 local workers: {td / t2:.2f}x the wall time; overhead per run "
+          f"{(td - t2) / runs * 1000:+.0f} ms ({(td - t2) / t2 * 100:+.1f} %)")
+
+
+def make_warm(tmp: Path, backend: str) -> Path:
+    p = tmp / f"warm_{backend}.toml"
+    base = base_scenario()
+    p.write_text(f'name = "warm"\nbase = "{base}"\nbackend = "kinematic"\n'
+                 f'[grid]\n"task.lift_height" = [0.05, 0.051]\n[expect]\nsmooth = true\n')
+    return p
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=8, help="runs per measurement (default 8)")
+    ap.add_argument("--backend", choices=["twin", "kinematic", "both"], default="both")
+    ap.add_argument("--no-dask", action="store_true", help="skip the Dask measurement")
+    ap.add_argument("--repeat", type=int, default=2, help="take the best of this many (default 2)")
+    args = ap.parse_args(argv)
+    REPEAT[0] = max(1, args.repeat)
+    print(f"sweep benchmark on {os.cpu_count()} cores (python {sys.version.split()[0]}), base scenario "
+          f"{base_scenario()}; load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    with tempfile.TemporaryDirectory(prefix="bench_sweep_") as d:
+        tmp = Path(d)
+        for backend in (["twin", "kinematic"] if args.backend == "both" else [args.backend]):
+            bench(backend, args.runs, tmp, dask=not args.no_dask)
+
+
+if __name__ == "__main__":
+    main()
