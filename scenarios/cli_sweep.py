@@ -108,32 +108,7 @@ def add_sweep(sub) -> None:
     p.set_defaults(func=cmd_sweep)
 
 
-def main(argv=None) -> int:
-    """``rig`` with ``sweep`` registered (for tests and ``python -m scenarios.cli_sweep`` until the
-    lead adds :func:`add_sweep` to ``cli_tools.REGISTER``); the same exit codes as ``rig``."""
-    from . import cli
-
-    ap = cli.build_parser()
-    sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
-    if "sweep" not in sub.choices:
-        add_sweep(sub)
-    args = ap.parse_args(argv)
-    if not getattr(args, "func", None):
-        ap.print_help()
-        return cli.EXIT_BAD_INPUT
-    bad, fault = cli._bad_input_types()
-    try:
-        return int(args.func(args) or 0)
-    except fault as e:
-        print(f"rig: robot fault: {e}", file=sys.stderr)
-        return EXIT_FAIL
-    except bad as e:
-        print(f"rig: error: {e}", file=sys.stderr)
-        return cli.EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("rig: interrupted", file=sys.stderr)
-        return 130
-
-
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    from .cli import main
+
+    sys.exit(main(sys.argv[1:]))

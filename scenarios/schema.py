@@ -34,6 +34,7 @@ import numpy as np
 
 from planner import InputError, PlannerError, Task
 from planner.task import DURATION_KEYS
+from twin.profile import merge_tables
 
 from .errors import ScenarioFileError
 
@@ -163,33 +164,27 @@ def _line_of(text: str, keypath: str) -> int | None:
 
 
 class _Reader:
-    """Reads one file and remembers its text so errors can point at lines."""
+    """Reads one TOML file and keeps its text so errors can point at lines.
 
-    def __init__(self, path: Path):
+    ``error_cls`` is the :class:`ScenarioFileError` (sub)class its read
+    errors are raised as (the sweep reader uses its own).
+    """
+
+    def __init__(self, path: Path, error_cls=ScenarioFileError):
         self.path = path
         try:
             self.text = path.read_text(encoding="utf-8")
         except OSError as e:
-            raise ScenarioFileError(path, "", f"cannot read: {e.strerror}") from e
+            raise error_cls(path, "", f"cannot read: {e.strerror}") from e
         except UnicodeDecodeError as e:
-            raise ScenarioFileError(path, "", f"not UTF-8 text: {e}") from e
+            raise error_cls(path, "", f"not UTF-8 text: {e}") from e
         try:
             self.data = tomllib.loads(self.text)
         except tomllib.TOMLDecodeError as e:
-            raise ScenarioFileError(path, "", f"not valid TOML: {e}") from e
+            raise error_cls(path, "", f"not valid TOML: {e}") from e
 
     def error(self, key: str, message: str) -> ScenarioFileError:
         return ScenarioFileError(self.path, key, message, _line_of(self.text, key))
-
-
-def _merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _merge(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
 
 
 def _resolve(path: Path, chain: tuple = ()) -> tuple[dict, list, dict]:
@@ -214,7 +209,7 @@ def _resolve(path: Path, chain: tuple = ()) -> tuple[dict, list, dict]:
         parent, pfiles, powners = _resolve(parent_path, (*chain, path))
         owners.update(powners)
         files = pfiles + files
-        data = _merge(parent, {k: v for k, v in data.items() if k != "extends"})
+        data = merge_tables(parent, {k: v for k, v in data.items() if k != "extends"})
         # a profile given as a string replaces a parent's table and vice versa: no half merge;
         # and [expect] says what must hold for this scenario, so a child's replaces the parent's whole
         # (a fixed scenario must not inherit its failure's bounds)
@@ -243,7 +238,7 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     path = find_scenario(name_or_path)
     data, files, owners = _resolve(path)
     if overrides:
-        data = _merge(data, overrides)
+        data = merge_tables(data, overrides)
     last = _Reader(path)
 
     def err(key: str, message: str) -> ScenarioFileError:

@@ -62,7 +62,6 @@ import signal
 import socket
 import sys
 import time
-import tomllib
 import traceback
 import zlib
 from dataclasses import dataclass, field
@@ -71,6 +70,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ScenarioError, ScenarioFileError
+from .schema import _Reader
 
 SWEEP_KEYS = ("name", "description", "base", "seed", "backend", "grid", "random", "expect", "report")
 REPORT_KEYS = ("metric", "monotonic", "heatmap", "line")
@@ -189,21 +189,11 @@ class Sweep:
         return list(load_scenario(self.base_path).expect)
 
 
-class _File:
-    """The sweep file's text, for line numbers in errors."""
+class _File(_Reader):
+    """The sweep file's text, for line numbers in errors (its keys may be quoted or indexed)."""
 
     def __init__(self, path: Path):
-        self.path = path
-        try:
-            self.text = path.read_text(encoding="utf-8")
-        except OSError as e:
-            raise SweepFileError(path, "", f"cannot read the sweep file: {e.strerror}") from e
-        except UnicodeDecodeError as e:
-            raise SweepFileError(path, "", f"not UTF-8 text: {e}") from e
-        try:
-            self.data = tomllib.loads(self.text)
-        except tomllib.TOMLDecodeError as e:
-            raise SweepFileError(path, "", f"not valid TOML: {e}") from e
+        super().__init__(path, SweepFileError)
 
     def line(self, section: str | None, key: str) -> int | None:
         lines = self.text.splitlines()

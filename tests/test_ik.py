@@ -3,7 +3,7 @@ import pytest
 
 from conftest import random_q, wrap
 from planner import DEFAULT_ARM, IKError, InputError, fk, ik_all, ik_branches, solve, solve_near, solve_path
-from planner.ik import JOINT_LIMITS, OK, OUT_OF_REACH, WRIST_SINGULAR, joint_alternatives
+from planner.ik import JOINT_LIMITS, OK, WRIST_SINGULAR, joint_alternatives
 
 CUP_DOWN = [np.pi, 0.0, -np.pi / 2]
 

@@ -6,7 +6,7 @@ import pytest
 from planner import build_plan, default_task, run_plan
 from scenarios.calibrate import CalibrationError, calibrate, parse_params
 from scenarios.importer import ColumnMap, import_log
-from scenarios.log import read_log, write_log_frame
+from scenarios.log import write_log_frame
 from scenarios.replay import replay
 from test_cli import rig
 from twin import TwinRobot, load_profile

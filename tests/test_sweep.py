@@ -147,7 +147,7 @@ def test_bad_base_and_bad_sweep_path(tmp_path):
 
 
 def test_cli_bad_input_exits_2_and_dry_run_lists_axes(tmp_path, capsys):
-    from scenarios.cli_sweep import main
+    from scenarios.cli import main
 
     bad = sweep_file(tmp_path, '[grid]\n"scene.block_mas" = [0.05]\n', name="bad")
     assert main(["sweep", str(bad), "--dry-run"]) == 2

@@ -163,7 +163,7 @@ class ArmProfile:
     def with_overrides(self, overrides: dict, source: str = "<overrides>") -> "ArmProfile":
         """A new profile with some keys changed, validated like a file, e.g.
         ``p.with_overrides({"suction": {"offset_mm": [0, 0, 12]}})``."""
-        data = _merge(self.to_dict(), overrides)
+        data = merge_tables(self.to_dict(), overrides)
         return profile_from_dict(data, source=f"{self.source} + {source}")
 
     # -- SI views used by the twin ------------------------------------------------------
@@ -178,11 +178,12 @@ _SECTIONS = {"servo": ServoParams, "links": LinkParams, "suction": SuctionParams
 _TOP = {"name", "description", "extends", *_SECTIONS}
 
 
-def _merge(base: dict, over: dict) -> dict:
+def merge_tables(base: dict, over: dict) -> dict:
+    """A deep copy of TOML-shaped ``base`` with ``over`` merged in: tables recursively, values replaced."""
     out = copy.deepcopy(base)
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _merge(out[k], v)
+            out[k] = merge_tables(out[k], v)
         else:
             out[k] = copy.deepcopy(v)
     return out
@@ -255,11 +256,11 @@ def profile_from_dict(data: dict, source: str = "<dict>", *, _chain=()) -> ArmPr
         if not isinstance(base, str):
             raise ConfigError(f"{source}: key 'extends': expected a profile name or path, got {base!r}")
         parent = load_profile(base, _chain=_chain + (source,))
-        data = _merge(parent.to_dict(), {k: v for k, v in data.items() if k != "extends"})
+        data = merge_tables(parent.to_dict(), {k: v for k, v in data.items() if k != "extends"})
     if "servo" not in data or "links" not in data:
         # a partial table (say only [suction]) starts from the nominal profile
         base = load_profile("nominal", _chain=_chain + (source,))
-        data = _merge(base.to_dict(), data)
+        data = merge_tables(base.to_dict(), data)
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{source}: key 'name': expected a non-empty string, got {name!r}")
