@@ -82,6 +82,8 @@ class LogWriter:
         self._last_flush = time.monotonic()
         self._pending: list = []
         self.batch = 500
+        #: set when the run stopped early (a robot fault): the log is then not complete
+        self.incomplete = False
         self.rows = 0
         self.write_metadata()
 
@@ -152,7 +154,7 @@ class LogWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb):
-        self.close(complete=exc_type is None,
+        self.close(complete=exc_type is None and not self.incomplete,
                    **({"error": f"{exc_type.__name__}: {exc}"} if exc_type is not None else {}))
         return False
 

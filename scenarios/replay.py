@@ -164,6 +164,8 @@ def replay(log: Log | str | Path, *, profile="nominal", scene=None, out: Path | 
             run_plan(s, robot, writer, progress=bar)
         except RobotFault as f:
             fault = str(f)
+            writer.incomplete = True
+            writer.write_metadata(fault={"message": fault, "kind": f.kind, "segment": f.segment, "time": f.time})
         finally:
             bar.close()
         writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})

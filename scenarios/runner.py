@@ -243,6 +243,7 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
             run_plan(samples, robot, writer, progress=bar)
         except RobotFault as f:
             fault = str(f)
+            writer.incomplete = True
             writer.write_metadata(fault={"message": fault, "kind": f.kind, "segment": f.segment, "time": f.time})
         finally:
             bar.close()

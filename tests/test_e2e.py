@@ -87,3 +87,37 @@ def test_seed_fixed_over_the_serial_link_matches_the_twin(emulator, tmp_path):
     r = rig("compare", tmp_path / "twin", tmp_path / "serial", "--tolerance", "joint_max_deg=0.057",
             "--tolerance", "latency_s=0.005")
     assert r.returncode == 0, r.stdout
+
+
+@pytest.mark.parametrize("flag,kind,words", [
+    ("--disconnect-after", "device_gone", "device"),
+    ("--stall-after", "device_silent", "stalled"),
+])
+def test_a_link_fault_mid_run_exits_1_keeps_the_log_and_the_suction(tmp_path, flag, kind, words):
+    """rig run over the serial link while the emulator injects a fault while block 1 is carried."""
+    exe = rig.__globals__["shutil"].which("rig")
+    after = 700  # setpoints: block 1 is on the cup (grip ends at 5.5 s)
+    proc = subprocess.Popen([exe, "emulate", "--kinematic", flag, str(after)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        port = proc.stdout.readline().split(" on ")[1].split()[0]
+        r = rig("run", "seed_fixed", "--backend", "serial", "--port", port, "--out", tmp_path, "--quiet",
+                "--no-plots")
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.stdout.close()
+            proc.stderr.close()
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "run stopped on a robot fault" in r.stdout and words in r.stdout.lower()
+    log = read_log(tmp_path)
+    assert after - 20 <= len(log.df) <= after + 12  # up to the fault (a stall is seen after 10 missed ticks)
+    assert log.meta["complete"] is False
+    assert log.df["suction_cmd"].iloc[-1] == 1  # the host never switched the suction off
+    assert log.meta["fault"]["kind"] == kind
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["passed"] is False and summary["fault"]
