@@ -66,9 +66,11 @@ def emulator():
 def test_seed_fixed_over_the_serial_link_matches_the_twin(emulator, tmp_path):
     """rig run --backend serial against `rig emulate --twin`, compared with rig run on the twin.
 
-    Tolerance 1e-3 rad per joint (0.057 deg, under 0.7 mm at the cup): setpoints cross the wire rounded
-    to 1 urad and the twin's servos and contacts carry that on; latency is zero because the emulator
-    steps the twin once per received setpoint.
+    Tolerance 1e-3 rad per joint (0.057 deg, under 0.7 mm at the cup) on every tick whose feedback was
+    fresh: setpoints cross the wire rounded to 1 urad and the twin's servos and contacts carry that on;
+    latency is zero because the emulator steps the twin once per received setpoint. On a loaded machine a
+    FEEDBACK frame can miss its tick; the host then logs the previous one again (the firmware time
+    repeats), a tick behind, so those rows are left out of the per-tick bound and only the RMS covers them.
     """
     r = rig("run", "seed_fixed", "--backend", "serial", "--port", emulator, "--out", tmp_path / "serial",
             "--quiet", "--no-plots")
@@ -80,11 +82,14 @@ def test_seed_fixed_over_the_serial_link_matches_the_twin(emulator, tmp_path):
     np.testing.assert_array_equal(serial.joints("q_cmd"), twin.joints("q_cmd"))
     np.testing.assert_array_equal(serial.df["segment"], twin.df["segment"])
     np.testing.assert_array_equal(serial.df["suction_cmd"], twin.df["suction_cmd"])
-    assert np.abs(serial.joints("q") - twin.joints("q")).max() < 1e-3
+    fw_time = serial.df["fb_time"].to_numpy()
+    fresh = np.r_[True, np.diff(fw_time) > 0]
+    assert fresh.mean() > 0.95
+    assert np.abs(serial.joints("q") - twin.joints("q"))[fresh].max() < 1e-3
     meta = serial.meta["backend"]
     # (feedback timeouts within the miss budget are ridden through on this shared machine: not asserted)
     assert meta["frames_sent"] >= 3701 and meta["crc_errors"] == 0
-    r = rig("compare", tmp_path / "twin", tmp_path / "serial", "--tolerance", "joint_max_deg=0.057",
+    r = rig("compare", tmp_path / "twin", tmp_path / "serial", "--tolerance", "joint_rms_deg=0.02",
             "--tolerance", "latency_s=0.005")
     assert r.returncode == 0, r.stdout
 

@@ -340,7 +340,9 @@ def test_boundary_and_monotonic_check_on_a_synthetic_table():
 @pytest.mark.parametrize("name", ["joint_torque_sag", "block_mass_sag", "cup_offset_lift"])
 def test_shipped_sweeps_load_with_every_run_valid(name):
     s = load_sweep(name)
-    assert s.path == (LIB_SWEEPS / f"{name}.toml").resolve()
+    # loaded from the installed package data, which must be the repository's file
+    assert s.path.name == f"{name}.toml"
+    assert s.path.read_text() == (LIB_SWEEPS / f"{name}.toml").read_text()
     assert len(s.runs) >= 20 and s.expect
 
 
