@@ -1,22 +1,29 @@
 """The pick-slot-place task and the plan built from it.
 
 Per block, the seed's seven states ``q0 -> start -> lift -> A => B -> lay ->
-end`` become labelled segments (times in seconds):
+end`` become labelled segments (durations in seconds, by key):
 
-====================  ===========  ============================================
-segment               duration key what it is
-====================  ===========  ============================================
-``q0->start``         to_start     quintic, rest to rest, suction off
-``grip``              grip         dwell on the block, suction on
-``start->lift->A``    to_a         via ``lift`` (or ``start->A`` without it),
-                                   ends with the line's velocity at A
-``A=>B``              line         straight line through IK, cup held down
-``B->lay->end``       to_end       via ``lay`` (or ``B->end``), starts with the
-                                   line's velocity at B
-``release``           release      dwell, suction off
-``end->lay->q0``      to_q0        back up through ``lay`` and home (or
-                                   ``end->q0`` with ``retreat = False``)
-====================  ===========  ============================================
+=======================  ===========  =========================================
+segments (default)        duration key what they are
+=======================  ===========  =========================================
+``q0->lift``,             to_start     quintic to above the block, then a
+``lift->start``                        vertical line down onto it (``approach``)
+``grip``                  grip         dwell on the block, suction on
+``start->lift``,          to_a         vertical line up, then a quintic that
+``lift->A``                            ends with the line's velocity at A
+``A=>B``                  line         straight line through IK, cup held down
+``B->lay``, ``lay->end``  to_end       quintic from B's velocity to above the
+                                       place, then a vertical line down
+``release``               release      dwell, suction off
+``end->lay``, ``lay->q0`` to_q0        vertical line up, quintic home
+=======================  ===========  =========================================
+
+Each vertical leg takes ``leg_time`` of its arrow's duration. Without a lift
+point the pick side is ``q0->start`` and ``start->A`` (quintics), without a
+lay point the place side ``B->end`` and ``end->q0``. ``via_path = "via"``
+(two quintics joined C2 at the point) or ``"seed3"`` (the seed's one
+three-point quintic) make each arrow through a point one segment instead:
+``q0->lift->start``, ``start->lift->A``, ``B->lay->end``, ``end->lay->q0``.
 
 The defaults are the seed's fixed plan on the default scene of ``arm.md``;
 every waypoint and path option can be switched off to reproduce a failure.

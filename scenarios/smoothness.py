@@ -24,9 +24,9 @@ Checks (bounds in :class:`GateBounds`; details and references in
 ``stall``
     Suction-point speed (FK of the checked joints) must stay above a bound
     within a window around every join that must not stop: the seed's A
-    (``start->lift->A`` or ``start->A`` into ``A=>B``) and B (``A=>B`` into
-    ``B->lay->end`` or ``B->end``), and inside ``A=>B``. Joins into and out of
-    the dwells ``grip``/``release`` and the ends of the plan may stop.
+    (whatever segment leads into ``A=>B``) and B (whatever leaves it), and
+    inside ``A=>B``. Joins into and out of the dwells ``grip``/``release``,
+    the lift and lay points and the ends of the plan may stop.
 ``sparc`` (gating) and ``ldlj`` (reported)
     Smoothness of each movement (a run of non-dwell segments between stops):
     SPARC, the spectral arc length of the speed profile (Balasubramanian,
