@@ -230,10 +230,6 @@ def explain_failure(pose_row: np.ndarray, q: np.ndarray, status: np.ndarray, arm
                    f"{_limit_detail(qa, arm)}", reason="joint_limits", pose=pose_row, index=index)
 
 
-def _poses_of(T: np.ndarray) -> np.ndarray:
-    return matrix_to_pose(T)
-
-
 def solve(pose, arm: ArmModel = DEFAULT_ARM, *, allow_singular: bool = True, q6_ref: float = 0.0) -> np.ndarray:
     """Seed-compatible call: every valid solution of one pose as a ``6 x k`` matrix.
 
@@ -249,7 +245,7 @@ def solve(pose, arm: ArmModel = DEFAULT_ARM, *, allow_singular: bool = True, q6_
     q, status = ik_branches(T, arm, q6_ref)
     ok = q[0][_usable(status[0], allow_singular)]
     if ok.shape[0] == 0:
-        raise explain_failure(_poses_of(T)[0], q[0], status[0], arm)
+        raise explain_failure(matrix_to_pose(T)[0], q[0], status[0], arm)
     return joint_alternatives(ok, arm).T
 
 
@@ -310,7 +306,7 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
     if bad.size:
         if on_unreachable == "raise":
             i = int(bad[0])
-            err = explain_failure(_poses_of(T[i:i + 1])[0], q_all[i], status[i], arm, index=i)
+            err = explain_failure(matrix_to_pose(T[i:i + 1])[0], q_all[i], status[i], arm, index=i)
             if np.any(_usable(status[i], True)):
                 raise IKError(f"IK path: sample {i} of {len(T)} cannot stay on branch {branch} "
                               f"({STATUS_NAMES[int(status[i, branch])]}); following the path would "
@@ -320,7 +316,7 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
         for i in bad:
             if i == 0:
                 raise IKError("IK path: the first sample has no solution to hold", reason="out_of_reach",
-                              pose=_poses_of(T[:1])[0], index=0)
+                              pose=matrix_to_pose(T[:1])[0], index=0)
             q[i] = q[i - 1]
             held.append(int(i))
     # continuous unwrapping, starting from the representation chosen at sample 0
@@ -332,7 +328,7 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
         j = int(np.argmax((q[i] < arm.q_min) | (q[i] > arm.q_max)))
         raise IKError(f"IK path: sample {i} needs joint{j + 1} = {np.degrees(q[i, j]):.1f} deg, "
                       f"outside [{np.degrees(arm.q_min[j]):.0f}, {np.degrees(arm.q_max[j]):.0f}] deg",
-                      reason="joint_limits", pose=_poses_of(T[i:i + 1])[0], index=i)
+                      reason="joint_limits", pose=matrix_to_pose(T[i:i + 1])[0], index=i)
     absteps = np.abs(steps)
     k = int(np.argmax(absteps.max(axis=1))) if len(steps) else 0
     j = int(np.argmax(absteps[k])) if len(steps) else 0
@@ -341,6 +337,6 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
         raise IKError(f"IK path: joint{j + 1} jumps {np.degrees(biggest):.2f} deg between samples "
                       f"{k} and {k + 1} (allowed {np.degrees(max_step):.2f} deg): the path passes "
                       "near a singularity or the branch flips; sample more densely or move the path",
-                      reason="branch_flip", pose=_poses_of(T[k + 1:k + 2])[0], index=k + 1)
+                      reason="branch_flip", pose=matrix_to_pose(T[k + 1:k + 2])[0], index=k + 1)
     return PathSolution(q=q, branch=branch, max_step=biggest, max_step_index=k,
                         max_step_joint=j, held=held)

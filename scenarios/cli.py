@@ -38,24 +38,15 @@ examples:
 
 
 def _bad_input_types():
+    """(bad-input root exceptions of every package, the robot fault type). A RobotFault is also a
+    PlannerError (and a TwinFault a TwinError), so callers must catch the fault first."""
+    from hardware.errors import HardwareError
     from planner import PlannerError, RobotFault
+    from twin.errors import TwinError
 
     from .errors import ScenarioError
 
-    types = [ScenarioError, PlannerError]
-    try:
-        from twin.errors import TwinError
-
-        types.append(TwinError)
-    except ImportError:
-        pass
-    try:
-        from hardware.errors import HardwareError
-
-        types.append(HardwareError)
-    except ImportError:
-        pass
-    return tuple(types), RobotFault
+    return (ScenarioError, PlannerError, TwinError, HardwareError), RobotFault
 
 
 def _load(name):

@@ -136,7 +136,7 @@ def line_speed_ratios(log, window: float = 0.1) -> dict:
     return out
 
 
-def log_metrics(log, samples=None) -> dict:
+def log_metrics(log) -> dict:
     """Metrics any backend's log yields: tracking, cup error, line-end speed, and the smoothness gate."""
     from .smoothness import check_log
 
@@ -252,7 +252,7 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
         if plots and hasattr(robot, "snapshot"):
             files["snapshot"] = Path(robot.snapshot(run_dir / "snapshot.png"))
     log = read_log(log_path)
-    metrics.update(log_metrics(log, samples))
+    metrics.update(log_metrics(log))
     metrics = aggregate(metrics)
     results = evaluate(scn.expect, metrics, kind) if fault is None else \
         [ExpectationResult(e, metrics.get(e.metric), False) for e in scn.expect]
