@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from planner import N_JOINTS, Samples, run_plan
+from planner import N_JOINTS, Samples
 
 from .compare import CompareResult, compare_logs
 from .errors import ScenarioError
-from .log import Log, LogWriter, read_log
-from .progress import Progress
+from .log import Log, read_log
+from .runner import record
 
 
 class ReplayError(ScenarioError):
@@ -141,8 +141,6 @@ def replay(log: Log | str | Path, *, profile="nominal", scene=None, out: Path | 
     SceneDescription (the lab layout by default). ``make_robot(dt, q0)`` can
     replace the twin (tests, other backends).
     """
-    from planner import RobotFault
-
     hw = log if isinstance(log, Log) else read_log(log)
     out = Path(out)
     dt = tick_period(hw, physics_step)
@@ -157,18 +155,7 @@ def replay(log: Log | str | Path, *, profile="nominal", scene=None, out: Path | 
     robot = make_robot(dt, s.q[0])
     meta = {"replay": {"of": str(hw.path), "source_columns": src.source, "notes": src.notes,
                        "control_period": dt}, "backend": {"kind": robot.name}}
-    bar = Progress(len(s), f"replay {hw.path.name}", scale=dt, enabled=progress)
-    fault = None
-    with LogWriter(out / "log.csv", meta) as writer, robot:
-        try:
-            run_plan(s, robot, writer, progress=bar)
-        except RobotFault as f:
-            fault = str(f)
-            writer.incomplete = True
-            writer.write_metadata(fault={"message": fault, "kind": f.kind, "segment": f.segment, "time": f.time})
-        finally:
-            bar.close()
-        writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
+    fault = record(s, robot, out / "log.csv", meta, f"replay {hw.path.name}", progress=progress).fault
     twin_log = read_log(out / "log.csv")
     # the twin's clock starts at 0 where the log's first row was: put it back on the log's clock
     twin_log.df["t"] = twin_log.df["t"] + src.t0

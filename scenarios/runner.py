@@ -202,6 +202,44 @@ def evaluate(expectations, metrics: dict, backend: str = "") -> list[Expectation
     return out
 
 
+@dataclass
+class Recorded:
+    """What :func:`record` leaves: the fault that stopped the stream (None if it ran to the end),
+    the backend's own metrics and any extra files it wrote (the twin's snapshot)."""
+
+    fault: str | None
+    metrics: dict
+    files: dict
+
+
+def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: bool = True,
+           snapshot: Path | None = None) -> Recorded:
+    """Stream ``samples`` to ``robot`` (connected here) while logging every tick to ``log_path``.
+
+    A :class:`RobotFault` ends the stream: it is written to the log's
+    metadata (which then says ``complete: false``) and returned, not raised,
+    so the log up to the fault is kept and evaluated.
+    """
+    bar = Progress(len(samples), label, scale=samples.control_period, enabled=progress)
+    fault = None
+    files = {}
+    with LogWriter(log_path, meta) as writer, robot:
+        writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
+        try:
+            run_plan(samples, robot, writer, progress=bar)
+        except RobotFault as f:
+            fault = str(f)
+            writer.incomplete = True
+            writer.write_metadata(fault={"message": fault, "kind": f.kind, "segment": f.segment, "time": f.time})
+        finally:
+            bar.close()
+        metrics = dict(robot.metrics()) if hasattr(robot, "metrics") else {}
+        writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
+        if snapshot is not None and hasattr(robot, "snapshot"):
+            files["snapshot"] = Path(robot.snapshot(snapshot))
+    return Recorded(fault, metrics, files)
+
+
 def default_run_dir(scn: Scenario, backend: str) -> Path:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
     return Path("runs") / f"{scn.name}-{backend}-{stamp}"
@@ -234,23 +272,9 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
             "plan": {"duration_s": plan.duration, "control_period": scn.control_period,
                      "segments": [{"name": s.name, "block": s.block, "kind": s.kind, "t0": s.t0,
                                    "duration": s.duration} for s in plan.segments]}}
-    bar = Progress(len(samples), f"{scn.name} on {kind}", scale=scn.control_period, enabled=progress)
-    fault = None
-    files = {"log": log_path}
-    with LogWriter(log_path, meta) as writer, robot:
-        writer.write_metadata(backend={"kind": kind, **robot.metadata()})
-        try:
-            run_plan(samples, robot, writer, progress=bar)
-        except RobotFault as f:
-            fault = str(f)
-            writer.incomplete = True
-            writer.write_metadata(fault={"message": fault, "kind": f.kind, "segment": f.segment, "time": f.time})
-        finally:
-            bar.close()
-        metrics = dict(robot.metrics()) if hasattr(robot, "metrics") else {}
-        writer.write_metadata(backend={"kind": kind, **robot.metadata()})
-        if plots and hasattr(robot, "snapshot"):
-            files["snapshot"] = Path(robot.snapshot(run_dir / "snapshot.png"))
+    rec = record(samples, robot, log_path, meta, f"{scn.name} on {kind}", progress=progress,
+                 snapshot=run_dir / "snapshot.png" if plots else None)
+    fault, metrics, files = rec.fault, rec.metrics, {"log": log_path, **rec.files}
     log = read_log(log_path)
     metrics.update(log_metrics(log))
     metrics = aggregate(metrics)
