@@ -88,7 +88,7 @@ def test_same_state_machine_and_plan_through_the_link(emulators, samples):
     emu = emulators(KinematicRobot())
     linked = []
     # the widest feedback budget the 200 ms watchdog allows: this test is about equal logs, not timing
-    with SerialRobot(emu.port, pace=False, feedback_timeout=0.1) as robot:
+    with SerialRobot(emu.port, pace=False, feedback_timeout=0.08) as robot:
         res = run_plan(samples, robot, linked.append)
         meta = robot.metadata()
     assert res.ticks == len(samples) == len(linked)
