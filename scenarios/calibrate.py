@@ -26,6 +26,7 @@ is below the noise).
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import re
@@ -45,7 +46,11 @@ from .replay import log_to_samples, tick_period
 
 SERVO_KEYS = ("kp", "kd", "tau_max", "coulomb", "viscous")
 #: Fractions of a torque limit's start value tried before the fit (see :func:`calibrate`).
-SCAN_FRACTIONS = (0.7, 0.5, 0.35, 0.25, 0.17, 0.12, 0.08)
+SCAN_FRACTIONS = (0.5, 0.35, 0.25, 0.18, 0.12, 0.08, 0.05)
+#: Identifiability probe: each fitted parameter is moved by this much (x exp(0.2) = 22 % for positive
+#: ones, 1 mm for offsets) both ways; one of the two must raise the cost by FLAT_RISE (relative).
+PROBE_STEP = 0.2
+FLAT_RISE = 0.05
 _PARAM = re.compile(r"^(?:(?P<servo>kp|kd|tau_max|coulomb|viscous)(?P<joint>[1-6])?|offset_(?P<axis>[xyz])|"
                     r"(?P<latency>latency))$")
 
@@ -87,7 +92,9 @@ def parse_params(spec, profile) -> list[Param]:
             for j in joints:
                 v = float(prof["servo"][key][j])
                 pos = v > 0
-                out.append(Param(f"{key}{j + 1}", "servo", key, j, v, v / 5 if pos else 0.0,
+                # torque limits are searched far below their start (SCAN_FRACTIONS); the rest within 5x
+                low = v * min(SCAN_FRACTIONS) / 2 if key == "tau_max" else v / 5
+                out.append(Param(f"{key}{j + 1}", "servo", key, j, v, low if pos else 0.0,
                                  v * 5 if pos else 1.0, pos))
         elif m.group("axis"):
             axis = "xyz".index(m.group("axis"))
@@ -328,24 +335,60 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
             if (~is_tau).any():
                 values, _ = lsq(values, ~is_tau, max_replays // (3 * per_round))
             # 2. a torque limit above every torque the log needed leaves the residual flat (no gradient
-            #    to follow): scan each on a geometric grid below its start, one after the other
-            best_cost = cost(replay_many([values], latency_ticks)[0])
-            for i in np.flatnonzero(is_tau):
-                trials = [values.copy() for _ in SCAN_FRACTIONS]
-                for tr, f in zip(trials, SCAN_FRACTIONS):
-                    tr[i] = fit[i].start * f
+            #    to follow), and around a limit that is reached the residual is not smooth (saturation
+            #    and contacts): so the limits are searched, not differentiated. First a joint grid of
+            #    fractions of their start values...
+            taus = np.flatnonzero(is_tau)
+            best_q = replay_many([values], latency_ticks)[0]
+            best_cost = cost(best_q)
+            if taus.size:
+                grid = list(itertools.product((1.0, *SCAN_FRACTIONS), repeat=taus.size))
+                trials = []
+                for combo in grid:
+                    tr = values.copy()
+                    for i, f in zip(taus, combo):
+                        tr[i] = fit[i].start * f
+                    trials.append(tr)
                 costs = [cost(q) for q in replay_many(trials, latency_ticks)]
                 k = int(np.argmin(costs))
                 if costs[k] < best_cost:
                     values, best_cost = trials[k], costs[k]
-                    notes.append(f"{fit[i].name}: coarse scan picked {values[i]:.3g} to start the fit from")
-            # 3. everything together with what is left of the budget
+                # ...then, alternately, the smooth parameters at those limits and a finer joint grid of
+                # the limits around where they are (the two groups pull on each other)
+                for spread in (1.6, 1.3, 1.15, 1.05):
+                    if (~is_tau).any():
+                        values, _ = lsq(values, ~is_tau, max_replays // (8 * per_round))
+                        best_cost = cost(replay_many([values], latency_ticks)[0])
+                    around = (1 / spread, 1.0, spread)
+                    trials = []
+                    for combo in itertools.product(around, repeat=taus.size):
+                        tr = values.copy()
+                        for i, f in zip(taus, combo):
+                            tr[i] = float(np.clip(values[i] * f, fit[i].lower, fit[i].upper))
+                        trials.append(tr)
+                    costs = [cost(q) for q in replay_many(trials, latency_ticks)]
+                    k = int(np.argmin(costs))
+                    if costs[k] < best_cost:
+                        values, best_cost = trials[k], costs[k]
+                for i in taus:
+                    notes.append(f"{fit[i].name}: grid and pattern search gave {values[i]:.3g}")
+            # 3. the smooth parameters once more, the limits held, for the final values and error bars
             left = max(2, (max_replays - replays) // per_round)
-            values, sol = lsq(values, np.ones(len(fit), bool), left)
+            if (~is_tau).any():
+                values, _ = lsq(values, ~is_tau, left)
             fitted = values
-            J = sol.jac
-            dof = max(1, sol.fun.size - len(fit))
-            sigma2 = float(sol.fun @ sol.fun) / dof
+            # error bars and identifiability from the Jacobian of every parameter at the result
+            x = pack(fitted)
+            f0 = resid(replay_many([fitted], latency_ticks)[0])
+            h = 0.03
+            pts = []
+            for i in range(len(x)):
+                xp = x.copy()
+                xp[i] += h
+                pts.append(unpack(xp))
+            J = np.stack([(resid(q) - f0) / h for q in replay_many(pts, latency_ticks)], axis=1)
+            dof = max(1, f0.size - len(fit))
+            sigma2 = float(f0 @ f0) / dof
             # a column the log never moves (a torque limit never reached) has no information at all:
             # leave it out of the covariance instead of letting it make J^T J singular
             col = np.linalg.norm(J, axis=0)
@@ -356,7 +399,21 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
                 std_x[live] = np.sqrt(np.clip(np.diag(np.linalg.pinv(Jl.T @ Jl)) * sigma2, 0, None))
             # back to parameter units
             std = np.array([abs(v) * sx if p.log_scale else 5.0 * sx for p, v, sx in zip(fit, fitted, std_x)])
-            ident = [_identifiable(p, c, col.max(), sd, v) for p, c, sd, v in zip(fit, col, std, fitted)]
+            # a linearised error bar can look small on a flat, saturated response (a torque limit above
+            # what the log needed, an offset the hold force caps): probe each parameter well away from the
+            # fit, both ways, and call it pinned down only if the cost rises by FLAT_RISE on at least one
+            # side (a torque limit shows only from below: above what the log needed it changes nothing)
+            probes = []
+            for i in range(len(x)):
+                for sgn in (-1, 1):
+                    xp = x.copy()
+                    xp[i] = np.clip(xp[i] + sgn * PROBE_STEP, lo_all[i], hi_all[i])
+                    probes.append(unpack(xp))
+            c0 = float(f0 @ f0)
+            pc = np.array([cost(q) for q in replay_many(probes, latency_ticks)]).reshape(len(x), 2)
+            rise = (pc.max(axis=1) - c0) / max(c0, 1e-30)
+            ident = [_identifiable(p, c, col.max(), sd, v) and r > FLAT_RISE
+                     for p, c, sd, v, r in zip(fit, col, std, fitted, rise)]
             after = replay_many([fitted], latency_ticks)[0]
         else:
             fitted, std, ident, after = np.array([]), np.array([]), [], q_start
