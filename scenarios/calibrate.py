@@ -11,18 +11,22 @@ The parameters (``--params``):
   replayed and the measured joint velocities, then rounded to whole ticks
   (the twin delays feedback by whole control ticks).
 
-The fit is :func:`scipy.optimize.least_squares` (trust-region reflective,
-bounds) on the measured joint angles of the twin against the log's, every
-tick. scipy is a dependency for this: a well-kept bounded nonlinear
-least-squares solver with a trust region is not something to write by
-hand. Each residual evaluation is one replay of the whole log on the twin;
-the finite-difference Jacobian's replays run in parallel worker processes.
+The smooth parameters (stiffness, damping, friction, offsets) are fitted
+with :func:`scipy.optimize.least_squares` (trust-region reflective, bounds)
+on the measured joint angles of the twin against the log's, every tick.
+scipy is a dependency for this: a well-kept bounded nonlinear least-squares
+solver with a trust region is not something to write by hand. Torque limits
+are searched instead (a joint grid of fractions of their start, then finer
+grids alternating with the least-squares fit), because around a limit the
+residual is flat (never reached) or not smooth (saturation, contacts). Each
+evaluation is one replay of the whole log on the twin; replays run in
+parallel worker processes.
 
-Identifiability: after the fit, a parameter whose Jacobian column is tiny
-against the others, or whose standard error (from ``(J^T J)^-1`` and the
-residual variance) exceeds half its value, is flagged: the log does not
-pin it down (a torque limit that was never reached, an offset whose effect
-is below the noise).
+Identifiability: a parameter whose Jacobian column is tiny, whose standard
+error (from ``(J^T J)^-1`` and the residual variance) exceeds half its value,
+or whose cost stays flat when it is moved 22 % (1 mm for an offset) either
+way, is flagged: the log does not pin it down (a torque limit above what the
+log needed, an offset whose effect is below the noise).
 """
 from __future__ import annotations
 

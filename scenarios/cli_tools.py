@@ -276,8 +276,8 @@ def add_calibrate(sub) -> None:
                            "the suction-point RMS before and after, flags parameters the log cannot pin down, "
                            "and writes a profile file a scenario can use (profile = \"fitted.toml\").\n\n"
                            "parameters: kpJ kdJ tau_maxJ coulombJ viscousJ (J = 1..6; without J every joint), "
-                           "offset_x offset_y offset_z (mm), latency (s, whole ticks). Torque limits are first "
-                           "scanned on a coarse grid, since a limit the log never reached gives no gradient."))
+                           "offset_x offset_y offset_z (mm), latency (s, whole ticks). Torque limits are searched "
+                           "on grids rather than differentiated: around a limit the fit is flat or not smooth."))
     p.add_argument("log", help="log file or run folder with measured (and ideally commanded) joints")
     p.add_argument("--params", default="kp2,kp3,tau_max2,tau_max3,offset_z,latency",
                    help="comma-separated parameters to fit (default: %(default)s)")
