@@ -172,7 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rig", description=DESCRIPTION, epilog=EPILOG,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-    fmt = argparse.RawDescriptionHelpFormatter
+    from .cli_tools import ParagraphFormatter as fmt
 
     p = sub.add_parser("plan", help="print the plan of a scenario or of the default task", formatter_class=fmt,
                        description="Build the plan (states, segments, durations) and print the peak joint "

@@ -6,7 +6,17 @@ import json
 from pathlib import Path
 
 EXIT_OK, EXIT_FAIL = 0, 1
-_FMT = argparse.RawDescriptionHelpFormatter
+class ParagraphFormatter(argparse.HelpFormatter):
+    """Wraps each paragraph of a description to the terminal, keeping blank lines between them."""
+
+    def _fill_text(self, text, width, indent):
+        import textwrap
+
+        return "\n\n".join(textwrap.fill(" ".join(par.split()), width, initial_indent=indent,
+                                           subsequent_indent=indent) for par in text.split("\n\n"))
+
+
+_FMT = ParagraphFormatter
 
 
 def _is_log(arg: str) -> bool:
