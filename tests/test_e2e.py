@@ -1,4 +1,5 @@
 """The real rig command on the twin and over a real serial link (pseudo-terminal), end to end."""
+import contextlib
 import json
 import signal
 import subprocess
@@ -45,22 +46,30 @@ def test_a_killed_run_leaves_a_readable_log(tmp_path):
     assert log.meta["scenario"]["name"] == "seed_fixed"
 
 
+@contextlib.contextmanager
+def emulated(*args):
+    """`rig emulate ARGS` in a subprocess; yields the pty path it serves, and stops it afterwards."""
+    exe = rig.__globals__["shutil"].which("rig")
+    proc = subprocess.Popen([exe, "emulate", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert " on /dev/" in line, line + proc.stderr.read()
+        yield line.split(" on ")[1].split()[0]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.stdout.close()
+            proc.stderr.close()
+
+
 @pytest.fixture
 def emulator():
-    exe = rig.__globals__["shutil"].which("rig")
-    proc = subprocess.Popen([exe, "emulate", "--twin", "nominal"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    line = proc.stdout.readline()
-    assert " on /dev/" in line, line + proc.stderr.read()
-    yield line.split(" on ")[1].split()[0]
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.stdout.close()
-        proc.stderr.close()
+    with emulated("--twin", "nominal") as port:
+        yield port
 
 
 def test_seed_fixed_over_the_serial_link_matches_the_twin(emulator, tmp_path):
@@ -100,23 +109,10 @@ def test_seed_fixed_over_the_serial_link_matches_the_twin(emulator, tmp_path):
 ])
 def test_a_link_fault_mid_run_exits_1_keeps_the_log_and_the_suction(tmp_path, flag, kind, words):
     """rig run over the serial link while the emulator injects a fault while block 1 is carried."""
-    exe = rig.__globals__["shutil"].which("rig")
     after = 700  # setpoints: block 1 is on the cup (grip ends at 5.5 s)
-    proc = subprocess.Popen([exe, "emulate", "--kinematic", flag, str(after)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        port = proc.stdout.readline().split(" on ")[1].split()[0]
+    with emulated("--kinematic", flag, str(after)) as port:
         r = rig("run", "seed_fixed", "--backend", "serial", "--port", port, "--out", tmp_path, "--quiet",
                 "--no-plots")
-    finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-            proc.stdout.close()
-            proc.stderr.close()
     assert r.returncode == 1, r.stdout + r.stderr
     assert "run stopped on a robot fault" in r.stdout and words in r.stdout.lower()
     log = read_log(tmp_path)
