@@ -36,7 +36,13 @@ class ReplaySource:
     source: str  # "q_cmd" or "q"
     suction_source: str | None
     t0: float
+    #: the log's rows on the replay's clock (s from the first row), jitter removed if it was
+    t_log: np.ndarray
     notes: list = field(default_factory=list)
+
+    def reference(self, log: Log) -> Log:
+        """``log`` with its rows on the same clock as the replay (jitter removed), for comparing with it."""
+        return Log(log.df.assign(t=self.t0 + self.t_log), log.meta, log.path)
 
 
 def tick_period(log: Log, physics_step: float = 0.001) -> float:
@@ -75,7 +81,8 @@ def regular_times(t: np.ndarray, gap_factor: float = 3.0) -> tuple[np.ndarray, f
 
 
 def log_to_samples(log: Log, control_period: float, *, prefer: str = "q_cmd") -> ReplaySource:
-    """Resample a log's trajectory onto a fixed control period (linear in time; suction and labels held).
+    """Resample a log's trajectory onto a fixed control period (linear in time; suction and labels from the
+    row nearest each tick).
 
     Jittered timestamps are regularised first (:func:`regular_times`) when
     the jitter is under a third of the period; the result says by how much.
@@ -91,11 +98,13 @@ def log_to_samples(log: Log, control_period: float, *, prefer: str = "q_cmd") ->
         t_log = t_reg - t_reg[0]
         notes.append(f"timestamps jittered by up to {fix * 1000:.2f} ms were put on their regular tick")
     q_log = log.joints(source)
-    t = np.arange(0.0, t_log[-1] + 1e-9, control_period)
+    t = np.arange(int(round(t_log[-1] / control_period)) + 1) * control_period  # the last row's tick too
     q = np.stack([np.interp(t, t_log, q_log[:, j]) for j in range(N_JOINTS)], axis=1)
     qd = np.gradient(q, control_period, axis=0)
     qdd = np.gradient(qd, control_period, axis=0)
-    held = np.clip(np.searchsorted(t_log, t + 1e-9, side="right") - 1, 0, len(t_log) - 1)
+    # suction and labels: the row nearest each tick (a regularised row may sit a few us after its tick,
+    # and taking the row before would switch the suction a whole tick late)
+    held = np.clip(np.searchsorted(t_log, t + 0.5 * control_period, side="right") - 1, 0, len(t_log) - 1)
     suction_col = next((c for c in ("suction_cmd", "suction") if c in df.columns and df[c].notna().any()), None)
     if suction_col is None:
         suction = np.zeros(t.size, bool)
@@ -114,7 +123,7 @@ def log_to_samples(log: Log, control_period: float, *, prefer: str = "q_cmd") ->
     block = df["block"].fillna(0).to_numpy()[held].astype(int) if "block" in df.columns else np.zeros(t.size, int)
     samples = Samples(t=t, q=q, qd=qd, qdd=qdd, suction=suction, segment=remap[seg], block=block,
                       segment_names=[str(names[i]) for i in order], control_period=control_period)
-    return ReplaySource(samples, source, suction_col, float(log.t[0]), notes)
+    return ReplaySource(samples, source, suction_col, float(log.t[0]), t_log, notes)
 
 
 @dataclass
@@ -159,6 +168,7 @@ def replay(log: Log | str | Path, *, profile="nominal", scene=None, out: Path | 
     twin_log = read_log(out / "log.csv")
     # the twin's clock starts at 0 where the log's first row was: put it back on the log's clock
     twin_log.df["t"] = twin_log.df["t"] + src.t0
+    hw = src.reference(hw)  # a jittered log is compared on the ticks its samples were taken on
     res = compare_logs(hw, twin_log, tolerances=tolerances)
     result = ReplayResult(twin_log, res, src, out, fault, {"twin_log": out / "log.csv"})
     res.to_json(out / "compare.json")
