@@ -11,22 +11,38 @@ The parameters (``--params``):
   replayed and the measured joint velocities, then rounded to whole ticks
   (the twin delays feedback by whole control ticks).
 
-The smooth parameters (stiffness, damping, friction, offsets) are fitted
-with :func:`scipy.optimize.least_squares` (trust-region reflective, bounds)
-on the measured joint angles of the twin against the log's, every tick.
-scipy is a dependency for this: a well-kept bounded nonlinear least-squares
-solver with a trust region is not something to write by hand. Torque limits
-are searched instead (a joint grid of fractions of their start, then finer
-grids alternating with the least-squares fit), because around a limit the
-residual is flat (never reached) or not smooth (saturation, contacts). Each
-evaluation is one replay of the whole log on the twin; replays run in
-parallel worker processes.
+The fit, on the twin's suction point against the log's (from the measured
+joints), every tick, with the joint angles themselves at a small weight
+(``JOINT_LEVER``):
+
+1. the smooth parameters (stiffness, damping, friction, offsets) by
+   :func:`scipy.optimize.least_squares` (trust-region reflective, bounds),
+   torque limits as the profile gives them. scipy is a dependency for this:
+   a well-kept bounded nonlinear least-squares solver is not something to
+   write by hand;
+2. torque limits on a grid. A limit above every torque the log needed leaves
+   the residual flat, with no gradient to follow, so each limit is tried at
+   fractions (``TAU_FRACTIONS``) of the largest torque its joint asks for when
+   the twin follows the log with no limit at all (its *demand*, measured in a
+   replay), a joint grid for up to two limits and one scan per limit beyond.
+3. least squares over everything from the best grid point, each limit kept
+   within ``TAU_LOWEST..TAU_HIGHEST`` of its demand. A limit that ends at or
+   above its demand was never reached: it is left as the profile had it.
+
+Each evaluation is one replay of the whole log on the twin; a point and its
+Jacobian neighbours are replayed in one batch, in parallel worker processes.
 
 Identifiability: a parameter whose Jacobian column is tiny, whose standard
 error (from ``(J^T J)^-1`` and the residual variance) exceeds half its value,
-or whose cost stays flat when it is moved 22 % (1 mm for an offset) either
-way, is flagged: the log does not pin it down (a torque limit above what the
-log needed, an offset whose effect is below the noise).
+or whose cost, when it is moved well away (22 %, 1 mm for an offset), rises
+by less than ``PROBE_SIGNIFICANCE`` times the residual variance (the
+response goes flat past the difference step: a limit barely reached, an
+offset the hold force caps), is flagged: the log does not pin it down. A
+smooth parameter must show on one side at least; a torque limit must show
+when it is raised, since lowering any limit below the demand makes things
+worse, and raising one the log barely reaches changes nothing it can see.
+Both tests are against the residual variance, so what the log pins down is
+judged against its own noise (encoder noise in the log raises the bar).
 """
 from __future__ import annotations
 
@@ -49,12 +65,22 @@ from .progress import Progress
 from .replay import log_to_samples, tick_period
 
 SERVO_KEYS = ("kp", "kd", "tau_max", "coulomb", "viscous")
-#: Fractions of a torque limit's start value tried before the fit (see :func:`calibrate`).
-SCAN_FRACTIONS = (0.5, 0.35, 0.25, 0.18, 0.12, 0.08, 0.05)
+#: A torque limit's grid, as fractions of the torque its joint needs to follow the log without one
+#: (below about half of that the arm cannot hold itself up where the log's arm did).
+TAU_FRACTIONS = (0.9, 0.8, 0.7, 0.6, 0.5)
+#: Once a limit is found reached, the least-squares fit keeps it between these fractions of that torque.
+TAU_LOWEST, TAU_HIGHEST = 0.25, 1.05
+#: Forward-difference step of the Jacobian, in fit units (3 % for positive parameters, 0.15 mm for offsets).
+FD_STEP = 0.03
+#: The fit's residual is the suction point's position (m) every tick plus every joint angle times this
+#: lever (m/rad): joint 6 turns the cup without moving it, and still needs a say; but contacts jostle the
+#: wrist by milliradians, and at full weight that noise would drown the shoulder's signal.
+JOINT_LEVER = 0.02
 #: Identifiability probe: each fitted parameter is moved by this much (x exp(0.2) = 22 % for positive
-#: ones, 1 mm for offsets) both ways; one of the two must raise the cost by FLAT_RISE (relative).
+#: ones, 1 mm for offsets); the cost must rise by PROBE_SIGNIFICANCE times the residual variance
+#: (a 10-sigma change if the residuals were independent; they are not, neighbouring ticks share errors).
 PROBE_STEP = 0.2
-FLAT_RISE = 0.05
+PROBE_SIGNIFICANCE = 100.0
 _PARAM = re.compile(r"^(?:(?P<servo>kp|kd|tau_max|coulomb|viscous)(?P<joint>[1-6])?|offset_(?P<axis>[xyz])|"
                     r"(?P<latency>latency))$")
 
@@ -96,8 +122,8 @@ def parse_params(spec, profile) -> list[Param]:
             for j in joints:
                 v = float(prof["servo"][key][j])
                 pos = v > 0
-                # torque limits are searched far below their start (SCAN_FRACTIONS); the rest within 5x
-                low = v * min(SCAN_FRACTIONS) / 2 if key == "tau_max" else v / 5
+                # torque limits get their own bounds from what the log asks of the joint (_fit_values)
+                low = v / 20 if key == "tau_max" else v / 5
                 out.append(Param(f"{key}{j + 1}", "servo", key, j, v, low if pos else 0.0,
                                  v * 5 if pos else 1.0, pos))
         elif m.group("axis"):
@@ -129,7 +155,8 @@ def profile_with(profile, params, values, latency_ticks: int | None = None) -> d
 
 
 def _replay_q(args):
-    """One replay in a worker: the twin's measured joints at every tick. Top level so it pickles."""
+    """One replay in a worker: the twin's measured joints at every tick, ``(K, 6)``, and the largest servo
+    output each joint asked for, ``(6,)`` (N m). Top level so it pickles."""
     profile_dict, scene, samples, physics_step = args
     from twin import TwinRobot
     from twin.profile import profile_from_dict
@@ -137,10 +164,16 @@ def _replay_q(args):
     robot = TwinRobot(profile=profile_from_dict(profile_dict, source="<calibration>"), scene=scene,
                       physics_step=physics_step, control_period=samples.control_period, q0=samples.q[0],
                       check_rates=False)
-    qs = []
+    qs, taus = [], []
+    keys = [f"tau{j}" for j in range(1, N_JOINTS + 1)]  # the servo outputs, clipped to tau_max
+
+    def on_tick(tick):
+        qs.append(tick.feedback.q)
+        taus.append([tick.feedback.extra[k] for k in keys])
+
     with robot:
-        run_plan(samples, robot, lambda tick: qs.append(tick.feedback.q), check_limits=False)
-    return np.asarray(qs)
+        run_plan(samples, robot, on_tick, check_limits=False)
+    return np.asarray(qs), np.abs(np.asarray(taus)).max(axis=0)
 
 
 @dataclass
@@ -174,9 +207,10 @@ class CalibrationResult:
                 continue
             lines.append(f"{p.name:<12}{a:>12.4g}{b:>12.4g}{s:>11.2g}  {'yes' if ok else 'NO: the log does not pin it down'}")
         lines += ["",
-                  f"suction-point RMS error: {self.cup_rms_before_mm:.2f} mm before, {self.cup_rms_after_mm:.2f} mm "
-                  f"after ({self.cup_rms_before_mm / max(self.cup_rms_after_mm, 1e-12):.1f}x better)",
-                  f"joint RMS error: {self.joint_rms_before_deg:.3f} deg before, {self.joint_rms_after_deg:.3f} deg after",
+                  f"suction-point RMS error: {self.cup_rms_before_mm:.3g} mm before, {self.cup_rms_after_mm:.3g} mm "
+                  f"after ({self.cup_rms_before_mm / max(self.cup_rms_after_mm, 1e-12):.3g}x better)",
+                  f"joint RMS error: {self.joint_rms_before_deg:.3g} deg before, {self.joint_rms_after_deg:.3g} deg "
+                  "after",
                   f"{self.replays} replays in {self.wall_time:.1f} s ({self.time_per_replay:.2f} s per replay)"]
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
@@ -229,15 +263,217 @@ def _identifiable(p: Param, column_norm: float, largest_norm: float, std: float,
     return bool(std < allowed)
 
 
-def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, physics_step: float = 0.001,
-              workers: int = 2, max_replays: int = 80, progress: bool = True) -> CalibrationResult:
-    """Fit ``params`` (see the module docstring) so the twin's replay matches the log's measured joints."""
-    from scipy.optimize import least_squares
+class _Fit:
+    """One calibration's replays: the fitted parameters, their scaling and bounds, and the residual to the log.
 
+    Each parameter is fitted as ``x``: ``log(value / start)`` for positive ones
+    (stiffness, limits, ...), ``(value - start) / 5 mm`` for offsets, so a unit
+    step means about the same to the fit for all of them.
+    """
+
+    def __init__(self, fit, base, scene, samples, physics_step, q_target, pool, bar):
+        self.fit, self.base, self.scene, self.samples = fit, base, scene, samples
+        self.physics_step, self.q_target, self.pool, self.bar = physics_step, q_target, pool, bar
+        self.cup_target = fk(q_target)[:, :3, 3]
+        self.latency_ticks = 0
+        self.replays = 0
+        self.lo = self.pack([p.lower for p in fit])
+        self.hi = self.pack([p.upper for p in fit])
+
+    def unpack(self, x) -> np.ndarray:
+        return np.array([p.start * math.exp(v) if p.log_scale else p.start + v * 5.0 for p, v in zip(self.fit, x)])
+
+    def pack(self, values) -> np.ndarray:
+        return np.array([math.log(v / p.start) if p.log_scale else (v - p.start) / 5.0
+                         for p, v in zip(self.fit, values)])
+
+    def run(self, value_sets) -> list:
+        """Replay the log once per value set (in parallel): ``[(q, servo_max), ...]``."""
+        jobs = [(profile_with(self.base, self.fit, v, self.latency_ticks), self.scene, self.samples,
+                 self.physics_step) for v in value_sets]
+        if self.pool is not None and len(jobs) > 1:
+            res = list(self.pool.map(_replay_q, jobs))
+        else:
+            res = [_replay_q(j) for j in jobs]
+        self.replays += len(jobs)
+        self.bar.update(self.replays)
+        return res
+
+    def resid(self, q) -> np.ndarray:
+        """Twin minus log: the suction point (m) at every tick, then the joints times ``JOINT_LEVER``."""
+        return np.concatenate([(fk(q)[:, :3, 3] - self.cup_target).ravel(),
+                               JOINT_LEVER * (q - self.q_target).ravel()])
+
+    def joints_of(self, r) -> np.ndarray:
+        """The twin's joints ``(K, 6)`` back from a residual of :meth:`resid`."""
+        return self.q_target + r[self.cup_target.size:].reshape(self.q_target.shape) / JOINT_LEVER
+
+    def costs(self, value_sets) -> list:
+        return [float(np.sum(self.resid(q) ** 2)) for q, _ in self.run(value_sets)]
+
+    def lsq(self, values, active, budget, lo=None, hi=None):
+        """:func:`scipy.optimize.least_squares` over the ``active`` parameters, the others held at ``values``.
+
+        Every evaluation replays the point and its forward-difference
+        neighbours in one parallel batch: the Jacobian is asked for at every
+        accepted point, so computing it with the residual saves a round of
+        replays per step, at the cost of the neighbours of rejected steps.
+        Returns ``(values, sol)``; ``sol.jac`` is the Jacobian at the result.
+        """
+        from scipy.optimize import least_squares
+
+        lo = self.lo if lo is None else lo
+        hi = self.hi if hi is None else hi
+        x_all = self.pack(values)
+        idx = np.flatnonzero(active)
+        memo = {}
+
+        def full(x):
+            xa = x_all.copy()
+            xa[idx] = x
+            return xa
+
+        def evaluate(x):
+            key = x.tobytes()
+            if key not in memo:
+                steps = np.where(x + FD_STEP <= hi[idx], FD_STEP, -FD_STEP)  # stay inside the bounds
+                pts = [full(x)]
+                for i, h in enumerate(steps):
+                    xp = x.copy()
+                    xp[i] += h
+                    pts.append(full(xp))
+                r = [self.resid(q) for q, _ in self.run([self.unpack(pt) for pt in pts])]
+                memo.clear()
+                memo[key] = (r[0], np.stack([(ri - r[0]) / h for ri, h in zip(r[1:], steps)], axis=1))
+            return memo[key]
+
+        x0 = np.clip(x_all[idx], lo[idx] + 1e-9, hi[idx] - 1e-9)
+        sol = least_squares(lambda x: evaluate(x)[0], x0, jac=lambda x: evaluate(x)[1],
+                            bounds=(lo[idx], hi[idx]), method="trf", x_scale="jac",
+                            max_nfev=max(2, budget // (idx.size + 1)), xtol=1e-3, ftol=1e-4)
+        return self.unpack(full(sol.x)), sol
+
+
+def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
+    """The fit proper: ``(fitted, std_error, identifiable, q_after, notes)`` for ``F.fit``.
+
+    1. the smooth parameters (least squares), torque limits as given;
+    2. each torque limit on a grid of fractions of the torque the log's motion
+       asks of its joint (``demand``, where a limit is as good as none): a
+       joint grid for up to two limits, a scan per limit beyond;
+    3. least squares over everything from the best grid point, each limit
+       within ``TAU_LOWEST..TAU_HIGHEST`` of its demand; a limit that ends at
+       or above its demand was never reached and is put back as it was;
+    4. error bars from the Jacobian at the result, and a probe of the cost on
+       either side of every fitted value.
+    """
+    fit = F.fit
+    n = len(fit)
+    notes = []
+    smooth = ~is_tau
+    taus = np.flatnonzero(is_tau)
+    values = start.copy()
+    reserve = 2 * n + 1  # the identifiability probes
+    if smooth.any():
+        share = 4 if taus.size else 1  # with limits to fit, most of the budget is for the joint fit after the grid
+        budget = max(2 * (int(smooth.sum()) + 1), (max_replays - F.replays - reserve) // share)
+        values, sol = F.lsq(values, smooth, budget)
+    lo, hi = F.lo.copy(), F.hi.copy()
+    top = np.zeros(n)
+    if taus.size:
+        top[taus] = [max(demand[fit[i].index], 1e-3 * fit[i].start) for i in taus]
+        levels = (1.0, *TAU_FRACTIONS)  # at 1.0 (the demand) a limit is as good as none
+        if taus.size <= 2:
+            combos = list(itertools.product(range(len(levels)), repeat=taus.size))
+        else:  # one limit at a time, the others at their demand
+            combos = [(0,) * taus.size] + [tuple(k if a == b else 0 for b in range(taus.size))
+                                           for a in range(taus.size) for k in range(1, len(levels))]
+        trials = []
+        for combo in combos:
+            tr = values.copy()
+            tr[taus] = [top[i] * levels[k] for i, k in zip(taus, combo)]
+            trials.append(tr)
+        costs = np.array(F.costs(trials))
+        if taus.size <= 2:
+            pick = combos[int(np.argmin(costs))]
+        else:
+            pick = []
+            for a in range(taus.size):
+                r = min((r for r, c in enumerate(combos) if c[a]), key=lambda r: costs[r])
+                pick.append(combos[r][a] if costs[r] < costs[0] else 0)
+        # every limit goes into the joint fit from its grid point, even one the grid found at its demand:
+        # at the demand the fit's difference is taken from below, where a limit the log does reach shows
+        for i, k in zip(taus, pick):
+            values[i] = top[i] * levels[k]
+            lo[i] = math.log(TAU_LOWEST * top[i] / fit[i].start)
+            hi[i] = math.log(TAU_HIGHEST * top[i] / fit[i].start)
+        values, sol = F.lsq(values, np.ones(n, dtype=bool),
+                            max(2 * (n + 1), max_replays - F.replays - reserve), lo, hi)
+    # a limit that ends at or above its demand is never reached: the log says nothing against the profile
+    active = np.ones(n, dtype=bool)
+    for i in taus:
+        if values[i] >= top[i]:
+            active[i] = False
+            values[i] = max(fit[i].start, top[i])
+            notes.append(f"{fit[i].name}: never reached in the log (its joint asked for at most {top[i]:.3g} N m); "
+                         f"left at {values[i]:.3g}")
+        else:
+            notes.append(f"{fit[i].name}: reached (its joint asked for up to {top[i]:.3g} N m)")
+    x = F.pack(values)
+    # a value stopped by a bound is not an estimate: the log wants something outside the range searched
+    pinned = np.zeros(n, dtype=bool)
+    for i in np.flatnonzero(active):
+        side = "lower" if x[i] <= lo[i] + 1e-6 else "upper" if x[i] >= hi[i] - 1e-6 else None
+        if side:
+            pinned[i] = True
+            notes.append(f"{fit[i].name}: stopped at the {side} bound of its search range ({values[i]:.4g}); the "
+                         "log asks for a value beyond it, or for something the twin does not model")
+    J = sol.jac.copy()  # the last fit covered every parameter
+    J[:, ~active] = 0.0  # and a limit never reached carries no information
+    f0 = sol.fun if active.all() else F.resid(F.run([values])[0][0])
+    c0 = float(f0 @ f0)
+    dof = max(1, f0.size - n)
+    col = np.linalg.norm(J, axis=0)
+    live = col > 1e-3 * col.max() if col.max() > 0 else np.zeros(n, dtype=bool)
+    std_x = np.full(n, np.inf)
+    if live.any():
+        # a column the log never moves has no information at all: leave it out of the covariance
+        # instead of letting it make J^T J singular
+        Jl = J[:, live]
+        std_x[live] = np.sqrt(np.clip(np.diag(np.linalg.pinv(Jl.T @ Jl)) * (c0 / dof), 0, None))
+    std = np.array([abs(v) * sx if p.log_scale else 5.0 * sx for p, v, sx in zip(fit, values, std_x)])
+    # a linearised error bar can look small on a response that goes flat past the difference step (a
+    # limit barely reached): probe each parameter well away from the fit and call it pinned down only if
+    # the cost rises well above the noise. A smooth parameter may show on one side only (an offset the
+    # hold force caps); a torque limit must show from above, since below the demand any limit makes
+    # things worse and above what the log needed nothing changes
+    probes, owner = [], []
+    for i in np.flatnonzero(active & live):
+        for sgn in ((1,) if is_tau[i] else (-1, 1)):
+            xp = x.copy()
+            xp[i] = x[i] + sgn * PROBE_STEP if is_tau[i] else np.clip(x[i] + sgn * PROBE_STEP, lo[i], hi[i])
+            if xp[i] != x[i]:
+                probes.append(F.unpack(xp))
+                owner.append(i)
+    sigma2 = max(c0 / dof, 1e-300)
+    shows = np.full(n, -np.inf)  # the probe's rise in units of the residual variance, the better side
+    for i, c in zip(owner, F.costs(probes) if probes else []):
+        shows[i] = max(shows[i], (c - c0) / sigma2)
+    ident = [bool(active[i]) and not pinned[i] and _identifiable(p, col[i], col.max(), std[i], values[i])
+             and shows[i] >= PROBE_SIGNIFICANCE for i, p in enumerate(fit)]
+    return values, std, ident, F.joints_of(f0), notes
+
+
+def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, physics_step: float = 0.001,
+              workers: int = 2, max_replays: int = 150, progress: bool = True) -> CalibrationResult:
+    """Fit ``params`` (see the module docstring) so the twin's replay matches the log's measured joints."""
     from twin.profile import load_profile
 
     from .compare import estimate_latency
 
+    for name, v in (("max_replays", max_replays), ("workers", workers)):
+        if not (isinstance(v, int) and v >= 1):
+            raise CalibrationError(f"calibrate: {name} must be a whole number >= 1, got {v!r}")
     hw = log if isinstance(log, Log) else read_log(log)
     base = load_profile(profile)
     plist = parse_params(params, base)
@@ -246,181 +482,43 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
     dt = tick_period(hw, physics_step)
     src = log_to_samples(hw, dt)
     notes = list(src.notes)
+    if src.source == "q":
+        notes.append("without commanded angles the twin follows the arm's measured joints, which already lag: "
+                     "stiffness and latency fitted to such a log come out too high and too low")
     s = src.samples
-    t_hw = hw.t - hw.t[0]
-    q_hw_all = hw.joints("q")
+    t_hw = src.t_log  # the rows on the replay's clock, jitter removed
+    q_hw = hw.joints("q")
+    q_target = np.stack([np.interp(s.t, t_hw, q_hw[:, j]) for j in range(N_JOINTS)], axis=1)
     t0 = time.monotonic()
-    replays = 0
     bar = Progress(max_replays, "calibrate", unit="replays", enabled=progress)
-    latency_ticks = 0 if want_latency else int(base.feedback.latency_ticks)
-
-    def target(shift: float) -> np.ndarray:
-        # the log's measured joints on the replay's ticks; shift > 0: the log is that much late
-        return np.stack([np.interp(s.t + shift, t_hw, q_hw_all[:, j]) for j in range(N_JOINTS)], axis=1)
-
-    def unpack(x):
-        return np.array([p.start * math.exp(v) if p.log_scale else p.start + v * 5.0 for p, v in zip(fit, x)])
-
-    def pack(values):
-        return np.array([math.log(v / p.start) if p.log_scale else (v - p.start) / 5.0 for p, v in zip(fit, values)])
-
-    pool = ProcessPoolExecutor(max_workers=max(1, workers)) if workers > 1 else None
-
-    def replay_many(value_sets, lat_ticks):
-        nonlocal replays
-        jobs = [(profile_with(base, fit, v, lat_ticks), scene, s, physics_step) for v in value_sets]
-        res = list(pool.map(_replay_q, jobs)) if pool is not None and len(jobs) > 1 else [_replay_q(j) for j in jobs]
-        replays += len(jobs)
-        bar.update(replays)
-        return res
-
+    pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+    F = _Fit(fit, base, scene, s, physics_step, q_target, pool, bar)
+    F.latency_ticks = 0 if want_latency else int(base.feedback.latency_ticks)
+    is_tau = np.array([p.key == "tau_max" for p in fit], dtype=bool)
+    taus = np.flatnonzero(is_tau)
     try:
         start = np.array([p.start for p in fit])
-        q_start = replay_many([start], 0)[0]
-        before = q_start  # the profile as given, no latency: what a plain replay shows
-        shift = 0.0
+        # the profile as given, and the same with every fitted torque limit out of reach: how much
+        # torque the log's motion asks of each joint (one batch, in parallel)
+        free = start.copy()
+        free[taus] = [fit[i].upper for i in taus]
+        if taus.size:
+            (before, _), (_, demand) = F.run([start, free])
+        else:
+            (before, _), demand = F.run([start])[0], None
         if want_latency:
-            v_tw = np.gradient(q_start, dt, axis=0)
-            v_hw = np.gradient(q_hw_all, t_hw, axis=0)
-            shift, corr, at_bound = estimate_latency(s.t, v_tw, t_hw, v_hw, dt, 0.3)
-            latency_ticks = max(0, int(round(shift / dt)))
+            v_tw = np.gradient(before, dt, axis=0)
+            v_hw = np.gradient(q_hw, t_hw, axis=0)
+            shift, _, at_bound = estimate_latency(s.t, v_tw, t_hw, v_hw, dt, 0.3)
+            F.latency_ticks = max(0, int(round(shift / dt)))
             if at_bound:
                 notes.append("latency estimate hit the search window (0.3 s); check the log's timing")
-            if latency_ticks:
-                q_start = replay_many([start], latency_ticks)[0]
-        q_target = target(0.0)
-
-        def resid(q_tw):
-            return (q_tw - q_target).ravel()
-
-        lo_all = np.array([math.log(p.lower / p.start) if p.log_scale else (p.lower - p.start) / 5 for p in fit])
-        hi_all = np.array([math.log(p.upper / p.start) if p.log_scale else (p.upper - p.start) / 5 for p in fit])
-        cache = {}
-
-        def lsq(values, active, budget):
-            """least_squares over the ``active`` parameters, the others held at ``values``."""
-            x_all = pack(values)
-            idx = np.flatnonzero(active)
-
-            def full(x):
-                xa = x_all.copy()
-                xa[idx] = x
-                return xa
-
-            def fun(x):
-                r = resid(replay_many([unpack(full(x))], latency_ticks)[0])
-                cache["f"] = (x.copy(), r)
-                return r
-
-            def jac(x):
-                f0 = cache["f"][1] if "f" in cache and np.array_equal(cache["f"][0], x) else fun(x)
-                h = 0.03
-                pts = []
-                for i in range(len(x)):
-                    xp = x.copy()
-                    xp[i] += h
-                    pts.append(unpack(full(xp)))
-                return np.stack([(resid(q) - f0) / h for q in replay_many(pts, latency_ticks)], axis=1)
-
-            x0 = np.clip(x_all[idx], lo_all[idx] + 1e-9, hi_all[idx] - 1e-9)
-            sol = least_squares(fun, x0, jac=jac, bounds=(lo_all[idx], hi_all[idx]), method="trf",
-                                x_scale="jac", max_nfev=max(2, budget), xtol=1e-3, ftol=1e-4)
-            cache.clear()
-            return unpack(full(sol.x)), sol
-
-        def cost(q):
-            return float(np.sum(resid(q) ** 2))
-
         if fit:
-            per_round = len(fit) + 1
-            is_tau = np.array([p.key == "tau_max" for p in fit])
-            values = start.copy()
-            # 1. the smooth parameters first (stiffness, damping, friction, offsets), torque limits held
-            if (~is_tau).any():
-                values, _ = lsq(values, ~is_tau, max_replays // (3 * per_round))
-            # 2. a torque limit above every torque the log needed leaves the residual flat (no gradient
-            #    to follow), and around a limit that is reached the residual is not smooth (saturation
-            #    and contacts): so the limits are searched, not differentiated. First a joint grid of
-            #    fractions of their start values...
-            taus = np.flatnonzero(is_tau)
-            best_q = replay_many([values], latency_ticks)[0]
-            best_cost = cost(best_q)
-            if taus.size:
-                grid = list(itertools.product((1.0, *SCAN_FRACTIONS), repeat=taus.size))
-                trials = []
-                for combo in grid:
-                    tr = values.copy()
-                    for i, f in zip(taus, combo):
-                        tr[i] = fit[i].start * f
-                    trials.append(tr)
-                costs = [cost(q) for q in replay_many(trials, latency_ticks)]
-                k = int(np.argmin(costs))
-                if costs[k] < best_cost:
-                    values, best_cost = trials[k], costs[k]
-                # ...then, alternately, the smooth parameters at those limits and a finer joint grid of
-                # the limits around where they are (the two groups pull on each other)
-                for spread in (1.6, 1.3, 1.15, 1.05):
-                    if (~is_tau).any():
-                        values, _ = lsq(values, ~is_tau, max_replays // (8 * per_round))
-                        best_cost = cost(replay_many([values], latency_ticks)[0])
-                    around = (1 / spread, 1.0, spread)
-                    trials = []
-                    for combo in itertools.product(around, repeat=taus.size):
-                        tr = values.copy()
-                        for i, f in zip(taus, combo):
-                            tr[i] = float(np.clip(values[i] * f, fit[i].lower, fit[i].upper))
-                        trials.append(tr)
-                    costs = [cost(q) for q in replay_many(trials, latency_ticks)]
-                    k = int(np.argmin(costs))
-                    if costs[k] < best_cost:
-                        values, best_cost = trials[k], costs[k]
-                for i in taus:
-                    notes.append(f"{fit[i].name}: grid and pattern search gave {values[i]:.3g}")
-            # 3. the smooth parameters once more, the limits held, for the final values and error bars
-            left = max(2, (max_replays - replays) // per_round)
-            if (~is_tau).any():
-                values, _ = lsq(values, ~is_tau, left)
-            fitted = values
-            # error bars and identifiability from the Jacobian of every parameter at the result
-            x = pack(fitted)
-            f0 = resid(replay_many([fitted], latency_ticks)[0])
-            h = 0.03
-            pts = []
-            for i in range(len(x)):
-                xp = x.copy()
-                xp[i] += h
-                pts.append(unpack(xp))
-            J = np.stack([(resid(q) - f0) / h for q in replay_many(pts, latency_ticks)], axis=1)
-            dof = max(1, f0.size - len(fit))
-            sigma2 = float(f0 @ f0) / dof
-            # a column the log never moves (a torque limit never reached) has no information at all:
-            # leave it out of the covariance instead of letting it make J^T J singular
-            col = np.linalg.norm(J, axis=0)
-            live = col > 1e-3 * col.max()
-            std_x = np.full(len(fit), np.inf)
-            if live.any():
-                Jl = J[:, live]
-                std_x[live] = np.sqrt(np.clip(np.diag(np.linalg.pinv(Jl.T @ Jl)) * sigma2, 0, None))
-            # back to parameter units
-            std = np.array([abs(v) * sx if p.log_scale else 5.0 * sx for p, v, sx in zip(fit, fitted, std_x)])
-            # a linearised error bar can look small on a flat, saturated response (a torque limit above
-            # what the log needed, an offset the hold force caps): probe each parameter well away from the
-            # fit, both ways, and call it pinned down only if the cost rises by FLAT_RISE on at least one
-            # side (a torque limit shows only from below: above what the log needed it changes nothing)
-            probes = []
-            for i in range(len(x)):
-                for sgn in (-1, 1):
-                    xp = x.copy()
-                    xp[i] = np.clip(xp[i] + sgn * PROBE_STEP, lo_all[i], hi_all[i])
-                    probes.append(unpack(xp))
-            c0 = float(f0 @ f0)
-            pc = np.array([cost(q) for q in replay_many(probes, latency_ticks)]).reshape(len(x), 2)
-            rise = (pc.max(axis=1) - c0) / max(c0, 1e-30)
-            ident = [_identifiable(p, c, col.max(), sd, v) and r > FLAT_RISE
-                     for p, c, sd, v, r in zip(fit, col, std, fitted, rise)]
-            after = replay_many([fitted], latency_ticks)[0]
+            fitted, std, ident, after, fit_notes = _fit_values(F, start, demand, is_tau, max_replays)
+            notes += fit_notes
         else:
-            fitted, std, ident, after = np.array([]), np.array([]), [], q_start
+            fitted, std, ident = np.array([]), np.array([]), []
+            after = F.run([start])[0][0] if F.latency_ticks else before
     finally:
         bar.close()
         if pool is not None:
@@ -428,6 +526,7 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
     cup_t = fk(q_target)[:, :3, 3]
     rms = lambda q: float(np.sqrt(np.mean(np.sum((fk(q)[:, :3, 3] - cup_t) ** 2, axis=1)))) * 1000  # noqa: E731
     jrms = lambda q: float(np.degrees(np.sqrt(np.mean((q - q_target) ** 2))))  # noqa: E731
+    latency_ticks = F.latency_ticks
     all_start = [p.start for p in plist]
     all_fit, all_std, all_ok, it = [], [], [], iter(zip(fitted, std, ident))
     for p in plist:
@@ -446,5 +545,5 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
     return CalibrationResult(params=plist, start=np.array(all_start), fitted=np.array(all_fit),
                              identifiable=all_ok, std_error=np.array(all_std), latency_s=latency_ticks * dt,
                              latency_ticks=latency_ticks, cup_rms_before_mm=rms(before), cup_rms_after_mm=rms(after),
-                             joint_rms_before_deg=jrms(before), joint_rms_after_deg=jrms(after), replays=replays,
+                             joint_rms_before_deg=jrms(before), joint_rms_after_deg=jrms(after), replays=F.replays,
                              wall_time=time.monotonic() - t0, profile=prof, notes=notes)

@@ -282,19 +282,27 @@ def add_calibrate(sub) -> None:
     p = sub.add_parser("calibrate", help="fit twin profile parameters so that a replay matches the log",
                        formatter_class=_FMT, description=(
                            "Fit twin parameters by replaying the log (scipy.optimize.least_squares on the "
-                           "measured joints, every tick). Reports the fitted values with their standard errors, "
+                           "suction point, from the measured joints, every tick). Reports the fitted values with their standard errors, "
                            "the suction-point RMS before and after, flags parameters the log cannot pin down, "
                            "and writes a profile file a scenario can use (profile = \"fitted.toml\").\n\n"
                            "parameters: kpJ kdJ tau_maxJ coulombJ viscousJ (J = 1..6; without J every joint), "
-                           "offset_x offset_y offset_z (mm), latency (s, whole ticks). Torque limits are searched "
-                           "on grids rather than differentiated: around a limit the fit is flat or not smooth."))
+                           "offset_x offset_y offset_z (mm), latency (s, whole ticks).\n\n"
+                           "Torque limits are first tried on a grid of fractions of the torque the log asks of "
+                           "their joint, then fitted with the rest if the log reaches them; a limit the log never "
+                           "reaches is left as the profile has it and flagged.\n\n"
+                           "A 60 s log with the six default parameters takes about 2.5 minutes on two cores "
+                           "(about 110 replays). See docs/calibration.md for what a log must show to pin "
+                           "each parameter down."))
     p.add_argument("log", help="log file or run folder with measured (and ideally commanded) joints")
     p.add_argument("--params", default="kp2,kp3,tau_max2,tau_max3,offset_z,latency",
                    help="comma-separated parameters to fit (default: %(default)s)")
     p.add_argument("--profile", default="nominal", help="profile to start from (default: %(default)s)")
     p.add_argument("--scene", help="scene: a scenario (name or file) whose [scene] to use, or a scene file")
-    p.add_argument("--workers", type=int, default=2, help="parallel replays for the Jacobian (default: 2)")
-    p.add_argument("--max-replays", type=int, default=120, help="replay budget (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="replays run in parallel (grid, Jacobian, probes; default: %(default)s)")
+    p.add_argument("--max-replays", type=int, default=150,
+                   help="replay budget: the least-squares steps stop when it is spent; the torque-limit grid and "
+                        "the final probes always run (default: %(default)s)")
     p.add_argument("--out", type=Path, help="profile file to write (default: <log folder>/fitted.toml)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_calibrate)

@@ -1,47 +1,15 @@
 """Replay and calibration against the twin, from a foreign hardware-style CSV (issue 6)."""
-import numpy as np
-import pandas as pd
+import json
+
 import pytest
 
-from planner import build_plan, default_task, run_plan
+from foreign import acceptance_truth, imported
 from scenarios.calibrate import CalibrationError, calibrate, parse_params
-from scenarios.importer import ColumnMap, import_log
-from scenarios.log import write_log_frame
 from scenarios.replay import replay
 from test_cli import rig
-from twin import TwinRobot, load_profile
+from twin import load_profile
 
 pytestmark = pytest.mark.slow
-
-ONE_BLOCK = default_task().replace(picks=(default_task().picks[0],))  # 18.5 s: enough to see every phase
-MAP = ColumnMap(time="stamp_ms", time_unit="ms", units="deg", joints=[f"enc{j}" for j in range(1, 7)],
-                commanded=[f"goal{j}" for j in range(1, 7)], suction="vac", state="phase")
-
-
-def foreign_csv(path, profile, task=ONE_BLOCK, seed=3, commands=True):
-    """Record on the twin with ``profile`` and write what a real arm's logger might: degrees, own names, jitter."""
-    rows, labels = [], []
-    with TwinRobot(profile) as tw:
-        run_plan(build_plan(task), tw, lambda tk: (rows.append((tk.t, *tk.q_cmd, *tk.feedback.q, tk.suction_cmd)),
-                                                   labels.append(tk.segment)))
-    a = np.array(rows)
-    rng = np.random.default_rng(seed)
-    df = pd.DataFrame({"stamp_ms": (a[:, 0] + rng.uniform(-0.0008, 0.0008, len(a))) * 1000.0})
-    for j in range(6):
-        df[f"enc{j + 1}"] = np.degrees(a[:, 7 + j])
-    if commands:
-        for j in range(6):
-            df[f"goal{j + 1}"] = np.degrees(a[:, 1 + j])
-    df["vac"] = a[:, 13].astype(int)
-    df["phase"] = labels
-    df.to_csv(path, index=False)
-    return path
-
-
-def imported(tmp_path, profile, **kw):
-    mapping = MAP if kw.get("commands", True) else ColumnMap(**{**MAP.__dict__, "commanded": None})
-    df, _ = import_log(foreign_csv(tmp_path / "arm.csv", profile, **kw), mapping)
-    return write_log_frame(df, tmp_path / "imported" / "log.csv", parquet=False)
 
 
 def test_replay_against_the_matching_profile_is_within_a_millimetre(tmp_path):
@@ -85,11 +53,57 @@ def test_calibration_recovers_stiffness_and_latency(tmp_path):
     assert all(res.identifiable)
 
 
-def test_a_torque_limit_the_log_never_reaches_is_flagged(tmp_path):
+def test_six_parameters_are_recovered_end_to_end(tmp_path):
+    """The issue's acceptance case (see :func:`foreign.acceptance_truth`), through the CLI."""
+    profile, truth = acceptance_truth()
+    log = imported(tmp_path, profile)
+    out = tmp_path / "fitted.toml"
+    r = rig("calibrate", log.path, "--out", out, "--quiet")  # the default --params are these six
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads(out.with_suffix(".json").read_text())
+    got = {p["name"]: p for p in report["parameters"]}
+    assert set(got) == {"kp2", "kp3", "tau_max2", "tau_max3", "offset_z", "latency"}
+    for name in ("kp2", "kp3", "tau_max2", "tau_max3"):
+        assert abs(got[name]["fitted"] / truth[name] - 1) < 0.10, (name, r.stdout)
+        assert got[name]["identifiable"], (name, r.stdout)
+    assert abs(got["offset_z"]["fitted"] - truth["offset_z"]) < 1.0 and got["offset_z"]["identifiable"], r.stdout
+    assert abs(report["latency_s"] - truth["latency"]) <= 0.005
+    # the written profile, replayed on its own: at least 5x closer to the arm than the default
+    before = replay(log, profile="nominal", out=tmp_path / "before", progress=False, plots=False)
+    after = replay(log, profile=out, out=tmp_path / "after", progress=False, plots=False)
+    assert before.compare.cup_rms_mm / after.compare.cup_rms_mm >= 5.0, (before.compare.cup_rms_mm,
+                                                                         after.compare.cup_rms_mm)
+
+
+def test_encoder_noise_does_not_hide_what_the_log_pins_down(tmp_path):
+    profile, truth = acceptance_truth(noise_q_deg=0.02)  # about a 14-bit encoder's step
+    res = calibrate(imported(tmp_path, profile), "kp2,kp3,tau_max2,tau_max3,offset_z,latency", progress=False)
+    for p, v, ok in zip(res.params, res.fitted, res.identifiable):
+        want = truth[p.name]
+        err = abs(v - want) if p.name in ("offset_z", "latency") else abs(v / want - 1)
+        assert err < {"offset_z": 1.0, "latency": 0.005}.get(p.name, 0.10) and ok, res.table()
+    assert res.cup_rms_before_mm / res.cup_rms_after_mm >= 5.0, res.table()
+
+
+def test_torque_limits_the_log_never_reaches_are_flagged_and_left_alone(tmp_path):
     log = imported(tmp_path, "nominal")
-    res = calibrate(log, "tau_max4", profile="nominal", progress=False, max_replays=20)
-    assert res.identifiable == [False]
+    res = calibrate(log, "tau_max4,tau_max5,tau_max6", profile="nominal", progress=False, max_replays=20)
+    assert res.identifiable == [False, False, False]
+    assert list(res.fitted) == list(load_profile("nominal").servo.tau_max[3:])  # nothing to move them
     assert "does not pin it down" in res.table()
+    assert sum("never reached" in n for n in res.notes) == 3
+
+
+def test_a_log_without_commands_gives_a_fit_that_says_what_is_wrong_with_it(tmp_path):
+    nom = load_profile("nominal")
+    kp = list(nom.servo.kp)
+    kp[1] *= 0.7
+    log = imported(tmp_path, nom.with_overrides({"servo": {"kp": kp}}), commands=False)
+    res = calibrate(log, "kp2", progress=False, max_replays=20)
+    # following its own lagging feedback, the twin needs ever stiffer servos: the fit runs into its bound
+    assert res.fitted[0] == pytest.approx(5 * nom.servo.kp[1]) and res.identifiable == [False]
+    assert any("kp2: stopped at the upper bound" in n for n in res.notes)
+    assert any("without commanded angles" in n for n in res.notes)
 
 
 def test_parameter_names_are_checked():
@@ -98,6 +112,8 @@ def test_parameter_names_are_checked():
     with pytest.raises(CalibrationError, match="named twice"):
         parse_params("kp2,kp2", load_profile("nominal"))
     assert [p.name for p in parse_params("kp", load_profile("nominal"))] == [f"kp{j}" for j in range(1, 7)]
+    with pytest.raises(CalibrationError, match="max_replays must be a whole number >= 1, got 0"):
+        calibrate("no/such/log.csv", "kp2", max_replays=0)
 
 
 def test_cli_calibrate_writes_a_profile_a_scenario_can_use(tmp_path):

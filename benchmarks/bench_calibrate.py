@@ -1,0 +1,75 @@
+"""Benchmark: calibrating a 60 s log with six parameters (issue 6: under 5 minutes on 2 cores).
+
+Makes the issue's "foreign" log on the twin (weaker joints 2 and 3,
+stiffness off by 30 %, a 5 mm cup offset, 20 ms latency; see
+``tests/foreign.py``): both blocks with every move 1.75x slower but the
+first one out of q0, 60.25 s. Then, in this run:
+
+- the baseline: one plain replay of the log in this process, best of two
+  (the twin's speed on this log);
+- ``calibrate`` with the six default parameters (kp2, kp3, tau_max2,
+  tau_max3, offset_z, latency) on ``--workers`` processes.
+
+Prints the wall time, the number of replays, the time per replay, their
+ratios to the baseline replay, and each fitted value against the truth.
+No asserts.
+
+    python benchmarks/bench_calibrate.py [--workers 2] [--short]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, ".."))
+sys.path.insert(0, os.path.join(HERE, "..", "tests"))
+
+from foreign import ONE_BLOCK, acceptance_truth, imported, sixty_second_task  # noqa: E402
+from scenarios.calibrate import _replay_q, calibrate  # noqa: E402
+from scenarios.replay import log_to_samples, tick_period  # noqa: E402
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=2, help="parallel replays (default: %(default)s)")
+    ap.add_argument("--short", action="store_true", help="the one-block 18.5 s log instead of the 60 s one")
+    args = ap.parse_args(argv)
+    profile, truth = acceptance_truth()
+    with tempfile.TemporaryDirectory() as tmp:
+        log = imported(Path(tmp), profile, task=ONE_BLOCK if args.short else sixty_second_task())
+        length = float(log.t[-1] - log.t[0])
+        dt = tick_period(log)
+        samples = log_to_samples(log, dt).samples
+        from twin import load_profile
+
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            _replay_q((load_profile("nominal").to_dict(), None, samples, 0.001))
+            times.append(time.perf_counter() - t0)
+        base = min(times)
+        print(f"log: {length:.2f} s, {len(log.t)} rows; baseline: one replay {base:.2f} s (best of 2) "
+              f"({length / base:.1f}x real time)")
+        res = calibrate(log, "kp2,kp3,tau_max2,tau_max3,offset_z,latency", workers=args.workers)
+    print(res.table())
+    print(f"\ncalibration: {res.wall_time:.1f} s wall (target < 300 s for 60 s) = {res.wall_time / base:.1f} "
+          f"baseline replays; {res.replays} replays at {res.time_per_replay:.2f} s each = "
+          f"{res.time_per_replay / base:.2f}x the baseline replay ({args.workers} workers)")
+    fitted = dict(zip([p.name for p in res.params], res.fitted))
+    print("fitted against the truth:")
+    for name, want in truth.items():
+        got = fitted[name]
+        if name in ("offset_z", "latency"):
+            unit, k = ("mm", 1.0) if name == "offset_z" else ("ms", 1000.0)
+            print(f"  {name:<9} {got * k:8.3f} {unit} (truth {want * k:.3f}, off by {(got - want) * k:+.3f} {unit})")
+        else:
+            print(f"  {name:<9} {got:8.4g}    (truth {want:.4g}, off by {100 * (got / want - 1):+.1f} %)")
+
+
+if __name__ == "__main__":
+    main()
