@@ -34,6 +34,8 @@ Jacobian neighbours are replayed in one batch, in parallel worker processes.
 
 Identifiability: a parameter whose Jacobian column is tiny, whose standard
 error (from ``(J^T J)^-1`` and the residual variance) exceeds half its value,
+whose estimate correlates beyond ``CONFOUNDED`` with another's (servo
+damping and viscous friction both act on the speed),
 or whose cost, when it is moved well away (22 %, 1 mm for an offset), rises
 by less than ``PROBE_SIGNIFICANCE`` times the residual variance (the
 response goes flat past the difference step: a limit barely reached, an
@@ -81,6 +83,8 @@ JOINT_LEVER = 0.02
 #: (a 10-sigma change if the residuals were independent; they are not, neighbouring ticks share errors).
 PROBE_STEP = 0.2
 PROBE_SIGNIFICANCE = 100.0
+#: Two parameters whose estimates correlate beyond this are flagged: the log pins only their combination.
+CONFOUNDED = 0.98
 _PARAM = re.compile(r"^(?:(?P<servo>kp|kd|tau_max|coulomb|viscous)(?P<joint>[1-6])?|offset_(?P<axis>[xyz])|"
                     r"(?P<latency>latency))$")
 
@@ -354,6 +358,29 @@ class _Fit:
         return self.unpack(full(sol.x)), sol
 
 
+def error_bars(J, cost: float, dof: int):
+    """``(std, corr, live)`` of least-squares estimates from the Jacobian ``J`` (residuals x parameters).
+
+    The covariance is ``(J^T J)^-1 * cost / dof``. A column the log never
+    moves (``live`` False: under 1e-3 of the largest) has no information at
+    all: it is left out instead of making ``J^T J`` singular, and gets an
+    infinite error bar and no correlation (0).
+    """
+    n = J.shape[1]
+    col = np.linalg.norm(J, axis=0)
+    live = col > 1e-3 * col.max() if n and col.max() > 0 else np.zeros(n, dtype=bool)
+    std = np.full(n, np.inf)
+    corr = np.zeros((n, n))
+    if live.any():
+        Jl = J[:, live]
+        cov = np.linalg.pinv(Jl.T @ Jl) * (cost / dof)
+        d = np.sqrt(np.clip(np.diag(cov), 0, None))
+        std[live] = d
+        dd = np.maximum(d, 1e-300)
+        corr[np.ix_(live, live)] = cov / np.outer(dd, dd)
+    return std, corr, live
+
+
 def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
     """The fit proper: ``(fitted, std_error, identifiable, q_after, notes)`` for ``F.fit``.
 
@@ -433,14 +460,23 @@ def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
     f0 = sol.fun if active.all() else F.resid(F.run([values])[0][0])
     c0 = float(f0 @ f0)
     dof = max(1, f0.size - n)
+    std_x, corr, live = error_bars(J, c0, dof)
     col = np.linalg.norm(J, axis=0)
-    live = col > 1e-3 * col.max() if col.max() > 0 else np.zeros(n, dtype=bool)
-    std_x = np.full(n, np.inf)
-    if live.any():
-        # a column the log never moves has no information at all: leave it out of the covariance
-        # instead of letting it make J^T J singular
-        Jl = J[:, live]
-        std_x[live] = np.sqrt(np.clip(np.diag(np.linalg.pinv(Jl.T @ Jl)) * (c0 / dof), 0, None))
+    confounded = np.zeros(n, dtype=bool)
+    # servo damping and viscous friction of one joint enter the twin as one term, -(kd + viscous) qd,
+    # except while the servo saturates: a log pins down their sum, never how it splits
+    for (i, p), (k, q) in itertools.combinations(enumerate(fit), 2):
+        if {p.key, q.key} == {"kd", "viscous"} and p.index == q.index:
+            confounded[[i, k]] = True
+            notes.append(f"{p.name} and {q.name} act on joint {p.index + 1} as one damping term (their sum, "
+                         f"{values[i] + values[k]:.4g} N m s/rad, is what the log shows): fit one of them")
+    # any two the log moves the same way are pinned down only as a combination, however small their
+    # error bars look
+    for i, k in itertools.combinations(range(n), 2):
+        if abs(corr[i, k]) > CONFOUNDED and not (confounded[i] and confounded[k]):
+            confounded[[i, k]] = True
+            notes.append(f"{fit[i].name} and {fit[k].name} are confounded in this log (correlation "
+                         f"{corr[i, k]:+.3f}): it pins down a combination of the two; fit one of them")
     std = np.array([abs(v) * sx if p.log_scale else 5.0 * sx for p, v, sx in zip(fit, values, std_x)])
     # a linearised error bar can look small on a response that goes flat past the difference step (a
     # limit barely reached): probe each parameter well away from the fit and call it pinned down only if
@@ -459,7 +495,7 @@ def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
     shows = np.full(n, -np.inf)  # the probe's rise in units of the residual variance, the better side
     for i, c in zip(owner, F.costs(probes) if probes else []):
         shows[i] = max(shows[i], (c - c0) / sigma2)
-    ident = [bool(active[i]) and not pinned[i] and _identifiable(p, col[i], col.max(), std[i], values[i])
+    ident = [bool(active[i]) and not pinned[i] and not confounded[i] and _identifiable(p, col[i], col.max(), std[i], values[i])
              and shows[i] >= PROBE_SIGNIFICANCE for i, p in enumerate(fit)]
     return values, std, ident, F.joints_of(f0), notes
 

@@ -106,6 +106,22 @@ def test_a_log_without_commands_gives_a_fit_that_says_what_is_wrong_with_it(tmp_
     assert any("without commanded angles" in n for n in res.notes)
 
 
+def test_friction_is_fitted_and_damping_split_two_ways_is_flagged(tmp_path):
+    nom = load_profile("nominal")
+    kd, coulomb, viscous = list(nom.servo.kd), list(nom.servo.coulomb), list(nom.servo.viscous)
+    kd[1] *= 1.5
+    coulomb[2] = 0.2
+    viscous[1] = 0.3
+    log = imported(tmp_path, nom.with_overrides({"servo": {"kd": kd, "coulomb": coulomb, "viscous": viscous}}))
+    res = calibrate(log, "kd2,coulomb3,viscous2", progress=False)
+    got = dict(zip([p.name for p in res.params], zip(res.fitted, res.identifiable)))
+    assert abs(got["coulomb3"][0] / 0.2 - 1) < 0.10 and got["coulomb3"][1], res.table()
+    # servo damping and viscous friction act as one term: the sum is found, the split is flagged
+    assert got["kd2"][0] + got["viscous2"][0] == pytest.approx(kd[1] + viscous[1], rel=0.01), res.table()
+    assert not got["kd2"][1] and not got["viscous2"][1]
+    assert any("kd2 and viscous2 act on joint 2 as one damping term" in n for n in res.notes)
+
+
 def test_parameter_names_are_checked():
     with pytest.raises(CalibrationError, match="unknown parameter 'kp7'"):
         parse_params("kp7", load_profile("nominal"))

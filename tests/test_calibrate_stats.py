@@ -1,0 +1,36 @@
+"""The calibration's error bars and confounding test, on Jacobians made up to know the answer (no physics)."""
+import numpy as np
+import pytest
+
+from scenarios.calibrate import CONFOUNDED, error_bars
+
+
+def test_error_bars_are_those_of_linear_least_squares():
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(400, 3))
+    noise = 0.01
+    # the textbook case: y = J x + e; the estimate's covariance is sigma^2 (J^T J)^-1
+    cost = 400 * noise ** 2
+    std, corr, live = error_bars(J, cost, 400 - 3)
+    want = np.sqrt(np.diag(np.linalg.inv(J.T @ J)) * cost / 397)
+    assert live.all() and std == pytest.approx(want)
+    assert np.allclose(np.diag(corr), 1.0) and np.all(np.abs(corr[np.triu_indices(3, 1)]) < 0.3)
+
+
+def test_a_column_the_log_never_moves_gets_no_error_bar_and_no_correlation():
+    rng = np.random.default_rng(4)
+    J = rng.normal(size=(200, 3))
+    J[:, 1] = 0.0  # a torque limit never reached
+    std, corr, live = error_bars(J, 1.0, 197)
+    assert list(live) == [True, False, True]
+    assert np.isinf(std[1]) and np.isfinite(std[[0, 2]]).all()
+    assert not corr[1].any() and not corr[:, 1].any()
+
+
+def test_two_columns_that_move_the_residual_alike_are_confounded():
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(size=(2, 300))
+    J = np.stack([a, a + 0.05 * b, b], axis=1)  # parameters 0 and 1 do nearly the same thing
+    _, corr, _ = error_bars(J, 1.0, 297)
+    assert abs(corr[0, 1]) > CONFOUNDED
+    assert abs(corr[0, 2]) < CONFOUNDED and abs(corr[1, 2]) < CONFOUNDED
