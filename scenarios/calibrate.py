@@ -555,6 +555,7 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
         else:
             fitted, std, ident = np.array([]), np.array([]), []
             after = F.run([start])[0][0] if F.latency_ticks else before
+        bar.finish(F.replays)  # the fit converged inside its budget (or spent it)
     finally:
         bar.close()
         if pool is not None:

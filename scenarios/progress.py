@@ -52,7 +52,14 @@ class Progress:
         wall = time.monotonic() - self.t0
         robot = done * self.scale
         rate = f", {robot / wall:.1f}x real time" if wall > 0 and self.unit == "s" else ""
-        return f"{robot:.1f}/{self.total * self.scale:.1f} {self.unit} (wall {wall:.1f} s{rate})"
+        fmt = ".1f" if self.unit == "s" else ".0f"  # robot seconds, or a count
+        return f"{robot:{fmt}}/{self.total * self.scale:{fmt}} {self.unit} (wall {wall:.1f} s{rate})"
+
+    def finish(self, done: int) -> None:
+        """The work ended at ``done``, short of the total (a budget not spent): show it complete there."""
+        self.total = max(int(done), 1)
+        self._last_draw = 0.0
+        self.update(self.total)
 
     def close(self) -> None:
         if self.enabled and self.tty:

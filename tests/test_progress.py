@@ -1,0 +1,36 @@
+"""The progress bar as CI logs see it (not a terminal): a line per tenth, counts as counts."""
+import io
+
+from scenarios.progress import Progress
+
+
+def test_a_line_per_tenth_and_robot_seconds_with_their_rate():
+    out = io.StringIO()
+    bar = Progress(1000, "run", scale=0.01, stream=out)
+    for k in range(0, 1001, 50):
+        bar.update(k)
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 11 and lines[0].startswith("run   0%") and lines[-1].startswith("run 100%")
+    assert "10.0/10.0 s" in lines[-1] and "x real time" in lines[-1]
+
+
+def test_a_budget_not_spent_finishes_at_what_was_done():
+    out = io.StringIO()
+    bar = Progress(150, "calibrate", unit="replays", stream=out)
+    for k in (2, 18, 70, 108):
+        bar.update(k)
+    bar.finish(108)
+    bar.close()
+    last = out.getvalue().splitlines()[-1]
+    assert last.startswith("calibrate 100% 108/108 replays (wall "), last
+    assert "real time" not in last
+
+
+def test_disabled_writes_nothing():
+    out = io.StringIO()
+    bar = Progress(10, "quiet", stream=out, enabled=False)
+    bar.update(10)
+    bar.finish(10)
+    bar.close()
+    assert out.getvalue() == ""
