@@ -32,19 +32,23 @@ joints), every tick, with the joint angles themselves at a small weight
 Each evaluation is one replay of the whole log on the twin; a point and its
 Jacobian neighbours are replayed in one batch, in parallel worker processes.
 
-Identifiability: a parameter whose Jacobian column is tiny, whose standard
-error (from ``(J^T J)^-1`` and the residual variance) exceeds half its value,
-whose estimate correlates beyond ``CONFOUNDED`` with another's (servo
-damping and viscous friction both act on the speed),
-or whose cost, when it is moved well away (22 %, 1 mm for an offset), rises
-by less than ``PROBE_SIGNIFICANCE`` times the residual variance (the
-response goes flat past the difference step: a limit barely reached, an
-offset the hold force caps), is flagged: the log does not pin it down. A
-smooth parameter must show on one side at least; a torque limit must show
-when it is raised, since lowering any limit below the demand makes things
-worse, and raising one the log barely reaches changes nothing it can see.
-Both tests are against the residual variance, so what the log pins down is
-judged against its own noise (encoder noise in the log raises the bar).
+Identifiability: a parameter is flagged (the log does not pin it down) when
+
+- its Jacobian column is tiny, or its standard error (from ``(J^T J)^-1``
+  and the residual variance) exceeds half its value;
+- the fit stopped at a bound of its search range;
+- its estimate correlates beyond ``CONFOUNDED`` with another's, or it is a
+  joint's servo damping fitted together with its viscous friction (both act
+  on the speed: the log shows their sum);
+- its cost, when it is moved well away (22 %, 1 mm for an offset), rises by
+  less than ``PROBE_SIGNIFICANCE`` times the residual variance: the response
+  goes flat past the difference step (a limit barely reached, an offset the
+  hold force caps). A smooth parameter must show on one side at least; a
+  torque limit must show when it is raised, since lowering any limit below
+  the demand makes things worse.
+
+The tests are against the residual variance, so what the log pins down is
+judged against its own noise: encoder noise in the log raises the bar.
 """
 from __future__ import annotations
 
@@ -68,7 +72,7 @@ from .replay import log_to_samples, tick_period
 
 SERVO_KEYS = ("kp", "kd", "tau_max", "coulomb", "viscous")
 #: A torque limit's grid, as fractions of the torque its joint needs to follow the log without one
-#: (below about half of that the arm cannot hold itself up where the log's arm did).
+#: (in the default task, holding the arm up takes about 60 % of the peak on joints 2 and 3).
 TAU_FRACTIONS = (0.9, 0.8, 0.7, 0.6, 0.5)
 #: Once a limit is found reached, the least-squares fit keeps it between these fractions of that torque.
 TAU_LOWEST, TAU_HIGHEST = 0.25, 1.05
@@ -502,7 +506,7 @@ def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
 
 def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, physics_step: float = 0.001,
               workers: int = 2, max_replays: int = 150, progress: bool = True) -> CalibrationResult:
-    """Fit ``params`` (see the module docstring) so the twin's replay matches the log's measured joints."""
+    """Fit ``params`` (see the module docstring) so the twin's replay matches the log's measured motion."""
     from twin.profile import load_profile
 
     from .compare import estimate_latency
@@ -520,7 +524,7 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
     notes = list(src.notes)
     if src.source == "q":
         notes.append("without commanded angles the twin follows the arm's measured joints, which already lag: "
-                     "stiffness and latency fitted to such a log come out too high and too low")
+                     "stiffness fitted to such a log comes out too high (the twin adds its own lag)")
     s = src.samples
     t_hw = src.t_log  # the rows on the replay's clock, jitter removed
     q_hw = hw.joints("q")
@@ -560,7 +564,7 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
         bar.close()
         if pool is not None:
             pool.shutdown()
-    cup_t = fk(q_target)[:, :3, 3]
+    cup_t = F.cup_target
     rms = lambda q: float(np.sqrt(np.mean(np.sum((fk(q)[:, :3, 3] - cup_t) ** 2, axis=1)))) * 1000  # noqa: E731
     jrms = lambda q: float(np.degrees(np.sqrt(np.mean((q - q_target) ** 2))))  # noqa: E731
     latency_ticks = F.latency_ticks
