@@ -272,7 +272,8 @@ def add_replay(sub) -> None:
     p.add_argument("log", help="log file or run folder (rig import turns a foreign CSV into one)")
     p.add_argument("--profile", default="nominal", help="twin profile: a shipped name or a profile file")
     p.add_argument("--scene", help="scene: a scenario (name or file) whose [scene] to use, or a scene file")
-    p.add_argument("--tolerance", action="append", metavar="KEY=VALUE")
+    p.add_argument("--tolerance", action="append", metavar="KEY=VALUE",
+                   help="fail (exit 1) past this, e.g. cup_rms_mm=1; repeatable (keys: rig compare --help)")
     p.add_argument("--out", type=Path, help="folder for the replay (default: <log folder>/replay)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_replay)
@@ -282,8 +283,9 @@ def add_calibrate(sub) -> None:
     p = sub.add_parser("calibrate", help="fit twin profile parameters so that a replay matches the log",
                        formatter_class=_FMT, description=(
                            "Fit twin parameters by replaying the log (scipy.optimize.least_squares on the "
-                           "suction point, from the measured joints, every tick). Reports the fitted values with their standard errors, "
-                           "the suction-point RMS before and after, flags parameters the log cannot pin down, "
+                           "suction point, from the measured joints, every tick). Reports the fitted values with "
+                           "their standard errors, the suction-point RMS before and after, flags parameters the "
+                           "log cannot pin down, "
                            "and writes a profile file a scenario can use (profile = \"fitted.toml\").\n\n"
                            "parameters: kpJ kdJ tau_maxJ coulombJ viscousJ (J = 1..6; without J every joint), "
                            "offset_x offset_y offset_z (mm), latency (s, whole ticks).\n\n"
