@@ -65,6 +65,12 @@ class LogsMismatch(CompareError):
         self.result = result
 
 
+def fmt_number(x: float, spec: str) -> str:
+    """``x`` formatted by ``spec`` (``'+.1f'``), without the ``-0.0`` of a tiny negative value."""
+    digits = int(spec.rsplit(".", 1)[1].rstrip("f"))
+    return f"{round(x, digits) + 0.0:{spec}}"
+
+
 @dataclass
 class CompareResult:
     """Everything :func:`compare_logs` measured. Angles in deg, positions in mm, times in s unless named ``_ms``.
@@ -149,7 +155,7 @@ class CompareResult:
     def table(self) -> str:
         """A readable text table: alignment, per-joint, cup, per-segment, events, verdict."""
         lines = [f"compare {self.a}  vs  {self.b}  ({self.kind})",
-                 f"aligned: latency {self.latency_s * 1000:+.1f} ms (b behind a, correlation "
+                 f"aligned: latency {fmt_number(self.latency_s * 1000, '+.1f')} ms (b behind a, correlation "
                  f"{self.correlation:.3f}); overlap {self.t_start:.3f}-{self.t_end:.3f} s, "
                  f"{self.samples} samples at {self.dt * 1000:.1f} ms", ""]
         lines.append(f"{'joint':<8}{'rms deg':>10}{'max deg':>10}{'at s':>9}")
@@ -168,7 +174,7 @@ class CompareResult:
             lines += ["", f"{'event':<50}{'t_a s':>9}{'t_b s':>9}{'raw ms':>9}{'aligned ms':>12}"]
             for e in self.events:
                 name = f"{e['kind']} {e['label']}"[:49]
-                fmt = (lambda x, f: f"{x:{f}}" if x is not None else "-")
+                fmt = (lambda x, f: fmt_number(x, f) if x is not None else "-")
                 lines.append(f"{name:<50}{fmt(e['t_a'], '>9.3f'):>9}{fmt(e['t_b'], '>9.3f'):>9}"
                              f"{fmt(e['dt_ms'], '>9.1f'):>9}{fmt(e['dt_aligned_ms'], '>12.1f'):>12}")
         for wmsg in self.warnings:

@@ -204,7 +204,7 @@ def plot_compare(a, b, result, path, *, title: str | None = None) -> Path:
     ``result``: the :class:`scenarios.compare.CompareResult` of
     ``compare_logs(a, b)`` (recomputed when it carries no aligned series).
     """
-    from .compare import compare_logs
+    from .compare import compare_logs, fmt_number
 
     if result is None or getattr(result, "t", None) is None:
         result = compare_logs(a, b)
@@ -253,7 +253,7 @@ def plot_compare(a, b, result, path, *, title: str | None = None) -> Path:
         handles.append(Patch(color=_SHADE, alpha=0.3, label="A=>B line"))
     fig.legend(handles=handles, loc="upper center", ncol=4, fontsize=9, frameon=False, bbox_to_anchor=(0.5, 0.965))
     verdict = "" if not result.tolerances else ("  PASSED" if result.passed else "  FAILED")
-    fig.suptitle((title or "compare a vs b") + f": latency {result.latency_s * 1000:+.1f} ms"
+    fig.suptitle((title or "compare a vs b") + f": latency {fmt_number(result.latency_s * 1000, '+.1f')} ms"
                  f", cup rms {result.cup_rms_mm:.2f} mm{verdict}", fontsize=13,
                  color=_FAIL if verdict == "  FAILED" else "k")
     fig.tight_layout(rect=(0, 0, 1, 0.94))

@@ -209,3 +209,12 @@ def test_assert_logs_match_raises_with_the_numbers(base_log, tmp_path):
     assert "joint_rms_deg" in str(e.value) and "joint4" in str(e.value)
     assert e.value.result.joint_rms_deg[3] == pytest.approx(np.degrees(0.1), rel=1e-3)
     assert assert_logs_match(base_log, base_log, {"joint_rms_deg": 1e-9}).passed
+
+
+def test_numbers_in_reports_never_read_minus_zero():
+    from scenarios.compare import fmt_number
+
+    assert fmt_number(-1e-5, "+.1f") == "+0.0"
+    assert fmt_number(-0.04, ">9.1f") == "      0.0"
+    assert fmt_number(-0.06, "+.1f") == "-0.1"
+    assert fmt_number(1.23456, ">9.3f") == "    1.235"
