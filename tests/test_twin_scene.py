@@ -59,3 +59,22 @@ def test_metric_names_are_what_metrics_returns():
             tw.send_setpoint(tw.q0, False)
             tw.wait_tick()
         assert set(tw.metrics()) == TwinRobot.metric_names(len(tw.scene.blocks))
+
+
+def test_arm_contact_counts_links_knocking_a_block_not_the_cup_seated_on_it():
+    from planner import build_plan, default_task, fk_frames, run_plan
+
+    with TwinRobot("nominal") as tw:
+        run_plan(build_plan(default_task()), tw)
+        m = tw.metrics()
+        # the cup sits on each block for about 0.8 s around its grip and release: not a knock
+        assert m["arm_contact_ticks_block1"] == 0 and m["arm_contact_ticks_block2"] == 0
+        # now put block 1 where the forearm is, and hold the arm still
+        q = tw.read_feedback().q
+        elbow_to_wrist = fk_frames(q)[3:5, :3, 3]
+        p.resetBasePositionAndOrientation(tw.bodies.blocks[0], elbow_to_wrist.mean(axis=0).tolist(), [0, 0, 0, 1],
+                                          physicsClientId=tw.cid)
+        for _ in range(5):
+            tw.send_setpoint(q, False)
+            tw.wait_tick()
+        assert tw.metrics()["arm_contact_ticks_block1"] >= 1

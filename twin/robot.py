@@ -347,7 +347,7 @@ class TwinRobot(Robot):
                         bb = 1
                         if abs(c[7][2]) < SIDE_NORMAL_Z:
                             side = 1
-                    elif other == arm_id:
+                    elif other == arm_id and c[4] != CUP_LINK:  # the cup seated on a block is no knock
                         armc = 1
                 self._flags[k] = (sup, wall, bb, side, armc)
                 self._last_pos[k] = pos
