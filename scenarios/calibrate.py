@@ -213,7 +213,8 @@ class CalibrationResult:
                 lines.append(f"{p.name:<12}{'0 ms':>12}{self.latency_s * 1000:>9.1f} ms{'':>11}  "
                              f"yes ({self.latency_ticks} ticks)")
                 continue
-            lines.append(f"{p.name:<12}{a:>12.4g}{b:>12.4g}{s:>11.2g}  {'yes' if ok else 'NO: the log does not pin it down'}")
+            verdict = "yes" if ok else "NO: the log does not pin it down"
+            lines.append(f"{p.name:<12}{a:>12.4g}{b:>12.4g}{s:>11.2g}  {verdict}")
         lines += ["",
                   f"suction-point RMS error: {self.cup_rms_before_mm:.3g} mm before, {self.cup_rms_after_mm:.3g} mm "
                   f"after ({self.cup_rms_before_mm / max(self.cup_rms_after_mm, 1e-12):.3g}x better)",
@@ -385,83 +386,43 @@ def error_bars(J, cost: float, dof: int):
     return std, corr, live
 
 
-def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
-    """The fit proper: ``(fitted, std_error, identifiable, q_after, notes)`` for ``F.fit``.
+def _tau_grid(F: _Fit, values, taus, top) -> list:
+    """The best grid level (a fraction of ``top``, the demand) of each torque limit ``taus``, the rest at ``values``.
 
-    1. the smooth parameters (least squares), torque limits as given;
-    2. each torque limit on a grid of fractions of the torque the log's motion
-       asks of its joint (``demand``, where a limit is as good as none): a
-       joint grid for up to two limits, a scan per limit beyond;
-    3. least squares over everything from the best grid point, each limit
-       within ``TAU_LOWEST..TAU_HIGHEST`` of its demand; a limit that ends at
-       or above its demand was never reached and is put back as it was;
-    4. error bars from the Jacobian at the result, and a probe of the cost on
-       either side of every fitted value.
+    Up to two limits: every combination of levels. More: one limit at a time,
+    the others at their demand (where a limit is as good as none).
+    """
+    levels = (1.0, *TAU_FRACTIONS)
+    if taus.size <= 2:
+        combos = list(itertools.product(range(len(levels)), repeat=taus.size))
+    else:
+        combos = [(0,) * taus.size] + [tuple(k if a == b else 0 for b in range(taus.size))
+                                       for a in range(taus.size) for k in range(1, len(levels))]
+    trials = []
+    for combo in combos:
+        tr = values.copy()
+        tr[taus] = [top[i] * levels[k] for i, k in zip(taus, combo)]
+        trials.append(tr)
+    costs = np.array(F.costs(trials))
+    if taus.size <= 2:
+        return [levels[k] for k in combos[int(np.argmin(costs))]]
+    pick = []
+    for a in range(taus.size):
+        r = min((r for r, c in enumerate(combos) if c[a]), key=lambda r: costs[r])
+        pick.append(levels[combos[r][a]] if costs[r] < costs[0] else 1.0)
+    return pick
+
+
+def _judge(F: _Fit, values, J, f0, candidates, is_tau, lo, hi, notes) -> tuple:
+    """``(std_error, identifiable)`` at the fit's result (see the module docstring for the tests).
+
+    ``J`` and ``f0``: the Jacobian and residual there; ``candidates``: the
+    parameters that can be identifiable at all (not a limit never reached,
+    not stopped by a bound); notes on confounded pairs go to ``notes``.
     """
     fit = F.fit
     n = len(fit)
-    notes = []
-    smooth = ~is_tau
-    taus = np.flatnonzero(is_tau)
-    values = start.copy()
-    reserve = 2 * n + 1  # the identifiability probes
-    if smooth.any():
-        share = 4 if taus.size else 1  # with limits to fit, most of the budget is for the joint fit after the grid
-        budget = max(2 * (int(smooth.sum()) + 1), (max_replays - F.replays - reserve) // share)
-        values, sol = F.lsq(values, smooth, budget)
-    lo, hi = F.lo.copy(), F.hi.copy()
-    top = np.zeros(n)
-    if taus.size:
-        top[taus] = [max(demand[fit[i].index], 1e-3 * fit[i].start) for i in taus]
-        levels = (1.0, *TAU_FRACTIONS)  # at 1.0 (the demand) a limit is as good as none
-        if taus.size <= 2:
-            combos = list(itertools.product(range(len(levels)), repeat=taus.size))
-        else:  # one limit at a time, the others at their demand
-            combos = [(0,) * taus.size] + [tuple(k if a == b else 0 for b in range(taus.size))
-                                           for a in range(taus.size) for k in range(1, len(levels))]
-        trials = []
-        for combo in combos:
-            tr = values.copy()
-            tr[taus] = [top[i] * levels[k] for i, k in zip(taus, combo)]
-            trials.append(tr)
-        costs = np.array(F.costs(trials))
-        if taus.size <= 2:
-            pick = combos[int(np.argmin(costs))]
-        else:
-            pick = []
-            for a in range(taus.size):
-                r = min((r for r, c in enumerate(combos) if c[a]), key=lambda r: costs[r])
-                pick.append(combos[r][a] if costs[r] < costs[0] else 0)
-        # every limit goes into the joint fit from its grid point, even one the grid found at its demand:
-        # at the demand the fit's difference is taken from below, where a limit the log does reach shows
-        for i, k in zip(taus, pick):
-            values[i] = top[i] * levels[k]
-            lo[i] = math.log(TAU_LOWEST * top[i] / fit[i].start)
-            hi[i] = math.log(TAU_HIGHEST * top[i] / fit[i].start)
-        values, sol = F.lsq(values, np.ones(n, dtype=bool),
-                            max(2 * (n + 1), max_replays - F.replays - reserve), lo, hi)
-    # a limit that ends at or above its demand is never reached: the log says nothing against the profile
-    active = np.ones(n, dtype=bool)
-    for i in taus:
-        if values[i] >= top[i]:
-            active[i] = False
-            values[i] = max(fit[i].start, top[i])
-            notes.append(f"{fit[i].name}: never reached in the log (its joint asked for at most {top[i]:.3g} N m); "
-                         f"left at {values[i]:.3g}")
-        else:
-            notes.append(f"{fit[i].name}: reached (its joint asked for up to {top[i]:.3g} N m)")
     x = F.pack(values)
-    # a value stopped by a bound is not an estimate: the log wants something outside the range searched
-    pinned = np.zeros(n, dtype=bool)
-    for i in np.flatnonzero(active):
-        side = "lower" if x[i] <= lo[i] + 1e-6 else "upper" if x[i] >= hi[i] - 1e-6 else None
-        if side:
-            pinned[i] = True
-            notes.append(f"{fit[i].name}: stopped at the {side} bound of its search range ({values[i]:.4g}); the "
-                         "log asks for a value beyond it, or for something the twin does not model")
-    J = sol.jac.copy()  # the last fit covered every parameter
-    J[:, ~active] = 0.0  # and a limit never reached carries no information
-    f0 = sol.fun if active.all() else F.resid(F.run([values])[0][0])
     c0 = float(f0 @ f0)
     dof = max(1, f0.size - n)
     std_x, corr, live = error_bars(J, c0, dof)
@@ -488,7 +449,7 @@ def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
     # hold force caps); a torque limit must show from above, since below the demand any limit makes
     # things worse and above what the log needed nothing changes
     probes, owner = [], []
-    for i in np.flatnonzero(active & live):
+    for i in np.flatnonzero(candidates & live):
         for sgn in ((1,) if is_tau[i] else (-1, 1)):
             xp = x.copy()
             xp[i] = x[i] + sgn * PROBE_STEP if is_tau[i] else np.clip(x[i] + sgn * PROBE_STEP, lo[i], hi[i])
@@ -499,8 +460,70 @@ def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
     shows = np.full(n, -np.inf)  # the probe's rise in units of the residual variance, the better side
     for i, c in zip(owner, F.costs(probes) if probes else []):
         shows[i] = max(shows[i], (c - c0) / sigma2)
-    ident = [bool(active[i]) and not pinned[i] and not confounded[i] and _identifiable(p, col[i], col.max(), std[i], values[i])
-             and shows[i] >= PROBE_SIGNIFICANCE for i, p in enumerate(fit)]
+    ident = [bool(candidates[i]) and not confounded[i] and shows[i] >= PROBE_SIGNIFICANCE
+             and _identifiable(p, col[i], col.max(), std[i], values[i]) for i, p in enumerate(fit)]
+    return std, ident
+
+
+def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
+    """The fit proper: ``(fitted, std_error, identifiable, q_after, notes)`` for ``F.fit``.
+
+    1. the smooth parameters (least squares), torque limits as given;
+    2. each torque limit on a grid of fractions of the torque the log's motion
+       asks of its joint (``demand``, where a limit is as good as none): a
+       joint grid for up to two limits, a scan per limit beyond;
+    3. least squares over everything from the best grid point, each limit
+       within ``TAU_LOWEST..TAU_HIGHEST`` of its demand; a limit that ends at
+       or above its demand was never reached and is put back as it was;
+    4. error bars and the identifiability tests at the result (:func:`_judge`).
+    """
+    fit = F.fit
+    n = len(fit)
+    notes = []
+    smooth = ~is_tau
+    taus = np.flatnonzero(is_tau)
+    values = start.copy()
+    reserve = 2 * n + 1  # the identifiability probes
+    if smooth.any():
+        share = 4 if taus.size else 1  # with limits to fit, most of the budget is for the joint fit after the grid
+        budget = max(2 * (int(smooth.sum()) + 1), (max_replays - F.replays - reserve) // share)
+        values, sol = F.lsq(values, smooth, budget)
+    lo, hi = F.lo.copy(), F.hi.copy()
+    top = np.zeros(n)
+    if taus.size:
+        top[taus] = [max(demand[fit[i].index], 1e-3 * fit[i].start) for i in taus]
+        pick = _tau_grid(F, values, taus, top)
+        # every limit goes into the joint fit from its grid point, even one the grid found at its demand:
+        # at the demand the fit's difference is taken from below, where a limit the log does reach shows
+        for i, level in zip(taus, pick):
+            values[i] = top[i] * level
+            lo[i] = math.log(TAU_LOWEST * top[i] / fit[i].start)
+            hi[i] = math.log(TAU_HIGHEST * top[i] / fit[i].start)
+        values, sol = F.lsq(values, np.ones(n, dtype=bool),
+                            max(2 * (n + 1), max_replays - F.replays - reserve), lo, hi)
+    # a limit that ends at or above its demand is never reached: the log says nothing against the profile
+    active = np.ones(n, dtype=bool)
+    for i in taus:
+        if values[i] >= top[i]:
+            active[i] = False
+            values[i] = max(fit[i].start, top[i])
+            notes.append(f"{fit[i].name}: never reached in the log (its joint asked for at most {top[i]:.3g} N m); "
+                         f"left at {values[i]:.3g}")
+        else:
+            notes.append(f"{fit[i].name}: reached (its joint asked for up to {top[i]:.3g} N m)")
+    x = F.pack(values)
+    # a value stopped by a bound is not an estimate: the log wants something outside the range searched
+    pinned = np.zeros(n, dtype=bool)
+    for i in np.flatnonzero(active):
+        side = "lower" if x[i] <= lo[i] + 1e-6 else "upper" if x[i] >= hi[i] - 1e-6 else None
+        if side:
+            pinned[i] = True
+            notes.append(f"{fit[i].name}: stopped at the {side} bound of its search range ({values[i]:.4g}); the "
+                         "log asks for a value beyond it, or for something the twin does not model")
+    J = sol.jac.copy()  # the last fit covered every parameter
+    J[:, ~active] = 0.0  # and a limit never reached carries no information
+    f0 = sol.fun if active.all() else F.resid(F.run([values])[0][0])
+    std, ident = _judge(F, values, J, f0, active & ~pinned, is_tau, lo, hi, notes)
     return values, std, ident, F.joints_of(f0), notes
 
 
