@@ -26,8 +26,8 @@ joints), every tick, with the joint angles themselves at a small weight
    the twin follows the log with no limit at all (its *demand*, measured in a
    replay), a joint grid for up to two limits and one scan per limit beyond.
 3. least squares over everything from the best grid point, each limit kept
-   within ``TAU_LOWEST..TAU_HIGHEST`` of its demand. A limit that ends at or
-   above its demand was never reached: it is left as the profile had it.
+   within ``TAU_LOWEST..TAU_HIGHEST`` of its demand. A limit the fitted twin
+   never runs into was not reached: it is left as the profile had it.
 
 Each evaluation is one replay of the whole log on the twin; a point and its
 Jacobian neighbours are replayed in one batch, in parallel worker processes.
@@ -473,8 +473,8 @@ def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
        asks of its joint (``demand``, where a limit is as good as none): a
        joint grid for up to two limits, a scan per limit beyond;
     3. least squares over everything from the best grid point, each limit
-       within ``TAU_LOWEST..TAU_HIGHEST`` of its demand; a limit that ends at
-       or above its demand was never reached and is put back as it was;
+       within ``TAU_LOWEST..TAU_HIGHEST`` of its demand; a limit the fitted
+       twin never runs into was not reached and is put back as it was;
     4. error bars and the identifiability tests at the result (:func:`_judge`).
     """
     fit = F.fit
@@ -501,16 +501,23 @@ def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
             hi[i] = math.log(TAU_HIGHEST * top[i] / fit[i].start)
         values, sol = F.lsq(values, np.ones(n, dtype=bool),
                             max(2 * (n + 1), max_replays - F.replays - reserve), lo, hi)
-    # a limit that ends at or above its demand is never reached: the log says nothing against the profile
+    # a limit the fitted twin never runs into was not reached: the log says nothing against the profile.
+    # (The servo output is clipped to the limit, so a joint that saturated shows exactly its limit.)
     active = np.ones(n, dtype=bool)
-    for i in taus:
-        if values[i] >= top[i]:
-            active[i] = False
-            values[i] = max(fit[i].start, top[i])
-            notes.append(f"{fit[i].name}: never reached in the log (its joint asked for at most {top[i]:.3g} N m); "
-                         f"left at {values[i]:.3g}")
-        else:
-            notes.append(f"{fit[i].name}: reached (its joint asked for up to {top[i]:.3g} N m)")
+    f_end = None
+    if taus.size:
+        (q_end, servo_max), = F.run([values])
+        f_end = F.resid(q_end)
+        for i in taus:
+            asked = float(servo_max[fit[i].index])
+            if asked < values[i] * (1 - 1e-6):
+                active[i] = False
+                values[i] = max(fit[i].start, top[i], asked)  # still out of reach: the motion is the same
+                notes.append(f"{fit[i].name}: never reached in the log (the fitted twin asks its joint for at most "
+                             f"{asked:.3g} N m); left at {values[i]:.3g}")
+            else:
+                notes.append(f"{fit[i].name}: reached (without a limit its joint would ask for up to "
+                             f"{top[i]:.3g} N m)")
     x = F.pack(values)
     # a value stopped by a bound is not an estimate: the log wants something outside the range searched
     pinned = np.zeros(n, dtype=bool)
@@ -522,7 +529,7 @@ def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
                          "log asks for a value beyond it, or for something the twin does not model")
     J = sol.jac.copy()  # the last fit covered every parameter
     J[:, ~active] = 0.0  # and a limit never reached carries no information
-    f0 = sol.fun if active.all() else F.resid(F.run([values])[0][0])
+    f0 = sol.fun if f_end is None else f_end
     std, ident = _judge(F, values, J, f0, active & ~pinned, is_tau, lo, hi, notes)
     return values, std, ident, F.joints_of(f0), notes
 
