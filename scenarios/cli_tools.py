@@ -292,7 +292,7 @@ def add_calibrate(sub) -> None:
                            "Torque limits are first tried on a grid of fractions of the torque the log asks of "
                            "their joint, then fitted with the rest if the log reaches them; a limit the log never "
                            "reaches is left as the profile has it and flagged.\n\n"
-                           "A 60 s log with the six default parameters takes about 2.5 minutes on two cores "
+                           "A 60 s log with the six default parameters takes 2.5-3.5 minutes on two cores "
                            "(about 110 replays). See docs/calibration.md for what a log must show to pin "
                            "each parameter down."))
     p.add_argument("log", help="log file or run folder with measured (and ideally commanded) joints")
