@@ -70,7 +70,6 @@ from .log import Log, read_log
 from .progress import Progress
 from .replay import log_to_samples, tick_period
 
-SERVO_KEYS = ("kp", "kd", "tau_max", "coulomb", "viscous")
 #: A torque limit's grid, as fractions of the torque its joint needs to follow the log without one
 #: (in the default task, holding the arm up takes about 60 % of the peak on joints 2 and 3).
 TAU_FRACTIONS = (0.9, 0.8, 0.7, 0.6, 0.5)
@@ -260,14 +259,12 @@ def write_profile(profile: dict, path, header: str = "") -> Path:
     return path
 
 
-def _identifiable(p: Param, column_norm: float, largest_norm: float, std: float, value: float) -> bool:
-    """Whether the log pins ``p`` down: it moves the residual, and its standard error is small.
+def _identifiable(p: Param, std: float, value: float) -> bool:
+    """Whether ``p``'s standard error is small enough (infinite for a column the log never moves).
 
     Positive (log-scaled) parameters need a standard error under half their
     value; offsets (mm) under half their value or 0.5 mm, whichever is larger.
     """
-    if column_norm <= 1e-3 * largest_norm:
-        return False
     allowed = 0.5 * abs(value) if p.log_scale else max(0.5 * abs(value), 0.5)
     return bool(std < allowed)
 
@@ -426,7 +423,6 @@ def _judge(F: _Fit, values, J, f0, candidates, is_tau, lo, hi, notes) -> tuple:
     c0 = float(f0 @ f0)
     dof = max(1, f0.size - n)
     std_x, corr, live = error_bars(J, c0, dof)
-    col = np.linalg.norm(J, axis=0)
     confounded = np.zeros(n, dtype=bool)
     # servo damping and viscous friction of one joint enter the twin as one term, -(kd + viscous) qd,
     # except while the servo saturates: a log pins down their sum, never how it splits
@@ -461,7 +457,7 @@ def _judge(F: _Fit, values, J, f0, candidates, is_tau, lo, hi, notes) -> tuple:
     for i, c in zip(owner, F.costs(probes) if probes else []):
         shows[i] = max(shows[i], (c - c0) / sigma2)
     ident = [bool(candidates[i]) and not confounded[i] and shows[i] >= PROBE_SIGNIFICANCE
-             and _identifiable(p, col[i], col.max(), std[i], values[i]) for i, p in enumerate(fit)]
+             and _identifiable(p, std[i], values[i]) for i, p in enumerate(fit)]
     return std, ident
 
 

@@ -29,9 +29,9 @@ def sixty_second_task():
 def acceptance_truth(noise_q_deg: float = 0.0):
     """Weaker joints 2 and 3, stiffness off by 30 % both ways, a 5 mm cup offset, 20 ms (2 ticks) latency.
 
-    The limits (3.3 and 1.45 N m) are reached on the fast moves out of q0 and
-    lie above what holding the arm up needs (about 3.1 and 1.3 N m), so the
-    arm saturates without falling. ``noise_q_deg`` adds encoder noise to the
+    The limits (3.3 and 1.45 N m) are reached (joints 2 and 3 saturate for
+    about 5 s of the one-block log) and lie above what holding the arm up
+    needs (about 3.1 and 1.3 N m), so the arm saturates without falling. ``noise_q_deg`` adds encoder noise to the
     measured joints. Returns ``(profile, truth)`` with the values a
     calibration should find.
     """

@@ -5,15 +5,22 @@ import pytest
 from scenarios.calibrate import CONFOUNDED, error_bars
 
 
-def test_error_bars_are_those_of_linear_least_squares():
+def test_error_bars_match_the_scatter_of_repeated_fits():
     rng = np.random.default_rng(3)
-    J = rng.normal(size=(400, 3))
+    J = rng.normal(size=(400, 3)) * [1.0, 0.2, 5.0]
+    x_true = np.array([0.3, -1.0, 0.05])
     noise = 0.01
-    # the textbook case: y = J x + e; the estimate's covariance is sigma^2 (J^T J)^-1
-    cost = 400 * noise ** 2
-    std, corr, live = error_bars(J, cost, 400 - 3)
-    want = np.sqrt(np.diag(np.linalg.inv(J.T @ J)) * cost / 397)
-    assert live.all() and std == pytest.approx(want)
+    # fit y = J x + e for many noise draws: the estimates scatter by what error_bars predicts from one draw
+    fits, stds = [], []
+    for _ in range(300):
+        y = J @ x_true + rng.normal(scale=noise, size=400)
+        x, *_ = np.linalg.lstsq(J, y, rcond=None)
+        r = J @ x - y
+        std, corr, live = error_bars(J, float(r @ r), 400 - 3)
+        fits.append(x)
+        stds.append(std)
+    assert live.all()
+    assert np.mean(stds, axis=0) == pytest.approx(np.std(fits, axis=0), rel=0.15)
     assert np.allclose(np.diag(corr), 1.0) and np.all(np.abs(corr[np.triu_indices(3, 1)]) < 0.3)
 
 
