@@ -2,7 +2,7 @@
 
 Makes the issue's "foreign" log on the twin (weaker joints 2 and 3,
 stiffness off by 30 %, a 5 mm cup offset, 20 ms latency; see
-``tests/foreign.py``): both blocks with every move 1.75x slower but the
+``tests/helpers.py``): both blocks with every move 1.75x slower but the
 first one out of q0, 60.25 s. Then, in this run:
 
 - the baseline: one plain replay of the log in this process, best of two
@@ -29,9 +29,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 
-from foreign import ONE_BLOCK, acceptance_truth, imported, sixty_second_task  # noqa: E402
-from scenarios.calibrate import _replay_q, calibrate  # noqa: E402
-from scenarios.replay import log_to_samples, tick_period  # noqa: E402
+from helpers import ONE_BLOCK, acceptance_truth, imported, sixty_second_task  # noqa: E402
+from scenarios.logs.calibrate import _replay_q, calibrate  # noqa: E402
+from scenarios.logs.replay import log_to_samples, tick_period  # noqa: E402
 
 
 def main(argv=None) -> None:

@@ -1,0 +1,319 @@
+"""``rig`` subcommands that work on logs: check, compare, plot, import."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+EXIT_OK, EXIT_FAIL = 0, 1
+class ParagraphFormatter(argparse.HelpFormatter):
+    """Wraps each paragraph of a description to the terminal, keeping blank lines between them."""
+
+    def _fill_text(self, text, width, indent):
+        import textwrap
+
+        return "\n\n".join(textwrap.fill(" ".join(par.split()), width, initial_indent=indent,
+                                           subsequent_indent=indent) for par in text.split("\n\n"))
+
+
+_FMT = ParagraphFormatter
+
+
+def _is_log(arg: str) -> bool:
+    p = Path(arg)
+    return (p.is_file() and p.suffix in (".csv", ".parquet")) or (
+        p.is_dir() and ((p / "log.csv").exists() or (p / "log.parquet").exists()))
+
+
+# ----------------------------------------------------------------------------- check
+def cmd_check(args) -> int:
+    from planner import build_plan
+
+    from ..logs.format import read_log
+    from ..schema import load_scenario
+    from ..gate.checks import check_log, check_plan
+
+    if _is_log(args.target):
+        report = check_log(read_log(args.target), measured="gate" if args.gate_measured else "report")
+        what = f"log {args.target}"
+    else:
+        scn = load_scenario(args.target)
+        # check=False: the gate itself reports limit violations, with the rest, instead of refusing
+        plan = build_plan(scn.task, control_period=scn.control_period, check=False)
+        report = check_plan(plan, control_period=scn.control_period)
+        report.name = f"smoothness[{scn.name}]"
+        what = f"the plan of scenario {scn.name} (not simulated)"
+    print(f"rig check: {what}")
+    print(report.text(verbose=args.verbose))
+    if args.junit:
+        print(f"JUnit report: {report.to_junit(args.junit)}")
+    return EXIT_OK if report.passed else EXIT_FAIL
+
+
+# ----------------------------------------------------------------------------- compare
+def _tolerances(items) -> dict:
+    from ..errors import ScenarioError
+
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ScenarioError(f"--tolerance {item!r}: expected KEY=NUMBER, e.g. cup_rms_mm=2")
+    return out
+
+
+def cmd_compare(args) -> int:
+    from ..logs.compare import compare_logs
+    from ..logs.format import read_log
+    from ..logs.plots import plot_compare
+
+    a, b = read_log(args.a), read_log(args.b)
+    res = compare_logs(a, b, max_latency=args.max_latency, tolerances=_tolerances(args.tolerance),
+                       kind=args.kind)
+    out = Path(args.out) if args.out else b.path.parent
+    out.mkdir(parents=True, exist_ok=True)
+    res.to_json(out / "compare.json")
+    plot = plot_compare(a, b, res, out / "compare.png")
+    print(res.table())
+    print(f"\nwritten: {out / 'compare.json'}, {plot}")
+    return EXIT_OK if res.passed else EXIT_FAIL
+
+
+# ----------------------------------------------------------------------------- plot
+def cmd_plot(args) -> int:
+    from ..logs.format import read_log
+    from ..logs.plots import plot_cup_path, plot_run
+
+    log = read_log(args.log)
+    out = Path(args.out) if args.out else log.path.parent
+    out.mkdir(parents=True, exist_ok=True)
+    scene = None
+    resolved = log.meta.get("scenario", {}).get("resolved", {})
+    if isinstance(resolved.get("scene"), dict):
+        scene = resolved["scene"]
+    made = [plot_run(log, out / "joints.png"), plot_cup_path(log, out / "cup_path.png", scene=scene)]
+    print("written: " + ", ".join(str(p) for p in made))
+    return EXIT_OK
+
+
+# ----------------------------------------------------------------------------- import
+def cmd_import(args) -> int:
+    from ..logs.importer import ColumnMap, import_log
+    from ..logs.format import write_log_frame
+
+    mapping = ColumnMap.from_file(args.map) if args.map else ColumnMap()
+    for key, value in (("time", args.time_col), ("time_unit", args.time_unit),
+                       ("units", "deg" if args.deg else "rad" if args.rad else None),
+                       ("joints", _cols(args.joints)), ("commanded", _cols(args.commanded)),
+                       ("velocities", _cols(args.velocities)), ("suction", args.suction_col),
+                       ("state", args.state_col)):
+        if value is not None:
+            setattr(mapping, key, value)
+    df, report = import_log(args.file, mapping, drop_truncated=args.drop_truncated, sort=args.sort,
+                            drop_duplicates=args.drop_duplicates)
+    out = Path(args.out) if args.out else Path(args.file).with_suffix("").with_name(
+        Path(args.file).stem + "_rig") / "log.csv"
+    if out.suffix != ".csv":
+        out = out / "log.csv"
+    log = write_log_frame(df, out, {"import": report.to_dict(), "backend": {"kind": "hardware (imported)"}})
+    print(report.text())
+    print(f"written: {log.path}" + (f" (and {out.with_suffix('.parquet')})" if out.with_suffix(".parquet").exists()
+                                    else ""))
+    if not log.has("q_cmd_1"):
+        print("note: no commanded angles in this log; a replay will drive the twin with the measured ones")
+    return EXIT_OK
+
+
+# ----------------------------------------------------------------------------- replay, calibrate
+def _scene_of(arg):
+    """A twin scene from a scenario (name or file) or a scene TOML file, or the lab layout."""
+    if arg is None:
+        return None
+    from twin.scene import load_scene
+
+    from ..schema import load_scenario
+
+    p = Path(arg)
+    if p.is_file():
+        import tomllib
+
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        if "scene" not in data and not any(k in data for k in ("task", "expect", "extends", "profile")):
+            return load_scene(p)  # a bare scene file
+    return load_scenario(arg).scene()
+
+
+def cmd_replay(args) -> int:
+    from ..logs.format import read_log
+    from ..logs.replay import replay
+
+    log = read_log(args.log)
+    out = Path(args.out) if args.out else log.path.parent / "replay"
+    res = replay(log, profile=args.profile, scene=_scene_of(args.scene), out=out, progress=not args.quiet,
+                 tolerances=_tolerances(args.tolerance))
+    for note in res.source.notes:
+        print(f"note: {note}")
+    if res.fault:
+        print(f"the twin stopped on a fault: {res.fault}")
+    print(res.compare.table())
+    print("\nwritten: " + ", ".join(str(p) for p in res.files.values()))
+    return EXIT_OK if res.compare.passed and not res.fault else EXIT_FAIL
+
+
+def cmd_calibrate(args) -> int:
+    from ..logs.calibrate import calibrate, write_profile
+    from ..logs.format import read_log
+
+    log = read_log(args.log)
+    res = calibrate(log, args.params, profile=args.profile, scene=_scene_of(args.scene), workers=args.workers,
+                    max_replays=args.max_replays, progress=not args.quiet)
+    print(res.table())
+    out = Path(args.out) if args.out else log.path.parent / "fitted.toml"
+    write_profile(res.profile, out, header=f"fitted by rig calibrate to {log.path}\n"
+                                           f"{res.replays} replays; suction-point RMS {res.cup_rms_before_mm:.2f} -> "
+                                           f"{res.cup_rms_after_mm:.2f} mm")
+    (out.with_suffix(".json")).write_text(json.dumps(res.to_dict(), indent=2))
+    print(f"\nwritten: {out} (use it in a scenario: profile = \"{out}\"), {out.with_suffix('.json')}")
+    return EXIT_OK
+
+
+def _cols(text):
+    return [c.strip() for c in text.split(",")] if text else None
+
+
+# ----------------------------------------------------------------------------- registration
+def add_check(sub) -> None:
+    p = sub.add_parser("check", help="CI gate: limits, jerk, joins, stalls, SPARC of a plan or a log",
+                       formatter_class=_FMT, description=(
+                           "Given a scenario, check its plan without simulating (fast). Given a log (a file or a "
+                           "run folder), check what was commanded (gating) and what was measured (reported; "
+                           "--gate-measured to gate it too).\n\nChecks: position, velocity and acceleration "
+                           "limits (100 deg/s, 500 deg/s^2, by differences), jerk peak and RMS per segment, "
+                           "velocity continuity at every segment join, stalls at A and B, SPARC per movement. "
+                           "See docs/smoothness.md. Exit 1 on any failure."))
+    p.add_argument("target", metavar="LOG_OR_SCENARIO")
+    p.add_argument("--junit", type=Path, metavar="FILE", help="also write a JUnit XML report for CI systems")
+    p.add_argument("--gate-measured", action="store_true", help="let measured-data findings fail the gate")
+    p.add_argument("--verbose", action="store_true", help="list every finding, not only failures")
+    p.set_defaults(func=cmd_check)
+
+
+def add_compare(sub) -> None:
+    p = sub.add_parser("compare", help="compare two logs: latency, joint and cup errors, per state, events",
+                       formatter_class=_FMT, description=(
+                           "Align two logs in time (a constant latency estimated by cross-correlating joint "
+                           "velocities), resample onto one time base, and report per-joint RMS/max error, "
+                           "suction-point RMS/max in mm, the same per state, and event timing differences. "
+                           "Writes compare.json and compare.png (into --out, or B's folder). Exit 1 when a "
+                           "tolerance is exceeded.\n\ntolerance keys: joint_rms_deg, joint_max_deg, cup_rms_mm, "
+                           "cup_max_mm, segment_joint_rms_deg, segment_cup_rms_mm, latency_s, event_ms, "
+                           "missing_events"))
+    p.add_argument("a", metavar="A", help="reference log (file or run folder)")
+    p.add_argument("b", metavar="B", help="log to compare against A")
+    p.add_argument("--tolerance", action="append", metavar="KEY=VALUE", help="a bound; repeat for several")
+    p.add_argument("--max-latency", type=float, default=0.5, metavar="S", help="latency search window (s)")
+    p.add_argument("--kind", choices=["q", "q_cmd"], default="q", help="compare measured (q) or commanded joints")
+    p.add_argument("--out", type=Path, help="folder for compare.json and compare.png")
+    p.set_defaults(func=cmd_compare)
+
+
+def add_plot(sub) -> None:
+    p = sub.add_parser("plot", help="redraw the plots of any log", formatter_class=_FMT,
+                       description="Joint angles and velocities (A=>B shaded) and the suction-point path from "
+                                   "above and from the side, as PNG files.")
+    p.add_argument("log", help="log file or run folder")
+    p.add_argument("--out", type=Path, help="folder for the PNGs (default: the log's folder)")
+    p.set_defaults(func=cmd_plot)
+
+
+def add_import(sub) -> None:
+    p = sub.add_parser("import", help="turn a hardware log (CSV, any columns) into the rig's log format",
+                       formatter_class=_FMT, description=(
+                           "Read a CSV of time plus six joint angles (and optionally commanded angles, "
+                           "velocities, suction, state) through a column mapping or a recognised layout, "
+                           "check it, and write it in the rig's log format. What was assumed is printed. "
+                           "NaN values, rows out of order, duplicate timestamps, a truncated last row, a wrong "
+                           "joint count or values beyond the joint limits fail the import with row and column; "
+                           "--sort, --drop-duplicates and --drop-truncated repair three of them. Gaps are kept "
+                           "and reported.\n\nmapping file (TOML): time, time_unit (s|ms|us|ns|datetime), units "
+                           "(deg|rad), joints = [six names], commanded, velocities, suction, state, delimiter"))
+    p.add_argument("file", help="the hardware log (CSV)")
+    p.add_argument("--map", type=Path, help="mapping file (TOML)")
+    p.add_argument("--time-col", help="time column")
+    p.add_argument("--time-unit", choices=["s", "ms", "us", "ns", "datetime"])
+    p.add_argument("--joints", help="six measured-angle columns, comma-separated")
+    p.add_argument("--commanded", help="six commanded-angle columns, comma-separated")
+    p.add_argument("--velocities", help="six joint-velocity columns, comma-separated")
+    p.add_argument("--suction-col", help="suction column (0/1, true/false, on/off)")
+    p.add_argument("--state-col", help="state label column")
+    units = p.add_mutually_exclusive_group()
+    units.add_argument("--deg", action="store_true", help="angles are in degrees")
+    units.add_argument("--rad", action="store_true", help="angles are in radians")
+    p.add_argument("--sort", action="store_true", help="repair: sort rows by time")
+    p.add_argument("--drop-duplicates", action="store_true", help="repair: keep the first row of each timestamp")
+    p.add_argument("--drop-truncated", action="store_true", help="repair: drop a truncated last row")
+    p.add_argument("--out", type=Path, help="output log path or folder (default: <file>_rig/log.csv)")
+    p.set_defaults(func=cmd_import)
+
+
+def add_replay(sub) -> None:
+    p = sub.add_parser("replay", help="drive the twin with a log's commands and compare what each did",
+                       formatter_class=_FMT, description=(
+                           "Drive the twin with the log's commanded trajectory at the log's own timing (its "
+                           "median period, whole physics steps); without commands, with the measured joints, "
+                           "and it says so. Suction follows the log. Then compare the twin's measured motion "
+                           "with the log's, per joint, at the suction point and per state, and write the twin's "
+                           "log, compare.json, compare.png and replay.json. Exit 1 when a --tolerance is "
+                           "exceeded (see rig compare --help for the keys)."))
+    p.add_argument("log", help="log file or run folder (rig import turns a foreign CSV into one)")
+    p.add_argument("--profile", default="nominal", help="twin profile: a shipped name or a profile file")
+    p.add_argument("--scene", help="scene: a scenario (name or file) whose [scene] to use, or a scene file")
+    p.add_argument("--tolerance", action="append", metavar="KEY=VALUE",
+                   help="fail (exit 1) past this, e.g. cup_rms_mm=1; repeatable (keys: rig compare --help)")
+    p.add_argument("--out", type=Path, help="folder for the replay (default: <log folder>/replay)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_replay)
+
+
+def add_calibrate(sub) -> None:
+    p = sub.add_parser("calibrate", help="fit twin profile parameters so that a replay matches the log",
+                       formatter_class=_FMT, description=(
+                           "Fit twin parameters by replaying the log (scipy.optimize.least_squares on the "
+                           "suction point, from the measured joints, every tick). Reports the fitted values with "
+                           "their standard errors, the suction-point RMS before and after, flags parameters the "
+                           "log cannot pin down, "
+                           "and writes a profile file a scenario can use (profile = \"fitted.toml\").\n\n"
+                           "parameters: kpJ kdJ tau_maxJ coulombJ viscousJ (J = 1..6; without J every joint), "
+                           "offset_x offset_y offset_z (mm), latency (s, whole ticks).\n\n"
+                           "Torque limits are first tried on a grid of fractions of the torque the log asks of "
+                           "their joint, then fitted with the rest if the log reaches them; a limit the log never "
+                           "reaches is left as the profile has it and flagged.\n\n"
+                           "A 60 s log with the six default parameters takes 2.5-3.5 minutes on two cores "
+                           "(about 110 replays). See docs/calibration.md for what a log must show to pin "
+                           "each parameter down."))
+    p.add_argument("log", help="log file or run folder with measured (and ideally commanded) joints")
+    p.add_argument("--params", default="kp2,kp3,tau_max2,tau_max3,offset_z,latency",
+                   help="comma-separated parameters to fit (default: %(default)s)")
+    p.add_argument("--profile", default="nominal", help="profile to start from (default: %(default)s)")
+    p.add_argument("--scene", help="scene: a scenario (name or file) whose [scene] to use, or a scene file")
+    p.add_argument("--workers", type=int, default=2,
+                   help="replays run in parallel (grid, Jacobian, probes; default: %(default)s)")
+    p.add_argument("--max-replays", type=int, default=150,
+                   help="replay budget: the least-squares steps stop when it is spent; the torque-limit grid and "
+                        "the final probes always run (default: %(default)s)")
+    p.add_argument("--out", type=Path, help="profile file to write (default: <log folder>/fitted.toml)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_calibrate)
+
+
+def add_sweep(sub) -> None:
+    from .sweep import add_sweep as add
+
+    add(sub)
+
+
+REGISTER = [add_check, add_compare, add_plot, add_import, add_replay, add_calibrate, add_sweep]

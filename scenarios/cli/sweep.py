@@ -1,0 +1,114 @@
+"""``rig sweep``: run a parameter sweep on local worker processes or a Dask cluster."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_FAIL = 0, 1
+
+DESCRIPTION = """\
+Run a base scenario many times over a grid and/or random draws of its keys
+(a sweep file, TOML; see docs/sweeps.md), one run per worker process at a
+time, and write one table with a row per run: the parameters, every metric,
+pass/fail, the run's log and any error.
+
+Every run's scenario is built and checked before anything runs. A run that
+raises, or whose worker process dies, is recorded (status error / lost) and
+the sweep goes on. Re-running the same sweep into the same --out folder skips
+the runs already done (--retry-failed runs the errored and lost ones again).
+
+output folder: results.parquet (results.csv without pyarrow), summary.json
+(counts, the pass/fail boundary, the monotonic check), heatmap.png and
+<metric>_vs_<axis>.png, results/<run_id>.json (one per finished run) and
+runs/<run_id>/ (each run's log).
+
+exit codes: 0 every run finished (passing or failing its [expect]) and the
+[report] monotonic check holds; 1 a run errored, was lost or timed out, or
+the boundary is not monotonic; 2 bad input (the sweep file, an option, the
+cluster address).
+"""
+
+EPILOG = """\
+examples:
+  rig sweep joint_torque_sag                       the shipped example, all cores
+  rig sweep my_sweep.toml --workers 2 --out sweeps/mine
+  rig sweep my_sweep.toml --dask tcp://10.0.0.5:8786
+  rig sweep my_sweep.toml --backend kinematic --dry-run
+"""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return n
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = 0.0
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return v
+
+
+def cmd_sweep(args) -> int:
+    from ..sweep import default_out, load_sweep, run_sweep, summary_text
+
+    sweep = load_sweep(args.sweep, backend=args.backend)
+    if args.dry_run:
+        print(f"sweep {sweep.name}: {len(sweep.runs)} runs of {sweep.base} ({sweep.base_path}) on {sweep.backend}")
+        for a in sweep.axes:
+            what = (f"{len(a.values)} values {list(a.values)[:8]}{' ...' if len(a.values) > 8 else ''}"
+                    if a.section == "grid" else f"{sweep.n_random} draws of {a.dist}")
+            print(f"  [{a.section}] {a.key}" + (f" (= {a.target})" if a.target != a.key else "") + f": {what}")
+        print(f"every run's scenario is valid; output would go to {args.out or default_out(sweep)}")
+        if args.json:
+            print(json.dumps([{"run": r.index, "run_id": r.run_id, "seed": r.seed, "params": r.params}
+                              for r in sweep.runs], indent=1))
+        return EXIT_OK
+    res = run_sweep(sweep, out=args.out, workers=args.workers, dask=args.dask, progress=not args.quiet,
+                    plots=not args.no_plots, retry_failed=args.retry_failed, timeout=args.timeout, logs=args.logs)
+    print(summary_text(res))
+    c = res.counts
+    bad = c["error"] + c["lost"] + c["timeout"]
+    mono = res.summary.get("boundary", {}).get("monotonic", True)
+    return EXIT_FAIL if bad or not mono else EXIT_OK
+
+
+def add_sweep(sub) -> None:
+    p = sub.add_parser("sweep", help="run a scenario over a grid / random draws of its keys, locally or on Dask",
+                       formatter_class=argparse.RawDescriptionHelpFormatter, description=DESCRIPTION,
+                       epilog=EPILOG)
+    p.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML) or the name of a shipped sweep")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_positive_int, metavar="N",
+                       help="local worker processes (default: the number of cores)")
+    where.add_argument("--dask", metavar="ADDRESS",
+                       help="a Dask scheduler, e.g. tcp://host:8786 (needs the 'distributed' package)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: sweeps/<sweep name>)")
+    p.add_argument("--backend", choices=["twin", "kinematic"], help="override the sweep's backend")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="run again the runs that errored, were lost or timed out in an earlier attempt")
+    p.add_argument("--timeout", type=_positive_float, metavar="S",
+                   help="local workers: stop a run after S seconds (recorded as timeout)")
+    p.add_argument("--logs", choices=["all", "failed", "none"], default="all",
+                   help="which run logs to keep (default all; the metrics are in the table either way)")
+    p.add_argument("--no-plots", action="store_true", help="skip the heatmap and the metric plot")
+    p.add_argument("--dry-run", action="store_true", help="check the sweep file and list the axes; run nothing")
+    p.add_argument("--json", action="store_true", help="with --dry-run: print every run's parameters as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from .main import main
+
+    sys.exit(main(sys.argv[1:]))

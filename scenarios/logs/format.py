@@ -1,0 +1,339 @@
+"""The run log: one row per control tick, CSV always, Parquet when pyarrow is there.
+
+The column set and units are documented in ``docs/log-format.md``. The writer
+is incremental: rows go to the CSV as they come and the file is flushed at
+least once a second, so a run killed mid-way leaves a readable log up to that
+point. Metadata (scenario, backend, profile, versions, units) is written to
+``<log>.meta.json`` before the first row and rewritten when the run ends.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner import N_JOINTS, fk, matrix_to_pose
+from planner.statemachine import Tick
+
+from ..errors import LogError
+
+JOINTS = range(1, N_JOINTS + 1)
+Q_CMD = [f"q_cmd_{j}" for j in JOINTS]
+QD_CMD = [f"qd_cmd_{j}" for j in JOINTS]
+Q = [f"q_{j}" for j in JOINTS]
+QD = [f"qd_{j}" for j in JOINTS]
+CUP = ["cup_x", "cup_y", "cup_z", "cup_rx", "cup_ry", "cup_rz"]
+CUP_CMD = ["cup_cmd_x", "cup_cmd_y", "cup_cmd_z"]
+BASE_COLUMNS = (["t", "tick", "block", "segment", "fb_time"] + Q_CMD + QD_CMD + Q + QD
+                + ["suction_cmd", "suction", "gripping"] + CUP + CUP_CMD + ["faults"])
+REQUIRED = ["t"] + Q
+TEXT_COLUMNS = {"segment", "faults"}
+#: columns that may be empty (unknown) in a valid log
+NULLABLE = {"gripping", "faults", "fb_time", "segment", "block", "tick"}
+
+UNITS = {"t": "s", "fb_time": "s", "q": "rad", "qd": "rad/s", "q_cmd": "rad", "qd_cmd": "rad/s",
+         "cup_x/y/z": "m", "cup_rx/ry/rz": "rad (X-Y'-Z' intrinsic Euler)", "suction": "0/1",
+         "twin extras": "m, rad, mm where the name ends in _mm, 0/1 flags"}
+LOG_FORMAT_VERSION = 1
+
+
+def _fmt(x) -> str:
+    if isinstance(x, str):
+        return x
+    if x is None:
+        return ""
+    if isinstance(x, (bool, np.bool_)):
+        return "1" if x else "0"
+    if isinstance(x, (int, np.integer)):
+        return str(int(x))
+    xf = float(x)
+    return "" if math.isnan(xf) else repr(xf)
+
+
+class LogWriter:
+    """Write ticks to ``path`` (a ``.csv``) as they happen.
+
+    Use as the state machine's recorder: ``writer(tick)``. ``metadata`` is a
+    JSON-able dict; ``flush_interval`` the longest time (s, wall clock) rows
+    may sit in a buffer (rows are also written every 500 ticks). Call :meth:`close` (or use ``with``) to finish; with
+    ``parquet=True`` and pyarrow installed a ``.parquet`` copy is written then.
+    """
+
+    def __init__(self, path, metadata: dict | None = None, *, flush_interval: float = 1.0,
+                 parquet: bool = True):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.meta_path = meta_path_for(self.path)
+        self.metadata = {"log_format": LOG_FORMAT_VERSION, "units": UNITS, **(metadata or {})}
+        self.flush_interval = float(flush_interval)
+        self.parquet = parquet
+        self._file = open(self.path, "w", newline="")
+        self._buf = io.StringIO()
+        self._csv = csv.writer(self._buf)
+        self._columns: list | None = None
+        self._extra_keys: list = []
+        self._last_flush = time.monotonic()
+        self._pending: list = []
+        self.batch = 500
+        #: set when the run stopped early (a robot fault): the log is then not complete
+        self.incomplete = False
+        self.rows = 0
+        self.write_metadata()
+
+    def write_metadata(self, **updates) -> None:
+        """Merge ``updates`` into the metadata and (re)write the sidecar atomically."""
+        self.metadata.update(updates)
+        tmp = self.meta_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.metadata, indent=2, default=_json_default))
+        os.replace(tmp, self.meta_path)
+
+    def __call__(self, tick: Tick) -> None:
+        fb = tick.feedback
+        if self._columns is None:
+            self._extra_keys = sorted(fb.extra)
+            clash = set(self._extra_keys) & set(BASE_COLUMNS)
+            if clash:
+                raise LogError(f"{self.path}: backend extras {sorted(clash)} clash with log columns")
+            self._columns = BASE_COLUMNS + self._extra_keys
+            self._csv.writerow(self._columns)
+            self.write_metadata(columns=self._columns)
+            self.flush()
+        self._pending.append(tick)
+        if len(self._pending) >= self.batch or time.monotonic() - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def _drain(self) -> None:
+        """Write the buffered ticks, with FK of the whole batch at once."""
+        ticks, self._pending = self._pending, []
+        if not ticks:
+            return
+        q = np.stack([t.feedback.q for t in ticks])
+        cups = matrix_to_pose(fk(q))
+        cmds = fk(np.stack([t.q_cmd for t in ticks]))[:, :3, 3]
+        fmt = _fmt
+        keys = self._extra_keys
+        for tick, cup, cmd in zip(ticks, cups, cmds):
+            fb = tick.feedback
+            row = [tick.t, tick.index, tick.block, tick.segment, fb.time, *tick.q_cmd, *tick.qd_cmd, *fb.q,
+                   *fb.qd, tick.suction_cmd, fb.suction, fb.gripping, *cup, *cmd, ";".join(fb.faults)]
+            row += [fb.extra.get(k, float("nan")) for k in keys]
+            self._csv.writerow([fmt(x) for x in row])
+        self.rows += len(ticks)
+
+    def flush(self) -> None:
+        """Write what is buffered, whole rows in one write, and push it to disk."""
+        self._drain()
+        text = self._buf.getvalue()
+        if text:
+            self._file.write(text)
+            self._buf.seek(0)
+            self._buf.truncate()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._last_flush = time.monotonic()
+
+    def close(self, **final_metadata) -> None:
+        """Flush, close and write the final metadata (and the Parquet copy if asked and possible)."""
+        if self._file.closed:
+            return
+        self.flush()
+        self._file.close()
+        self.write_metadata(rows=self.rows, complete=final_metadata.pop("complete", True), **final_metadata)
+        if self.parquet and self.rows and parquet_available():
+            log = read_log(self.path)
+            write_parquet(log, self.path.with_suffix(".parquet"))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close(complete=exc_type is None and not self.incomplete,
+                   **({"error": f"{exc_type.__name__}: {exc}"} if exc_type is not None else {}))
+        return False
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def meta_path_for(path) -> Path:
+    path = Path(path)
+    return path.with_name(path.stem + ".meta.json")
+
+
+def parquet_available() -> bool:
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@dataclass
+class Log:
+    """A validated log: ``df`` (pandas DataFrame, one row per tick) and ``meta`` (dict)."""
+
+    df: object
+    meta: dict
+    path: Path
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.df["t"].to_numpy(float)
+
+    def joints(self, kind: str = "q") -> np.ndarray:
+        """``(K, 6)`` array of ``q``, ``qd``, ``q_cmd`` or ``qd_cmd``."""
+        cols = [f"{kind}_{j}" for j in JOINTS]
+        missing = [c for c in cols if c not in self.df.columns]
+        if missing:
+            raise LogError(f"{self.path}: no columns {missing} in this log")
+        return self.df[cols].to_numpy(float)
+
+    def has(self, *cols) -> bool:
+        return all(c in self.df.columns for c in cols)
+
+
+def write_log_frame(df, path, metadata: dict | None = None, *, parquet: bool = True) -> Log:
+    """Write a whole DataFrame in log format (CSV + metadata sidecar, Parquet if possible), read it back."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"log_format": LOG_FORMAT_VERSION, "units": UNITS, **(metadata or {}),
+            "columns": list(df.columns), "rows": int(len(df)), "complete": True}
+    df.to_csv(path, index=False, float_format="%.17g")
+    tmp = meta_path_for(path).with_suffix(".tmp")
+    tmp.write_text(json.dumps(meta, indent=2, default=_json_default))
+    os.replace(tmp, meta_path_for(path))
+    log = read_log(path)
+    if parquet and parquet_available():
+        write_parquet(log, path.with_suffix(".parquet"))
+    return log
+
+
+def write_parquet(log: Log, path) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(log.df, preserve_index=False)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           b"rig.meta": json.dumps(log.meta, default=_json_default).encode()})
+    pq.write_table(table, path)
+    return Path(path)
+
+
+def resolve_log_path(path) -> Path:
+    """A log file, or a run folder holding ``log.parquet`` / ``log.csv``."""
+    p = Path(path)
+    if p.is_dir():
+        for name in ("log.parquet", "log.csv"):
+            if (p / name).exists():
+                return p / name
+        raise LogError(f"{p}: folder holds no log.csv or log.parquet")
+    if not p.exists():
+        raise LogError(f"{p}: no such log file")
+    return p
+
+
+def read_log(path, *, validate: bool = True) -> Log:
+    """Read a log (CSV or Parquet, or a run folder) and its metadata, and validate it.
+
+    Validation: the required columns (``t``, ``q_1..q_6``), no extra joint
+    columns (``q_7``), strictly increasing time, finite numbers. Errors name
+    the file, the row (0-based data row, and the CSV line) and the column.
+    """
+    import pandas as pd
+
+    p = resolve_log_path(path)
+    meta = {}
+    if p.suffix == ".parquet":
+        try:
+            import pyarrow.parquet as pq
+        except ImportError as e:
+            raise LogError(f"{p}: reading Parquet needs pyarrow (pip install 'arm-twin-rig[parquet]')") from e
+        table = pq.read_table(p)
+        raw = (table.schema.metadata or {}).get(b"rig.meta")
+        meta = json.loads(raw) if raw else {}
+        df = table.to_pandas()
+    else:
+        raw = p.read_bytes()
+        cut = raw.rfind(b"\n") + 1
+        partial = raw[cut:].strip()
+        if partial:
+            # a run killed mid-write leaves at most one incomplete row: read up to the last whole one
+            meta["partial_last_row_dropped"] = True
+        try:
+            df = pd.read_csv(io.BytesIO(raw[:cut]), dtype={c: str for c in TEXT_COLUMNS}, keep_default_na=True)
+        except pd.errors.EmptyDataError as e:
+            raise LogError(f"{p}: the file is empty (no header row)") from e
+        except (pd.errors.ParserError, UnicodeDecodeError) as e:
+            raise LogError(f"{p}: not a readable CSV: {e}") from e
+        mp = meta_path_for(p)
+        if mp.exists():
+            try:
+                meta = {**json.loads(mp.read_text()), **meta}
+            except json.JSONDecodeError as e:
+                raise LogError(f"{mp}: metadata is not valid JSON: {e}") from e
+    log = Log(df=df, meta=meta, path=p)
+    if validate:
+        validate_log(log)
+    return log
+
+
+def validate_log(log: Log) -> None:
+    df, p = log.df, log.path
+    missing = [c for c in REQUIRED if c not in df.columns]
+    if missing:
+        raise LogError(f"{p}: missing column(s) {missing}; a log needs t and q_1..q_{N_JOINTS}")
+    if f"q_{N_JOINTS + 1}" in df.columns:
+        raise LogError(f"{p}: column q_{N_JOINTS + 1} found: this arm has {N_JOINTS} joints")
+    if len(df) == 0:
+        raise LogError(f"{p}: the log has a header but no rows")
+    for col in df.columns:
+        if col in TEXT_COLUMNS:
+            continue
+        values = pd_numeric(df[col])
+        if values is None:
+            raise LogError(f"{p}: column {col!r} holds text where numbers are expected "
+                           f"(row {first_bad_text(df[col])})")
+        bad = ~np.isfinite(values)
+        if col in NULLABLE:
+            bad &= ~np.isnan(values)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise LogError(f"{p}: row {i} (line {i + 2}), column {col!r}: value {df[col].iloc[i]!r} "
+                           "is not a finite number")
+    t = df["t"].to_numpy(float)
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        i = int(np.argmax(dt <= 0)) + 1
+        raise LogError(f"{p}: row {i} (line {i + 2}), column 't': time {t[i]!r} s does not increase "
+                       f"(previous row has {t[i - 1]!r} s)")
+
+
+def pd_numeric(series):
+    import pandas as pd
+
+    try:
+        return pd.to_numeric(series, errors="raise").to_numpy(float)
+    except (ValueError, TypeError):
+        return None
+
+
+def first_bad_text(series) -> int:
+    import pandas as pd
+
+    coerced = pd.to_numeric(series, errors="coerce")
+    bad = coerced.isna() & series.notna()
+    return int(np.argmax(bad.to_numpy()))

@@ -1,0 +1,400 @@
+"""Import hardware logs from elsewhere into the rig's log format.
+
+A hardware log is usually a CSV of time plus six joint angles, sometimes
+with commanded angles, velocities, a suction column and a state label, in
+degrees or radians, with arbitrary column names and a time column in
+seconds, milliseconds or wall-clock timestamps. :func:`import_log` reads
+one through an explicit :class:`ColumnMap` (or guesses a common layout and
+says what it assumed), checks it, and returns a validated DataFrame in the
+rig's columns (``docs/log-format.md``) plus a report.
+
+Problems fail the import with row (0-based data row and file line) and
+column: NaN values, rows out of order, duplicate timestamps, a truncated
+last row, a wrong joint count, values beyond the joint limits. Three can be
+repaired on request (``drop_truncated``, ``sort``, ``drop_duplicates``); the
+report lists every change. Gaps in time are kept and reported, never
+interpolated.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from planner import DEFAULT_ARM, N_JOINTS, fk, matrix_to_pose
+
+from ..errors import ScenarioError
+
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+MAP_KEYS = {"time", "time_unit", "units", "joints", "commanded", "velocities", "suction", "state", "delimiter"}
+
+
+class LogImportError(ScenarioError):
+    """A foreign log cannot be imported: names the file, row and column."""
+
+
+@dataclass
+class ColumnMap:
+    """Which columns of the foreign file mean what.
+
+    ``time``: column name; ``time_unit``: ``s``, ``ms``, ``us``, ``ns`` or
+    ``datetime`` (ISO timestamps); ``units``: ``deg`` or ``rad`` for angles
+    (velocities in the same unit per second); ``joints``: six measured-angle
+    columns; ``commanded``, ``velocities``: six columns each, optional;
+    ``suction``: 0/1 (or true/false, on/off) column, optional; ``state``:
+    a label column, optional.
+    """
+
+    time: str | None = None
+    time_unit: str | None = None
+    units: str | None = None
+    joints: list | None = None
+    commanded: list | None = None
+    velocities: list | None = None
+    suction: str | None = None
+    state: str | None = None
+    delimiter: str | None = None
+
+    @classmethod
+    def from_file(cls, path) -> "ColumnMap":
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError as e:
+            raise LogImportError(f"mapping {path}: no such file") from e
+        except tomllib.TOMLDecodeError as e:
+            raise LogImportError(f"mapping {path}: not valid TOML: {e}") from e
+        unknown = set(data) - MAP_KEYS
+        if unknown:
+            raise LogImportError(f"mapping {path}: unknown key(s) {sorted(unknown)}; expected {sorted(MAP_KEYS)}")
+        m = cls(**data)
+        m.validate(str(path))
+        return m
+
+    def validate(self, where: str = "mapping") -> None:
+        if self.time_unit is not None and self.time_unit not in (*TIME_UNITS, "datetime"):
+            raise LogImportError(f"{where}: time_unit {self.time_unit!r}; expected one of "
+                               f"{[*TIME_UNITS, 'datetime']}")
+        if self.units is not None and self.units not in ("deg", "rad"):
+            raise LogImportError(f"{where}: units {self.units!r}; expected 'deg' or 'rad'")
+        for key in ("joints", "commanded", "velocities"):
+            cols = getattr(self, key)
+            if cols is not None and (not isinstance(cols, list) or not all(isinstance(c, str) for c in cols)):
+                raise LogImportError(f"{where}: {key}: expected a list of column names, got {cols!r}")
+
+
+@dataclass
+class ImportReport:
+    """What the import assumed, repaired and found."""
+
+    source: Path
+    mapping: dict
+    assumptions: list = field(default_factory=list)
+    repairs: list = field(default_factory=list)
+    gaps: list = field(default_factory=list)  # (row, t_before, t_after, dt)
+    rows: int = 0
+    median_dt: float = float("nan")
+
+    def text(self) -> str:
+        lines = [f"imported {self.rows} rows from {self.source} (median period {self.median_dt * 1000:.2f} ms)"]
+        lines += [f"  assumed: {a}" for a in self.assumptions]
+        lines += [f"  repaired: {r}" for r in self.repairs]
+        for row, t0, t1, dt in self.gaps[:10]:
+            lines.append(f"  gap: {dt * 1000:.1f} ms between t={t0:.4f} and t={t1:.4f} s (before data row {row}); "
+                         "kept, not interpolated")
+        if len(self.gaps) > 10:
+            lines.append(f"  ... and {len(self.gaps) - 10} more gaps")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        return {"source": str(self.source), "mapping": self.mapping, "assumptions": self.assumptions,
+                "repairs": self.repairs, "gaps": [list(g) for g in self.gaps], "rows": self.rows,
+                "median_dt_s": self.median_dt}
+
+
+_TIME_NAMES = re.compile(r"^(t|time|timestamp|stamp|sec|secs|seconds|ms|millis|datetime|date_?time|wall_?time|"
+                         r"elapsed)([_ ]?\(?(s|sec|ms|us|ns)\)?)?$", re.I)
+_JOINT_PATTERNS = [r"^(?:q|j|joint|theta|angle|a|pos|position)[_ ]?{i}(?:[_ ]?(?:deg|rad|meas|measured|act|actual))?$"]
+_CMD_PATTERNS = [r"^(?:q_?cmd|cmd|command|commanded|target|setpoint|ref|desired|goal)[_ ]?(?:q|j|joint)?[_ ]?{i}"
+                 r"(?:[_ ]?(?:deg|rad))?$",
+                 r"^(?:q|j|joint)[_ ]?{i}[_ ]?(?:cmd|command|target|setpoint|ref|des|desired)(?:[_ ]?(?:deg|rad))?$"]
+_VEL_PATTERNS = [r"^(?:qd|dq|v|vel|velocity|omega|w|speed)[_ ]?(?:q|j|joint)?[_ ]?{i}(?:[_ ]?\w*)?$",
+                 r"^(?:q|j|joint)[_ ]?{i}[_ ]?(?:vel|velocity|speed|dot|d)(?:[_ ]?\w*)?$"]
+_SUCTION_NAMES = re.compile(r"^(suction|pump|vacuum|cup|suck|gripper|grip)(_?(on|state|cmd))?$", re.I)
+_STATE_NAMES = re.compile(r"^(state|segment|phase|label|stage|step_name)$", re.I)
+
+
+def _match_six(columns, patterns, taken=()):
+    """The six columns matching a numbered pattern, or [] when not exactly one per joint."""
+    out = []
+    for i in range(1, N_JOINTS + 1):
+        hits = [c for c in columns if c not in taken and any(re.match(p.format(i=i), c.strip(), re.I)
+                                                              for p in patterns)]
+        if len(hits) != 1:
+            return [], i, hits
+        out.append(hits[0])
+    # a seventh joint column means this is not a six-joint arm's log
+    seventh = [c for c in columns if c not in taken and any(re.match(p.format(i=N_JOINTS + 1), c.strip(), re.I)
+                                                             for p in patterns)]
+    if seventh:
+        raise LogImportError(f"column {seventh[0]!r} looks like a seventh joint; this arm has {N_JOINTS} joints "
+                           "(map the columns explicitly with --joints if that is wrong)")
+    return out, None, None
+
+
+def guess_mapping(columns: list, given: ColumnMap, report: ImportReport, where: str) -> ColumnMap:
+    """Fill what ``given`` leaves open from common layouts; record each guess in the report."""
+    m = ColumnMap(**{k: getattr(given, k) for k in MAP_KEYS})
+    if m.time is None:
+        hits = [c for c in columns if _TIME_NAMES.match(c.strip())]
+        if not hits:
+            raise LogImportError(f"{where}: no time column found among {columns}; name it with --time-col")
+        m.time = hits[0]
+        report.assumptions.append(f"time column {m.time!r}")
+    if m.joints is None:
+        taken = {m.time}
+        cmd, _, _ = _match_six(columns, _CMD_PATTERNS, taken)
+        if cmd and m.commanded is None:
+            m.commanded = cmd
+            report.assumptions.append(f"commanded joint columns {cmd}")
+        taken |= set(m.commanded or [])
+        vel, _, _ = _match_six(columns, _VEL_PATTERNS, taken)
+        if vel and m.velocities is None:
+            m.velocities = vel
+            report.assumptions.append(f"joint velocity columns {vel}")
+        taken |= set(m.velocities or [])
+        joints, missing, hits = _match_six(columns, _JOINT_PATTERNS, taken)
+        if not joints:
+            rest = [c for c in columns if c not in taken]
+            numeric_like = [c for c in rest if not _SUCTION_NAMES.match(c) and not _STATE_NAMES.match(c)]
+            if len(numeric_like) == N_JOINTS:
+                joints = numeric_like
+            else:
+                what = "no column" if not hits else f"several columns {hits}"
+                raise LogImportError(f"{where}: found {what} for joint {missing} among {columns}; "
+                                   f"a log needs {N_JOINTS} joint columns (name them with --joints)")
+        m.joints = joints
+        report.assumptions.append(f"measured joint columns {joints}")
+    if len(m.joints) != N_JOINTS:
+        raise LogImportError(f"{where}: {len(m.joints)} joint columns {m.joints}; this arm has {N_JOINTS} joints")
+    for key in ("commanded", "velocities"):
+        cols = getattr(m, key)
+        if cols is not None and len(cols) != N_JOINTS:
+            raise LogImportError(f"{where}: {key}: {len(cols)} columns {cols}; expected {N_JOINTS}")
+    if m.suction is None:
+        hits = [c for c in columns if _SUCTION_NAMES.match(c.strip())]
+        if hits:
+            m.suction = hits[0]
+            report.assumptions.append(f"suction column {m.suction!r}")
+    if m.state is None:
+        hits = [c for c in columns if _STATE_NAMES.match(c.strip())]
+        if hits:
+            m.state = hits[0]
+            report.assumptions.append(f"state label column {m.state!r}")
+    for key in ("joints", "commanded", "velocities"):
+        for c in getattr(m, key) or []:
+            if c not in columns:
+                raise LogImportError(f"{where}: {key} column {c!r} is not in the file; columns: {columns}")
+    for key in ("time", "suction", "state"):
+        c = getattr(m, key)
+        if c is not None and c not in columns:
+            raise LogImportError(f"{where}: {key} column {c!r} is not in the file; columns: {columns}")
+    return m
+
+
+def _truncated_last_row(text: str, delimiter: str) -> bool:
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if len(lines) < 2:
+        return False
+    header, last = csv.reader(io.StringIO(lines[0] + "\n" + lines[-1] + "\n"), delimiter=delimiter)
+    cut_after_delimiter = not text.endswith("\n") and last and last[-1] == ""
+    return len(last) < len(header) or bool(cut_after_delimiter)
+
+
+def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool = False, sort: bool = False,
+               drop_duplicates: bool = False, arm=DEFAULT_ARM, gap_factor: float = 3.0):
+    """Read a foreign CSV; return ``(df, report)`` with ``df`` in the rig's log columns.
+
+    Raises :class:`LogImportError` on the first problem that was not repaired.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    mapping = mapping or ColumnMap()
+    mapping.validate()
+    where = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as e:
+        raise LogImportError(f"{where}: no such file") from e
+    except UnicodeDecodeError as e:
+        raise LogImportError(f"{where}: not UTF-8 text: {e}") from e
+    report = ImportReport(source=path, mapping={})
+    delim = mapping.delimiter
+    if delim is None:
+        try:
+            delim = csv.Sniffer().sniff(text.splitlines()[0] if text else ",", delimiters=",;\t ").delimiter
+        except csv.Error:
+            delim = ","
+        if delim != ",":
+            report.assumptions.append(f"delimiter {delim!r}")
+    truncated = _truncated_last_row(text, delim)
+    try:
+        raw = pd.read_csv(io.StringIO(text), sep=delim, skipinitialspace=True)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as e:
+        raise LogImportError(f"{where}: not a readable CSV: {e}") from e
+    raw.columns = [str(c).strip() for c in raw.columns]
+    n_file_rows = len(raw)
+    if truncated:
+        if not drop_truncated:
+            raise LogImportError(f"{where}: row {n_file_rows - 1} (line {n_file_rows + 1}) is truncated (fewer "
+                               "fields than the header); pass --drop-truncated to drop it")
+        raw = raw.iloc[:-1].reset_index(drop=True)
+        report.repairs.append(f"dropped the truncated last row (line {n_file_rows + 1})")
+    m = guess_mapping(list(raw.columns), mapping, report, where)
+    report.mapping = {k: getattr(m, k) for k in sorted(MAP_KEYS) if getattr(m, k) is not None}
+
+    def line(i):
+        return f"row {i} (line {i + 2})"
+
+    # time
+    tcol = raw[m.time]
+    unit = m.time_unit
+    if unit is None:
+        unit = _guess_time_unit(m.time, tcol)
+        report.assumptions.append(f"time unit {unit!r}")
+    if unit == "datetime":
+        ts = pd.to_datetime(tcol, errors="coerce", utc=True)
+        bad = ts.isna().to_numpy()
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise LogImportError(f"{where}: {line(i)}, column {m.time!r}: {tcol.iloc[i]!r} is not a timestamp")
+        t = (ts - ts.iloc[0]).dt.total_seconds().to_numpy(float)
+    else:
+        tn = pd.to_numeric(tcol, errors="coerce").to_numpy(float)
+        _finite_or_fail(tn, m.time, where, line)
+        t = (tn - tn[0]) * TIME_UNITS[unit]
+    # angles
+    units = m.units
+    angle_cols = list(m.joints) + list(m.commanded or [])
+    values = {}
+    for c in angle_cols + list(m.velocities or []):
+        v = pd.to_numeric(raw[c], errors="coerce").to_numpy(float)
+        _finite_or_fail(v, c, where, line, raw[c])
+        values[c] = v
+    if units is None:
+        biggest = max(np.abs(values[c]).max() for c in m.joints)
+        units = "deg" if biggest > 2 * math.pi + 0.1 or any("deg" in c.lower() for c in m.joints) else "rad"
+        report.assumptions.append(f"angles in {units} (largest |angle| {biggest:.3f})")
+    scale = math.pi / 180 if units == "deg" else 1.0
+    # order, duplicates
+    order_bad = np.flatnonzero(np.diff(t) < 0)
+    if order_bad.size:
+        i = int(order_bad[0]) + 1
+        if not sort:
+            raise LogImportError(f"{where}: {line(i)}, column {m.time!r}: time {t[i]:.6f} s is before the previous "
+                               f"row's {t[i - 1]:.6f} s (rows out of order); pass --sort to sort by time")
+    perm = np.argsort(t, kind="stable")
+    if order_bad.size:
+        report.repairs.append(f"sorted {order_bad.size} out-of-order row(s) by time (first at {line(i)})")
+    t = t[perm]
+    dup = np.flatnonzero(np.diff(t) == 0) + 1
+    keep = np.ones(len(t), bool)
+    if dup.size:
+        i = int(perm[dup[0]])
+        if not drop_duplicates:
+            raise LogImportError(f"{where}: {line(i)}, column {m.time!r}: duplicate timestamp {t[dup[0]]:.6f} s; "
+                               "pass --drop-duplicates to keep the first row of each timestamp")
+        keep[dup] = False
+        report.repairs.append(f"dropped {dup.size} row(s) with a duplicate timestamp (first at {line(i)})")
+    idx = perm[keep]
+    t = t[keep]
+    q = np.stack([values[c][idx] * scale for c in m.joints], axis=1)
+    # limits
+    over = (q < arm.q_min - 1e-9) | (q > arm.q_max + 1e-9)
+    if over.any():
+        r, j = np.argwhere(over)[0]
+        i = int(idx[r])
+        raise LogImportError(f"{where}: {line(i)}, column {m.joints[j]!r}: joint{j + 1} = "
+                           f"{np.degrees(q[r, j]):.2f} deg is beyond its limit [{np.degrees(arm.q_min[j]):.0f}, "
+                           f"{np.degrees(arm.q_max[j]):.0f}] deg (wrong units? use --deg or --rad)")
+    out = {"t": t}
+    for j in range(N_JOINTS):
+        out[f"q_{j + 1}"] = q[:, j]
+    if m.commanded:
+        qc = np.stack([values[c][idx] * scale for c in m.commanded], axis=1)
+        for j in range(N_JOINTS):
+            out[f"q_cmd_{j + 1}"] = qc[:, j]
+    if m.velocities:
+        for j, c in enumerate(m.velocities):
+            out[f"qd_{j + 1}"] = values[c][idx] * scale
+    else:
+        qd = np.gradient(q, t, axis=0) if len(t) > 2 else np.zeros_like(q)
+        for j in range(N_JOINTS):
+            out[f"qd_{j + 1}"] = qd[:, j]
+        report.assumptions.append("joint velocities by central differences of the measured angles")
+    if m.suction:
+        out["suction"] = _suction_values(raw[m.suction], where, m.suction, line)[idx]
+    if m.state:
+        out["segment"] = raw[m.state].astype(str).to_numpy()[idx]
+    cup = matrix_to_pose(fk(q, arm))
+    for k, name in enumerate(["cup_x", "cup_y", "cup_z", "cup_rx", "cup_ry", "cup_rz"]):
+        out[name] = cup[:, k]
+    if m.commanded:
+        cc = fk(np.stack([out[f"q_cmd_{j + 1}"] for j in range(N_JOINTS)], axis=1), arm)[:, :3, 3]
+        for k, name in enumerate(["cup_cmd_x", "cup_cmd_y", "cup_cmd_z"]):
+            out[name] = cc[:, k]
+    df = pd.DataFrame(out)
+    report.rows = len(df)
+    dts = np.diff(t)
+    if dts.size:
+        report.median_dt = float(np.median(dts))
+        for k in np.flatnonzero(dts > gap_factor * report.median_dt):
+            report.gaps.append((int(k) + 1, float(t[k]), float(t[k + 1]), float(dts[k])))
+    return df, report
+
+
+def _guess_time_unit(name: str, col) -> str:
+    import pandas as pd
+
+    low = name.lower()
+    for unit in ("ms", "us", "ns"):
+        if low.endswith(unit) or f"_{unit}" in low or low in ("millis",) and unit == "ms":
+            return unit
+    num = pd.to_numeric(col, errors="coerce")
+    if num.isna().all():
+        return "datetime"
+    v = num.dropna().to_numpy(float)
+    if v.size > 1:
+        dt = np.median(np.diff(v))
+        if v.min() > 1e9:  # epoch seconds (or finer): the step tells the unit
+            return "s" if dt < 1 else "ms"
+        if dt >= 1.0:
+            return "ms"
+    return "s"
+
+
+def _finite_or_fail(v, col, where, line, raw=None):
+    bad = ~np.isfinite(v)
+    if bad.any():
+        i = int(np.argmax(bad))
+        shown = f" ({raw.iloc[i]!r})" if raw is not None else ""
+        raise LogImportError(f"{where}: {line(i)}, column {col!r}: not a finite number{shown}")
+
+
+def _suction_values(col, where, name, line):
+    mapping = {"1": 1, "0": 0, "true": 1, "false": 0, "on": 1, "off": 0, "yes": 1, "no": 0,
+               "1.0": 1, "0.0": 0}
+    out = np.empty(len(col))
+    for i, v in enumerate(col.astype(str).str.strip().str.lower()):
+        if v not in mapping:
+            raise LogImportError(f"{where}: {line(i)}, column {name!r}: suction value {col.iloc[i]!r}; expected 0/1, "
+                               "true/false or on/off")
+        out[i] = mapping[v]
+    return out

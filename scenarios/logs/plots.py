@@ -1,0 +1,401 @@
+"""Plots of runs and comparisons, written as PNG files (matplotlib, Agg backend).
+
+- :func:`plot_run`: joint angles and velocities over time (measured solid,
+  commanded dashed), the ``A=>B`` line segments shaded as in the seed
+  report's figure, expectation failures marked.
+- :func:`plot_compare`: log ``a`` against log ``b`` per joint on the aligned
+  time base, with their difference, and the suction-point error.
+- :func:`plot_cup_path`: the suction-point path from above (x-y), from the
+  side (x-z) and along the slot (y-z), with the slot walls, the blocks, the
+  pick platform, the target pad and the planned path.
+
+The scene numbers come from :class:`twin.scene.SceneDescription`, the one
+place the lab layout of ``shared/arm.md`` lives.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from planner import N_JOINTS, fk
+
+from ..errors import ScenarioError
+
+LINE_SEGMENT = "A=>B"
+_JOINT_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
+_SHADE = "#f2c14e"
+_FAIL = "#d1001f"
+
+
+class PlotError(ScenarioError):
+    """A plot cannot be drawn from what it was given."""
+
+
+def resolve_scene(scene=None):
+    """The :class:`twin.scene.SceneDescription` to draw: the lab layout, a dict of its fields, or a scene.
+
+    The layout's numbers live in one place, the twin's scene description
+    (``shared/arm.md`` defaults), so a plot always shows what the twin built.
+    """
+    from twin.errors import ConfigError
+    from twin.scene import SceneDescription, scene_from_dict
+
+    if scene is None:
+        return SceneDescription()
+    if isinstance(scene, SceneDescription):
+        return scene
+    if isinstance(scene, dict):
+        try:
+            return scene_from_dict(scene, source="plot scene")
+        except ConfigError as e:
+            raise PlotError(str(e)) from e
+    raise PlotError(f"plot scene: expected a SceneDescription or a dict of its fields, got {type(scene).__name__}")
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
+
+
+def _spans(t, labels, name=LINE_SEGMENT):
+    """``(t_start, t_end)`` of each contiguous run of ``labels == name``."""
+    if labels is None:
+        return []
+    m = np.asarray([x == name for x in labels])
+    if not m.any():
+        return []
+    d = np.diff(np.concatenate([[0], m.astype(int), [0]]))
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    return [(float(t[i]), float(t[j]) + dt) for i, j in zip(starts, ends)]
+
+
+def _shade(ax, spans, label=True):
+    for k, (a, b) in enumerate(spans):
+        ax.axvspan(a, b, color=_SHADE, alpha=0.3, lw=0, label="A=>B line" if (label and k == 0) else None)
+
+
+def _log_labels(log):
+    if log is None or "segment" not in log.df.columns:
+        return None
+    return log.df["segment"].astype(object).where(log.df["segment"].notna(), "").to_numpy(object)
+
+
+def _exp_fields(e):
+    get = (lambda k, d=None: e.get(k, d)) if isinstance(e, dict) else (lambda k, d=None: getattr(e, k, d))
+    msg = get("message", get("detail"))
+    if msg is None and get("actual") is not None:
+        actual = get("actual")
+        msg = f"got {actual:.4g}" if isinstance(actual, float) else f"got {actual}"
+    return str(get("name", "?")), bool(get("passed", True)), get("time"), msg
+
+
+def plot_run(log, path, expectations=None, samples=None, *, title: str | None = None) -> Path:
+    """Joint angles (deg) and velocities (deg/s) over time, written to ``path`` (PNG).
+
+    ``log``: a :class:`scenarios.logs.format.Log` (measured solid, commanded dashed;
+    may be None when ``samples`` is given); ``samples``: a
+    :class:`planner.Samples` of the plan, drawn dotted (or alone); the
+    ``A=>B`` segments are shaded. ``expectations``: objects or dicts with
+    ``name``, ``passed`` and optionally ``time`` (s), ``message`` or ``actual``; failed
+    ones with a time get a red vertical line and label, failed ones
+    without a time are listed in red under the title.
+    """
+    if log is None and samples is None:
+        raise PlotError("plot_run: give a log, samples, or both")
+    plt = _plt()
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    fig, (ax_q, ax_v) = plt.subplots(2, 1, figsize=(13, 8.5), sharex=True)
+    if log is not None:
+        t = log.t
+        labels = _log_labels(log)
+        q = np.degrees(log.joints("q"))
+        qd = np.degrees(log.joints("qd")) if log.has(*[f"qd_{j}" for j in range(1, 7)]) else \
+            np.degrees(np.gradient(log.joints("q"), t, axis=0))
+        has_cmd = log.has(*[f"q_cmd_{j}" for j in range(1, 7)])
+        for j in range(N_JOINTS):
+            c = _JOINT_COLORS[j]
+            ax_q.plot(t, q[:, j], color=c, lw=1.4)
+            ax_v.plot(t, qd[:, j], color=c, lw=1.2)
+        if has_cmd:
+            qc = np.degrees(log.joints("q_cmd"))
+            qdc = np.degrees(log.joints("qd_cmd")) if log.has(*[f"qd_cmd_{j}" for j in range(1, 7)]) else \
+                np.degrees(np.gradient(log.joints("q_cmd"), t, axis=0))
+            for j in range(N_JOINTS):
+                c = _JOINT_COLORS[j]
+                ax_q.plot(t, qc[:, j], color=c, lw=1.1, ls="--", alpha=0.9)
+                ax_v.plot(t, qdc[:, j], color=c, lw=1.0, ls="--", alpha=0.9)
+    else:
+        t, labels, has_cmd = samples.t, samples.labels, False
+    if samples is not None:
+        for j in range(N_JOINTS):
+            c = _JOINT_COLORS[j]
+            ax_q.plot(samples.t, np.degrees(samples.q[:, j]), color=c, lw=1.0, ls=":")
+            ax_v.plot(samples.t, np.degrees(samples.qd[:, j]), color=c, lw=1.0, ls=":")
+    spans = _spans(t, labels)
+    _shade(ax_q, spans)
+    _shade(ax_v, spans, label=False)
+
+    notes = []
+    for e in expectations or []:
+        name, passed, when, msg = _exp_fields(e)
+        if passed:
+            continue
+        text = name + (f": {msg}" if msg else "")
+        if when is not None and np.isfinite(float(when)):
+            for ax in (ax_q, ax_v):
+                ax.axvline(float(when), color=_FAIL, lw=1.8, ls="-")
+            ax_q.annotate(f"FAIL {name}", xy=(float(when), 1.0), xycoords=("data", "axes fraction"),
+                          xytext=(3, -12), textcoords="offset points", color=_FAIL, fontsize=9,
+                          fontweight="bold", rotation=0)
+            ax_v.plot([float(when)], [0.0], marker="v", color=_FAIL, ms=10, zorder=5)
+        else:
+            notes.append(text)
+
+    ax_q.set_ylabel("joint angle (deg)")
+    ax_v.set_ylabel("joint velocity (deg/s)")
+    ax_v.set_xlabel("time (s)")
+    for ax in (ax_q, ax_v):
+        ax.grid(True, alpha=0.3)
+        ax.set_xlim(float(t[0]), float(t[-1]))
+    handles = [Line2D([], [], color=_JOINT_COLORS[j], lw=2, label=f"joint {j + 1}") for j in range(N_JOINTS)]
+    if log is not None:
+        handles.append(Line2D([], [], color="k", lw=1.4, label="measured"))
+    if has_cmd:
+        handles.append(Line2D([], [], color="k", lw=1.1, ls="--", label="commanded"))
+    if samples is not None:
+        handles.append(Line2D([], [], color="k", lw=1.0, ls=":", label="planned"))
+    if spans:
+        handles.append(Patch(color=_SHADE, alpha=0.3, label="A=>B line"))
+    nfail = sum(1 for e in expectations or [] if not _exp_fields(e)[1])
+    if expectations:
+        handles.append(Line2D([], [], color=_FAIL, lw=1.8, label=f"expectation failed ({nfail})"))
+    ax_q.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=9, frameon=False)
+    name = title or (f"run {Path(str(log.path)).parent.name}/{Path(str(log.path)).name}" if log is not None
+                     else "planned motion")
+    head = f"{name}: joint angles and velocities"
+    if expectations:
+        head += f"  ({len(expectations) - nfail} of {len(expectations)} expectations hold)"
+    fig.suptitle(head, fontsize=13)
+    if notes:
+        fig.text(0.5, 0.935, "FAILED: " + "; ".join(notes)[:200], color=_FAIL, fontsize=10, ha="center")
+    fig.tight_layout(rect=(0, 0, 1, 0.93 if notes else 0.96))
+    return _save(fig, path)
+
+
+def plot_compare(a, b, result, path, *, title: str | None = None) -> Path:
+    """Log ``a`` against ``b`` per joint (deg) on the aligned time base, their difference, and the cup error.
+
+    ``result``: the :class:`scenarios.logs.compare.CompareResult` of
+    ``compare_logs(a, b)`` (recomputed when it carries no aligned series).
+    """
+    from .compare import compare_logs, fmt_number
+
+    if result is None or getattr(result, "t", None) is None:
+        result = compare_logs(a, b)
+    plt = _plt()
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    t, qa, qb = result.t, np.degrees(result.qa), np.degrees(result.qb)
+    joints = list(result.joints)
+    n = len(joints)
+    fig, axes = plt.subplots(n + 1, 2, figsize=(14, 2.0 * (n + 1) + 1.2), sharex=True, squeeze=False)
+    spans = _spans(t, result.labels)
+    la, lb = Path(str(result.a)).name, Path(str(result.b)).name
+    if la == lb:
+        la, lb = str(result.a), str(result.b)
+    for r, j in enumerate(joints):
+        ax, axd = axes[r]
+        ax.plot(t, qa[:, r], color="#1f77b4", lw=1.3)
+        ax.plot(t, qb[:, r], color="#ff7f0e", lw=1.1, ls="--")
+        d = np.degrees(np.angle(np.exp(1j * np.radians(qb[:, r] - qa[:, r]))))
+        axd.plot(t, d, color="#444444", lw=1.0)
+        axd.axhline(0, color="k", lw=0.6)
+        ax.set_ylabel(f"joint {j}\n(deg)")
+        axd.set_ylabel(f"b - a, joint {j}\n(deg)")
+        axd.set_title(f"rms {result.joint_rms_deg[r]:.3f} deg, max {result.joint_max_deg[r]:.3f} deg",
+                      fontsize=9, loc="right", pad=2)
+        for x in (ax, axd):
+            _shade(x, spans, label=False)
+            x.grid(True, alpha=0.3)
+    ax, axd = axes[n]
+    ax.plot(t, result.cup_a[:, 2] * 1000, color="#1f77b4", lw=1.3)
+    ax.plot(t, result.cup_b[:, 2] * 1000, color="#ff7f0e", lw=1.1, ls="--")
+    ax.set_ylabel("cup z\n(mm)")
+    cerr = np.linalg.norm(result.cup_b - result.cup_a, axis=1) * 1000
+    axd.plot(t, cerr, color=_FAIL, lw=1.0)
+    axd.set_ylabel("cup error\n|b - a| (mm)")
+    axd.set_title(f"rms {result.cup_rms_mm:.2f} mm, max {result.cup_max_mm:.2f} mm", fontsize=9, loc="right", pad=2)
+    for x in (ax, axd):
+        _shade(x, spans, label=False)
+        x.grid(True, alpha=0.3)
+        x.set_xlabel("time (s, clock of a)")
+    handles = [Line2D([], [], color="#1f77b4", lw=1.5, label=f"a: {la}"),
+               Line2D([], [], color="#ff7f0e", lw=1.3, ls="--", label=f"b: {lb} (shifted by latency)"),
+               Line2D([], [], color="#444444", lw=1.0, label="difference b - a")]
+    if spans:
+        handles.append(Patch(color=_SHADE, alpha=0.3, label="A=>B line"))
+    fig.legend(handles=handles, loc="upper center", ncol=4, fontsize=9, frameon=False, bbox_to_anchor=(0.5, 0.965))
+    verdict = "" if not result.tolerances else ("  PASSED" if result.passed else "  FAILED")
+    fig.suptitle((title or "compare a vs b") + f": latency {fmt_number(result.latency_s * 1000, '+.1f')} ms"
+                 f", cup rms {result.cup_rms_mm:.2f} mm{verdict}", fontsize=13,
+                 color=_FAIL if verdict == "  FAILED" else "k")
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
+    return _save(fig, path)
+
+
+def _rect(ax, x0, x1, y0, y1, **kw):
+    from matplotlib.patches import Rectangle
+
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, **kw))
+
+
+def _walls(sc):
+    """The two slot walls as ``(4, 2)`` x-y corner polygons (from the scene's own wall geometry)."""
+    out = []
+    for centre, half, yaw in sc.slot_walls():
+        u = np.array([np.cos(yaw), np.sin(yaw)])
+        nrm = np.array([-u[1], u[0]])
+        c, h, w = centre[:2], half[0], half[1]
+        out.append(np.array([c - h * u - w * nrm, c + h * u - w * nrm, c + h * u + w * nrm, c - h * u + w * nrm]))
+    return out
+
+
+def _path_of(planned):
+    """``(K, 3)`` cup positions from an array, a :class:`planner.Samples` or a :class:`planner.Plan`."""
+    if planned is None:
+        return None
+    from planner import Plan, Samples
+
+    if isinstance(planned, Plan):
+        planned = planned.sample(0.01)
+    if isinstance(planned, Samples):
+        return fk(planned.q)[:, :3, 3]
+    arr = np.asarray(planned, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] not in (3, N_JOINTS):
+        raise PlotError(f"plot_cup_path(planned): expected (K, 3) positions, (K, 6) joints, Samples or Plan; "
+                        f"got shape {arr.shape}")
+    return fk(arr)[:, :3, 3] if arr.shape[1] == N_JOINTS else arr
+
+
+def plot_cup_path(log, path, scene=None, planned=None, *, title: str | None = None) -> Path:
+    """Suction-point path from above (x-y), the side (x-z) and along the slot (y-z), to ``path`` (PNG).
+
+    ``log``: measured cup path from ``cup_x/y/z`` (FK of ``q`` without them),
+    commanded from ``cup_cmd_x/y/z`` (or FK of ``q_cmd``); may be None when
+    ``planned`` is given. ``scene``: a :class:`twin.scene.SceneDescription`, a dict of its
+    fields, or an object having some of them (a twin scene); ``planned``:
+    ``(K, 3)`` positions, ``(K, 6)`` joints, Samples or a Plan.
+    """
+    sc = resolve_scene(scene)
+    if log is None and planned is None:
+        raise PlotError("plot_cup_path: give a log, a planned path, or both")
+    plt = _plt()
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    meas = cmd = labels = None
+    if log is not None:
+        meas = log.df[["cup_x", "cup_y", "cup_z"]].to_numpy(float) if log.has("cup_x", "cup_y", "cup_z") \
+            else fk(log.joints("q"))[:, :3, 3]
+        if log.has("cup_cmd_x", "cup_cmd_y", "cup_cmd_z"):
+            cmd = log.df[["cup_cmd_x", "cup_cmd_y", "cup_cmd_z"]].to_numpy(float)
+        elif log.has(*[f"q_cmd_{j}" for j in range(1, 7)]):
+            cmd = fk(log.joints("q_cmd"))[:, :3, 3]
+        labels = _log_labels(log)
+    plan = _path_of(planned)
+
+    fig, axes = plt.subplots(1, 3, figsize=(17, 6.2), gridspec_kw={"width_ratios": [1.15, 1.15, 0.8]})
+    views = [(axes[0], 0, 1, "from above (x-y)", "x (m)", "y (m)"),
+             (axes[1], 0, 2, "from the side (x-z)", "x (m)", "z (m)"),
+             (axes[2], 1, 2, "along the slot (y-z)", "y (m)", "z (m)")]
+    bs = sc.block_size / 2
+    wall_kw = dict(facecolor="#7f7f7f", edgecolor="#404040", alpha=0.55, hatch="//")
+    for ax, i, k, name, xl, yl in views:
+        # scene: platform, blocks, pad, walls
+        px, py = sc.platform_center
+        pw, ph = sc.platform_size
+        qx, qy = sc.pad_center
+        qw, qh = sc.pad_size
+        if (i, k) == (0, 1):
+            _rect(ax, px - pw / 2, px + pw / 2, py - ph / 2, py + ph / 2, facecolor="#d9d9d9", edgecolor="#999999")
+            _rect(ax, qx - qw / 2, qx + qw / 2, qy - qh / 2, qy + qh / 2, facecolor="#b7e4c7", edgecolor="#40916c")
+            for bx, by in sc.blocks:
+                _rect(ax, bx - bs, bx + bs, by - bs, by + bs, facecolor="#e9c46a", edgecolor="#8a6d1d")
+            from matplotlib.patches import Polygon
+
+            for poly in _walls(sc):
+                ax.add_patch(Polygon(poly, closed=True, **wall_kw))
+        else:
+            lo = {0: (px - pw / 2, px + pw / 2), 1: (py - ph / 2, py + ph / 2)}[i]
+            _rect(ax, lo[0], lo[1], 0.0, sc.platform_top, facecolor="#d9d9d9", edgecolor="#999999")
+            lo = {0: (qx - qw / 2, qx + qw / 2), 1: (qy - qh / 2, qy + qh / 2)}[i]
+            _rect(ax, lo[0], lo[1], 0.0, sc.pad_top, facecolor="#b7e4c7", edgecolor="#40916c")
+            for blk in sc.blocks:
+                c = blk[i]
+                _rect(ax, c - bs, c + bs, sc.platform_top, sc.platform_top + sc.block_size,
+                      facecolor="#e9c46a", edgecolor="#8a6d1d")
+            for poly in _walls(sc):
+                h = poly[:, i]
+                _rect(ax, h.min(), h.max(), 0.0, sc.slot_wall_top, **wall_kw)
+            ax.axhline(0.0, color="#555555", lw=1.0)
+        # paths
+        if plan is not None:
+            ax.plot(plan[:, i], plan[:, k], color="#2a9d8f", lw=1.4, ls=":", zorder=3)
+        if cmd is not None:
+            ax.plot(cmd[:, i], cmd[:, k], color="#555555", lw=1.0, ls="--", zorder=3)
+        if meas is not None:
+            ax.plot(meas[:, i], meas[:, k], color="#1d4e89", lw=1.4, zorder=4)
+            if labels is not None:
+                m = np.array([x == LINE_SEGMENT for x in labels])
+                seg = np.where(m, 1.0, np.nan)
+                ax.plot(meas[:, i] * seg, meas[:, k] * seg, color="#e76f51", lw=2.6, zorder=5)
+        A, B = np.asarray(sc.slot_a, float), np.asarray(sc.slot_b, float)
+        ax.plot([A[i]], [A[k]], "o", color="k", ms=6, zorder=6)
+        ax.plot([B[i]], [B[k]], "s", color="k", ms=6, zorder=6)
+        if abs(A[i] - B[i]) + abs(A[k] - B[k]) < 1e-3:
+            ax.annotate("A, B", (A[i], A[k]), xytext=(-8, 8), textcoords="offset points", fontsize=11,
+                        fontweight="bold", ha="right")
+        else:
+            for p_, name_ in ((A, "A"), (B, "B")):
+                ax.annotate(name_, (p_[i], p_[k]), xytext=(5, 6), textcoords="offset points", fontsize=11,
+                            fontweight="bold")
+        ax.set_title(name)
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+    handles = []
+    if meas is not None:
+        handles += [Line2D([], [], color="#1d4e89", lw=1.4, label="measured cup path"),
+                    Line2D([], [], color="#e76f51", lw=2.6, label="measured, A=>B line")]
+    if cmd is not None:
+        handles.append(Line2D([], [], color="#555555", lw=1.0, ls="--", label="commanded"))
+    if plan is not None:
+        handles.append(Line2D([], [], color="#2a9d8f", lw=1.4, ls=":", label="planned"))
+    handles += [Patch(facecolor="#7f7f7f", edgecolor="#404040", alpha=0.55, hatch="//", label="slot walls"),
+                Patch(facecolor="#e9c46a", edgecolor="#8a6d1d",
+                      label=f"blocks at the start ({sc.block_size * 100:.0f} cm)"),
+                Patch(facecolor="#d9d9d9", edgecolor="#999999", label="pick platform"),
+                Patch(facecolor="#b7e4c7", edgecolor="#40916c", label="target pad")]
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 8), fontsize=9, frameon=False)
+    name = title or (f"{Path(str(log.path)).name}" if log is not None else "planned path")
+    fig.suptitle(f"{name}: suction-point path", fontsize=13)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.95))
+    return _save(fig, path)

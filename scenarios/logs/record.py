@@ -1,0 +1,53 @@
+"""Stream a plan to a robot while every tick is written to a log.
+
+One :func:`record` serves ``rig run`` and ``rig replay`` alike: a fault ends
+the stream, is written to the log's metadata and returned, so the log up to
+the fault is kept.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from planner import RobotFault, run_plan
+
+from ..progress import Progress
+from .format import LogWriter
+
+
+@dataclass
+class Recorded:
+    """What :func:`record` leaves: the fault that stopped the stream (None if it ran to the end),
+    the backend's own metrics and any extra files it wrote (the twin's snapshot)."""
+
+    fault: str | None
+    metrics: dict
+    files: dict
+
+
+def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: bool = True,
+           snapshot: Path | None = None) -> Recorded:
+    """Stream ``samples`` to ``robot`` (connected here) while logging every tick to ``log_path``.
+
+    A :class:`RobotFault` ends the stream: it is written to the log's
+    metadata (which then says ``complete: false``) and returned, not raised,
+    so the log up to the fault is kept and evaluated.
+    """
+    bar = Progress(len(samples), label, scale=samples.control_period, enabled=progress)
+    fault = None
+    files = {}
+    with LogWriter(log_path, meta) as writer, robot:
+        writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
+        try:
+            run_plan(samples, robot, writer, progress=bar)
+        except RobotFault as f:
+            fault = str(f)
+            writer.incomplete = True
+            writer.write_metadata(fault={"message": fault, "kind": f.kind, "segment": f.segment, "time": f.time})
+        finally:
+            bar.close()
+        metrics = dict(robot.metrics()) if hasattr(robot, "metrics") else {}
+        writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
+        if snapshot is not None and hasattr(robot, "snapshot"):
+            files["snapshot"] = Path(robot.snapshot(snapshot))
+    return Recorded(fault, metrics, files)

@@ -1,0 +1,152 @@
+"""Replay and calibration against the twin, from a foreign hardware-style CSV (issue 6)."""
+import json
+
+import pytest
+
+from helpers import acceptance_truth, imported
+from scenarios.logs.calibrate import CalibrationError, calibrate, parse_params
+from scenarios.logs.replay import replay
+from helpers import rig
+from twin import load_profile
+
+pytestmark = pytest.mark.slow
+
+
+def test_replay_against_the_matching_profile_is_within_a_millimetre(tmp_path):
+    log = imported(tmp_path, "nominal")
+    res = replay(log, profile="nominal", out=tmp_path / "replay", progress=False, plots=True)
+    assert res.source.source == "q_cmd" and res.fault is None
+    assert res.compare.cup_rms_mm < 1.0
+    assert {s["segment"] for s in res.compare.segments} >= {"A=>B", "grip", "lift->A"}  # per state
+    for f in ("log.csv", "compare.json", "compare.png", "replay.json"):
+        assert (tmp_path / "replay" / f).exists()
+
+
+def test_replay_without_commands_uses_the_measured_joints_and_says_so(tmp_path):
+    log = imported(tmp_path, "nominal", commands=False)
+    res = replay(log, profile="nominal", out=tmp_path / "replay", progress=False, plots=False)
+    assert res.source.source == "q"
+    assert any("measured joints" in n for n in res.source.notes)
+
+
+def test_replay_shows_where_a_mismatched_profile_disagrees(tmp_path):
+    log = imported(tmp_path, "weak")
+    res = replay(log, profile="nominal", out=tmp_path / "replay", progress=False, plots=False,
+                 tolerances={"cup_rms_mm": 1.0})
+    assert not res.compare.passed and res.compare.cup_rms_mm > 3.0
+    worst = max(res.compare.segments, key=lambda s: s["cup_rms_mm"])
+    assert worst["cup_rms_mm"] > res.compare.cup_rms_mm  # the disagreement is located, phase by phase
+
+
+def test_calibration_recovers_stiffness_and_latency(tmp_path):
+    nom = load_profile("nominal")
+    kp = list(nom.servo.kp)
+    kp[1] *= 0.7  # stiffness off by 30 %, both ways
+    kp[2] *= 1.3
+    truth = nom.with_overrides({"servo": {"kp": kp}, "feedback": {"latency_ticks": 2}})
+    log = imported(tmp_path, truth)
+    res = calibrate(log, "kp2,kp3,latency", profile="nominal", progress=False, max_replays=60)
+    fitted = dict(zip([p.name for p in res.params], res.fitted))
+    assert abs(fitted["kp2"] / kp[1] - 1) < 0.10 and abs(fitted["kp3"] / kp[2] - 1) < 0.10, res.table()
+    assert abs(res.latency_s - 0.020) <= 0.005
+    assert res.cup_rms_before_mm / res.cup_rms_after_mm >= 5.0, res.table()
+    assert all(res.identifiable)
+
+
+def test_six_parameters_are_recovered_end_to_end(tmp_path):
+    """The issue's acceptance case (see :func:`foreign.acceptance_truth`), through the CLI."""
+    profile, truth = acceptance_truth()
+    log = imported(tmp_path, profile)
+    out = tmp_path / "fitted.toml"
+    r = rig("calibrate", log.path, "--out", out, "--quiet")  # the default --params are these six
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads(out.with_suffix(".json").read_text())
+    got = {p["name"]: p for p in report["parameters"]}
+    assert set(got) == {"kp2", "kp3", "tau_max2", "tau_max3", "offset_z", "latency"}
+    for name in ("kp2", "kp3", "tau_max2", "tau_max3"):
+        assert abs(got[name]["fitted"] / truth[name] - 1) < 0.10, (name, r.stdout)
+        assert got[name]["identifiable"], (name, r.stdout)
+    assert abs(got["offset_z"]["fitted"] - truth["offset_z"]) < 1.0 and got["offset_z"]["identifiable"], r.stdout
+    assert abs(report["latency_s"] - truth["latency"]) <= 0.005
+    # the written profile, replayed on its own: at least 5x closer to the arm than the default
+    before = replay(log, profile="nominal", out=tmp_path / "before", progress=False, plots=False)
+    after = replay(log, profile=out, out=tmp_path / "after", progress=False, plots=False)
+    assert before.compare.cup_rms_mm / after.compare.cup_rms_mm >= 5.0, (before.compare.cup_rms_mm,
+                                                                         after.compare.cup_rms_mm)
+
+
+def test_encoder_noise_does_not_hide_what_the_log_pins_down(tmp_path):
+    profile, truth = acceptance_truth(noise_q_deg=0.02)  # about a 14-bit encoder's step
+    res = calibrate(imported(tmp_path, profile), "kp2,kp3,tau_max2,tau_max3,offset_z,latency", progress=False)
+    for p, v, ok in zip(res.params, res.fitted, res.identifiable):
+        want = truth[p.name]
+        err = abs(v - want) if p.name in ("offset_z", "latency") else abs(v / want - 1)
+        assert err < {"offset_z": 1.0, "latency": 0.005}.get(p.name, 0.10) and ok, res.table()
+    assert res.cup_rms_before_mm / res.cup_rms_after_mm >= 5.0, res.table()
+
+
+def test_torque_limits_the_log_never_reaches_are_flagged_and_left_alone(tmp_path):
+    log = imported(tmp_path, "nominal")
+    res = calibrate(log, "tau_max4,tau_max5,tau_max6", profile="nominal", progress=False, max_replays=20)
+    assert res.identifiable == [False, False, False]
+    assert list(res.fitted) == list(load_profile("nominal").servo.tau_max[3:])  # nothing to move them
+    assert "does not pin it down" in res.table()
+    assert sum("never reached" in n for n in res.notes) == 3
+
+
+def test_a_log_without_commands_gives_a_fit_that_says_what_is_wrong_with_it(tmp_path):
+    nom = load_profile("nominal")
+    kp = list(nom.servo.kp)
+    kp[1] *= 0.7
+    log = imported(tmp_path, nom.with_overrides({"servo": {"kp": kp}}), commands=False)
+    res = calibrate(log, "kp2", progress=False, max_replays=20)
+    # following its own lagging feedback, the twin needs ever stiffer servos: the fit runs into its bound
+    assert res.fitted[0] == pytest.approx(5 * nom.servo.kp[1]) and res.identifiable == [False]
+    assert any("kp2: stopped at the upper bound" in n for n in res.notes)
+    assert any("without commanded angles" in n for n in res.notes)
+
+
+def test_friction_is_fitted_and_damping_split_two_ways_is_flagged(tmp_path):
+    nom = load_profile("nominal")
+    kd, coulomb, viscous = list(nom.servo.kd), list(nom.servo.coulomb), list(nom.servo.viscous)
+    kd[1] *= 1.5
+    coulomb[2] = 0.2
+    viscous[1] = 0.3
+    log = imported(tmp_path, nom.with_overrides({"servo": {"kd": kd, "coulomb": coulomb, "viscous": viscous}}))
+    res = calibrate(log, "kd2,coulomb3,viscous2", progress=False)
+    got = dict(zip([p.name for p in res.params], zip(res.fitted, res.identifiable)))
+    assert abs(got["coulomb3"][0] / 0.2 - 1) < 0.10 and got["coulomb3"][1], res.table()
+    # servo damping and viscous friction act as one term: the sum is found, the split is flagged
+    assert got["kd2"][0] + got["viscous2"][0] == pytest.approx(kd[1] + viscous[1], rel=0.01), res.table()
+    assert not got["kd2"][1] and not got["viscous2"][1]
+    assert any("kd2 and viscous2 act on joint 2 as one damping term" in n for n in res.notes)
+
+
+def test_parameter_names_are_checked():
+    with pytest.raises(CalibrationError, match="unknown parameter 'kp7'"):
+        parse_params("kp7", load_profile("nominal"))
+    with pytest.raises(CalibrationError, match="named twice"):
+        parse_params("kp2,kp2", load_profile("nominal"))
+    assert [p.name for p in parse_params("kp", load_profile("nominal"))] == [f"kp{j}" for j in range(1, 7)]
+    with pytest.raises(CalibrationError, match="max_replays must be a whole number >= 1, got 0"):
+        calibrate("no/such/log.csv", "kp2", max_replays=0)
+
+
+def test_cli_calibrate_writes_a_profile_a_scenario_can_use(tmp_path):
+    nom = load_profile("nominal")
+    kp = list(nom.servo.kp)
+    kp[1] *= 0.7
+    log = imported(tmp_path, nom.with_overrides({"servo": {"kp": kp}}))
+    out = tmp_path / "fitted.toml"
+    r = rig("calibrate", log.path, "--params", "kp2", "--max-replays", "24", "--out", out, "--quiet")
+    assert r.returncode == 0, r.stdout + r.stderr
+    fitted = load_profile(out)
+    assert abs(fitted.servo.kp[1] / kp[1] - 1) < 0.10
+    scn = tmp_path / "fitted_run.toml"
+    scn.write_text(f'extends = "seed_fixed"\nprofile = "{out}"\n[expect]\nsmooth = true\n')
+    r = rig("run", scn, "--out", tmp_path / "run", "--quiet", "--no-plots")
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = rig("replay", log.path, "--profile", out, "--out", tmp_path / "rp", "--quiet", "--tolerance", "cup_rms_mm=1")
+    assert r.returncode == 0, r.stdout
+    r = rig("calibrate", log.path, "--params", "stiffness")
+    assert r.returncode == 2 and "unknown parameter 'stiffness'" in r.stderr

@@ -1,0 +1,103 @@
+"""Helpers shared by the tests (and the calibration benchmark); no test file imports another.
+
+- :func:`rig` runs the real ``rig`` command in a subprocess.
+- :func:`random_q` and :func:`wrap`: joint vectors for the kinematics tests.
+- Hardware-style logs made on the twin, for the replay and calibration tests:
+:func:`foreign_csv` records a task on the twin with a given profile and
+writes what a real arm's logger might: degrees, its own column names,
+millisecond stamps with jitter, a vacuum flag and a phase label.
+:func:`acceptance_truth` is issue 6's "foreign" arm.
+"""
+from __future__ import annotations
+
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+
+from planner import DEFAULT_ARM, build_plan, default_task, run_plan
+from scenarios.logs.importer import ColumnMap, import_log
+from scenarios.logs.format import write_log_frame
+from twin import TwinRobot, load_profile
+
+#: The repository's root folder and the tests' data files.
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DATA = pathlib.Path(__file__).resolve().parent / "data"
+
+
+def rig(*args, cwd=None, timeout=600):
+    """Run ``rig ARGS`` as a user would, in a subprocess; the :class:`subprocess.CompletedProcess`."""
+    exe = shutil.which("rig")
+    cmd = [exe] if exe else [sys.executable, "-m", "scenarios.cli.main"]
+    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, cwd=cwd, timeout=timeout)
+
+
+def random_q(rng, n, arm=DEFAULT_ARM):
+    """Uniform joint vectors inside the limits, ``(n, 6)``."""
+    return rng.uniform(arm.q_min, arm.q_max, size=(n, 6))
+
+
+def wrap(x):
+    """Angles wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - x, 2 * np.pi)
+
+
+ONE_BLOCK = default_task().replace(picks=(default_task().picks[0],))  # 18.5 s: enough to see every phase
+MAP = ColumnMap(time="stamp_ms", time_unit="ms", units="deg", joints=[f"enc{j}" for j in range(1, 7)],
+                commanded=[f"goal{j}" for j in range(1, 7)], suction="vac", state="phase")
+
+
+def sixty_second_task():
+    """Both blocks, every move 1.75x slower but the fast first move from q0: a 60 s log (60.25 s)."""
+    t = default_task()
+    return t.replace(durations={k: v if k == "to_start" else 1.75 * v for k, v in t.durations.items()})
+
+
+def acceptance_truth(noise_q_deg: float = 0.0):
+    """Weaker joints 2 and 3, stiffness off by 30 % both ways, a 5 mm cup offset, 20 ms (2 ticks) latency.
+
+    The limits (3.3 and 1.45 N m) are reached (joints 2 and 3 saturate for
+    about 5 s of the one-block log) and lie above what holding the arm up
+    needs (about 3.1 and 1.3 N m), so the arm saturates without falling. ``noise_q_deg`` adds encoder noise to the
+    measured joints. Returns ``(profile, truth)`` with the values a
+    calibration should find.
+    """
+    nom = load_profile("nominal")
+    kp, tau = list(nom.servo.kp), list(nom.servo.tau_max)
+    kp[1] *= 0.7
+    kp[2] *= 1.3
+    tau[1], tau[2] = 3.3, 1.45
+    profile = nom.with_overrides({"servo": {"kp": kp, "tau_max": tau}, "suction": {"offset_mm": [0.0, 0.0, 5.0]},
+                                  "feedback": {"latency_ticks": 2, "noise_q_deg": noise_q_deg, "seed": 7}})
+    truth = {"kp2": kp[1], "kp3": kp[2], "tau_max2": tau[1], "tau_max3": tau[2], "offset_z": 5.0, "latency": 0.020}
+    return profile, truth
+
+
+def foreign_csv(path, profile, task=ONE_BLOCK, seed=3, commands=True):
+    """Record ``task`` on the twin with ``profile``; write it as a foreign logger would (see the module)."""
+    rows, labels = [], []
+    with TwinRobot(profile) as tw:
+        run_plan(build_plan(task), tw, lambda tk: (rows.append((tk.t, *tk.q_cmd, *tk.feedback.q, tk.suction_cmd)),
+                                                   labels.append(tk.segment)))
+    a = np.array(rows)
+    rng = np.random.default_rng(seed)
+    df = pd.DataFrame({"stamp_ms": (a[:, 0] + rng.uniform(-0.0008, 0.0008, len(a))) * 1000.0})
+    for j in range(6):
+        df[f"enc{j + 1}"] = np.degrees(a[:, 7 + j])
+    if commands:
+        for j in range(6):
+            df[f"goal{j + 1}"] = np.degrees(a[:, 1 + j])
+    df["vac"] = a[:, 13].astype(int)
+    df["phase"] = labels
+    df.to_csv(path, index=False)
+    return path
+
+
+def imported(folder, profile, **kw):
+    """:func:`foreign_csv` in ``folder``, imported with :data:`MAP` and written as the project's log."""
+    mapping = MAP if kw.get("commands", True) else ColumnMap(**{**MAP.__dict__, "commanded": None})
+    df, _ = import_log(foreign_csv(folder / "arm.csv", profile, **kw), mapping)
+    return write_log_frame(df, folder / "imported" / "log.csv", parquet=False)

@@ -1,0 +1,151 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from planner import KinematicRobot, build_plan, run_plan
+from scenarios.logs.importer import ColumnMap, LogImportError, import_log
+from scenarios.logs.format import LogWriter, read_log, write_log_frame
+
+
+@pytest.fixture(scope="module")
+def rig_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rig") / "log.csv"
+    with KinematicRobot() as r, LogWriter(path, {}, parquet=False) as w:
+        run_plan(build_plan(), r, w)
+    return read_log(path).df.iloc[:600].reset_index(drop=True)  # the first 6 s are plenty
+
+
+def foreign(df, rng, *, deg=True, time="timestamp_ms", scale=1000.0, jitter=0.0003):
+    t = df.t.to_numpy() + rng.uniform(-jitter, jitter, len(df))
+    out = pd.DataFrame({time: t * scale})
+    f = np.degrees if deg else (lambda x: x)
+    for j in range(1, 7):
+        out[f"Joint{j}"] = f(df[f"q_{j}"].to_numpy())
+    for j in range(1, 7):
+        out[f"target{j}"] = f(df[f"q_cmd_{j}"].to_numpy())
+    out["pump"] = df.suction_cmd.to_numpy()
+    out["phase"] = df.segment.to_numpy()
+    return out
+
+
+def test_common_layout_is_recognised_and_converted(tmp_path, rig_log, rng):
+    p = tmp_path / "arm.csv"
+    foreign(rig_log, rng).to_csv(p, index=False)
+    df, rep = import_log(p)
+    np.testing.assert_allclose(df[[f"q_{j}" for j in range(1, 7)]], rig_log[[f"q_{j}" for j in range(1, 7)]],
+                               atol=1e-12)
+    np.testing.assert_allclose(df.t, rig_log.t - rig_log.t[0], atol=1e-3)
+    assert "q_cmd_1" in df and df.suction.sum() == rig_log.suction_cmd.sum()
+    text = rep.text()
+    for said in ("time column 'timestamp_ms'", "time unit 'ms'", "angles in deg", "suction column 'pump'",
+                 "commanded joint columns"):
+        assert said in text
+    # written in the rig's format and read back by the rig's own reader
+    log = write_log_frame(df, tmp_path / "imported" / "log.csv", {"import": rep.to_dict()}, parquet=False)
+    assert log.meta["import"]["rows"] == len(df) and log.has("q_cmd_6", "cup_x")
+
+
+def test_explicit_mapping_file(tmp_path, rig_log, rng):
+    f = foreign(rig_log, rng, deg=False, time="clock", scale=1.0)
+    f = f.rename(columns={f"Joint{j}": f"m{j}" for j in range(1, 7)})
+    p = tmp_path / "arm.csv"
+    f.to_csv(p, index=False)
+    mp = tmp_path / "map.toml"
+    mp.write_text('time = "clock"\ntime_unit = "s"\nunits = "rad"\njoints = ["m1","m2","m3","m4","m5","m6"]\n')
+    df, rep = import_log(p, ColumnMap.from_file(mp))
+    np.testing.assert_allclose(df.q_3, rig_log.q_3, atol=1e-12)
+    assert not any("time unit" in a for a in rep.assumptions)
+
+
+def test_datetime_timestamps(tmp_path, rig_log, rng):
+    f = foreign(rig_log, rng)
+    f["timestamp_ms"] = (pd.Timestamp("2026-12-01T10:00:00Z") + pd.to_timedelta(rig_log.t, unit="s")).astype(str)
+    f = f.rename(columns={"timestamp_ms": "wall_time"})
+    p = tmp_path / "arm.csv"
+    f.to_csv(p, index=False)
+    df, rep = import_log(p)
+    np.testing.assert_allclose(df.t, rig_log.t, atol=1e-6)
+    assert "time unit 'datetime'" in rep.text()
+
+
+def write(tmp_path, df, text_edit=None):
+    p = tmp_path / "bad.csv"
+    df.to_csv(p, index=False)
+    if text_edit:
+        p.write_text(text_edit(p.read_text()))
+    return p
+
+
+@pytest.fixture
+def base(rig_log, rng):
+    # 50 rows over the first 6 s: joint 2 swings 73 deg, so degrees are plain to see
+    return foreign(rig_log.iloc[::12].iloc[:50].reset_index(drop=True), rng, jitter=0.0)
+
+
+def test_nan_value_names_row_and_column(tmp_path, base):
+    base.loc[7, "Joint3"] = np.nan
+    with pytest.raises(LogImportError, match=r"row 7 \(line 9\), column 'Joint3': not a finite number"):
+        import_log(write(tmp_path, base))
+
+
+def test_rows_out_of_order_fail_and_sort_repairs(tmp_path, base):
+    swapped = base.iloc[[*range(10), 11, 10, *range(12, 50)]].reset_index(drop=True)
+    p = write(tmp_path, swapped)
+    with pytest.raises(LogImportError, match=r"row 11 \(line 13\), column 'timestamp_ms'.*out of order.*--sort"):
+        import_log(p)
+    df, rep = import_log(p, sort=True)
+    assert np.all(np.diff(df.t) > 0) and any("sorted 1 out-of-order" in r for r in rep.repairs)
+
+
+def test_duplicate_timestamps_fail_and_drop_repairs(tmp_path, base):
+    dup = pd.concat([base.iloc[:20], base.iloc[19:20], base.iloc[20:]]).reset_index(drop=True)
+    p = write(tmp_path, dup)
+    with pytest.raises(LogImportError, match=r"row 20 \(line 22\).*duplicate timestamp.*--drop-duplicates"):
+        import_log(p)
+    df, rep = import_log(p, drop_duplicates=True)
+    assert len(df) == 50 and any("duplicate" in r for r in rep.repairs)
+
+
+def test_truncated_last_row_fails_and_drop_repairs(tmp_path, base):
+    p = write(tmp_path, base, lambda text: text.rstrip("\n")[:-40])
+    with pytest.raises(LogImportError, match=r"row 49 \(line 51\) is truncated.*--drop-truncated"):
+        import_log(p)
+    df, rep = import_log(p, drop_truncated=True)
+    assert len(df) == 49 and "dropped the truncated last row" in rep.repairs[0]
+
+
+def test_wrong_joint_count(tmp_path, base):
+    with pytest.raises(LogImportError, match="joint 6"):
+        import_log(write(tmp_path, base.drop(columns=["Joint6", "target6"])))
+    seven = base.copy()
+    seven["Joint7"] = 0.0
+    with pytest.raises(LogImportError, match="seventh joint"):
+        import_log(write(tmp_path, seven))
+    with pytest.raises(LogImportError, match="5 joint columns"):
+        import_log(write(tmp_path, base), ColumnMap(joints=["Joint1", "Joint2", "Joint3", "Joint4", "Joint5"]))
+
+
+def test_values_beyond_limits_hint_at_units(tmp_path, base):
+    base.loc[12, "Joint2"] = 95.0
+    with pytest.raises(LogImportError, match=r"row 12 \(line 14\), column 'Joint2': joint2 = 95.00 deg is beyond"):
+        import_log(write(tmp_path, base))
+    # degrees read as radians: far beyond, and the message suggests the units
+    with pytest.raises(LogImportError, match="wrong units"):
+        import_log(write(tmp_path, base), ColumnMap(units="rad"))
+
+
+def test_gaps_are_kept_and_reported(tmp_path, base):
+    gapped = base.drop(index=range(20, 30)).reset_index(drop=True)
+    df, rep = import_log(write(tmp_path, gapped))
+    assert len(df) == 40
+    assert len(rep.gaps) == 1 and rep.gaps[0][3] == pytest.approx(11 * 0.12, abs=1e-6)
+    assert "kept, not interpolated" in rep.text()
+
+
+def test_missing_file_and_unknown_mapping_key(tmp_path):
+    with pytest.raises(LogImportError, match="no such file"):
+        import_log(tmp_path / "none.csv")
+    mp = tmp_path / "m.toml"
+    mp.write_text('tyme = "t"\n')
+    with pytest.raises(LogImportError, match="unknown key"):
+        ColumnMap.from_file(mp)

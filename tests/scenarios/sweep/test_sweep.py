@@ -1,0 +1,388 @@
+"""Parameter sweeps: the file format and its errors, local workers and Dask, lost workers, resume, boundary."""
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from helpers import DATA as HELPER_DATA, ROOT
+from scenarios.errors import ScenarioError
+from scenarios.schema import build_profile, load_scenario
+from scenarios.sweep import (SweepError, SweepFileError, boundary, comparable, load_sweep, monotonic_violations,
+                             read_results, run_sweep, write_table)
+
+DATA = HELPER_DATA
+BASE = DATA / "sweep_sag_base.toml"  # weak profile, no lay: the lift-sag scenario
+LIB_SWEEPS = ROOT / "scenarios" / "library" / "sweeps"
+
+
+def sweep_file(tmp_path, body, name="s", base=BASE, backend="kinematic"):
+    p = tmp_path / f"{name}.toml"
+    p.write_text(f'base = "{base}"\nbackend = "{backend}"\nseed = 11\n' + body)
+    return p
+
+
+# ----------------------------------------------------------------------------- the file
+def test_grid_ranges_lists_dotted_keys_and_the_joint_alias(tmp_path):
+    s = load_sweep(sweep_file(tmp_path, """
+[grid]
+"profile.joint2.tau_max" = {start = 2.0, stop = 3.0, step = 0.5}
+scene.block_mass = [0.05, 0.08]
+"task.lay_height" = {start = 0.03, stop = 0.05, num = 3}
+"""))
+    assert [a.key for a in s.axes] == ["profile.joint2.tau_max", "scene.block_mass", "task.lay_height"]
+    assert s.axes[0].target == "profile.servo.tau_max[2]"
+    assert s.axes[0].values == (2.0, 2.5, 3.0)  # stop included, no 2.5000000000000004
+    assert s.axes[2].values == (0.03, 0.04, 0.05)
+    assert len(s.runs) == 3 * 2 * 3
+    # the last axis varies fastest
+    assert [r.params["task.lay_height"] for r in s.runs[:3]] == [0.03, 0.04, 0.05]
+    assert s.runs[0].params == {"profile.joint2.tau_max": 2.0, "scene.block_mass": 0.05, "task.lay_height": 0.03}
+    assert len({r.run_id for r in s.runs}) == len(s.runs)
+
+
+def test_profile_axes_change_one_joint_of_the_base_profile(tmp_path):
+    s = load_sweep(sweep_file(tmp_path, """
+[grid]
+"profile.joint2.tau_max" = [2.5]
+"profile.servo.kp[3]" = [50.0]
+"profile.suction.offset_mm[3]" = [4.0]
+"""))
+    r = s.runs[0]
+    prof = build_profile(load_scenario(BASE, overrides=r.overrides))
+    weak = build_profile(load_scenario(BASE))
+    assert weak.name == "weak" and prof.name == "weak"
+    assert prof.servo.tau_max == (weak.servo.tau_max[0], 2.5, *weak.servo.tau_max[2:])
+    assert prof.servo.kp[2] == 50.0 and prof.servo.kp[:2] == weak.servo.kp[:2]
+    assert prof.suction.offset_mm == (0.0, 0.0, 4.0)
+    assert prof.links == weak.links
+
+
+def test_random_draws_are_seeded_bounded_and_crossed_with_the_grid(tmp_path):
+    body = """
+[grid]
+"scene.block_mass" = [0.05, 0.07]
+[random]
+n = 50
+"task.lift_height" = {dist = "uniform", low = 0.03, high = 0.07}
+"scene.block_friction" = {dist = "loguniform", low = 0.2, high = 1.0, round = 3}
+"task.lay_height" = {dist = "normal", mean = 0.04, std = 0.02, low = 0.02, high = 0.06}
+"profile" = {dist = "choice", values = ["nominal", "weak"], p = [1, 3]}
+"""
+    s = load_sweep(sweep_file(tmp_path, body))
+    assert len(s.runs) == 2 * 50
+    lift = np.array([r.params["task.lift_height"] for r in s.runs[:50]])
+    fr = np.array([r.params["scene.block_friction"] for r in s.runs[:50]])
+    lay = np.array([r.params["task.lay_height"] for r in s.runs[:50]])
+    prof = [r.params["profile"] for r in s.runs[:50]]
+    assert lift.min() >= 0.03 and lift.max() <= 0.07 and np.ptp(lift) > 0.02
+    assert fr.min() >= 0.2 and fr.max() <= 1.0 and np.allclose(fr, np.round(fr, 3))
+    assert lay.min() >= 0.02 and lay.max() <= 0.06
+    assert set(prof) == {"nominal", "weak"} and prof.count("weak") > prof.count("nominal")
+    # each grid point sees the same draws (common random numbers)
+    assert [r.params["task.lift_height"] for r in s.runs[50:]] == lift.tolist()
+    # same seed, same runs; another seed, other draws
+    again = load_sweep(sweep_file(tmp_path, body))
+    assert [r.run_id for r in again.runs] == [r.run_id for r in s.runs]
+    assert [r.seed for r in again.runs] == [r.seed for r in s.runs]
+    p = sweep_file(tmp_path, body, name="o")
+    p.write_text(p.read_text().replace("seed = 11", "seed = 12"))
+    other = load_sweep(p)
+    assert [r.params["task.lift_height"] for r in other.runs[:50]] != lift.tolist()
+
+
+BAD = [
+    ('[grid]\n"scene.block_mas" = [0.05]\n', "grid.scene.block_mas", "unknown key 'block_mas'"),
+    ('[grid]\n"scene.block_mass" = [0.06, -0.05]\n', "grid.scene.block_mass", "value -0.05"),
+    ('[grid]\n"profile.joint9.tau_max" = [1.0]\n', "grid.profile.joint9.tau_max", "joints 1 to 6"),
+    ('[grid]\n"profile.joint2.tau_mx" = [1.0]\n', "grid.profile.joint2.tau_mx", "not a per-joint profile value"),
+    ('[grid]\n"profile.servo.tau_max[2]" = [-1.0]\n', "grid.profile.servo.tau_max[2]", "must be > 0"),
+    ('[grid]\n"profile.servo.tau_max[0]" = [1.0]\n', "grid.profile.servo.tau_max[0]", "1-based"),
+    ('[grid]\n"profile.servo.tau_max[7]" = [1.0]\n', "grid.profile.servo.tau_max[7]", "joints 1 to 6"),
+    ('[grid]\n"profile.motor.tau_max" = [1.0]\n', "grid.profile.motor.tau_max", "unknown profile section"),
+    ('[grid]\n"scene.slot_a[4]" = [0.2]\n', "grid.scene.slot_a[4]", "a list of 3"),
+    ('[grid]\n"task.lif_height" = [0.1]\n', "grid.task.lif_height", "unknown key"),
+    ('[grid]\n"task.lift_height" = []\n', "grid.task.lift_height", "empty list"),
+    ('[grid]\n"task.lift_height" = {start = 0.1, stop = 0.0, step = 0.1}\n', "grid.task.lift_height", "below start"),
+    ('[grid]\n"task.lift_height" = {start = 0.1, stop = 0.2}\n', "grid.task.lift_height", "exactly one of step"),
+    ('[grid]\n"task.lift_height" = 0.1\n', "grid.task.lift_height", "expected a list of values"),
+    ('[grid]\n"foo.bar" = [1]\n', "grid.foo.bar", "unknown scenario section 'foo'"),
+    ('[grid]\n"profile.joint2.tau_max" = [1.0]\n"profile.servo.tau_max[2]" = [2.0]\n',
+     "grid.profile.servo.tau_max[2]", "swept twice"),
+    ('[grid]\n"scene.block_mass" = [0.05, 0.05]\n', "grid", "same run"),
+    ('[random]\nn = 3\n"task.lift_height" = {dist = "gauss", mean = 1}\n', "random.task.lift_height", "dist"),
+    ('[random]\nn = 3\n"task.lift_height" = {dist = "uniform", low = 2, high = 1}\n', "random.task.lift_height",
+     "below high"),
+    ('[random]\nn = 3\n"task.lift_height" = {dist = "normal", mean = 1}\n', "random.task.lift_height", "'std'"),
+    ('[random]\n"task.lift_height" = {dist = "normal", mean = 1, std = 0.1}\n', "random.n", "missing"),
+    ('[random]\nn = 0\n"task.lift_height" = {dist = "normal", mean = 1, std = 0.1}\n', "random.n", ">= 1"),
+    ('[grid]\n"sweep.fault" = ["boom"]\n', "grid.sweep.fault", "expected values from"),
+    ('[grid]\n"scene.block_mass" = [0.06]\n[expect]\nsag = "<< 3"\n', "expect.sag", "bound like"),
+    ('[grid]\n"scene.block_mass" = [0.06]\n[report]\nheatmap = ["scene.block_mass", "x.y"]\n', "report.heatmap",
+     "not one of this sweep's axes"),
+    ('colour = 3\n[grid]\n"scene.block_mass" = [0.06]\n', "colour", "unknown key"),
+    ("", "grid", "nothing to sweep"),
+]
+
+
+@pytest.mark.parametrize("body,key,text", BAD, ids=[b[1] + ":" + b[2][:12] for b in BAD])
+def test_bad_sweep_files_name_the_file_the_key_and_what_was_expected(tmp_path, body, key, text):
+    p = sweep_file(tmp_path, body)
+    with pytest.raises(SweepFileError) as ei:
+        load_sweep(p)
+    msg = str(ei.value)
+    assert isinstance(ei.value, ScenarioError)
+    assert msg.startswith(str(p.resolve())) or msg.startswith(str(p)), msg
+    assert f": {key}: " in msg, msg
+    assert text in msg, msg
+
+
+def test_bad_base_and_bad_sweep_path(tmp_path):
+    p = sweep_file(tmp_path, '[grid]\n"scene.block_mass" = [0.06]\n', base="no_such_scenario")
+    with pytest.raises(SweepFileError, match=r"base: .*no such scenario"):
+        load_sweep(p)
+    with pytest.raises(SweepFileError, match="no such sweep file"):
+        load_sweep(tmp_path / "missing.toml")
+
+
+def test_cli_bad_input_exits_2_and_dry_run_lists_axes(tmp_path, capsys):
+    from scenarios.cli.main import main
+
+    bad = sweep_file(tmp_path, '[grid]\n"scene.block_mas" = [0.05]\n', name="bad")
+    assert main(["sweep", str(bad), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml:" in err and "grid.scene.block_mas" in err
+    good = sweep_file(tmp_path, '[grid]\n"profile.joint2.tau_max" = [2.0, 3.0]\n', name="good")
+    assert main(["sweep", str(good), "--dry-run", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert "2 runs" in out and "profile.servo.tau_max[2]" in out
+    with pytest.raises(SystemExit) as ei:
+        main(["sweep", str(good), "--workers", "0"])
+    assert ei.value.code == 2
+
+
+# ----------------------------------------------------------------------------- running
+KIN_BODY = """
+[grid]
+"profile.joint2.tau_max" = [2.0, 4.0]
+"task.lift_height" = [0.04, 0.06]
+[expect]
+tracking_max_deg = "< 100"
+"""
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("local")
+    p = sweep_file(tmp, KIN_BODY, name="kin")
+    return run_sweep(load_sweep(p), out=tmp / "out", workers=2, progress=False)
+
+
+def test_local_run_writes_the_table_summary_and_plots(local_run):
+    res = local_run
+    df = read_results(res.out)
+    assert res.table_path.name in ("results.parquet", "results.csv")
+    assert len(df) == 4 and df["run"].tolist() == [0, 1, 2, 3]
+    assert (df["status"] == "passed").all() and df["passed"].all()
+    for col in ("profile.joint2.tau_max", "task.lift_height", "seed", "log", "error", "tracking_max_deg", "smooth"):
+        assert col in df.columns
+    for log in df["log"]:
+        assert (res.out / log).is_file()
+    summ = json.loads((res.out / "summary.json").read_text())
+    assert summ["counts"]["passed"] == 4 and summ["expect"] == ["tracking_max_deg < 100"]
+    for p in res.plots:
+        assert p.is_file() and p.stat().st_size > 10_000
+    assert len(list((res.out / "results").glob("*.json"))) == 4
+
+
+def test_local_workers_and_a_dask_localcluster_give_identical_tables(local_run, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    res = local_run
+    with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as c:
+        d = run_sweep(res.sweep, out=tmp_path / "dask", dask=c.scheduler_address, progress=False, plots=False)
+    a, b = comparable(read_results(res.out)), comparable(read_results(d.out))
+    pd.testing.assert_frame_equal(a, b)
+
+
+FAULT_BODY = """
+[grid]
+"task.lift_height" = [0.04, 0.06]
+"sweep.fault" = ["none", "raise", "kill", "exit"]
+[expect]
+smooth = true
+"""
+
+
+def _check_faults(df):
+    by = {(r["task.lift_height"], r["sweep.fault"]): r for _, r in df.iterrows()}
+    assert len(df) == 8
+    for h in (0.04, 0.06):
+        assert by[h, "none"]["status"] == "passed" and by[h, "none"]["log"]
+        assert by[h, "raise"]["status"] == "error" and "InjectedFault" in by[h, "raise"]["error"]
+        for f in ("kill", "exit"):
+            assert by[h, f]["status"] == "lost" and not by[h, f]["passed"], by[h, f]["error"]
+    return by
+
+
+def test_a_run_that_raises_and_a_killed_worker_leave_the_other_results(tmp_path):
+    p = sweep_file(tmp_path, FAULT_BODY, name="faults")
+    res = run_sweep(load_sweep(p), out=tmp_path / "out", workers=2, progress=False, plots=False)
+    by = _check_faults(read_results(res.out))
+    assert "SIGKILL" in by[0.04, "kill"]["error"] and "exit code 17" in by[0.04, "exit"]["error"]
+    assert res.counts == {**res.counts, "passed": 2, "error": 2, "lost": 4}
+    # the error's traceback is kept next to the run
+    assert (res.out / "runs" / by[0.04, "raise"]["run_id"] / "error.txt").is_file()
+
+
+def test_a_killed_dask_worker_leaves_the_other_results(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    p = sweep_file(tmp_path, FAULT_BODY.replace('"raise", "kill", "exit"', '"raise", "kill"'), name="dfaults")
+    with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as c:
+        res = run_sweep(load_sweep(p), out=tmp_path / "out", dask=c.scheduler_address, progress=False, plots=False)
+    df = read_results(res.out)
+    st = dict(zip(zip(df["task.lift_height"], df["sweep.fault"]), df["status"]))
+    assert st == {(0.04, "none"): "passed", (0.04, "raise"): "error", (0.04, "kill"): "lost",
+                  (0.06, "none"): "passed", (0.06, "raise"): "error", (0.06, "kill"): "lost"}
+    assert df.loc[df["sweep.fault"] == "kill", "error"].str.contains("KilledWorker").all()
+
+
+def test_resume_skips_done_runs_and_retry_failed_reruns_only_errors(tmp_path):
+    p = sweep_file(tmp_path, """
+[grid]
+"task.lift_height" = [0.04, 0.06]
+"sweep.fault" = ["none", "raise"]
+[expect]
+smooth = true
+""", name="resume")
+    out = tmp_path / "out"
+    first = run_sweep(load_sweep(p), out=out, workers=2, progress=False, plots=False)
+    assert (first.ran, first.skipped) == (4, 0)
+    stamps = {f.name: f.stat().st_mtime_ns for f in (out / "results").glob("*.json")}
+    again = run_sweep(load_sweep(p), out=out, workers=2, progress=False, plots=False)
+    assert (again.ran, again.skipped) == (0, 4)
+    assert {f.name: f.stat().st_mtime_ns for f in (out / "results").glob("*.json")} == stamps
+    pd.testing.assert_frame_equal(comparable(first.table), comparable(again.table))
+    # a lost result file (a crash while writing it) is simply run again
+    victim = first.table.loc[first.table["sweep.fault"] == "none", "run_id"].iloc[0]
+    (out / "results" / f"{victim}.json").unlink()
+    third = run_sweep(load_sweep(p), out=out, workers=1, progress=False, plots=False)
+    assert (third.ran, third.skipped) == (1, 3)
+    # a longer grid runs only the new points
+    p.write_text(p.read_text().replace("[0.04, 0.06]", "[0.04, 0.05, 0.06]"))
+    fourth = run_sweep(load_sweep(p), out=out, workers=2, progress=False, plots=False)
+    assert (fourth.ran, fourth.skipped) == (2, 4) and len(fourth.table) == 6
+    # errors are done too, unless asked to retry them
+    fifth = run_sweep(load_sweep(p), out=out, workers=2, progress=False, plots=False, retry_failed=True)
+    assert (fifth.ran, fifth.skipped) == (3, 3)
+
+
+def test_runs_are_deterministic_for_a_seed(local_run, tmp_path):
+    res = run_sweep(local_run.sweep, out=tmp_path / "again", workers=1, progress=False, plots=False)
+    pd.testing.assert_frame_equal(comparable(res.table), comparable(local_run.table))
+
+
+def test_csv_table_without_pyarrow(local_run, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    path = write_table(local_run.table, tmp_path)
+    assert path.name == "results.csv"
+    monkeypatch.undo()  # pandas itself may want pyarrow to read strings back
+    back = read_results(tmp_path)
+    assert back["run_id"].tolist() == local_run.table["run_id"].tolist()
+    assert np.allclose(back["tracking_max_deg"], local_run.table["tracking_max_deg"])
+
+
+def test_dask_without_distributed_is_a_clear_error(local_run, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(SweepError, match=r"pip install .*distributed"):
+        run_sweep(local_run.sweep, out=tmp_path / "x", dask="tcp://127.0.0.1:1", progress=False)
+
+
+def test_an_expect_metric_no_backend_measures_is_refused_before_anything_runs(tmp_path):
+    p = sweep_file(tmp_path, '[grid]\n"task.lift_height" = [0.04, 0.06]\n[expect]\nsag_mm_stedy_max = "< 3"\n')
+    with pytest.raises(SweepFileError, match=r"s\.toml:\d+: expect\.sag_mm_stedy_max: .*sag_mm_steady_max"):
+        load_sweep(p)
+
+
+def test_twin_metrics_on_the_kinematic_backend_are_listed_as_not_measured(tmp_path):
+    p = sweep_file(tmp_path, '[grid]\n"task.lift_height" = [0.05]\n[expect]\nsmooth = true\n'
+                             'sag_mm_steady_max = "<= 2"\n')
+    res = run_sweep(load_sweep(p), out=tmp_path / "out", workers=1, progress=False, plots=False)
+    assert res.table["passed"].all() and res.table["skipped"].iloc[0] == "sag_mm_steady_max <= 2"
+    assert res.summary["not_measured"] == ["sag_mm_steady_max <= 2"]
+
+
+# ----------------------------------------------------------------------------- boundary
+def _table(pass_fn, t2=(2.0, 3.0, 4.0, 5.0), t3=(1.5, 2.5)):
+    rows = [{"run": i, "a": a, "b": b, "status": "passed" if pass_fn(a, b) else "failed",
+             "passed": bool(pass_fn(a, b))} for i, (a, b) in enumerate((a, b) for a in t2 for b in t3)]
+    return pd.DataFrame(rows)
+
+
+def test_boundary_and_monotonic_check_on_a_synthetic_table():
+    df = _table(lambda a, b: a + b >= 5.5)
+    groups = boundary(df, "a", ["b"])
+    assert groups == [{"where": {"b": 1.5}, "passes_from": 4.0, "fails_at": 3.0, "monotonic": True, "runs": 4,
+                       "passed": 2},
+                      {"where": {"b": 2.5}, "passes_from": 3.0, "fails_at": 2.0, "monotonic": True, "runs": 4,
+                       "passed": 3}]
+    assert monotonic_violations(df, [("a", 1), ("b", 1)]) == []
+    bad = df.copy()
+    bad.loc[(bad["a"] == 2.0) & (bad["b"] == 1.5), ["status", "passed"]] = ["passed", True]
+    assert not boundary(bad, "a", ["b"])[0]["monotonic"]
+    v = monotonic_violations(bad, [("a", 1), ("b", 1)])
+    assert v and v[0]["weaker"] == {"a": 2.0, "b": 1.5}
+    # decreasing: a heavier block should only make things worse
+    heavy = _table(lambda a, b: a <= 3.0)
+    assert boundary(heavy, "a", ["b"], direction=-1)[0]["passes_from"] == 3.0
+
+
+@pytest.mark.parametrize("name", ["joint_torque_sag", "block_mass_sag", "cup_offset_lift"])
+def test_shipped_sweeps_load_with_every_run_valid(name):
+    s = load_sweep(name)
+    # loaded from the installed package data, which must be the repository's file
+    assert s.path.name == f"{name}.toml"
+    assert s.path.read_text() == (LIB_SWEEPS / f"{name}.toml").read_text()
+    assert len(s.runs) >= 20 and s.expect
+
+
+def test_example_sweep_asks_the_issues_question():
+    s = load_sweep("joint_torque_sag")
+    assert s.base in ("lift_sag_fixed", "lift_sag_no_lay") and s.backend == "twin"
+    assert {a.target for a in s.axes} == {"profile.servo.tau_max[2]", "profile.servo.tau_max[3]"}
+    assert [a for a, _ in s.report["monotonic"]] == ["profile.joint2.tau_max", "profile.joint3.tau_max"]
+    assert "block_strike_ticks_block2" in s.expect
+
+
+@pytest.mark.slow
+def test_example_sweep_finds_a_monotonic_strike_boundary_on_the_twin(tmp_path):
+    """The shipped example on a 2 x 3 grid of twin runs: block 2 strikes block 1 below a joint 3 limit."""
+    s = load_sweep("joint_torque_sag")
+    small = tmp_path / "small.toml"
+    expect = "\n".join(f"{k} = {json.dumps(v)}" for k, v in s.expect.items())
+    small.write_text(f"""base = "{s.base}"
+seed = {s.seed}
+[grid]
+"profile.joint2.tau_max" = [2.0, 4.0]
+"profile.joint3.tau_max" = [1.0, 1.5, 2.5]
+[expect]
+{expect}
+[report]
+monotonic = ["profile.joint2.tau_max", "profile.joint3.tau_max"]
+metric = ["sag_mm_steady_max"]
+""")
+    res = run_sweep(load_sweep(small), out=tmp_path / "out", workers=2, progress=False, plots=True)
+    assert res.counts["error"] == 0 and res.counts["lost"] == 0
+    b = res.summary["boundary"]
+    assert b["monotonic"], b["violations"]
+    df = res.table.set_index(["profile.joint2.tau_max", "profile.joint3.tau_max"])
+    # joint 2 at 2 N m cannot bring block 2 onto the stack, whatever joint 3 does
+    assert not df.loc[2.0, "passed"].any()
+    # with joint 2 at 4 N m the boundary is in joint 3: at 1 N m the arm sags and block 2 strikes block 1
+    assert df.loc[(4.0, 2.5), "passed"] and df.loc[(4.0, 1.5), "passed"]
+    assert not df.loc[(4.0, 1.0), "passed"] and df.loc[(4.0, 1.0), "block_strike_ticks_block2"] > 0
+    along3 = next(a for a in b["along"] if a["axis"] == "profile.joint3.tau_max")
+    g = next(g for g in along3["groups"] if g["where"] == {"profile.joint2.tau_max": 4.0})
+    assert (g["fails_at"], g["passes_from"]) == (1.0, 1.5)
+    assert (res.out / "heatmap.png").is_file()
