@@ -17,3 +17,18 @@ class ScenarioFileError(ScenarioError):
 
 class LogError(ScenarioError):
     """A log cannot be read or is not valid: names the file, row and column."""
+
+
+class ExpectationError(ScenarioError):
+    """An ``[expect]`` line names a metric no backend measures.
+
+    ``path``: the scenario file; ``metric``: the metric as written;
+    ``suggestions``: close known names; ``known``: every known name.
+    """
+
+    def __init__(self, path, metric: str, suggestions=(), known=()):
+        self.path, self.metric = path, metric
+        self.suggestions, self.known = tuple(suggestions), tuple(sorted(known))
+        hint = f" (did you mean {' or '.join(self.suggestions)}?)" if self.suggestions else ""
+        self.reason = f"no backend measures such a metric{hint}"
+        super().__init__(f"{path}: [expect] {metric}: {self.reason}; known metrics: {', '.join(self.known)}")

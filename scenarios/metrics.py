@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ScenarioError
+from .errors import ExpectationError
 from .schema import Expectation, Scenario
 
 _BLOCK_SUFFIX = re.compile(r"^(.*)_block\d+$")
@@ -121,10 +121,7 @@ def check_expectations(scn: Scenario) -> None:
     known = known_metrics(len(scn.task.picks))
     for e in scn.expect:
         if e.metric not in known:
-            close = difflib.get_close_matches(e.metric, known, n=3)
-            hint = f" (did you mean {' or '.join(close)}?)" if close else ""
-            raise ScenarioError(f"{scn.path}: [expect] {e.metric}: no backend measures such a metric{hint}; "
-                                f"known metrics: {', '.join(sorted(known))}")
+            raise ExpectationError(scn.path, e.metric, difflib.get_close_matches(e.metric, known, n=3), known)
 
 
 def evaluate(expectations, metrics: dict, backend: str = "") -> list[ExpectationResult]:

@@ -37,6 +37,7 @@ from planner.task import DURATION_KEYS
 from twin.profile import merge_tables
 
 from .errors import ScenarioFileError
+from .tomlfile import TomlFile, line_of
 
 TOP_KEYS = {"name", "description", "extends", "profile", "scene", "task", "timing", "backend", "expect"}
 BACKENDS = ("twin", "kinematic", "serial")
@@ -139,61 +140,13 @@ def find_scenario(name_or_path, base_dir: Path | None = None) -> Path:
                             f"(library: {names}; `rig list` shows them)")
 
 
-def _line_of(text: str, keypath: str) -> int | None:
-    """Best-effort line number of ``keypath`` (``a.b.c``) in TOML ``text``."""
-    parts = keypath.split(".")
-    lines = text.splitlines()
-    for split in range(len(parts) - 1, -1, -1):
-        section, key = parts[:split], parts[split:]
-        start = 0
-        if section:
-            hdr = re.compile(r"^\s*\[\s*" + r"\s*\.\s*".join(map(re.escape, section)) + r"\s*\]\s*(#.*)?$")
-            hits = [i for i, ln in enumerate(lines) if hdr.match(ln)]
-            if not hits:
-                continue
-            start = hits[0] + 1
-        pat = re.compile(r"^\s*" + r"\s*\.\s*".join(map(re.escape, key)) + r"\s*=")
-        for i in range(start, len(lines)):
-            if section and re.match(r"^\s*\[", lines[i]):
-                break
-            if pat.match(lines[i]):
-                return i + 1
-        if section:
-            return start  # the section header
-    return None
-
-
-class _Reader:
-    """Reads one TOML file and keeps its text so errors can point at lines.
-
-    ``error_cls`` is the :class:`ScenarioFileError` (sub)class its read
-    errors are raised as (the sweep reader uses its own).
-    """
-
-    def __init__(self, path: Path, error_cls=ScenarioFileError):
-        self.path = path
-        try:
-            self.text = path.read_text(encoding="utf-8")
-        except OSError as e:
-            raise error_cls(path, "", f"cannot read: {e.strerror}") from e
-        except UnicodeDecodeError as e:
-            raise error_cls(path, "", f"not UTF-8 text: {e}") from e
-        try:
-            self.data = tomllib.loads(self.text)
-        except tomllib.TOMLDecodeError as e:
-            raise error_cls(path, "", f"not valid TOML: {e}") from e
-
-    def error(self, key: str, message: str) -> ScenarioFileError:
-        return ScenarioFileError(self.path, key, message, _line_of(self.text, key))
-
-
 def _resolve(path: Path, chain: tuple = ()) -> tuple[dict, list, dict]:
     """Merge ``path`` over whatever it extends. Returns (data, files base-first, key -> reader)."""
     path = path.resolve()
     if path in chain:
         loop = " -> ".join(str(p) for p in (*chain, path))
         raise ScenarioFileError(path, "extends", f"extends loops back on itself: {loop}")
-    rd = _Reader(path)
+    rd = TomlFile(path)
     unknown = set(rd.data) - TOP_KEYS
     if unknown:
         k = sorted(unknown)[0]
@@ -239,7 +192,7 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     data, files, owners = _resolve(path)
     if overrides:
         data = merge_tables(data, overrides)
-    last = _Reader(path)
+    last = TomlFile(path)
 
     def err(key: str, message: str) -> ScenarioFileError:
         rd = owners.get(key)
@@ -486,7 +439,7 @@ def _from_twin(scn: Scenario, section: str, e: Exception, source: str) -> Scenar
     m = re.search(r"key '([\w.]+)'", msg)
     key = f"{section}.{m.group(1)}" if m and isinstance(scn.data.get(section), dict) else section
     for f in reversed(scn.chain):
-        line = _line_of(f.read_text(encoding="utf-8"), key)
+        line = line_of(f.read_text(encoding="utf-8"), key)
         if line:
             return ScenarioFileError(f, key, msg, line)
-    return ScenarioFileError(scn.path, key, msg, _line_of(scn.path.read_text(encoding="utf-8"), section))
+    return ScenarioFileError(scn.path, key, msg, line_of(scn.path.read_text(encoding="utf-8"), section))

@@ -69,8 +69,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ScenarioError, ScenarioFileError
-from ..schema import _Reader
+from ..errors import ExpectationError, ScenarioError, ScenarioFileError
+from ..tomlfile import TomlFile
 
 SWEEP_KEYS = ("name", "description", "base", "seed", "backend", "grid", "random", "expect", "report")
 REPORT_KEYS = ("metric", "monotonic", "heatmap", "line")
@@ -189,7 +189,7 @@ class Sweep:
         return list(load_scenario(self.base_path).expect)
 
 
-class _File(_Reader):
+class _File(TomlFile):
     """The sweep file's text, for line numbers in errors (its keys may be quoted or indexed)."""
 
     def __init__(self, path: Path):
@@ -537,11 +537,10 @@ def _check_metrics(sweep: Sweep, f: _File) -> None:
         scn.expect = _expect(sweep.expect, lambda k, m: f.error(None, k, m))
     try:
         check(scn)
-    except ScenarioError as e:
-        m = re.search(r"\[expect\] (\S+?): (.*)", str(e), re.S)
-        if m and sweep.expect is not None:
-            raise f.error(None, f"expect.{m.group(1)}", m.group(2)) from e
-        raise f.error(None, "base", f"the base scenario's [expect]: {str(e)}") from e
+    except ExpectationError as e:
+        if sweep.expect is not None:
+            raise f.error(None, f"expect.{e.metric}", f"{e.reason}; known metrics: {', '.join(e.known)}") from e
+        raise f.error(None, "base", f"the base scenario's [expect]: {e}") from e
 
 
 def _report(f: _File, rep: dict, axes: list[Axis]) -> dict:
