@@ -219,7 +219,7 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     control_period, physics_step = _timing(data.get("timing", {}), err)
     backend = _backend(data.get("backend", {}), err)
     task = _task(data.get("task", {}), data.get("scene", {}), err)
-    expect = _expect(data.get("expect", {}), err)
+    expect = parse_expectations(data.get("expect", {}), err)
     scn = Scenario(path=path, name=name, description=desc, data=data, task=task,
                    control_period=control_period, physics_step=physics_step, backend=backend,
                    expect=expect, chain=files)
@@ -373,7 +373,7 @@ def _numbers(v, key, err):
     return [float(x) for x in v]
 
 
-def _expect(e: dict, err) -> list[Expectation]:
+def parse_expectations(e: dict, err) -> list[Expectation]:
     out = []
     for k, v in e.items():
         key = f"expect.{k}"

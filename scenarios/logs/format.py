@@ -23,6 +23,7 @@ from planner import N_JOINTS, fk, matrix_to_pose
 from planner.statemachine import Tick
 
 from ..errors import LogError
+from ..files import atomic_write_json
 
 JOINTS = range(1, N_JOINTS + 1)
 Q_CMD = [f"q_cmd_{j}" for j in JOINTS]
@@ -90,9 +91,7 @@ class LogWriter:
     def write_metadata(self, **updates) -> None:
         """Merge ``updates`` into the metadata and (re)write the sidecar atomically."""
         self.metadata.update(updates)
-        tmp = self.meta_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.metadata, indent=2, default=_json_default))
-        os.replace(tmp, self.meta_path)
+        atomic_write_json(self.meta_path, self.metadata, default=_json_default)
 
     def __call__(self, tick: Tick) -> None:
         fb = tick.feedback
@@ -213,9 +212,7 @@ def write_log_frame(df, path, metadata: dict | None = None, *, parquet: bool = T
     meta = {"log_format": LOG_FORMAT_VERSION, "units": UNITS, **(metadata or {}),
             "columns": list(df.columns), "rows": int(len(df)), "complete": True}
     df.to_csv(path, index=False, float_format="%.17g")
-    tmp = meta_path_for(path).with_suffix(".tmp")
-    tmp.write_text(json.dumps(meta, indent=2, default=_json_default))
-    os.replace(tmp, meta_path_for(path))
+    atomic_write_json(meta_path_for(path), meta, default=_json_default)
     log = read_log(path)
     if parquet and parquet_available():
         write_parquet(log, path.with_suffix(".parquet"))

@@ -69,6 +69,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_write
 from ..errors import ExpectationError, ScenarioError, ScenarioFileError
 from ..tomlfile import TomlFile
 
@@ -182,10 +183,10 @@ class Sweep:
 
     def expectations(self) -> list:
         """The expectations every run is judged by (the sweep's [expect], else the base scenario's)."""
-        from ..schema import _expect, load_scenario
+        from ..schema import parse_expectations, load_scenario
 
         if self.expect is not None:
-            return _expect(self.expect, lambda k, m: SweepFileError(self.path, k, m))
+            return parse_expectations(self.expect, lambda k, m: SweepFileError(self.path, k, m))
         return list(load_scenario(self.base_path).expect)
 
 
@@ -434,7 +435,7 @@ def load_sweep(path, *, backend: str | None = None) -> Sweep:
     ``backend`` overrides the file's. Raises :class:`SweepFileError` naming
     the sweep file, the line and the key of anything wrong, before any run.
     """
-    from ..schema import _expect, find_scenario
+    from ..schema import parse_expectations, find_scenario
 
     path = Path(path)
     if not path.is_file():
@@ -515,7 +516,7 @@ def load_sweep(path, *, backend: str | None = None) -> Sweep:
     expect = None
     if "expect" in data:
         expect = dict(data["expect"])
-        _expect(expect, lambda k, m: f.error(None, k, m))
+        parse_expectations(expect, lambda k, m: f.error(None, k, m))
     report = _report(f, data.get("report", {}), axes)
 
     sweep = Sweep(path=path.resolve(), name=name, description=desc, base=base, base_path=base_path, seed=seed,
@@ -528,13 +529,13 @@ def load_sweep(path, *, backend: str | None = None) -> Sweep:
 def _check_metrics(sweep: Sweep, f: _File) -> None:
     """Refuse an [expect] metric that no backend measures (a typo would otherwise be skipped in every run)."""
     from ..metrics import check_expectations as check
-    from ..schema import _expect, load_scenario
+    from ..schema import parse_expectations, load_scenario
 
     if not sweep.runs:
         return
     scn = load_scenario(sweep.base_path, overrides=sweep.runs[0].overrides)
     if sweep.expect is not None:
-        scn.expect = _expect(sweep.expect, lambda k, m: f.error(None, k, m))
+        scn.expect = parse_expectations(sweep.expect, lambda k, m: f.error(None, k, m))
     try:
         check(scn)
     except ExpectationError as e:
@@ -773,11 +774,11 @@ def execute_run(payload: dict) -> dict:
     run_dir = Path(payload["run_dir"])
     try:
         from ..runner import run_scenario
-        from ..schema import _expect, load_scenario
+        from ..schema import parse_expectations, load_scenario
 
         scn = load_scenario(payload["base"], overrides=payload["overrides"])
         if payload.get("expect") is not None:
-            scn.expect = _expect(payload["expect"], lambda k, m: ScenarioError(f"sweep [expect] {k}: {m}"))
+            scn.expect = parse_expectations(payload["expect"], lambda k, m: ScenarioError(f"sweep [expect] {k}: {m}"))
             scn.data["expect"] = copy.deepcopy(payload["expect"])
         fault = payload.get("fault", "none")
         if fault == "raise":
@@ -1068,9 +1069,7 @@ def default_out(sweep: Sweep) -> Path:
 
 
 def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1, default=str, allow_nan=True), encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write(path, json.dumps(obj, indent=1, default=str, allow_nan=True))
 
 
 def load_done(out: Path) -> dict:
@@ -1246,9 +1245,7 @@ def write_table(df, out: Path) -> Path:
         (out / "results.parquet").unlink(missing_ok=True)
         return path
     path = out / "results.parquet"
-    tmp = out / "results.parquet.tmp"
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    atomic_write(path, None, write=lambda tmp: df.to_parquet(tmp, index=False))
     (out / "results.csv").unlink(missing_ok=True)
     return path
 
