@@ -16,7 +16,18 @@ class TwinError(Exception):
 
 
 class ConfigError(TwinError, ValueError):
-    """A profile, scene or constructor argument is wrong; the message names file, key and what was expected."""
+    """A profile, scene or constructor argument is wrong; the message names file, key and what was expected.
+
+    The facts are fields too, for callers that re-word the error (a scenario
+    file points at its own line): ``detail`` is what is wrong, ``source`` the
+    file or table it is in (None for a constructor argument), ``key`` the key
+    path in that table (``"servo.kp"``; None when no one key is at fault).
+    The message is ``"{source}: {detail}"`` (or ``detail`` without a source).
+    """
+
+    def __init__(self, detail: str, *, source: str | None = None, key: str | None = None):
+        super().__init__(f"{source}: {detail}" if source else detail)
+        self.detail, self.source, self.key = detail, source, key
 
 
 class TwinFault(TwinError, RobotFault):

@@ -28,13 +28,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from .configfile import read_toml
 from .errors import ConfigError
 
 N = 6
@@ -42,20 +42,21 @@ N = 6
 
 def _per_joint(src, key, value, *, minimum=None, strict=False) -> tuple:
     if isinstance(value, bool):
-        raise ConfigError(f"{src}: key {key!r}: expected a number or a list of {N} numbers, got {value!r}")
+        raise ConfigError(f"key {key!r}: expected a number or a list of {N} numbers, got {value!r}",
+                          source=src, key=key)
     if isinstance(value, (int, float)):
         value = [value] * N
     if not isinstance(value, (list, tuple)) or len(value) != N or \
             not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-        raise ConfigError(f"{src}: key {key!r}: expected a number or a list of {N} numbers "
-                          f"(joint1..joint6), got {value!r}")
+        raise ConfigError(f"key {key!r}: expected a number or a list of {N} numbers "
+                          f"(joint1..joint6), got {value!r}", source=src, key=key)
     out = tuple(float(v) for v in value)
     for j, v in enumerate(out):
         if not math.isfinite(v):
-            raise ConfigError(f"{src}: key {key!r}: joint{j + 1} value {v} is not finite")
+            raise ConfigError(f"key {key!r}: joint{j + 1} value {v} is not finite", source=src, key=key)
         if minimum is not None and (v < minimum or (strict and v == minimum)):
             rel = ">" if strict else ">="
-            raise ConfigError(f"{src}: key {key!r}: joint{j + 1} value {v} must be {rel} {minimum}")
+            raise ConfigError(f"key {key!r}: joint{j + 1} value {v} must be {rel} {minimum}", source=src, key=key)
     return out
 
 
@@ -63,20 +64,22 @@ def _number(src, key, value, *, minimum=None, strict=False, integer=False):
     ok = isinstance(value, int) if integer else isinstance(value, (int, float))
     if not ok or isinstance(value, bool):
         kind = "an integer" if integer else "a number"
-        raise ConfigError(f"{src}: key {key!r}: expected {kind}, got {value!r}")
+        raise ConfigError(f"key {key!r}: expected {kind}, got {value!r}", source=src, key=key)
     v = int(value) if integer else float(value)
     if not math.isfinite(v):
-        raise ConfigError(f"{src}: key {key!r}: value {v} is not finite")
+        raise ConfigError(f"key {key!r}: value {v} is not finite", source=src, key=key)
     if minimum is not None and (v < minimum or (strict and v == minimum)):
         rel = ">" if strict else ">="
-        raise ConfigError(f"{src}: key {key!r}: value {v} must be {rel} {minimum}")
+        raise ConfigError(f"key {key!r}: value {v} must be {rel} {minimum}", source=src, key=key)
     return v
 
 
-def _vector(src, key, value, n):
+def _vector(src, key, value, n, *, shown=None):
+    """``n`` numbers at ``key``; ``shown`` is how the message names the place (a row: ``key[j]``)."""
     if not isinstance(value, (list, tuple)) or len(value) != n or \
             not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-        raise ConfigError(f"{src}: key {key!r}: expected a list of {n} numbers, got {value!r}")
+        raise ConfigError(f"key {shown or key!r}: expected a list of {n} numbers, got {value!r}",
+                          source=src, key=key)
     return tuple(float(v) for v in value)
 
 
@@ -192,16 +195,16 @@ def merge_tables(base: dict, over: dict) -> dict:
 def _section(src: str, sec: str, data) -> object:
     cls = _SECTIONS[sec]
     if not isinstance(data, dict):
-        raise ConfigError(f"{src}: [{sec}] must be a table, got {data!r}")
+        raise ConfigError(f"[{sec}] must be a table, got {data!r}", source=src, key=sec)
     names = [f.name for f in dataclasses.fields(cls)]
     for k in data:
         if k not in names:
-            raise ConfigError(f"{src}: unknown key '{sec}.{k}'; expected one of {names}")
+            raise ConfigError(f"unknown key '{sec}.{k}'; expected one of {names}", source=src, key=f"{sec}.{k}")
     required = [f.name for f in dataclasses.fields(cls)
                 if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
     for k in required:
         if k not in data:
-            raise ConfigError(f"{src}: missing key '{sec}.{k}'")
+            raise ConfigError(f"missing key '{sec}.{k}'", source=src, key=f"{sec}.{k}")
     vals = {}
     key = lambda k: f"{sec}.{k}"  # noqa: E731
     if sec == "servo":
@@ -213,11 +216,13 @@ def _section(src: str, sec: str, data) -> object:
                 vals[k] = _per_joint(src, key(k), v, minimum=0.0, strict=True)
             elif k == "inertia":
                 if not isinstance(v, (list, tuple)) or len(v) != N:
-                    raise ConfigError(f"{src}: key {key(k)!r}: expected {N} rows [ixx, iyy, izz], got {v!r}")
-                rows = tuple(_vector(src, f"{key(k)}[{j}]", r, 3) for j, r in enumerate(v))
+                    raise ConfigError(f"key {key(k)!r}: expected {N} rows [ixx, iyy, izz], got {v!r}",
+                                      source=src, key=key(k))
+                rows = tuple(_vector(src, key(k), r, 3, shown=f"{key(k)}[{j}]") for j, r in enumerate(v))
                 for j, r in enumerate(rows):
                     if min(r) <= 0:
-                        raise ConfigError(f"{src}: key {key(k)!r}: link{j + 1} inertia {r} must be > 0")
+                        raise ConfigError(f"key {key(k)!r}: link{j + 1} inertia {r} must be > 0",
+                                          source=src, key=key(k))
                 vals[k] = rows
             else:
                 vals[k] = _number(src, key(k), v, minimum=0.0, strict=True)
@@ -228,7 +233,8 @@ def _section(src: str, sec: str, data) -> object:
             elif k == "tilt_deg":
                 vals[k] = _number(src, key(k), v)
                 if abs(vals[k]) > 45:
-                    raise ConfigError(f"{src}: key {key(k)!r}: {vals[k]} deg; expected a tilt within +-45 deg")
+                    raise ConfigError(f"key {key(k)!r}: {vals[k]} deg; expected a tilt within +-45 deg",
+                                      source=src, key=key(k))
             elif k in ("hold_force", "tear_distance_mm", "capture_angle_deg"):
                 vals[k] = _number(src, key(k), v, minimum=0.0, strict=True)
             else:
@@ -247,14 +253,15 @@ def profile_from_dict(data: dict, source: str = "<dict>", *, _chain=()) -> ArmPr
     :class:`ConfigError` naming ``source`` and the key on anything wrong.
     """
     if not isinstance(data, dict):
-        raise ConfigError(f"{source}: a profile must be a table, got {type(data).__name__}")
+        raise ConfigError(f"a profile must be a table, got {type(data).__name__}", source=source)
     for k in data:
         if k not in _TOP:
-            raise ConfigError(f"{source}: unknown key {k!r}; expected one of {sorted(_TOP)}")
+            raise ConfigError(f"unknown key {k!r}; expected one of {sorted(_TOP)}", source=source, key=k)
     if "extends" in data:
         base = data["extends"]
         if not isinstance(base, str):
-            raise ConfigError(f"{source}: key 'extends': expected a profile name or path, got {base!r}")
+            raise ConfigError(f"key 'extends': expected a profile name or path, got {base!r}",
+                              source=source, key="extends")
         parent = load_profile(base, _chain=_chain + (source,))
         data = merge_tables(parent.to_dict(), {k: v for k, v in data.items() if k != "extends"})
     if "servo" not in data or "links" not in data:
@@ -263,10 +270,10 @@ def profile_from_dict(data: dict, source: str = "<dict>", *, _chain=()) -> ArmPr
         data = merge_tables(base.to_dict(), data)
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
-        raise ConfigError(f"{source}: key 'name': expected a non-empty string, got {name!r}")
+        raise ConfigError(f"key 'name': expected a non-empty string, got {name!r}", source=source, key="name")
     desc = data.get("description", "")
     if not isinstance(desc, str):
-        raise ConfigError(f"{source}: key 'description': expected a string, got {desc!r}")
+        raise ConfigError(f"key 'description': expected a string, got {desc!r}", source=source, key="description")
     secs = {sec: _section(source, sec, data.get(sec, {})) for sec in _SECTIONS}
     return ArmProfile(name=name, description=desc, source=source, **secs)
 
@@ -285,17 +292,12 @@ def load_profile(name_or_path, *, _chain=()) -> ArmProfile:
     if text_name in available_profiles() and not Path(text_name).suffix:
         res = resources.files("twin.profiles") / f"{text_name}.toml"
         source = f"twin/profiles/{text_name}.toml"
-        raw = res.read_bytes()
     else:
         path = Path(text_name)
         if not path.is_file():
             raise ConfigError(f"profile {text_name!r}: no such shipped profile {available_profiles()} "
                               f"and no such file")
-        source, raw = str(path), path.read_bytes()
+        source, res = str(path), path
     if source in _chain:
-        raise ConfigError(f"{source}: 'extends' loops back on itself ({' -> '.join(_chain)})")
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"{source}: not valid TOML: {e}") from e
-    return profile_from_dict(data, source=source, _chain=_chain)
+        raise ConfigError(f"'extends' loops back on itself ({' -> '.join(_chain)})", source=source, key="extends")
+    return profile_from_dict(read_toml(res, source), source=source, _chain=_chain)

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pybullet as p
 
+from .configfile import read_toml
 from .errors import ConfigError
 
 
@@ -62,9 +62,10 @@ class SceneDescription:
 
     def __post_init__(self):
         if len(self.blocks) == 0:
-            raise ConfigError("SceneDescription.blocks: need at least one block")
+            raise ConfigError("SceneDescription.blocks: need at least one block", key="blocks")
         if self.goals is not None and len(self.goals) != len(self.blocks):
-            raise ConfigError(f"SceneDescription.goals: {len(self.goals)} goals for {len(self.blocks)} blocks")
+            raise ConfigError(f"SceneDescription.goals: {len(self.goals)} goals for {len(self.blocks)} blocks",
+                              key="goals")
 
     def replace(self, **changes) -> "SceneDescription":
         return dataclasses.replace(self, **changes)
@@ -104,48 +105,48 @@ def scene_from_dict(data: dict, source: str = "<dict>") -> SceneDescription:
     """Validate a mapping of :class:`SceneDescription` fields (unknown key = error naming it)."""
     names = [f.name for f in dataclasses.fields(SceneDescription)]
     if not isinstance(data, dict):
-        raise ConfigError(f"{source}: a scene must be a table, got {type(data).__name__}")
+        raise ConfigError(f"a scene must be a table, got {type(data).__name__}", source=source)
     vals = {}
     for k, v in data.items():
         if k not in names:
-            raise ConfigError(f"{source}: unknown key {k!r}; expected one of {names}")
-        where = f"{source}: key {k!r}"
+            raise ConfigError(f"unknown key {k!r}; expected one of {names}", source=source, key=k)
+        where = f"key {k!r}"
+
+        def bad(detail, k=k):
+            return ConfigError(detail, source=source, key=k)
 
         def num(x, what=where):
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                raise ConfigError(f"{what}: expected a finite number, got {x!r}")
+                raise bad(f"{what}: expected a finite number, got {x!r}")
             return float(x)
 
         if k in _TUPLE_N:
             if not isinstance(v, (list, tuple)) or len(v) != _TUPLE_N[k]:
-                raise ConfigError(f"{where}: expected a list of {_TUPLE_N[k]} numbers, got {v!r}")
+                raise bad(f"{where}: expected a list of {_TUPLE_N[k]} numbers, got {v!r}")
             vals[k] = tuple(num(x) for x in v)
         elif k in ("blocks", "goals"):
             n = 2 if k == "blocks" else 3
             if not isinstance(v, (list, tuple)) or not all(isinstance(r, (list, tuple)) and len(r) == n for r in v):
-                raise ConfigError(f"{where}: expected a list of [{'x, y' if n == 2 else 'x, y, z'}] rows, got {v!r}")
+                raise bad(f"{where}: expected a list of [{'x, y' if n == 2 else 'x, y, z'}] rows, got {v!r}")
             vals[k] = tuple(tuple(num(x, f"{where}[{i}]") for x in r) for i, r in enumerate(v))
         else:
             x = num(v)
             if x < 0 or (x == 0 and k not in _NONNEG):
-                raise ConfigError(f"{where}: expected a {'non-negative' if k in _NONNEG else 'positive'} "
-                                  f"number, got {x}")
+                raise bad(f"{where}: expected a {'non-negative' if k in _NONNEG else 'positive'} number, got {x}")
             vals[k] = x
     try:
         return SceneDescription(**vals)
     except ConfigError as e:
-        raise ConfigError(f"{source}: {e}") from e
+        raise ConfigError(e.detail, source=source, key=e.key) from e
 
 
 def load_scene(path) -> SceneDescription:
     """Read a scene TOML file (top-level keys = :class:`SceneDescription` fields)."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = read_toml(path, str(path))
     except FileNotFoundError as e:
         raise ConfigError(f"scene file {path}: no such file") from e
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML: {e}") from e
     return scene_from_dict(data, source=str(path))
 
 

@@ -86,3 +86,36 @@ def test_scene_from_dict_validates(tmp_path):
     f = tmp_path / "scene.toml"
     f.write_text("pad_top = 0.2\n")
     assert load_scene(f).pad_top == 0.2
+
+
+def test_config_errors_carry_source_key_and_detail(tmp_path):
+    """Callers (a scenario file pointing at its own line) read the fields, never the message."""
+    with pytest.raises(ConfigError) as e:
+        profile_from_dict({"extends": "nominal", "servo": {"kp": -5.0}}, source="x.toml")
+    assert (e.value.source, e.value.key) == ("x.toml", "servo.kp")
+    assert e.value.detail == "key 'servo.kp': joint1 value -5.0 must be > 0.0"
+    assert str(e.value) == f"x.toml: {e.value.detail}"
+    with pytest.raises(ConfigError) as e:  # a row of a table: the key is the table's
+        profile_from_dict({"links": {"inertia": [[1, 1]] * 6}}, source="x.toml")
+    assert e.value.key == "links.inertia" and "'links.inertia[0]'" in e.value.detail
+    with pytest.raises(ConfigError) as e:  # checked by the description itself, re-worded with the source
+        scene_from_dict({"blocks": []}, source="sc.toml")
+    assert (e.value.source, e.value.key) == ("sc.toml", "blocks")
+    assert str(e.value) == "sc.toml: SceneDescription.blocks: need at least one block"
+    with pytest.raises(ConfigError) as e:
+        load_profile("feeble")
+    assert e.value.key is None and e.value.source is None and "no such shipped profile" in str(e.value)
+
+
+def test_profile_and_scene_files_are_read_alike(tmp_path):
+    for name, load in (("p.toml", load_profile), ("s.toml", load_scene)):
+        f = tmp_path / name
+        f.write_text("[servo\n")
+        with pytest.raises(ConfigError, match=f"{f}: not valid TOML") as e:
+            load(f)
+        assert e.value.source == str(f)
+        f.write_bytes(b"name = '\xff'\n")
+        with pytest.raises(ConfigError, match="not valid TOML"):
+            load(f)
+    with pytest.raises(ConfigError, match="scene file .*: no such file"):
+        load_scene(tmp_path / "none.toml")
