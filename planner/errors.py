@@ -12,7 +12,22 @@ class PlannerError(Exception):
 
 
 class InputError(PlannerError, ValueError):
-    """An argument has the wrong shape, type or value."""
+    """An argument has the wrong shape, type or value.
+
+    ``key`` is the field at fault when there is one (``"line_samples"``,
+    ``"durations.to_a"``, ``"picks[0]"``) and ``detail`` what is wrong with it,
+    so that a caller can point at its own copy of the field (a scenario file's
+    line) without reading the message; both None otherwise.
+    """
+
+    def __init__(self, message: str, *, key: str | None = None, detail: str | None = None):
+        super().__init__(message)
+        self.key, self.detail = key, detail
+
+    @classmethod
+    def of_field(cls, owner: str, key: str, detail: str) -> "InputError":
+        """The error for field ``key`` of ``owner``: the message reads ``"{owner}.{key}: {detail}"``."""
+        return cls(f"{owner}.{key}: {detail}", key=key, detail=detail)
 
 
 class IKError(PlannerError):

@@ -106,38 +106,40 @@ class Task:
     def __post_init__(self):
         bad = set(self.durations) - set(DURATION_KEYS)
         if bad:
-            raise InputError(f"Task.durations: unknown key(s) {sorted(bad)}; expected {list(DURATION_KEYS)}")
+            raise InputError.of_field("Task", "durations",
+                                      f"unknown key(s) {sorted(bad)}; expected {list(DURATION_KEYS)}")
         merged = dict(DEFAULT_DURATIONS)
         merged.update(self.durations)
         for k, v in merged.items():
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
-                raise InputError(f"Task.durations.{k}: expected a positive number of seconds, got {v!r}")
+                raise InputError.of_field("Task", f"durations.{k}", f"expected a positive number of seconds, got {v!r}")
         object.__setattr__(self, "durations", merged)
         for name, allowed in (("via_path", VIA_PATHS), ("line_ends", LINE_ENDS),
                               ("boundary_velocity", BOUNDARY_METHODS)):
             if getattr(self, name) not in allowed:
-                raise InputError(f"Task.{name}: expected one of {list(allowed)}, got {getattr(self, name)!r}")
+                raise InputError.of_field("Task", name, f"expected one of {list(allowed)}, got {getattr(self, name)!r}")
         if self.via_fraction is not None and not 0 < self.via_fraction < 1:
-            raise InputError(f"Task.via_fraction: expected a number in (0, 1), got {self.via_fraction}")
+            raise InputError.of_field("Task", "via_fraction", f"expected a number in (0, 1), got {self.via_fraction}")
         if len(self.picks) == 0:
-            raise InputError("Task.picks: need at least one block to move")
+            raise InputError.of_field("Task", "picks", "need at least one block to move")
         for i, p in enumerate(self.picks):
             if len(p) != 2:
-                raise InputError(f"Task.picks[{i}]: expected (x, y), got {p!r}")
+                raise InputError.of_field("Task", f"picks[{i}]", f"expected (x, y), got {p!r}")
         for name in ("lift_height", "lay_height", "block_size", "leg_time"):
             if not getattr(self, name) > 0:
-                raise InputError(f"Task.{name}: expected a positive length in metres, got {getattr(self, name)}")
+                raise InputError.of_field("Task", name,
+                                          f"expected a positive length in metres, got {getattr(self, name)}")
         for name in ("lift", "lay"):
             v = getattr(self, name)
             if isinstance(v, (list, tuple)):
                 if len(v) != len(self.picks) or not all(isinstance(x, bool) for x in v):
-                    raise InputError(f"Task.{name}: expected true/false or one flag per block "
-                                     f"({len(self.picks)} blocks), got {v!r}")
+                    raise InputError.of_field("Task", name, f"expected true/false or one flag per block "
+                                                            f"({len(self.picks)} blocks), got {v!r}")
                 object.__setattr__(self, name, tuple(v))
             elif not isinstance(v, bool):
-                raise InputError(f"Task.{name}: expected true/false or one flag per block, got {v!r}")
+                raise InputError.of_field("Task", name, f"expected true/false or one flag per block, got {v!r}")
         if int(self.line_samples) < 2:
-            raise InputError(f"Task.line_samples: need at least 2, got {self.line_samples}")
+            raise InputError.of_field("Task", "line_samples", f"need at least 2, got {self.line_samples}")
 
     def uses(self, waypoint: str, block: int) -> bool:
         """Whether ``waypoint`` (``"lift"`` or ``"lay"``) is used for ``block`` (1-based)."""

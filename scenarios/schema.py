@@ -336,12 +336,12 @@ def _task(t: dict, scene: dict, err) -> Task:
             kw[k] = _number(v, key, err)
     try:
         return Task(**kw)
-    except (InputError, PlannerError) as e:
-        msg = str(e)
-        m = re.match(r"Task\.([\w.]+):\s*(.*)", msg)
-        if m:
-            raise err(f"task.{m.group(1)}", m.group(2)) from e
-        raise err("task", msg) from e
+    except InputError as e:
+        if e.key is not None:  # the Task field at fault: point at its line in [task]
+            raise err(f"task.{e.key}", e.detail) from e
+        raise err("task", str(e)) from e
+    except PlannerError as e:
+        raise err("task", str(e)) from e
 
 
 def _scene_layout(scene: dict) -> dict:
@@ -431,13 +431,15 @@ def build_scene(scn: Scenario):
         raise _from_twin(scn, "scene", e, f"{scn.path} [scene]") from e
 
 
-def _from_twin(scn: Scenario, section: str, e: Exception, source: str) -> ScenarioFileError:
-    """Re-word a twin ConfigError as a scenario error at ``section.key`` with its line."""
-    msg = str(e)
-    if msg.startswith(source + ": "):
-        msg = msg[len(source) + 2:]
-    m = re.search(r"key '([\w.]+)'", msg)
-    key = f"{section}.{m.group(1)}" if m and isinstance(scn.data.get(section), dict) else section
+def _from_twin(scn: Scenario, section: str, e, source: str) -> ScenarioFileError:
+    """Re-word a twin ConfigError ``e`` as a scenario error at ``section.key`` with its line.
+
+    The error's fields say where it is: ``e.source`` (when it is this
+    scenario's table, the message drops it: the scenario error names the
+    file) and ``e.key`` (a key path inside a table the scenario wrote).
+    """
+    msg = e.detail if e.source == source else str(e)
+    key = f"{section}.{e.key}" if e.key and isinstance(scn.data.get(section), dict) else section
     for f in reversed(scn.chain):
         line = line_of(f.read_text(encoding="utf-8"), key)
         if line:
