@@ -53,7 +53,7 @@ class RunOutcome:
 def versions() -> dict:
     out = {"rig": planner.__version__, "numpy": np.__version__, "python": platform.python_version()}
     try:
-        import pybullet
+        from twin.bullet import p as pybullet  # quietly: no banner on stdout
 
         out["pybullet_api"] = pybullet.getAPIVersion()
     except ImportError:

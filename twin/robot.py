@@ -19,16 +19,17 @@ import tempfile
 from collections import deque
 
 import numpy as np
-import pybullet as p
 
 from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from planner.errors import InputError
 from planner.robot import Feedback, Robot, check_setpoint
 
+from .bodies import build_scene
+from .bullet import p
 from .errors import ConfigError, TwinFault
 from .fastfk import FastFK
 from .profile import ArmProfile, load_profile
-from .scene import SceneDescription, build_scene
+from .scene import SceneDescription
 from .servo import compile_servo
 from .suction import SuctionCup
 from .urdf import CUP_LINK, arm_urdf

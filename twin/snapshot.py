@@ -6,7 +6,8 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
+
+from .bullet import p
 
 
 def write_png(path, rgb: np.ndarray) -> None:

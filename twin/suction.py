@@ -23,8 +23,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pybullet as p
 
+from .bullet import p
 from .profile import SuctionParams
 
 
