@@ -32,7 +32,7 @@ from hardware.serial_robot import SerialRobot  # noqa: E402
 
 
 def spawn(*args):
-    proc = subprocess.Popen([sys.executable, "-m", "hardware.emulator", *args], cwd=ROOT,
+    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli.emulate", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     line = proc.stdout.readline()
     if " on " not in line:

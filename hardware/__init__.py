@@ -1,12 +1,12 @@
 """Serial hardware adapter for the arm: frame codec, a Robot over any pyserial URL,
 a firmware emulator on a pseudo-terminal, and an adapter for vendor SDK objects.
 
-Imports :mod:`planner` (never the other way round). The twin is imported only
-by the emulator's ``--twin`` backend, lazily.
+Imports :mod:`planner` (never the other way round) and never the twin: the
+emulator drives any backend object (:mod:`hardware.backends`), and ``rig
+emulate --twin`` (:mod:`scenarios.cli.emulate`) wraps the twin in one.
 
 ``from hardware import SerialRobot, VendorRobot, Emulator, FaultConfig`` work;
-the submodules are loaded on first use (so ``python -m hardware.emulator``
-runs cleanly).
+the submodules are loaded on first use.
 """
 from .errors import CodecError, ConfigError, HardwareError, HardwareFault
 

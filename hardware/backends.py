@@ -8,6 +8,10 @@ A backend is the "physical arm" the emulator's firmware drives. Two kinds:
   :class:`planner.robot.KinematicRobot`, ...) stepped once per received
   SETPOINT, so the twin runs at the pace of the host (hardware in the loop).
   The firmware clock is then the robot's own clock.
+
+Nothing here imports the twin: whoever wants the twin behind the firmware
+builds the robot and hands it over (``rig emulate --twin``, in
+:mod:`scenarios.cli.emulate`).
 """
 from __future__ import annotations
 

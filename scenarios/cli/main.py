@@ -215,7 +215,7 @@ def _extra_commands():
 
     regs = list(logs.REGISTER)
     try:
-        from hardware.emulator import add_parser as add_emulate
+        from .emulate import register as add_emulate
     except ImportError:
         add_emulate = None
     if add_emulate is not None:

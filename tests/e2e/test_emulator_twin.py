@@ -4,9 +4,10 @@ import pytest
 
 pytest.importorskip("pybullet")
 
-from hardware.emulator import Emulator, make_backend  # noqa: E402
+from hardware.emulator import Emulator  # noqa: E402
 from hardware.serial_robot import SerialRobot  # noqa: E402
 from planner import build_plan, run_plan  # noqa: E402
+from scenarios.cli.emulate import make_backend  # noqa: E402
 from twin import TwinRobot  # noqa: E402
 
 #: Joint agreement between the twin run directly and the twin behind the link.

@@ -1,4 +1,4 @@
-"""The emulator as a separate process: `python -m hardware.emulator` (what `rig emulate` runs)."""
+"""The emulator as a separate process: `rig emulate` (scenarios/cli/emulate.py, registered with rig)."""
 import argparse
 import os
 import signal
@@ -8,14 +8,16 @@ import sys
 import numpy as np
 import pytest
 
-from hardware.emulator import add_parser, main
 from hardware.serial_robot import SerialRobot
+from scenarios.cli.emulate import add_parser, main, register
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+#: `rig ARGS` with this interpreter and this tree's code (what the installed entry point runs)
+RIG = [sys.executable, "-c", "import sys; from scenarios.cli.main import main; sys.exit(main(sys.argv[1:]))"]
 
 
 def _spawn(*args):
-    proc = subprocess.Popen([sys.executable, "-m", "hardware.emulator", *args], cwd=REPO,
+    proc = subprocess.Popen([*RIG, "emulate", *args], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     assert line.startswith("emulator: serving protocol v1 on /dev/"), line + proc.stderr.read()
@@ -83,3 +85,21 @@ def test_help_and_add_parser(capsys):
     assert callable(args.func)
     with pytest.raises(SystemExit):
         parser.parse_args(["emulate", "--twin", "weak", "--ideal"])
+
+
+def test_register_adds_rig_emulate_and_python_m_runs_it():
+    parser = argparse.ArgumentParser(prog="rig")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["emulate", "--kinematic", "--control-period", "0.02", "--fault-bits", "0x10"])
+    assert args.backend == "kinematic" and args.control_period == 0.02 and args.fault_fault_bits == 0x10
+    # the module runs on its own too (benchmarks/bench_serial.py spawns it so)
+    out = subprocess.run([sys.executable, "-m", "scenarios.cli.emulate", "--help"], cwd=REPO,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "--disconnect-after" in out.stdout, out.stderr
+
+
+def test_a_bad_flag_value_is_a_bad_input_exit(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--ideal", "--tau", "-1"])
+    assert e.value.code == 2
+    assert "rig emulate: error: IdealServo(tau): must be > 0 s" in capsys.readouterr().err
