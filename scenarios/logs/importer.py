@@ -21,7 +21,6 @@ import csv
 import io
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +29,7 @@ import numpy as np
 from planner import DEFAULT_ARM, N_JOINTS, fk, matrix_to_pose
 
 from ..errors import ScenarioError
+from ..tomlfile import TomlFile
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 MAP_KEYS = {"time", "time_unit", "units", "joints", "commanded", "velocities", "suction", "state", "delimiter"}
@@ -64,12 +64,13 @@ class ColumnMap:
     @classmethod
     def from_file(cls, path) -> "ColumnMap":
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError as e:
-            raise LogImportError(f"mapping {path}: no such file") from e
-        except tomllib.TOMLDecodeError as e:
-            raise LogImportError(f"mapping {path}: not valid TOML: {e}") from e
+        if not path.exists():
+            raise LogImportError(f"mapping {path}: no such file")
+
+        def error(file, _key, message):  # what TomlFile raises when it cannot read or parse the file
+            return LogImportError(f"mapping {file}: {message}")
+
+        data = TomlFile(path, error_cls=error).data
         unknown = set(data) - MAP_KEYS
         if unknown:
             raise LogImportError(f"mapping {path}: unknown key(s) {sorted(unknown)}; expected {sorted(MAP_KEYS)}")
