@@ -73,7 +73,9 @@ def _python(code: str) -> subprocess.CompletedProcess:
     return out
 
 
-LOADED = "import sys; print(json.dumps(sorted(m for m in ('pybullet', 'twin.robot', 'twin.bullet') if m in sys.modules)))"
+#: appended to a subprocess's code: print which of the simulator's modules got loaded
+LOADED = ("import sys; "
+          "print(json.dumps(sorted(m for m in ('pybullet', 'twin.robot', 'twin.bullet') if m in sys.modules)))")
 
 
 def test_loading_a_scenario_does_not_import_pybullet():
