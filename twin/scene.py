@@ -1,10 +1,11 @@
-"""The scene: table, pick platform, blocks, slot channel and target pad.
+"""The scene: table, pick platform, blocks, slot channel and target pad, as numbers.
 
 :class:`SceneDescription` holds every number of the lab's layout
 (``shared/arm.md``) with those as defaults; :func:`scene_from_dict` /
 :func:`load_scene` read the same fields from a mapping or a TOML file and
-name the file and key of anything wrong. :func:`build_scene` creates the
-bodies in one PyBullet client (every call passes ``physicsClientId``).
+name the file and key of anything wrong. This module is pure (no PyBullet):
+a scenario is loaded and checked without the simulator.
+:func:`twin.bodies.build_scene` creates the bodies in a PyBullet client.
 
 World frame = arm base frame (z up, the arm's foot at the origin, table top
 at z = 0). The slot is a channel of two walls parallel to the line A-B, far
@@ -17,13 +18,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
 
+from .configfile import read_toml
 from .errors import ConfigError
 
 
@@ -62,9 +62,10 @@ class SceneDescription:
 
     def __post_init__(self):
         if len(self.blocks) == 0:
-            raise ConfigError("SceneDescription.blocks: need at least one block")
+            raise ConfigError("SceneDescription.blocks: need at least one block", key="blocks")
         if self.goals is not None and len(self.goals) != len(self.blocks):
-            raise ConfigError(f"SceneDescription.goals: {len(self.goals)} goals for {len(self.blocks)} blocks")
+            raise ConfigError(f"SceneDescription.goals: {len(self.goals)} goals for {len(self.blocks)} blocks",
+                              key="goals")
 
     def replace(self, **changes) -> "SceneDescription":
         return dataclasses.replace(self, **changes)
@@ -104,98 +105,46 @@ def scene_from_dict(data: dict, source: str = "<dict>") -> SceneDescription:
     """Validate a mapping of :class:`SceneDescription` fields (unknown key = error naming it)."""
     names = [f.name for f in dataclasses.fields(SceneDescription)]
     if not isinstance(data, dict):
-        raise ConfigError(f"{source}: a scene must be a table, got {type(data).__name__}")
+        raise ConfigError(f"a scene must be a table, got {type(data).__name__}", source=source)
     vals = {}
     for k, v in data.items():
         if k not in names:
-            raise ConfigError(f"{source}: unknown key {k!r}; expected one of {names}")
-        where = f"{source}: key {k!r}"
+            raise ConfigError(f"unknown key {k!r}; expected one of {names}", source=source, key=k)
+        where = f"key {k!r}"
+
+        def bad(detail, k=k):
+            return ConfigError(detail, source=source, key=k)
 
         def num(x, what=where):
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                raise ConfigError(f"{what}: expected a finite number, got {x!r}")
+                raise bad(f"{what}: expected a finite number, got {x!r}")
             return float(x)
 
         if k in _TUPLE_N:
             if not isinstance(v, (list, tuple)) or len(v) != _TUPLE_N[k]:
-                raise ConfigError(f"{where}: expected a list of {_TUPLE_N[k]} numbers, got {v!r}")
+                raise bad(f"{where}: expected a list of {_TUPLE_N[k]} numbers, got {v!r}")
             vals[k] = tuple(num(x) for x in v)
         elif k in ("blocks", "goals"):
             n = 2 if k == "blocks" else 3
             if not isinstance(v, (list, tuple)) or not all(isinstance(r, (list, tuple)) and len(r) == n for r in v):
-                raise ConfigError(f"{where}: expected a list of [{'x, y' if n == 2 else 'x, y, z'}] rows, got {v!r}")
+                raise bad(f"{where}: expected a list of [{'x, y' if n == 2 else 'x, y, z'}] rows, got {v!r}")
             vals[k] = tuple(tuple(num(x, f"{where}[{i}]") for x in r) for i, r in enumerate(v))
         else:
             x = num(v)
             if x < 0 or (x == 0 and k not in _NONNEG):
-                raise ConfigError(f"{where}: expected a {'non-negative' if k in _NONNEG else 'positive'} "
-                                  f"number, got {x}")
+                raise bad(f"{where}: expected a {'non-negative' if k in _NONNEG else 'positive'} number, got {x}")
             vals[k] = x
     try:
         return SceneDescription(**vals)
     except ConfigError as e:
-        raise ConfigError(f"{source}: {e}") from e
+        raise ConfigError(e.detail, source=source, key=e.key) from e
 
 
 def load_scene(path) -> SceneDescription:
     """Read a scene TOML file (top-level keys = :class:`SceneDescription` fields)."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = read_toml(path, str(path))
     except FileNotFoundError as e:
         raise ConfigError(f"scene file {path}: no such file") from e
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML: {e}") from e
     return scene_from_dict(data, source=str(path))
-
-
-@dataclass
-class SceneBodies:
-    """Body ids of one built scene."""
-
-    table: int
-    platform: int
-    pad: int
-    walls: list
-    blocks: list
-
-    @property
-    def supports(self) -> tuple:
-        """Bodies a block rests on: table, platform, pad."""
-        return (self.table, self.platform, self.pad)
-
-
-def _box(cid, half, pos, yaw=0.0, mass=0.0, rgba=(0.7, 0.7, 0.7, 1)) -> int:
-    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(half), physicsClientId=cid)
-    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(half), rgbaColor=list(rgba), physicsClientId=cid)
-    orn = p.getQuaternionFromEuler([0, 0, yaw], physicsClientId=cid)
-    return p.createMultiBody(baseMass=mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-                             basePosition=list(pos), baseOrientation=orn, physicsClientId=cid)
-
-
-_BLOCK_COLORS = [(0.85, 0.15, 0.15, 1), (0.15, 0.35, 0.85, 1), (0.15, 0.7, 0.25, 1), (0.9, 0.8, 0.1, 1)]
-
-
-def build_scene(cid: int, scene: SceneDescription) -> SceneBodies:
-    """Create the scene's bodies in client ``cid``; blocks rest on the platform."""
-    s = scene
-    tx, ty = s.table_size
-    table = _box(cid, [tx / 2, ty / 2, s.table_thickness / 2], [0, 0, -s.table_thickness / 2],
-                 rgba=(0.75, 0.65, 0.5, 1))
-    px, py = s.platform_size
-    platform = _box(cid, [px / 2, py / 2, s.platform_top / 2], [*s.platform_center, s.platform_top / 2],
-                    rgba=(0.55, 0.55, 0.6, 1))
-    qx, qy = s.pad_size
-    pad = _box(cid, [qx / 2, qy / 2, s.pad_top / 2], [*s.pad_center, s.pad_top / 2], rgba=(0.3, 0.6, 0.3, 1))
-    walls = [_box(cid, half, c, yaw, rgba=(0.6, 0.6, 0.65, 0.6)) for c, half, yaw in s.slot_walls()]
-    for b in (table, platform, pad, *walls):
-        p.changeDynamics(b, -1, lateralFriction=s.surface_friction, restitution=0.0, physicsClientId=cid)
-    h = s.block_size / 2
-    blocks = []
-    for k in range(len(s.blocks)):
-        b = _box(cid, [h, h, h], s.block_start(k), mass=s.block_mass, rgba=_BLOCK_COLORS[k % len(_BLOCK_COLORS)])
-        p.changeDynamics(b, -1, lateralFriction=s.block_friction, restitution=s.block_restitution,
-                         spinningFriction=0.001, rollingFriction=0.0, linearDamping=0.0, angularDamping=0.0,
-                         physicsClientId=cid)
-        blocks.append(b)
-    return SceneBodies(table=table, platform=platform, pad=pad, walls=walls, blocks=blocks)
