@@ -315,106 +315,156 @@ def build_plan(task: Task | None = None, arm: ArmModel = DEFAULT_ARM, *, check: 
     before anything moves.
     """
     task = task if task is not None else default_task()
-    dur = task.durations
     q0 = np.asarray(task.q0, dtype=float)
     if q0.shape != (N_JOINTS,) or not arm.within_limits(q0):
         raise PlanError(f"Task.q0: expected 6 joint angles inside the limits, got {task.q0!r}")
-    segments, waypoints, lines = [], [], []
-    t = 0.0
-
-    def add(name, block, traj, suction):
-        nonlocal t
-        segments.append(Segment(name, block, traj, suction, t0=t))
-        t += traj.duration
-
+    timeline, waypoints, lines = _Timeline(), [], []
     for b, (px, py) in enumerate(task.picks, start=1):
-        place_z = task.place_z + (b - 1) * task.block_size
-        wp = {"q0": q0}
-        wp["start"] = _ik(task, "start", b, (px, py, task.pick_z), q0, arm)
-        lift, lay = task.uses("lift", b), task.uses("lay", b)
-        if lift:
-            wp["lift"] = _ik(task, "lift", b, (px, py, task.pick_z + task.lift_height), wp["start"], arm)
-        wp["A"] = _ik(task, "A", b, task.slot_a, wp.get("lift", wp["start"]), arm)
-        try:
-            line = CartesianLine(task.pose(task.slot_a), task.pose(task.slot_b), dur["line"], wp["A"], arm,
-                                 n_samples=task.line_samples,
-                                 time_law="constant" if task.line_ends == "velocity" else "rest")
-        except IKError as e:
-            raise PlanError(f"block {b}: line A=>B: {e}") from e
-        wp["A"], wp["B"] = line.q_samples[0], line.q_samples[-1]
-        end_xyz = (task.place_xy[0], task.place_xy[1], place_z)
-        if lay:
-            wp["lay"] = _ik(task, "lay", b, (end_xyz[0], end_xyz[1], place_z + task.lay_height), wp["B"], arm,
-                            yaw=task.place_yaw)
-        wp["end"] = _ik(task, "end", b, end_xyz, wp.get("lay", wp["B"]), arm, yaw=task.place_yaw)
-        if task.line_ends == "velocity":
-            vA = line.boundary_velocity("start", task.boundary_velocity)
-            vB = line.boundary_velocity("end", task.boundary_velocity)
-        else:
-            vA = vB = np.zeros(N_JOINTS)
-
-        poses = {"start": task.pose((px, py, task.pick_z)), "end": task.pose(end_xyz, task.place_yaw)}
-        if lift:
-            poses["lift"] = task.pose((px, py, task.pick_z + task.lift_height))
-        if lay:
-            poses["lay"] = task.pose((end_xyz[0], end_xyz[1], place_z + task.lay_height), task.place_yaw)
-
-        def through(a, via, c, T, v0, v1, suction):
-            """The arrow a -> via -> c, by the task's via path; adds one segment, or two for vertical legs."""
-            q_from, q_via, q_to = wp.get(a, q0), wp[via], wp.get(c, q0)
-            if task.via_path == "vertical":
-                # the vertical leg is the short one next to the pick or the place: a straight line at rest
-                # on both ends, so the block leaves and meets the surface straight down
-                leg_first = a in ("start", "end")  # the leg is the end of the arrow at the pick or the place
-                t_leg = task.leg_time
-                if t_leg >= T:
-                    raise PlanError(f"block {b}: arrow {a}->{via}->{c} lasts {T} s, not more than its vertical "
-                                    f"leg (leg_time {t_leg} s); lengthen the arrow or shorten leg_time")
-                pa, pb = (poses[a], poses[via]) if leg_first else (poses[via], poses[c])
-                qa = q_from if leg_first else q_via
-                try:
-                    leg = CartesianLine(pa, pb, t_leg, qa, arm, n_samples=100, time_law="rest")
-                except IKError as e:
-                    raise PlanError(f"block {b}: vertical leg {a if leg_first else via}->"
-                                    f"{via if leg_first else c}: {e}") from e
-                if leg_first:
-                    add(f"{a}->{via}", b, leg, suction)
-                    add(f"{via}->{c}", b, Quintic(q_via, q_to, T - t_leg, v1=v1), suction)
-                else:
-                    add(f"{a}->{via}", b, Quintic(q_from, q_via, T - t_leg, v0=v0), suction)
-                    add(f"{via}->{c}", b, leg, suction)
-                return
-            t1 = via_time_fraction(q_from, q_via, q_to, task.via_fraction) * T
-            if task.via_path == "via":
-                traj = ViaQuintic(q_from, q_via, q_to, t1, T, v0=v0, v1=v1,
-                                  vm=via_velocity(q_from, q_via, q_to, t1, T))
-            else:
-                traj = SeedThreePoint(q_from, q_via, q_to, t1, T, vm=(q_to - q_from) / T, v0=v0, v1=v1)
-            add(f"{a}->{via}->{c}", b, traj, suction)
-
-        if task.approach and lift:
-            through("q0", "lift", "start", dur["to_start"], 0.0, 0.0, False)
-        else:
-            add("q0->start", b, Quintic(q0, wp["start"], dur["to_start"]), False)
-        add("grip", b, Dwell(wp["start"], dur["grip"]), True)
-        if lift:
-            through("start", "lift", "A", dur["to_a"], 0.0, vA, True)
-        else:
-            add("start->A", b, Quintic(wp["start"], wp["A"], dur["to_a"], v1=vA), True)
-        add("A=>B", b, line, True)
-        if lay:
-            through("B", "lay", "end", dur["to_end"], vB, 0.0, True)
-        else:
-            add("B->end", b, Quintic(wp["B"], wp["end"], dur["to_end"], v0=vB), True)
-        add("release", b, Dwell(wp["end"], dur["release"]), False)
-        if task.retreat and lay:
-            through("end", "lay", "q0", dur["to_q0"], 0.0, 0.0, False)
-        else:
-            add("end->q0", b, Quintic(wp["end"], q0, dur["to_q0"]), False)
+        wp, line = _block_waypoints(task, arm, b, px, py, q0)
+        _add_block_segments(timeline, task, arm, b, wp, _block_poses(task, b, px, py), line)
         waypoints.append(wp)
         lines.append(line)
-
-    plan = Plan(segments=segments, waypoints=waypoints, task=task, arm=arm, lines=lines)
+    plan = Plan(segments=timeline.segments, waypoints=waypoints, task=task, arm=arm, lines=lines)
     if check:
         raise_if_violated(plan.check(control_period), "plan")
     return plan
+
+
+class _Timeline:
+    """The plan's segments so far, each starting where the previous one ends."""
+
+    def __init__(self):
+        self.segments: list = []
+        self.t = 0.0
+
+    def add(self, name: str, block: int, traj, suction: bool) -> None:
+        self.segments.append(Segment(name, block, traj, suction, t0=self.t))
+        self.t += traj.duration
+
+
+def _end_xyz(task: Task, b: int) -> tuple:
+    """Where block ``b`` (1-based) ends: on the place, stacked on the blocks before it."""
+    return (task.place_xy[0], task.place_xy[1], task.place_z + (b - 1) * task.block_size)
+
+
+def _block_poses(task: Task, b: int, px: float, py: float) -> dict:
+    """Cup poses of block ``b``'s vertical-leg ends: start, end, and lift and lay where used."""
+    end_xyz = _end_xyz(task, b)
+    poses = {"start": task.pose((px, py, task.pick_z)), "end": task.pose(end_xyz, task.place_yaw)}
+    if task.uses("lift", b):
+        poses["lift"] = task.pose((px, py, task.pick_z + task.lift_height))
+    if task.uses("lay", b):
+        poses["lay"] = task.pose((end_xyz[0], end_xyz[1], end_xyz[2] + task.lay_height), task.place_yaw)
+    return poses
+
+
+def _line(task: Task, arm: ArmModel, b: int, q_a) -> CartesianLine:
+    """Block ``b``'s line A=>B through IK, starting from the joint angles ``q_a`` near A."""
+    try:
+        return CartesianLine(task.pose(task.slot_a), task.pose(task.slot_b), task.durations["line"], q_a, arm,
+                             n_samples=task.line_samples,
+                             time_law="constant" if task.line_ends == "velocity" else "rest")
+    except IKError as e:
+        raise PlanError(f"block {b}: line A=>B: {e}") from e
+
+
+def _block_waypoints(task: Task, arm: ArmModel, b: int, px: float, py: float, q0) -> tuple:
+    """Block ``b``'s joint-space waypoints, each solved near the one before it, and its line.
+
+    Returns ``(wp, line)``: ``wp`` maps q0, start, lift, A, B, lay, end (lift
+    and lay where used) to joint angles; A and B are the line's own ends.
+    """
+    wp = {"q0": q0}
+    wp["start"] = _ik(task, "start", b, (px, py, task.pick_z), q0, arm)
+    if task.uses("lift", b):
+        wp["lift"] = _ik(task, "lift", b, (px, py, task.pick_z + task.lift_height), wp["start"], arm)
+    wp["A"] = _ik(task, "A", b, task.slot_a, wp.get("lift", wp["start"]), arm)
+    line = _line(task, arm, b, wp["A"])
+    wp["A"], wp["B"] = line.q_samples[0], line.q_samples[-1]
+    end_xyz = _end_xyz(task, b)
+    if task.uses("lay", b):
+        wp["lay"] = _ik(task, "lay", b, (end_xyz[0], end_xyz[1], end_xyz[2] + task.lay_height), wp["B"], arm,
+                        yaw=task.place_yaw)
+    wp["end"] = _ik(task, "end", b, end_xyz, wp.get("lay", wp["B"]), arm, yaw=task.place_yaw)
+    return wp, line
+
+
+def _line_end_velocities(task: Task, line: CartesianLine) -> tuple:
+    """Joint velocities at A and B: the line's own (``line_ends = "velocity"``) or rest."""
+    if task.line_ends == "velocity":
+        return (line.boundary_velocity("start", task.boundary_velocity),
+                line.boundary_velocity("end", task.boundary_velocity))
+    v = np.zeros(N_JOINTS)
+    return v, v
+
+
+def _add_block_segments(timeline: _Timeline, task: Task, arm: ArmModel, b: int, wp: dict, poses: dict,
+                        line: CartesianLine) -> None:
+    """Block ``b``'s segments, pick to home, in order (see the table of this module)."""
+    dur, q0 = task.durations, wp["q0"]
+    lift, lay = task.uses("lift", b), task.uses("lay", b)
+    vA, vB = _line_end_velocities(task, line)
+    arrow = dict(timeline=timeline, task=task, arm=arm, b=b, wp=wp, poses=poses)
+    if task.approach and lift:
+        _add_arrow(**arrow, a="q0", via="lift", c="start", T=dur["to_start"], v0=0.0, v1=0.0, suction=False)
+    else:
+        timeline.add("q0->start", b, Quintic(q0, wp["start"], dur["to_start"]), False)
+    timeline.add("grip", b, Dwell(wp["start"], dur["grip"]), True)
+    if lift:
+        _add_arrow(**arrow, a="start", via="lift", c="A", T=dur["to_a"], v0=0.0, v1=vA, suction=True)
+    else:
+        timeline.add("start->A", b, Quintic(wp["start"], wp["A"], dur["to_a"], v1=vA), True)
+    timeline.add("A=>B", b, line, True)
+    if lay:
+        _add_arrow(**arrow, a="B", via="lay", c="end", T=dur["to_end"], v0=vB, v1=0.0, suction=True)
+    else:
+        timeline.add("B->end", b, Quintic(wp["B"], wp["end"], dur["to_end"], v0=vB), True)
+    timeline.add("release", b, Dwell(wp["end"], dur["release"]), False)
+    if task.retreat and lay:
+        _add_arrow(**arrow, a="end", via="lay", c="q0", T=dur["to_q0"], v0=0.0, v1=0.0, suction=False)
+    else:
+        timeline.add("end->q0", b, Quintic(wp["end"], q0, dur["to_q0"]), False)
+
+
+def _add_arrow(timeline: _Timeline, task: Task, arm: ArmModel, b: int, wp: dict, poses: dict, *, a: str,
+               via: str, c: str, T: float, v0, v1, suction: bool) -> None:
+    """The arrow a -> via -> c, by the task's via path: one segment, or two with a vertical leg."""
+    if task.via_path == "vertical":
+        _add_vertical_arrow(timeline, task, arm, b, wp, poses, a, via, c, T, v0, v1, suction)
+        return
+    q_from, q_via, q_to = wp[a], wp[via], wp[c]
+    t1 = via_time_fraction(q_from, q_via, q_to, task.via_fraction) * T
+    if task.via_path == "via":
+        traj = ViaQuintic(q_from, q_via, q_to, t1, T, v0=v0, v1=v1, vm=via_velocity(q_from, q_via, q_to, t1, T))
+    else:
+        traj = SeedThreePoint(q_from, q_via, q_to, t1, T, vm=(q_to - q_from) / T, v0=v0, v1=v1)
+    timeline.add(f"{a}->{via}->{c}", b, traj, suction)
+
+
+def _add_vertical_arrow(timeline: _Timeline, task: Task, arm: ArmModel, b: int, wp: dict, poses: dict,
+                        a: str, via: str, c: str, T: float, v0, v1, suction: bool) -> None:
+    """The arrow a -> via -> c as a quintic and a vertical leg.
+
+    The vertical leg is the short one next to the pick or the place: a
+    straight line at rest on both ends, so the block leaves and meets the
+    surface straight down.
+    """
+    q_from, q_via, q_to = wp[a], wp[via], wp[c]
+    leg_first = a in ("start", "end")  # the leg is the end of the arrow at the pick or the place
+    t_leg = task.leg_time
+    if t_leg >= T:
+        raise PlanError(f"block {b}: arrow {a}->{via}->{c} lasts {T} s, not more than its vertical "
+                        f"leg (leg_time {t_leg} s); lengthen the arrow or shorten leg_time")
+    pa, pb = (poses[a], poses[via]) if leg_first else (poses[via], poses[c])
+    qa = q_from if leg_first else q_via
+    try:
+        leg = CartesianLine(pa, pb, t_leg, qa, arm, n_samples=100, time_law="rest")
+    except IKError as e:
+        raise PlanError(f"block {b}: vertical leg {a if leg_first else via}->"
+                        f"{via if leg_first else c}: {e}") from e
+    if leg_first:
+        timeline.add(f"{a}->{via}", b, leg, suction)
+        timeline.add(f"{via}->{c}", b, Quintic(q_via, q_to, T - t_leg, v1=v1), suction)
+    else:
+        timeline.add(f"{a}->{via}", b, Quintic(q_from, q_via, T - t_leg, v0=v0), suction)
+        timeline.add(f"{via}->{c}", b, leg, suction)
