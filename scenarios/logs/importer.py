@@ -222,12 +222,39 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
     """Read a foreign CSV; return ``(df, report)`` with ``df`` in the rig's log columns.
 
     Raises :class:`LogImportError` on the first problem that was not repaired.
+    The steps, in order: read the table, map its columns, convert time and
+    angles to seconds and radians, put the rows in time order, check the
+    joint limits, build the log frame, and find the gaps.
     """
-    import pandas as pd
-
     path = Path(path)
     mapping = mapping or ColumnMap()
     mapping.validate()
+    where = str(path)
+    report = ImportReport(source=path, mapping={})
+    raw = _read_table(path, mapping.delimiter, drop_truncated, report)
+    m = guess_mapping(list(raw.columns), mapping, report, where)
+    report.mapping = {k: getattr(m, k) for k in sorted(MAP_KEYS) if getattr(m, k) is not None}
+    t = _time_seconds(raw, m, report, where)
+    values = _numeric_columns(raw, m, where)
+    scale = _angle_scale(values, m, report)
+    idx, t = _time_order(t, m, sort, drop_duplicates, report, where)
+    q = np.stack([values[c][idx] * scale for c in m.joints], axis=1)
+    _check_joint_limits(q, idx, m, arm, where)
+    df = _log_frame(raw, m, t, q, idx, values, scale, arm, report, where)
+    report.rows = len(df)
+    _find_gaps(t, gap_factor, report)
+    return df, report
+
+
+def _row(i: int) -> str:
+    """Data row ``i`` (0-based) and its line in the file (the header is line 1)."""
+    return f"row {i} (line {i + 2})"
+
+
+def _read_table(path: Path, delimiter: str | None, drop_truncated: bool, report: ImportReport):
+    """The file as a DataFrame of its raw columns (names stripped), a truncated last row dropped on request."""
+    import pandas as pd
+
     where = str(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -235,8 +262,7 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
         raise LogImportError(f"{where}: no such file") from e
     except UnicodeDecodeError as e:
         raise LogImportError(f"{where}: not UTF-8 text: {e}") from e
-    report = ImportReport(source=path, mapping={})
-    delim = mapping.delimiter
+    delim = delimiter
     if delim is None:
         try:
             delim = csv.Sniffer().sniff(text.splitlines()[0] if text else ",", delimiters=",;\t ").delimiter
@@ -257,13 +283,13 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
                                "fields than the header); pass --drop-truncated to drop it")
         raw = raw.iloc[:-1].reset_index(drop=True)
         report.repairs.append(f"dropped the truncated last row (line {n_file_rows + 1})")
-    m = guess_mapping(list(raw.columns), mapping, report, where)
-    report.mapping = {k: getattr(m, k) for k in sorted(MAP_KEYS) if getattr(m, k) is not None}
+    return raw
 
-    def line(i):
-        return f"row {i} (line {i + 2})"
 
-    # time
+def _time_seconds(raw, m: ColumnMap, report: ImportReport, where: str) -> np.ndarray:
+    """The time column in seconds from its first row, in file order; the unit guessed when not given."""
+    import pandas as pd
+
     tcol = raw[m.time]
     unit = m.time_unit
     if unit is None:
@@ -274,56 +300,77 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
         bad = ts.isna().to_numpy()
         if bad.any():
             i = int(np.argmax(bad))
-            raise LogImportError(f"{where}: {line(i)}, column {m.time!r}: {tcol.iloc[i]!r} is not a timestamp")
-        t = (ts - ts.iloc[0]).dt.total_seconds().to_numpy(float)
-    else:
-        tn = pd.to_numeric(tcol, errors="coerce").to_numpy(float)
-        _finite_or_fail(tn, m.time, where, line)
-        t = (tn - tn[0]) * TIME_UNITS[unit]
-    # angles
-    units = m.units
-    angle_cols = list(m.joints) + list(m.commanded or [])
+            raise LogImportError(f"{where}: {_row(i)}, column {m.time!r}: {tcol.iloc[i]!r} is not a timestamp")
+        return (ts - ts.iloc[0]).dt.total_seconds().to_numpy(float)
+    tn = pd.to_numeric(tcol, errors="coerce").to_numpy(float)
+    _finite_or_fail(tn, m.time, where, _row)
+    return (tn - tn[0]) * TIME_UNITS[unit]
+
+
+def _numeric_columns(raw, m: ColumnMap, where: str) -> dict:
+    """Every angle and velocity column as finite floats in the file's units, by column name."""
+    import pandas as pd
+
     values = {}
-    for c in angle_cols + list(m.velocities or []):
+    for c in list(m.joints) + list(m.commanded or []) + list(m.velocities or []):
         v = pd.to_numeric(raw[c], errors="coerce").to_numpy(float)
-        _finite_or_fail(v, c, where, line, raw[c])
+        _finite_or_fail(v, c, where, _row, raw[c])
         values[c] = v
+    return values
+
+
+def _angle_scale(values: dict, m: ColumnMap, report: ImportReport) -> float:
+    """Radians per unit of the file's angles; degrees or radians guessed from the values when not given."""
+    units = m.units
     if units is None:
         biggest = max(np.abs(values[c]).max() for c in m.joints)
         units = "deg" if biggest > 2 * math.pi + 0.1 or any("deg" in c.lower() for c in m.joints) else "rad"
         report.assumptions.append(f"angles in {units} (largest |angle| {biggest:.3f})")
-    scale = math.pi / 180 if units == "deg" else 1.0
-    # order, duplicates
+    return math.pi / 180 if units == "deg" else 1.0
+
+
+def _time_order(t, m: ColumnMap, sort: bool, drop_duplicates: bool, report: ImportReport, where: str) -> tuple:
+    """``(idx, t)``: the file rows to keep, in time order, and their times.
+
+    Rows out of order and duplicate timestamps fail unless ``sort`` /
+    ``drop_duplicates`` repair them (the first row of a timestamp is kept).
+    """
     order_bad = np.flatnonzero(np.diff(t) < 0)
     if order_bad.size:
         i = int(order_bad[0]) + 1
         if not sort:
-            raise LogImportError(f"{where}: {line(i)}, column {m.time!r}: time {t[i]:.6f} s is before the previous "
+            raise LogImportError(f"{where}: {_row(i)}, column {m.time!r}: time {t[i]:.6f} s is before the previous "
                                f"row's {t[i - 1]:.6f} s (rows out of order); pass --sort to sort by time")
+        report.repairs.append(f"sorted {order_bad.size} out-of-order row(s) by time (first at {_row(i)})")
     perm = np.argsort(t, kind="stable")
-    if order_bad.size:
-        report.repairs.append(f"sorted {order_bad.size} out-of-order row(s) by time (first at {line(i)})")
     t = t[perm]
     dup = np.flatnonzero(np.diff(t) == 0) + 1
     keep = np.ones(len(t), bool)
     if dup.size:
         i = int(perm[dup[0]])
         if not drop_duplicates:
-            raise LogImportError(f"{where}: {line(i)}, column {m.time!r}: duplicate timestamp {t[dup[0]]:.6f} s; "
+            raise LogImportError(f"{where}: {_row(i)}, column {m.time!r}: duplicate timestamp {t[dup[0]]:.6f} s; "
                                "pass --drop-duplicates to keep the first row of each timestamp")
         keep[dup] = False
-        report.repairs.append(f"dropped {dup.size} row(s) with a duplicate timestamp (first at {line(i)})")
-    idx = perm[keep]
-    t = t[keep]
-    q = np.stack([values[c][idx] * scale for c in m.joints], axis=1)
-    # limits
+        report.repairs.append(f"dropped {dup.size} row(s) with a duplicate timestamp (first at {_row(i)})")
+    return perm[keep], t[keep]
+
+
+def _check_joint_limits(q, idx, m: ColumnMap, arm, where: str) -> None:
+    """Fail on the first measured angle beyond its joint's limits (``q`` rad, row ``r`` is file row ``idx[r]``)."""
     over = (q < arm.q_min - 1e-9) | (q > arm.q_max + 1e-9)
     if over.any():
         r, j = np.argwhere(over)[0]
         i = int(idx[r])
-        raise LogImportError(f"{where}: {line(i)}, column {m.joints[j]!r}: joint{j + 1} = "
+        raise LogImportError(f"{where}: {_row(i)}, column {m.joints[j]!r}: joint{j + 1} = "
                            f"{np.degrees(q[r, j]):.2f} deg is beyond its limit [{np.degrees(arm.q_min[j]):.0f}, "
                            f"{np.degrees(arm.q_max[j]):.0f}] deg (wrong units? use --deg or --rad)")
+
+
+def _log_frame(raw, m: ColumnMap, t, q, idx, values: dict, scale: float, arm, report: ImportReport, where: str):
+    """The rig's log columns (``docs/log-format.md``): time, joints, commands, velocities, suction, state, cup."""
+    import pandas as pd
+
     out = {"t": t}
     for j in range(N_JOINTS):
         out[f"q_{j + 1}"] = q[:, j]
@@ -340,7 +387,7 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
             out[f"qd_{j + 1}"] = qd[:, j]
         report.assumptions.append("joint velocities by central differences of the measured angles")
     if m.suction:
-        out["suction"] = _suction_values(raw[m.suction], where, m.suction, line)[idx]
+        out["suction"] = _suction_values(raw[m.suction], where, m.suction, _row)[idx]
     if m.state:
         out["segment"] = raw[m.state].astype(str).to_numpy()[idx]
     cup = matrix_to_pose(fk(q, arm))
@@ -350,14 +397,16 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
         cc = fk(np.stack([out[f"q_cmd_{j + 1}"] for j in range(N_JOINTS)], axis=1), arm)[:, :3, 3]
         for k, name in enumerate(["cup_cmd_x", "cup_cmd_y", "cup_cmd_z"]):
             out[name] = cc[:, k]
-    df = pd.DataFrame(out)
-    report.rows = len(df)
+    return pd.DataFrame(out)
+
+
+def _find_gaps(t, gap_factor: float, report: ImportReport) -> None:
+    """The median period, and every step over ``gap_factor`` times it, into the report (gaps are kept)."""
     dts = np.diff(t)
     if dts.size:
         report.median_dt = float(np.median(dts))
         for k in np.flatnonzero(dts > gap_factor * report.median_dt):
             report.gaps.append((int(k) + 1, float(t[k]), float(t[k + 1]), float(dts[k])))
-    return df, report
 
 
 def _guess_time_unit(name: str, col) -> str:
