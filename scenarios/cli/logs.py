@@ -31,7 +31,7 @@ def cmd_check(args) -> int:
 
     from ..logs.format import read_log
     from ..schema import load_scenario
-    from ..gate.checks import check_log, check_plan
+    from ..gate import check_log, check_plan
 
     if _is_log(args.target):
         report = check_log(read_log(args.target), measured="gate" if args.gate_measured else "report")

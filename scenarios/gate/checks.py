@@ -44,15 +44,16 @@ file, and gate too only with ``check_log(..., measured="gate")``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from planner import DEFAULT_ARM, N_JOINTS, ArmModel, fk
 from planner.limits import check_limits, differenced
 
-from ..errors import ScenarioError
+from .errors import GateError
+from .measures import differenced_jerk, ldlj, smooth, sparc
+from .report import Finding, GateReport
 
 #: Segments where the arm stands still on purpose (a join into or out of them may stop).
 DWELL_SEGMENTS = ("grip", "release")
@@ -67,10 +68,6 @@ _LINE_ENDS = {"A=>B": ("A", "B")}
 CHECKS = ("position_limit", "velocity_limit", "acceleration_limit", "jerk_peak", "jerk_rms",
           "velocity_continuity", "stall", "sparc", "ldlj")
 MEASURED_MODES = ("report", "gate", "skip")
-
-
-class GateError(ScenarioError):
-    """Bad input to the smoothness gate (shapes, labels, bounds, a log without the columns)."""
 
 
 @dataclass(frozen=True)
@@ -152,266 +149,6 @@ class GateBounds:
                 "no_stop_segments": list(self.no_stop_segments)}
 
 
-_UNITS = {"position_limit": "deg", "velocity_limit": "deg/s", "acceleration_limit": "deg/s^2",
-          "jerk_peak": "deg/s^3", "jerk_rms": "deg/s^3", "velocity_continuity": "deg/s", "stall": "mm/s",
-          "sparc": "", "ldlj": ""}
-#: checks whose value must stay at or above the bound (the others at or below)
-_LOWER_BOUND = {"stall", "sparc", "ldlj"}
-
-
-@dataclass(frozen=True)
-class Finding:
-    """One check on one segment (or join, or movement) of one data source.
-
-    ``check``: one of :data:`CHECKS`; ``segment``: the segment label, a join
-    ``"left | right"`` or a movement ``"a + b + c"``; ``block``: 1-based
-    block (0 when unknown); ``joint``: 1-based joint or None (cup-based
-    checks); ``time``: where the value occurs (s); ``value`` and ``bound`` in
-    ``unit``; ``source``: ``"plan"``, ``"commanded"`` or ``"measured"``;
-    ``gating``: whether a failure fails the gate; ``detail``: extra words.
-    """
-
-    check: str
-    segment: str
-    block: int
-    joint: int | None
-    time: float | None
-    value: float
-    bound: float | None
-    passed: bool
-    source: str = "plan"
-    gating: bool = True
-    detail: str = ""
-
-    @property
-    def unit(self) -> str:
-        return _UNITS.get(self.check, "")
-
-    @property
-    def margin(self) -> float | None:
-        """How far inside (+) or outside (-) the bound the value is, in ``unit``."""
-        if self.bound is None:
-            return None
-        return (self.value - self.bound) if self.check in _LOWER_BOUND else (self.bound - self.value)
-
-    def message(self) -> str:
-        where = f"block {self.block} {self.segment}" if self.block else self.segment
-        joint = f" joint{self.joint}" if self.joint else ""
-        at = f" at t={self.time:.3f} s" if self.time is not None else ""
-        u = f" {self.unit}" if self.unit else ""
-        if self.bound is None:
-            verdict = f"{self.value:.4g}{u} (reported, no bound)"
-        else:
-            rel = ">=" if self.check in _LOWER_BOUND else "<="
-            if self.passed:
-                verdict = f"{self.value:.4g}{u} {rel} {self.bound:.4g}{u}"
-            else:
-                verdict = (f"{self.value:.4g}{u} breaks {rel} {self.bound:.4g}{u} "
-                           f"by {abs(self.margin):.4g}{u}")
-        extra = f"; {self.detail}" if self.detail else ""
-        return f"{self.check} [{self.source}] {where}{joint}{at}: {verdict}{extra}"
-
-    def to_dict(self) -> dict:
-        return {"check": self.check, "segment": self.segment, "block": self.block, "joint": self.joint,
-                "time": self.time, "value": self.value, "bound": self.bound, "unit": self.unit,
-                "passed": self.passed, "source": self.source, "gating": self.gating, "detail": self.detail}
-
-
-@dataclass
-class GateReport:
-    """Every finding of one gate run; ``passed`` when no gating finding failed."""
-
-    findings: list
-    bounds: GateBounds
-    name: str = "smoothness"
-    notes: list = field(default_factory=list)
-
-    @property
-    def passed(self) -> bool:
-        return all(f.passed for f in self.findings if f.gating)
-
-    @property
-    def failures(self) -> list:
-        """The failed gating findings."""
-        return [f for f in self.findings if f.gating and not f.passed]
-
-    @property
-    def warnings(self) -> list:
-        """The failed findings that do not gate (measured data by default)."""
-        return [f for f in self.findings if not f.gating and not f.passed]
-
-    def select(self, check: str | None = None, source: str | None = None, passed: bool | None = None) -> list:
-        return [f for f in self.findings if (check is None or f.check == check)
-                and (source is None or f.source == source) and (passed is None or f.passed == passed)]
-
-    def to_dict(self) -> dict:
-        return {"name": self.name, "passed": self.passed, "bounds": self.bounds.to_dict(),
-                "notes": list(self.notes), "findings": [f.to_dict() for f in self.findings]}
-
-    def text(self, verbose: bool = False) -> str:
-        """Readable report: verdict, one line per failure, a per-check summary (all findings if ``verbose``)."""
-        fails, warns = self.failures, self.warnings
-        head = (f"{self.name}: PASSED ({len(self.findings)} checks)" if self.passed else
-                f"{self.name}: FAILED ({len(fails)} of {len(self.findings)} checks failed)")
-        lines = [head]
-        lines += [f"note: {n}" for n in self.notes]
-        if fails:
-            lines.append("")
-            lines.append("failures:")
-            lines += [f"  FAIL {f.message()}" for f in fails]
-        if warns:
-            lines.append("")
-            lines.append("measured data (reported, not gating):")
-            lines += [f"  WARN {f.message()}" for f in warns]
-        lines.append("")
-        lines.append(f"{'check':<22}{'source':<11}{'n':>4}{'failed':>8}  worst")
-        groups: dict = {}
-        for f in self.findings:
-            groups.setdefault((f.check, f.source), []).append(f)
-        for (check, source), fs in groups.items():
-            nf = sum(not f.passed for f in fs)
-            bounded = [f for f in fs if f.margin is not None]
-            if bounded:
-                w = min(bounded, key=lambda f: f.margin)
-            else:
-                w = min(fs, key=lambda f: f.value)
-            where = f"block {w.block} {w.segment}" if w.block else w.segment
-            bound = f" (bound {w.bound:.4g})" if w.bound is not None else ""
-            lines.append(f"{check:<22}{source:<11}{len(fs):>4}{nf:>8}  {w.value:.4g} {w.unit}{bound} "
-                         f"at {where}")
-        if verbose:
-            lines.append("")
-            lines += [("  ok   " if f.passed else "  FAIL ") + f.message() for f in self.findings]
-        return "\n".join(lines)
-
-    def to_junit(self, path) -> Path:
-        """Write JUnit XML: one testsuite per source, one testcase per check x segment.
-
-        A failed gating finding is a ``<failure>``; a failed non-gating one
-        (measured data by default) a ``<skipped>`` with the message, so CI
-        shows it without failing the build.
-        """
-        import xml.etree.ElementTree as ET
-
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        cases: dict = {}
-        for f in self.findings:
-            key = (f.source, f.check, f.block, f.segment)
-            cases.setdefault(key, []).append(f)
-        root = ET.Element("testsuites", name=self.name)
-        suites: dict = {}
-        totals = {"tests": 0, "failures": 0, "skipped": 0}
-        for (source, check, block, segment), fs in cases.items():
-            suite = suites.get(source)
-            if suite is None:
-                suite = suites[source] = ET.SubElement(root, "testsuite", name=f"{self.name}.{source}")
-                suite.attrib.update(tests="0", failures="0", errors="0", skipped="0")
-            name = f"block {block}: {segment}" if block else segment
-            case = ET.SubElement(suite, "testcase", classname=f"{self.name}.{source}.{check}", name=name,
-                                 time="0")
-            bad = [f for f in fs if not f.passed]
-            suite.set("tests", str(int(suite.get("tests")) + 1))
-            totals["tests"] += 1
-            if bad and any(f.gating for f in bad):
-                el = ET.SubElement(case, "failure", type=check, message=bad[0].message())
-                el.text = "\n".join(f.message() for f in bad)
-                suite.set("failures", str(int(suite.get("failures")) + 1))
-                totals["failures"] += 1
-            elif bad:
-                ET.SubElement(case, "skipped", message="not gating: " + "; ".join(f.message() for f in bad))
-                suite.set("skipped", str(int(suite.get("skipped")) + 1))
-                totals["skipped"] += 1
-            else:
-                out = ET.SubElement(case, "system-out")
-                out.text = "\n".join(f.message() for f in fs)
-        root.attrib.update({k: str(v) for k, v in totals.items()}, errors="0")
-        ET.indent(root)
-        ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
-        return path
-
-
-# ---------------------------------------------------------------------------
-# measures
-
-
-def sparc(speed, fs: float, *, padlevel: int = 4, fc: float = 10.0, amp_th: float = 0.05) -> float:
-    """Spectral arc length of a speed profile ``(K,)`` sampled at ``fs`` Hz.
-
-    Balasubramanian, Melendez-Calderon, Roby-Brami and Burdet (2015), "On the
-    analysis of movement smoothness", J NeuroEng Rehabil 12:112: the arc
-    length of the normalised Fourier magnitude spectrum up to the adaptive
-    cut-off (the last frequency below ``fc`` where the magnitude is above
-    ``amp_th``). Dimensionless and negative; closer to 0 is smoother (about
-    -1.4 for a minimum-jerk point-to-point move).
-    """
-    v = np.asarray(speed, dtype=float)
-    if v.ndim != 1 or v.size < 4:
-        raise GateError(f"sparc(speed): expected a 1-D profile of at least 4 samples, got shape {v.shape}")
-    nfft = int(2 ** (math.ceil(math.log2(v.size)) + padlevel))
-    f = np.arange(nfft) / nfft * fs
-    mag = np.abs(np.fft.fft(v, nfft))
-    if mag.max() <= 0:
-        return 0.0
-    mag = mag / mag.max()
-    sel = f <= fc
-    f, mag = f[sel], mag[sel]
-    above = np.flatnonzero(mag >= amp_th)
-    f, mag = f[above[0]:above[-1] + 1], mag[above[0]:above[-1] + 1]
-    if f.size < 2:
-        return 0.0
-    return float(-np.sum(np.sqrt((np.diff(f) / (f[-1] - f[0])) ** 2 + np.diff(mag) ** 2)))
-
-
-def ldlj(pos, dt: float) -> float:
-    """Log dimensionless jerk of a path ``(K, 3)`` (or ``(K,)``) sampled every ``dt`` seconds.
-
-    Hogan and Sternad (2009), "Sensitivity of smoothness measures to
-    movement duration, amplitude, and arrests", J Motor Behavior 41(6), in the
-    velocity-normalised form of Balasubramanian et al. (2015):
-    ``-ln(T^3 / v_peak^2 * integral |jerk|^2 dt)``. Closer to 0 is smoother.
-    """
-    x = np.asarray(pos, dtype=float)
-    x = x[:, None] if x.ndim == 1 else x
-    v = np.gradient(x, dt, axis=0)
-    j = np.gradient(np.gradient(v, dt, axis=0), dt, axis=0)
-    vpeak = float(np.linalg.norm(v, axis=1).max())
-    T = (x.shape[0] - 1) * dt
-    integral = float(np.sum(np.sum(j ** 2, axis=1)) * dt)
-    if vpeak <= 0 or T <= 0 or integral <= 0:
-        return 0.0
-    return float(-math.log(T ** 3 / vpeak ** 2 * integral))
-
-
-def smooth(q, dt: float, sigma_s: float) -> np.ndarray:
-    """Gaussian smoothing of the columns of ``q`` ``(K, n)``, sigma ``sigma_s`` seconds.
-
-    Each end is padded by odd reflection about its end sample
-    (``2 q[0] - q[r..1]``), which continues both the value and the slope: a
-    log that starts at rest or is cut mid-motion gets no kink at its ends, and
-    so no spurious acceleration there.
-    """
-    q = np.asarray(q, dtype=float)
-    s = sigma_s / dt
-    if s < 0.5:
-        return q.copy()
-    r = int(math.ceil(3 * s))
-    k = np.exp(-0.5 * (np.arange(-r, r + 1) / s) ** 2)
-    k /= k.sum()
-    if q.shape[0] <= r:
-        r = q.shape[0] - 1
-        k = k[k.size // 2 - r:k.size // 2 + r + 1]
-        k /= k.sum()
-    before = 2 * q[0] - q[r:0:-1]
-    after = 2 * q[-1] - q[-2:-r - 2:-1]
-    padded = np.vstack([before, q, after])
-    return np.column_stack([np.convolve(padded[:, i], k, mode="valid") for i in range(q.shape[1])])
-
-
-# ---------------------------------------------------------------------------
-# the gate
-
-
 def _runs(labels, block):
     """Contiguous runs of (block, label): list of ``(label, block, i0, i1)`` (inclusive)."""
     k = len(labels)
@@ -422,18 +159,33 @@ def _runs(labels, block):
     return [(str(labels[i]), int(block[i]), int(i), int(e)) for i, e in zip(starts, ends)]
 
 
-def check_samples(t, q, segment_labels, dt: float | None = None, arm: ArmModel = DEFAULT_ARM, *,
-                  bounds: GateBounds | None = None, block=None, source: str = "plan",
-                  gating: bool = True, cup=None) -> GateReport:
-    """Run every check on joint positions ``q`` ``(K, 6)`` (rad) at times ``t`` ``(K,)`` (s).
+@dataclass(frozen=True)
+class _Series:
+    """The validated input of :func:`check_samples` and what several checks share.
 
-    ``segment_labels``: ``(K,)`` segment name per sample; ``block``: ``(K,)``
-    block numbers (1-based; default all 1); ``dt``: the control period (s;
-    default the median step of ``t``); ``arm``: used when ``bounds`` is not
-    given; ``cup``: ``(K, 3)`` suction-point positions (m; default FK of
-    ``q``); ``source`` and ``gating`` label the findings.
+    ``runs``: contiguous runs of (block, label), see :func:`_runs`;
+    ``cup_speed``: suction-point speed (mm/s) per sample; ``source`` and
+    ``gating`` label every finding.
     """
-    bounds = bounds if bounds is not None else GateBounds(arm=arm)
+
+    t: np.ndarray
+    q: np.ndarray
+    labels: np.ndarray
+    block: np.ndarray
+    dt: float
+    cup: np.ndarray
+    bounds: GateBounds
+    source: str
+    gating: bool
+    runs: list
+    cup_speed: np.ndarray
+
+    def finding(self, **kw) -> Finding:
+        return Finding(source=self.source, gating=self.gating, **kw)
+
+
+def _series(t, q, segment_labels, dt, bounds: GateBounds, block, source: str, gating: bool, cup) -> _Series:
+    """Check the shapes and values of :func:`check_samples`' arguments; raise :class:`GateError` naming the bad one."""
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     if t.ndim != 1 or t.size < 4:
@@ -455,147 +207,220 @@ def check_samples(t, q, segment_labels, dt: float | None = None, arm: ArmModel =
     if not dt > 0:
         raise GateError(f"check_samples(dt): control period must be > 0 s, got {dt}")
     cup = fk(q, bounds.arm)[:, :3, 3] if cup is None else np.asarray(cup, dtype=float)
-    runs = _runs(labels, blk)
+    cup_speed = np.linalg.norm(np.gradient(cup, dt, axis=0), axis=1) * 1000.0
+    return _Series(t=t, q=q, labels=labels, block=blk, dt=dt, cup=cup, bounds=bounds, source=source,
+                   gating=gating, runs=_runs(labels, blk), cup_speed=cup_speed)
+
+
+def check_samples(t, q, segment_labels, dt: float | None = None, arm: ArmModel = DEFAULT_ARM, *,
+                  bounds: GateBounds | None = None, block=None, source: str = "plan",
+                  gating: bool = True, cup=None) -> GateReport:
+    """Run every check on joint positions ``q`` ``(K, 6)`` (rad) at times ``t`` ``(K,)`` (s).
+
+    ``segment_labels``: ``(K,)`` segment name per sample; ``block``: ``(K,)``
+    block numbers (1-based; default all 1); ``dt``: the control period (s;
+    default the median step of ``t``); ``arm``: used when ``bounds`` is not
+    given; ``cup``: ``(K, 3)`` suction-point positions (m; default FK of
+    ``q``); ``source`` and ``gating`` label the findings.
+
+    Findings come per segment (limits, then jerk), then per join (velocity
+    continuity), then the stalls, then per movement (SPARC, then LDLJ).
+    """
+    bounds = bounds if bounds is not None else GateBounds(arm=arm)
+    s = _series(t, q, segment_labels, dt, bounds, block, source, gating, cup)
     F = []
+    violations = _limit_violations_by_run(s)
+    v, a = differenced(s.q, s.dt)
+    vd, ad = np.degrees(np.abs(v)), np.degrees(np.abs(a))
+    jerk = np.degrees(np.abs(differenced_jerk(s.q, s.dt)))
+    for r, run in enumerate(s.runs):
+        F += _limit_findings(s, run, violations, r, vd, ad)
+        F += _jerk_findings(s, run, jerk)
+    F += _continuity_findings(s)
+    F += _stall_findings(s)
+    for mv in _movements(s):
+        F += _sparc_findings(s, mv)
+        F += _ldlj_findings(s, mv)
+    return GateReport(findings=F, bounds=bounds)
 
-    def add(**kw):
-        F.append(Finding(source=source, gating=gating, **kw))
 
-    # limits, by the lab's checker
-    names = sorted(set(labels.tolist()))
-    index = np.array([names.index(x) for x in labels])
-    viol = check_limits(t, q, dt, bounds.arm, names, index, blk)
-    v, a = differenced(q, dt)
-    kind_of = {"position": "position_limit", "velocity": "velocity_limit", "acceleration": "acceleration_limit"}
+_LIMIT_CHECK_OF = {"position": "position_limit", "velocity": "velocity_limit", "acceleration": "acceleration_limit"}
+
+
+def _limit_violations_by_run(s: _Series) -> dict:
+    """The lab's limit check (:func:`planner.limits.check_limits`) on the series: its violations by
+    ``(run index, check)``."""
+    names = sorted(set(s.labels.tolist()))
+    index = np.array([names.index(x) for x in s.labels])
     by_run: dict = {}
-    for vi in viol:
-        k = int(np.argmin(np.abs(t - vi.time)))
-        r = next(i for i, (_, _, i0, i1) in enumerate(runs) if i0 <= k <= i1)
-        by_run.setdefault((r, kind_of[vi.kind]), []).append(vi)
-    qmin, qmax = np.degrees(bounds.arm.q_min), np.degrees(bounds.arm.q_max)
-    vmax, amax = np.degrees(bounds.arm.v_max), np.degrees(bounds.arm.a_max)
-    # jerk from the samples alone (no "at rest before sample 0": a log may start in motion, and a plan
-    # that starts moving is caught by the acceleration check); the first three samples have none
-    jerk = np.zeros_like(q)
-    jerk[3:] = (q[3:] - 3 * q[2:-1] + 3 * q[1:-2] - q[:-3]) / dt ** 3
-    qd_deg, vd, ad, jd = np.degrees(q), np.degrees(np.abs(v)), np.degrees(np.abs(a)), np.degrees(np.abs(jerk))
-    for r, (lab, b, i0, i1) in enumerate(runs):
-        sl = slice(i0, i1 + 1)
-        for check in ("position_limit", "velocity_limit", "acceleration_limit"):
-            found = by_run.get((r, check))
-            if found:
-                for vi in found:
-                    add(check=check, segment=lab, block=b, joint=vi.joint + 1, time=vi.time,
-                        value=float(np.degrees(abs(vi.value))), bound=float(np.degrees(abs(vi.limit))),
-                        passed=False, detail=f"{vi.samples} samples over limit, {vi.start:.3f}-{vi.end:.3f} s")
-                continue
-            if check == "position_limit":
-                margin = np.minimum(qmax - qd_deg[sl], qd_deg[sl] - qmin)
-                k, j = np.unravel_index(np.argmin(margin), margin.shape)
-                val = qd_deg[i0 + k, j]
-                add(check=check, segment=lab, block=b, joint=int(j) + 1, time=float(t[i0 + k]),
-                    value=float(abs(val)), bound=float(abs(qmax[j] if val > 0 else qmin[j])), passed=True)
-            else:
-                arr, lim = (vd, vmax) if check == "velocity_limit" else (ad, amax)
-                ratio = arr[sl] / lim
-                k, j = np.unravel_index(np.argmax(ratio), ratio.shape)
-                add(check=check, segment=lab, block=b, joint=int(j) + 1, time=float(t[i0 + k]),
-                    value=float(arr[i0 + k, j]), bound=float(lim[j]), passed=True)
-        # jerk
-        js = jd[sl]
-        k, j = np.unravel_index(np.argmax(js), js.shape)
-        peak = float(js[k, j])
-        add(check="jerk_peak", segment=lab, block=b, joint=int(j) + 1, time=float(t[i0 + k]), value=peak,
-            bound=bounds.jerk_peak_deg_s3, passed=peak <= bounds.jerk_peak_deg_s3)
-        rms = np.sqrt(np.mean(js ** 2, axis=0))
-        j = int(np.argmax(rms))
-        add(check="jerk_rms", segment=lab, block=b, joint=j + 1, time=None, value=float(rms[j]),
-            bound=bounds.jerk_rms_deg_s3, passed=float(rms[j]) <= bounds.jerk_rms_deg_s3)
+    for vi in check_limits(s.t, s.q, s.dt, s.bounds.arm, names, index, s.block):
+        k = int(np.argmin(np.abs(s.t - vi.time)))
+        r = next(i for i, (_, _, i0, i1) in enumerate(s.runs) if i0 <= k <= i1)
+        by_run.setdefault((r, _LIMIT_CHECK_OF[vi.kind]), []).append(vi)
+    return by_run
 
-    # velocity continuity at the joins: extrapolate each side's differenced velocity to the join
-    u = np.degrees(np.diff(q, axis=0) / dt)  # u[m-1] is the velocity over samples (m-1, m)
-    K = t.size
-    for (la, ba, _, _), (lb, bb, k, _) in zip(runs[:-1], runs[1:]):
+
+def _limit_findings(s: _Series, run, violations: dict, r: int, vd, ad) -> list:
+    """Position, velocity and acceleration limits on one run: every violation the lab's check found
+    there, or the closest approach to the limit when none (``vd``, ``ad``: ``|v|``, ``|a|`` in deg)."""
+    lab, b, i0, i1 = run
+    sl = slice(i0, i1 + 1)
+    arm = s.bounds.arm
+    qmin, qmax = np.degrees(arm.q_min), np.degrees(arm.q_max)
+    vmax, amax = np.degrees(arm.v_max), np.degrees(arm.a_max)
+    qd_deg = np.degrees(s.q)
+    out = []
+    for check in ("position_limit", "velocity_limit", "acceleration_limit"):
+        found = violations.get((r, check))
+        if found:
+            for vi in found:
+                out.append(s.finding(check=check, segment=lab, block=b, joint=vi.joint + 1, time=vi.time,
+                                     value=float(np.degrees(abs(vi.value))), bound=float(np.degrees(abs(vi.limit))),
+                                     passed=False,
+                                     detail=f"{vi.samples} samples over limit, {vi.start:.3f}-{vi.end:.3f} s"))
+            continue
+        if check == "position_limit":
+            margin = np.minimum(qmax - qd_deg[sl], qd_deg[sl] - qmin)
+            k, j = np.unravel_index(np.argmin(margin), margin.shape)
+            val = qd_deg[i0 + k, j]
+            out.append(s.finding(check=check, segment=lab, block=b, joint=int(j) + 1, time=float(s.t[i0 + k]),
+                                 value=float(abs(val)), bound=float(abs(qmax[j] if val > 0 else qmin[j])),
+                                 passed=True))
+        else:
+            arr, lim = (vd, vmax) if check == "velocity_limit" else (ad, amax)
+            ratio = arr[sl] / lim
+            k, j = np.unravel_index(np.argmax(ratio), ratio.shape)
+            out.append(s.finding(check=check, segment=lab, block=b, joint=int(j) + 1, time=float(s.t[i0 + k]),
+                                 value=float(arr[i0 + k, j]), bound=float(lim[j]), passed=True))
+    return out
+
+
+def _jerk_findings(s: _Series, run, jerk_deg) -> list:
+    """Peak and RMS jerk on one run (worst joint); ``jerk_deg``: ``|jerk|`` in deg/s^3."""
+    lab, b, i0, i1 = run
+    js = jerk_deg[i0:i1 + 1]
+    k, j = np.unravel_index(np.argmax(js), js.shape)
+    peak = float(js[k, j])
+    rms = np.sqrt(np.mean(js ** 2, axis=0))
+    jr = int(np.argmax(rms))
+    return [s.finding(check="jerk_peak", segment=lab, block=b, joint=int(j) + 1, time=float(s.t[i0 + k]),
+                      value=peak, bound=s.bounds.jerk_peak_deg_s3, passed=peak <= s.bounds.jerk_peak_deg_s3),
+            s.finding(check="jerk_rms", segment=lab, block=b, joint=jr + 1, time=None, value=float(rms[jr]),
+                      bound=s.bounds.jerk_rms_deg_s3, passed=float(rms[jr]) <= s.bounds.jerk_rms_deg_s3)]
+
+
+def _continuity_findings(s: _Series) -> list:
+    """Velocity continuity at every join: each side's differenced velocity extrapolated to the join."""
+    u = np.degrees(np.diff(s.q, axis=0) / s.dt)  # u[m-1] is the velocity over samples (m-1, m)
+    K = s.t.size
+    bound = s.bounds.join_velocity_jump_deg_s
+    out = []
+    for (la, ba, _, _), (lb, bb, k, _) in zip(s.runs[:-1], s.runs[1:]):
         if k < 2 or k + 2 > K - 1:
             continue
         left = 1.5 * u[k - 1] - 0.5 * u[k - 2]
         right = 1.5 * u[k] - 0.5 * u[k + 1]
         jump = np.abs(right - left)
         j = int(np.argmax(jump))
-        add(check="velocity_continuity", segment=f"{la} | {lb}", block=bb, joint=j + 1, time=float(t[k]),
-            value=float(jump[j]), bound=bounds.join_velocity_jump_deg_s,
-            passed=float(jump[j]) <= bounds.join_velocity_jump_deg_s,
-            detail=f"joint{j + 1} velocity {left[j]:+.2f} deg/s before, {right[j]:+.2f} deg/s after")
+        out.append(s.finding(check="velocity_continuity", segment=f"{la} | {lb}", block=bb, joint=j + 1,
+                             time=float(s.t[k]), value=float(jump[j]), bound=bound, passed=float(jump[j]) <= bound,
+                             detail=f"joint{j + 1} velocity {left[j]:+.2f} deg/s before, "
+                                    f"{right[j]:+.2f} deg/s after"))
+    return out
 
-    # stalls: suction-point speed near the joins that must not stop
-    cup_speed = np.linalg.norm(np.gradient(cup, dt, axis=0), axis=1) * 1000.0
-    joint_speed = np.degrees(np.abs(np.gradient(q, dt, axis=0))).max(axis=1)
-    w = bounds.stall_window_s
+
+def _no_stop_point(bounds: GateBounds, la: str, lb: str) -> str | None:
+    """What the arm passes at the join ``la | lb`` when it must not stop there (None: it may stop)."""
     no_stop = {(x[0], x[1]): x[2] for x in bounds.no_stop_joins}
+    if (la, lb) in no_stop:
+        return no_stop[(la, lb)]
+    if lb in bounds.no_stop_segments:
+        return _LINE_ENDS.get(lb, (f"the start of {lb}",))[0]
+    if la in bounds.no_stop_segments:
+        return _LINE_ENDS.get(la, (None, f"the end of {la}"))[-1]
+    return None
 
-    def stall(name, block_no, m, point):
-        idx = np.flatnonzero(m)
-        if idx.size == 0:
-            return
-        i = idx[np.argmin(cup_speed[idx])]
-        val = float(cup_speed[i])
-        add(check="stall", segment=name, block=block_no, joint=None, time=float(t[i]), value=val,
-            bound=bounds.stall_cup_speed_mm_s, passed=val >= bounds.stall_cup_speed_mm_s,
-            detail=f"{point}; fastest joint {joint_speed[i]:.2f} deg/s there")
 
-    def join_point(la, lb):
-        if (la, lb) in no_stop:
-            return no_stop[(la, lb)]
-        if lb in bounds.no_stop_segments:
-            return _LINE_ENDS.get(lb, (f"the start of {lb}",))[0]
-        if la in bounds.no_stop_segments:
-            return _LINE_ENDS.get(la, (None, f"the end of {la}"))[-1]
-        return None
-
-    for (la, ba, _, _), (lb, bb, k, _) in zip(runs[:-1], runs[1:]):
-        point = join_point(la, lb)
+def _stall_findings(s: _Series) -> list:
+    """Suction-point speed in a window around every join that must not stop, and inside every no-stop
+    segment longer than two windows: its slowest sample, one finding each."""
+    w = s.bounds.stall_window_s
+    t = s.t
+    joint_speed = np.degrees(np.abs(np.gradient(s.q, s.dt, axis=0))).max(axis=1)
+    windows = []
+    for (la, ba, _, _), (lb, bb, k, _) in zip(s.runs[:-1], s.runs[1:]):
+        point = _no_stop_point(s.bounds, la, lb)
         if point is None or ba != bb:
             continue
-        stall(f"{la} | {lb}", bb, np.abs(t - t[k]) <= w + 1e-9, f"the arm must not stop at {point}")
-    for lab, b, i0, i1 in runs:
-        if lab in bounds.no_stop_segments and t[i1] - t[i0] > 2 * w:
-            m = np.zeros(K, bool)
+        windows.append((f"{la} | {lb}", bb, np.abs(t - t[k]) <= w + 1e-9, f"the arm must not stop at {point}"))
+    for lab, b, i0, i1 in s.runs:
+        if lab in s.bounds.no_stop_segments and t[i1] - t[i0] > 2 * w:
+            m = np.zeros(t.size, bool)
             m[i0:i1 + 1] = (t[i0:i1 + 1] > t[i0] + w) & (t[i0:i1 + 1] < t[i1] - w)
-            stall(lab, b, m, f"the arm must not stop inside {lab}")
+            windows.append((lab, b, m, f"the arm must not stop inside {lab}"))
+    out = []
+    bound = s.bounds.stall_cup_speed_mm_s
+    for name, block_no, m, what in windows:
+        idx = np.flatnonzero(m)
+        if idx.size == 0:
+            continue
+        i = idx[np.argmin(s.cup_speed[idx])]
+        val = float(s.cup_speed[i])
+        out.append(s.finding(check="stall", segment=name, block=block_no, joint=None, time=float(t[i]), value=val,
+                             bound=bound, passed=val >= bound,
+                             detail=f"{what}; fastest joint {joint_speed[i]:.2f} deg/s there"))
+    return out
 
-    # smoothness of each movement: non-dwell runs chained until a dwell or a stop
+
+def _movements(s: _Series) -> list:
+    """The movements: non-dwell runs chained until a dwell or a stop, each a list of run indices; only
+    those of more than 10 samples that reach twice the stall speed (the others are not movements)."""
+    w = s.bounds.stall_window_s
     movements, cur = [], []
-    for r, (lab, b, i0, i1) in enumerate(runs):
-        if lab in bounds.dwell_segments:
+    for r, (lab, b, i0, i1) in enumerate(s.runs):
+        if lab in s.bounds.dwell_segments:
             if cur:
                 movements.append(cur)
             cur = []
             continue
         if cur:
-            k = i0
-            near = np.abs(t - t[k]) <= w + 1e-9
-            if cup_speed[near].min() < bounds.stall_cup_speed_mm_s:
+            near = np.abs(s.t - s.t[i0]) <= w + 1e-9
+            if s.cup_speed[near].min() < s.bounds.stall_cup_speed_mm_s:
                 movements.append(cur)
                 cur = []
         cur.append(r)
     if cur:
         movements.append(cur)
-    fs = 1.0 / dt
+    out = []
     for mv in movements:
-        i0, i1 = runs[mv[0]][2], runs[mv[-1]][3]
-        sp = cup_speed[i0:i1 + 1]
-        if i1 - i0 < 10 or sp.max() < 2 * bounds.stall_cup_speed_mm_s:
+        i0, i1 = s.runs[mv[0]][2], s.runs[mv[-1]][3]
+        if i1 - i0 < 10 or s.cup_speed[i0:i1 + 1].max() < 2 * s.bounds.stall_cup_speed_mm_s:
             continue
-        name = " + ".join(runs[r][0] for r in mv)
-        b = runs[mv[0]][1]
-        s_val = sparc(sp, fs, fc=bounds.sparc_fc_hz, amp_th=bounds.sparc_amp_th)
-        add(check="sparc", segment=name, block=b, joint=None, time=float(t[i0]), value=s_val,
-            bound=bounds.sparc_min, passed=s_val >= bounds.sparc_min,
-            detail=f"cup speed over {t[i1] - t[i0]:.2f} s, peak {sp.max():.0f} mm/s")
-        l_val = ldlj(cup[i0:i1 + 1], dt)
-        add(check="ldlj", segment=name, block=b, joint=None, time=float(t[i0]), value=l_val,
-            bound=bounds.ldlj_min, passed=bounds.ldlj_min is None or l_val >= bounds.ldlj_min)
-    return GateReport(findings=F, bounds=bounds)
+        out.append(mv)
+    return out
+
+
+def _movement_span(s: _Series, mv) -> tuple:
+    """``(name, block, i0, i1)`` of a movement: its segment names joined by ``+``, first and last sample."""
+    return " + ".join(s.runs[r][0] for r in mv), s.runs[mv[0]][1], s.runs[mv[0]][2], s.runs[mv[-1]][3]
+
+
+def _sparc_findings(s: _Series, mv) -> list:
+    """SPARC of the suction-point speed over one movement (gating)."""
+    name, b, i0, i1 = _movement_span(s, mv)
+    sp = s.cup_speed[i0:i1 + 1]
+    val = sparc(sp, 1.0 / s.dt, fc=s.bounds.sparc_fc_hz, amp_th=s.bounds.sparc_amp_th)
+    return [s.finding(check="sparc", segment=name, block=b, joint=None, time=float(s.t[i0]), value=val,
+                      bound=s.bounds.sparc_min, passed=val >= s.bounds.sparc_min,
+                      detail=f"cup speed over {s.t[i1] - s.t[i0]:.2f} s, peak {sp.max():.0f} mm/s")]
+
+
+def _ldlj_findings(s: _Series, mv) -> list:
+    """LDLJ of the suction-point path over one movement (reported unless ``ldlj_min`` is set)."""
+    name, b, i0, i1 = _movement_span(s, mv)
+    val = ldlj(s.cup[i0:i1 + 1], s.dt)
+    return [s.finding(check="ldlj", segment=name, block=b, joint=None, time=float(s.t[i0]), value=val,
+                      bound=s.bounds.ldlj_min, passed=s.bounds.ldlj_min is None or val >= s.bounds.ldlj_min)]
 
 
 def check_plan(plan, bounds: GateBounds | None = None, control_period: float = 0.01) -> GateReport:

@@ -8,8 +8,8 @@ from planner import DEFAULT_ARM, ArmModel, KinematicRobot, build_plan, default_t
 from planner.trajectory import Quintic
 from scenarios.errors import ScenarioError
 from scenarios.logs.format import LogWriter, read_log
-from scenarios.gate.checks import (CHECKS, GateBounds, GateError, check_log, check_plan, check_samples, ldlj,
-                                  smooth, sparc)
+from scenarios.gate import (CHECKS, GateBounds, GateError, check_log, check_plan, check_samples, ldlj, smooth,
+                            sparc)
 
 Q = [f"q_{j}" for j in range(1, 7)]
 
