@@ -4,10 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from .checks import GateBounds
+from .bounds import GateBounds
 
 _UNITS = {"position_limit": "deg", "velocity_limit": "deg/s", "acceleration_limit": "deg/s^2",
           "jerk_peak": "deg/s^3", "jerk_rms": "deg/s^3", "velocity_continuity": "deg/s", "stall": "mm/s",
