@@ -1,78 +1,22 @@
-"""``rig`` subcommands that work on logs: check, compare, plot, import."""
+"""``rig`` subcommands that work on logs: compare, plot, import, replay, calibrate."""
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
-EXIT_OK, EXIT_FAIL = 0, 1
-class ParagraphFormatter(argparse.HelpFormatter):
-    """Wraps each paragraph of a description to the terminal, keeping blank lines between them."""
-
-    def _fill_text(self, text, width, indent):
-        import textwrap
-
-        return "\n\n".join(textwrap.fill(" ".join(par.split()), width, initial_indent=indent,
-                                           subsequent_indent=indent) for par in text.split("\n\n"))
-
+from .common import EXIT_FAIL, EXIT_OK, ParagraphFormatter, tolerances
 
 _FMT = ParagraphFormatter
 
 
-def _is_log(arg: str) -> bool:
-    p = Path(arg)
-    return (p.is_file() and p.suffix in (".csv", ".parquet")) or (
-        p.is_dir() and ((p / "log.csv").exists() or (p / "log.parquet").exists()))
-
-
-# ----------------------------------------------------------------------------- check
-def cmd_check(args) -> int:
-    from planner import build_plan
-
-    from ..logs.format import read_log
-    from ..schema import load_scenario
-    from ..gate import check_log, check_plan
-
-    if _is_log(args.target):
-        report = check_log(read_log(args.target), measured="gate" if args.gate_measured else "report")
-        what = f"log {args.target}"
-    else:
-        scn = load_scenario(args.target)
-        # check=False: the gate itself reports limit violations, with the rest, instead of refusing
-        plan = build_plan(scn.task, control_period=scn.control_period, check=False)
-        report = check_plan(plan, control_period=scn.control_period)
-        report.name = f"smoothness[{scn.name}]"
-        what = f"the plan of scenario {scn.name} (not simulated)"
-    print(f"rig check: {what}")
-    print(report.text(verbose=args.verbose))
-    if args.junit:
-        print(f"JUnit report: {report.to_junit(args.junit)}")
-    return EXIT_OK if report.passed else EXIT_FAIL
-
-
 # ----------------------------------------------------------------------------- compare
-def _tolerances(items) -> dict:
-    from ..errors import ScenarioError
-
-    out = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        try:
-            out[key.strip()] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep:
-            raise ScenarioError(f"--tolerance {item!r}: expected KEY=NUMBER, e.g. cup_rms_mm=2")
-    return out
-
-
 def cmd_compare(args) -> int:
     from ..logs.compare import compare_logs
     from ..logs.format import read_log
     from ..logs.plots import plot_compare
 
     a, b = read_log(args.a), read_log(args.b)
-    res = compare_logs(a, b, max_latency=args.max_latency, tolerances=_tolerances(args.tolerance),
+    res = compare_logs(a, b, max_latency=args.max_latency, tolerances=tolerances(args.tolerance),
                        kind=args.kind)
     out = Path(args.out) if args.out else b.path.parent
     out.mkdir(parents=True, exist_ok=True)
@@ -154,7 +98,7 @@ def cmd_replay(args) -> int:
     log = read_log(args.log)
     out = Path(args.out) if args.out else log.path.parent / "replay"
     res = replay(log, profile=args.profile, scene=_scene_of(args.scene), out=out, progress=not args.quiet,
-                 tolerances=_tolerances(args.tolerance))
+                 tolerances=tolerances(args.tolerance))
     for note in res.source.notes:
         print(f"note: {note}")
     if res.fault:
@@ -186,22 +130,6 @@ def _cols(text):
 
 
 # ----------------------------------------------------------------------------- registration
-def add_check(sub) -> None:
-    p = sub.add_parser("check", help="CI gate: limits, jerk, joins, stalls, SPARC of a plan or a log",
-                       formatter_class=_FMT, description=(
-                           "Given a scenario, check its plan without simulating (fast). Given a log (a file or a "
-                           "run folder), check what was commanded (gating) and what was measured (reported; "
-                           "--gate-measured to gate it too).\n\nChecks: position, velocity and acceleration "
-                           "limits (100 deg/s, 500 deg/s^2, by differences), jerk peak and RMS per segment, "
-                           "velocity continuity at every segment join, stalls at A and B, SPARC per movement. "
-                           "See docs/smoothness.md. Exit 1 on any failure."))
-    p.add_argument("target", metavar="LOG_OR_SCENARIO")
-    p.add_argument("--junit", type=Path, metavar="FILE", help="also write a JUnit XML report for CI systems")
-    p.add_argument("--gate-measured", action="store_true", help="let measured-data findings fail the gate")
-    p.add_argument("--verbose", action="store_true", help="list every finding, not only failures")
-    p.set_defaults(func=cmd_check)
-
-
 def add_compare(sub) -> None:
     p = sub.add_parser("compare", help="compare two logs: latency, joint and cup errors, per state, events",
                        formatter_class=_FMT, description=(
@@ -310,10 +238,7 @@ def add_calibrate(sub) -> None:
     p.set_defaults(func=cmd_calibrate)
 
 
-def add_sweep(sub) -> None:
-    from .sweep import add_sweep as add
-
-    add(sub)
-
-
-REGISTER = [add_check, add_compare, add_plot, add_import, add_replay, add_calibrate, add_sweep]
+def register(sub) -> None:
+    """Add compare, plot, import, replay and calibrate to the ``rig`` subparsers."""
+    for add in (add_compare, add_plot, add_import, add_replay, add_calibrate):
+        add(sub)

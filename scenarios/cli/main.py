@@ -7,13 +7,10 @@ input (a malformed scenario or log, an impossible plan, a bad argument).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 
-import numpy as np
-
-EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
+from . import gate, logs, run, sweep
+from .common import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_OK
 
 DESCRIPTION = """\
 PyBullet digital twin and test rig for the six-joint suction-cup desk arm.
@@ -49,178 +46,24 @@ def _bad_input_types():
     return (ScenarioError, PlannerError, TwinError, HardwareError), RobotFault
 
 
-def _load(name):
-    from ..schema import load_scenario
-
-    return load_scenario(name)
-
-
-# ----------------------------------------------------------------------------- plan
-def cmd_plan(args) -> int:
-    from planner import build_plan, default_task
-
-    if args.scenario in (None, "default"):
-        task, label, dt = default_task(), "the default task (the seed's fixed plan)", 0.01
-    else:
-        scn = _load(args.scenario)
-        task, label, dt = scn.task, f"scenario {scn.name} ({scn.path})", scn.control_period
-    plan = build_plan(task, control_period=dt, check=False)
-    violations = plan.check(dt)
-    rows = plan.summary(dt)
-    out = sys.stdout
-    if args.json:
-        json.dump({"segments": rows, "duration_s": plan.duration,
-                   "waypoints_deg": [{k: np.degrees(v).round(3).tolist() for k, v in wp.items()}
-                                     for wp in plan.waypoints],
-                   "violations": [str(v) for v in violations]}, out, indent=2)
-        out.write("\n")
-        return EXIT_FAIL if violations else EXIT_OK
-    out.write(f"Plan for {label}: {len(plan.segments)} segments, {plan.duration:.2f} s, "
-              f"control period {dt * 1000:g} ms\n\n")
-    out.write("States (deg):\n")
-    for b, wp in enumerate(plan.waypoints, start=1):
-        for name, q in wp.items():
-            if name == "q0" and b > 1:
-                continue
-            out.write(f"  block {b} {name:<6} " + " ".join(f"{x:8.2f}" for x in np.degrees(q)) + "\n")
-    out.write("\n")
-    hdr = f"{'block':>5}  {'segment':<16} {'path':<8} {'start s':>8} {'dur s':>6} {'suction':>7} " \
-          f"{'peak deg/s':>10} {'joint':>5} {'peak deg/s^2':>12} {'joint':>5}\n"
-    out.write(hdr)
-    out.write("-" * (len(hdr) - 1) + "\n")
-    for r in rows:
-        out.write(f"{r['block']:>5}  {r['segment']:<16} {r['kind']:<8} {r['t0']:8.2f} {r['duration']:6.2f} "
-                  f"{'on' if r['suction'] else 'off':>7} {r['peak_speed_deg_s']:10.1f} {r['peak_speed_joint']:>5} "
-                  f"{r['peak_acc_deg_s2']:12.1f} {r['peak_acc_joint']:>5}\n")
-    for line in plan.lines[:1]:
-        out.write(f"\nLine A=>B: {line.n_samples} IK samples, {line.length * 1000:.0f} mm, largest joint step "
-                  f"between samples {np.degrees(line.max_step):.3f} deg, time law {line.time_law!r}\n")
-    lim = task.durations
-    if violations:
-        out.write(f"\nLIMITS BROKEN ({len(violations)}): the plan would be refused before anything moves\n")
-        for v in violations:
-            out.write(f"  {v}\n")
-        return EXIT_FAIL
-    out.write(f"\nLimits: all within 100 deg/s and 500 deg/s^2 (checked by differences, as the lab did); "
-              f"durations {dict(lim)}\n")
-    return EXIT_OK
-
-
-# ----------------------------------------------------------------------------- list
-def cmd_list(args) -> int:
-    from ..schema import library
-
-    print("Scenarios shipped with the rig (rig run NAME):")
-    items = library()
-    width = max(len(n) for n, _ in items)
-    for name, desc in items:
-        print(f"  {name:<{width}}  {desc}")
-    from twin.profile import available_profiles
-
-    import tomllib
-
-    from ..sweep import sweep_library, sweep_library_dir
-
-    print("\nTwin arm profiles (profile = \"NAME\" in a scenario): " + ", ".join(available_profiles()))
-    sweeps = sweep_library()
-    if sweeps:
-        print("\nSweeps (rig sweep NAME):")
-        for name in sweeps:
-            data = tomllib.loads((sweep_library_dir() / f"{name}.toml").read_text(encoding="utf-8"))
-            print(f"  {name:<{width}}  {data.get('description', '')}")
-    return EXIT_OK
-
-
-# ----------------------------------------------------------------------------- run
-def print_outcome(o, out=sys.stdout) -> None:
-    out.write(f"\n{o.scenario} on {o.backend}: {'PASSED' if o.passed else 'FAILED'}  "
-              f"(wall {o.wall_time:.1f} s, run folder {o.run_dir})\n")
-    if o.fault:
-        out.write(f"  run stopped on a robot fault: {o.fault}\n")
-    if o.expectations:
-        w = max(len(str(e.expectation)) for e in o.expectations)
-        for e in o.expectations:
-            if e.skipped:
-                out.write(f"  [skip] {str(e.expectation):<{w}}   not measured by the {o.backend} backend\n")
-                continue
-            a = e.actual
-            shown = f"{a:.3f}" if isinstance(a, float) else str(a)
-            out.write(f"  [{'pass' if e.passed else 'FAIL'}] {str(e.expectation):<{w}}   actual {shown}\n")
-    else:
-        out.write("  (no [expect] section: nothing to pass or fail)\n")
-    keys = ["duration_s", "tracking_rms_deg", "sag_mm_steady_max", "drag_mm", "place_err_mm_max",
-            "wall_contact_ticks", "grip_lost", "smooth"]
-    shown = [(k, o.metrics[k]) for k in keys if k in o.metrics]
-    if shown:
-        out.write("  metrics: " + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
-                                            for k, v in shown) + "\n")
-    out.write(f"  files: {', '.join(str(p.name) for p in o.files.values())}\n")
-
-
-def cmd_run(args) -> int:
-    from ..runner import run_scenario
-
-    scn = _load(args.scenario or "seed_fixed")
-    outcome = run_scenario(scn, backend=args.backend, port=args.port, out=args.out, gui=args.gui,
-                           progress=not args.quiet, plots=not args.no_plots)
-    print_outcome(outcome)
-    return EXIT_OK if outcome.passed else EXIT_FAIL
-
-
-# ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rig", description=DESCRIPTION, epilog=EPILOG,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-    from .logs import ParagraphFormatter as fmt
-
-    p = sub.add_parser("plan", help="print the plan of a scenario or of the default task", formatter_class=fmt,
-                       description="Build the plan (states, segments, durations) and print the peak joint "
-                                   "speed and acceleration per segment, as the lab's limit checker sees them. "
-                                   "Exit 1 if the plan breaks a limit (it would be refused).")
-    p.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO_OR_DEFAULT",
-                   help="a scenario file or library name; 'default' (or nothing) for the default task")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(func=cmd_plan)
-
-    p = sub.add_parser("list", help="list the shipped scenarios and twin profiles")
-    p.set_defaults(func=cmd_list)
-
-    p = sub.add_parser("run", help="run a scenario on a backend and record a log", formatter_class=fmt,
-                       description="Build the plan and check its limits, run the state machine on the backend "
-                                   "while recording the log, evaluate the [expect] section, and write the run "
-                                   "folder (log.csv, log.meta.json, summary.json, plots, snapshot).\n\n"
-                                   "Exit 0 when every expectation holds, 1 when one fails or the run stops on "
-                                   "a robot fault, 2 for bad input.")
-    p.add_argument("scenario", nargs="?", default=None,
-                   help="scenario file or library name (default: seed_fixed)")
-    p.add_argument("--backend", choices=["twin", "kinematic", "serial"],
-                   help="override the scenario's backend (twin: PyBullet; kinematic: ideal robot; "
-                        "serial: the arm or an emulator over --port)")
-    p.add_argument("--port", help="pyserial URL for --backend serial: /dev/ttyUSB0, a pty path, socket://h:p")
-    p.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<backend>-<UTC time>)")
-    p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots and snapshot")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_run)
-
-    for register in _extra_commands():
-        register(sub)
+    for module in (run, gate, logs, sweep, _emulate()):  # the order of `rig --help`
+        if module is not None:
+            module.register(sub)
     return ap
 
 
-def _extra_commands():
-    """Subcommands that live next to the code they drive."""
-    from . import logs
-
-    regs = list(logs.REGISTER)
+def _emulate():
+    """The emulate command's module; None where :mod:`hardware.emulator` cannot be imported (it needs
+    POSIX ptys), and ``rig`` then works without the command."""
     try:
-        from hardware.emulator import add_parser as add_emulate
+        from . import emulate
     except ImportError:
-        add_emulate = None
-    if add_emulate is not None:
-        regs.append(add_emulate)
-    return regs
+        return None
+    return emulate
 
 
 def main(argv=None) -> int:

@@ -3,10 +3,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_FAIL = 0, 1
+from .common import EXIT_FAIL, EXIT_OK
 
 DESCRIPTION = """\
 Run a base scenario many times over a grid and/or random draws of its keys
@@ -83,7 +82,8 @@ def cmd_sweep(args) -> int:
     return EXIT_FAIL if bad or not mono else EXIT_OK
 
 
-def add_sweep(sub) -> None:
+def register(sub) -> None:
+    """Add sweep to the ``rig`` subparsers."""
     p = sub.add_parser("sweep", help="run a scenario over a grid / random draws of its keys, locally or on Dask",
                        formatter_class=argparse.RawDescriptionHelpFormatter, description=DESCRIPTION,
                        epilog=EPILOG)
@@ -106,9 +106,3 @@ def add_sweep(sub) -> None:
     p.add_argument("--json", action="store_true", help="with --dry-run: print every run's parameters as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    from .main import main
-
-    sys.exit(main(sys.argv[1:]))

@@ -19,6 +19,27 @@ def test_help_lists_every_subcommand():
     assert "exit codes" in r.stdout
 
 
+def test_each_command_module_registers_its_commands_in_the_help_order():
+    import argparse
+
+    from scenarios.cli import common, gate, logs, run, sweep
+    from scenarios.cli.main import build_parser
+
+    def names(register):
+        sub = argparse.ArgumentParser().add_subparsers()
+        register(sub)
+        return list(sub.choices)
+
+    assert names(run.register) == ["plan", "list", "run"]
+    assert names(gate.register) == ["check"]
+    assert names(logs.register) == ["compare", "plot", "import", "replay", "calibrate"]
+    assert names(sweep.register) == ["sweep"]
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert list(sub.choices) == ["plan", "list", "run", "check", "compare", "plot", "import", "replay", "calibrate",
+                                 "sweep", "emulate"]
+    assert (common.EXIT_OK, common.EXIT_FAIL, common.EXIT_BAD_INPUT) == (0, 1, 2)
+
+
 def test_no_command_prints_help_and_exits_2():
     r = rig()
     assert r.returncode == 2 and "usage: rig" in r.stdout

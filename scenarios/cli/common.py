@@ -1,0 +1,47 @@
+"""What the ``rig`` command modules share: the exit codes, the help formatter and argument helpers."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class ParagraphFormatter(argparse.HelpFormatter):
+    """Wraps each paragraph of a description to the terminal, keeping blank lines between them."""
+
+    def _fill_text(self, text, width, indent):
+        import textwrap
+
+        return "\n\n".join(textwrap.fill(" ".join(par.split()), width, initial_indent=indent,
+                                           subsequent_indent=indent) for par in text.split("\n\n"))
+
+
+def is_log(arg: str) -> bool:
+    """Whether ``arg`` names a log: a .csv or .parquet file, or a run folder holding one."""
+    p = Path(arg)
+    return (p.is_file() and p.suffix in (".csv", ".parquet")) or (
+        p.is_dir() and ((p / "log.csv").exists() or (p / "log.parquet").exists()))
+
+
+def tolerances(items) -> dict:
+    """``--tolerance KEY=NUMBER`` items (repeatable) as a dict; a malformed one is bad input."""
+    from ..errors import ScenarioError
+
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ScenarioError(f"--tolerance {item!r}: expected KEY=NUMBER, e.g. cup_rms_mm=2")
+    return out
+
+
+def load_scenario(name):
+    """A scenario by library name or file (imported late: ``rig --help`` needs none of it)."""
+    from ..schema import load_scenario as load
+
+    return load(name)

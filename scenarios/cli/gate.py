@@ -1,0 +1,48 @@
+"""``rig check``: the CI smoothness gate on a scenario's plan or on a log."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import EXIT_FAIL, EXIT_OK, ParagraphFormatter, is_log, load_scenario
+
+_FMT = ParagraphFormatter
+
+
+def cmd_check(args) -> int:
+    from planner import build_plan
+
+    from ..gate import check_log, check_plan
+    from ..logs.format import read_log
+
+    if is_log(args.target):
+        report = check_log(read_log(args.target), measured="gate" if args.gate_measured else "report")
+        what = f"log {args.target}"
+    else:
+        scn = load_scenario(args.target)
+        # check=False: the gate itself reports limit violations, with the rest, instead of refusing
+        plan = build_plan(scn.task, control_period=scn.control_period, check=False)
+        report = check_plan(plan, control_period=scn.control_period)
+        report.name = f"smoothness[{scn.name}]"
+        what = f"the plan of scenario {scn.name} (not simulated)"
+    print(f"rig check: {what}")
+    print(report.text(verbose=args.verbose))
+    if args.junit:
+        print(f"JUnit report: {report.to_junit(args.junit)}")
+    return EXIT_OK if report.passed else EXIT_FAIL
+
+
+def register(sub) -> None:
+    """Add check to the ``rig`` subparsers."""
+    p = sub.add_parser("check", help="CI gate: limits, jerk, joins, stalls, SPARC of a plan or a log",
+                       formatter_class=_FMT, description=(
+                           "Given a scenario, check its plan without simulating (fast). Given a log (a file or a "
+                           "run folder), check what was commanded (gating) and what was measured (reported; "
+                           "--gate-measured to gate it too).\n\nChecks: position, velocity and acceleration "
+                           "limits (100 deg/s, 500 deg/s^2, by differences), jerk peak and RMS per segment, "
+                           "velocity continuity at every segment join, stalls at A and B, SPARC per movement. "
+                           "See docs/smoothness.md. Exit 1 on any failure."))
+    p.add_argument("target", metavar="LOG_OR_SCENARIO")
+    p.add_argument("--junit", type=Path, metavar="FILE", help="also write a JUnit XML report for CI systems")
+    p.add_argument("--gate-measured", action="store_true", help="let measured-data findings fail the gate")
+    p.add_argument("--verbose", action="store_true", help="list every finding, not only failures")
+    p.set_defaults(func=cmd_check)
