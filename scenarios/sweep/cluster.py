@@ -1,0 +1,88 @@
+"""Running a sweep's runs on a Dask distributed cluster."""
+from __future__ import annotations
+
+import time
+
+from .execute import _lost_record, execute_run
+from .spec import SweepError
+
+
+def _distributed():
+    try:
+        import distributed
+    except ImportError as e:
+        raise SweepError("--dask needs the Dask distributed package, an optional extra: "
+                         "pip install 'arm-twin-rig[sweep]' (or: pip install distributed)") from e
+    return distributed
+
+
+def dask_client(address):
+    """A :class:`distributed.Client` for ``address`` (``tcp://host:port``), a cluster object or a client."""
+    distributed = _distributed()
+    if hasattr(address, "scheduler_address") and not isinstance(address, distributed.Client):
+        address = address.scheduler_address  # a LocalCluster or any deployed cluster object
+    if isinstance(address, distributed.Client):
+        return address, False
+    try:
+        return distributed.Client(address, timeout="10s"), True
+    except (OSError, TimeoutError) as e:
+        raise SweepError(f"--dask {address}: cannot reach a Dask scheduler there ({e}); start one with "
+                         "`dask scheduler` and workers with `dask worker ADDRESS --nthreads 1`") from e
+
+
+def run_dask(address, payloads, on_result) -> None:
+    """Send every run to a Dask cluster and report each record as it comes back.
+
+    Runs are submitted as worker threads free up (never more in flight than
+    the cluster has threads), so a worker that dies holds only the run it was
+    running. The scheduler retries that run on another worker up to its
+    ``allowed-failures`` (default 3); after that it is reported as ``lost``
+    with Dask's ``KilledWorker`` message. Nothing else is lost.
+    """
+    import uuid
+
+    client, own = dask_client(address)
+    from distributed import as_completed
+
+    tag = uuid.uuid4().hex[:6]
+    todo = list(payloads)[::-1]
+    inflight: dict = {}
+    ac = as_completed()
+    checked = [0.0, 1]
+
+    def slots() -> int:
+        now = time.monotonic()
+        if now - checked[0] > 2.0:  # the cluster may grow or shrink while we run
+            checked[0] = now
+            checked[1] = max(1, sum(client.nthreads().values()))
+        return checked[1]
+
+    def top_up():
+        n = slots()
+        while todo and len(inflight) < n:
+            p = todo.pop()
+            fut = client.submit(execute_run, p, key=f"rig-sweep-{p['run_id']}-{tag}", pure=False, retries=0)
+            inflight[fut] = p
+            ac.add(fut)
+
+    try:
+        top_up()
+        for fut in ac:
+            p = inflight.pop(fut)
+            try:
+                rec = fut.result()
+            except Exception as e:  # noqa: BLE001 - KilledWorker, CancelledError, a worker-side failure
+                kind = type(e).__name__
+                status = "lost" if kind == "KilledWorker" else "error"
+                text = str(e).split(". ")[0].rstrip(".")
+                rec = _lost_record(p, status, f"{kind}: {text}" + (" (a worker process died each time)"
+                                                                     if kind == "KilledWorker" else ""))
+            fut.release()
+            top_up()
+            on_result(rec)
+    except BaseException:
+        client.cancel(list(inflight))
+        raise
+    finally:
+        if own:
+            client.close()

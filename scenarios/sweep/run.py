@@ -1,0 +1,116 @@
+"""Running a sweep: the runs not done yet, on local workers or Dask, then the table, the summary and the plots."""
+from __future__ import annotations
+
+import os
+import re
+import sys
+import time
+from pathlib import Path
+
+from .analysis import summarise
+from .cluster import _distributed, run_dask
+from .parse import load_sweep
+from .plots import make_plots
+from .pool import LocalPool
+from .results import SweepResult, _write_json, default_out, load_done, results_table, write_table
+from .spec import LOG_POLICIES, Sweep, SweepError, SweepFileError
+
+
+def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None, dask=None,
+              progress: bool = True, plots: bool = True, retry_failed: bool = False, timeout: float | None = None,
+              logs: str = "all", start_method: str | None = None, stream=None) -> SweepResult:
+    """Run every run of ``sweep`` not already in ``out`` and write the table, summary and plots.
+
+    ``workers``: local worker processes (default: the number of cores);
+    ``dask``: a scheduler address (``tcp://host:port``), a ``distributed``
+    cluster or client, instead of local workers. ``retry_failed`` runs again
+    the runs that errored, were lost or timed out (not those that failed an
+    expectation). ``logs``: keep ``all`` run logs, only those of ``failed``
+    runs, or ``none`` (the metrics are in the table either way).
+    """
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(sweep)
+    if logs not in LOG_POLICIES:
+        raise SweepError(f"logs: expected one of {list(LOG_POLICIES)}, got {logs!r}")
+    if workers is not None and dask is not None:
+        raise SweepError("give either local workers or a Dask cluster, not both")
+    if dask is not None:
+        _distributed()  # a missing optional extra fails before anything is written
+    out = Path(out) if out is not None else default_out(sweep)
+    out = out.resolve()
+    (out / "results").mkdir(parents=True, exist_ok=True)
+    (out / "runs").mkdir(exist_ok=True)
+    (out / "sweep.toml").write_text(sweep.text, encoding="utf-8")
+    _write_json(out / "plan.json", {"sweep": sweep.name, "file": str(sweep.path), "base": str(sweep.base_path),
+                                    "backend": sweep.backend, "seed": sweep.seed,
+                                    "runs": [{"run": r.index, "run_id": r.run_id, "seed": r.seed,
+                                              "params": r.params} for r in sweep.runs]})
+    done = load_done(out)
+    wanted = {r.run_id for r in sweep.runs}
+    redo = ("error", "lost", "timeout") if retry_failed else ()
+    todo = [r for r in sweep.runs if r.run_id not in done or done[r.run_id].get("status") in redo]
+    skipped = len(sweep.runs) - len(todo)
+    records = {k: v for k, v in done.items() if k in wanted}
+    stream = stream if stream is not None else sys.stderr
+    n_workers = workers if workers is not None else (os.cpu_count() or 1)
+    where = f"Dask cluster {getattr(dask, 'scheduler_address', None) or dask}" if dask is not None \
+        else f"{min(n_workers, max(len(todo), 1))} local worker process(es)"
+    if progress:
+        stream.write(f"sweep {sweep.name}: {len(sweep.runs)} runs on {sweep.backend}, {skipped} already done in "
+                     f"{out}, {len(todo)} to run on {where}\n")
+    bar = None
+    if progress and todo:
+        from ..progress import Progress
+
+        bar = Progress(len(todo), f"sweep {sweep.name}", unit="runs", stream=stream)
+    finished = [0]
+    abort: list = []
+
+    def on_result(rec):
+        rec = dict(rec)
+        records[rec["run_id"]] = rec
+        _write_json(out / "results" / f"{rec['run_id']}.json", rec)
+        finished[0] += 1
+        if bar is not None:
+            bar.update(finished[0])
+        if rec.get("error_kind") == "expect" and not abort:
+            abort.append(rec)
+            raise _AbortSweep()
+
+    payloads = [r.payload(sweep, out, logs) for r in todo]
+    t0 = time.monotonic()
+    try:
+        if payloads:
+            if dask is not None:
+                run_dask(dask, payloads, on_result)
+            else:
+                LocalPool(n_workers, start_method=start_method, timeout=timeout).run(payloads, on_result)
+    except _AbortSweep:
+        rec = abort[0]
+        metric = re.search(r"\[expect\] (\S+):", rec["error"] or "")
+        raise SweepFileError(sweep.path, f"expect.{metric.group(1) if metric else ''}",
+                             f"runs on {sweep.backend}: {rec['error'].split(': ', 2)[-1]}") from None
+    finally:
+        if bar is not None:
+            bar.close()
+        table = results_table(sweep, records)
+        table_path = write_table(table, out)
+    elapsed = time.monotonic() - t0
+    summary = summarise(sweep, table, out=out, ran=len(todo), skipped=skipped, elapsed=elapsed,
+                        executor=where)
+    made = []
+    if plots and len(table):
+        try:
+            made = make_plots(sweep, table, out)
+        except Exception as e:  # noqa: BLE001 - a plot must never cost the table and the summary
+            summary["plot_error"] = f"{type(e).__name__}: {e}"
+            stream.write(f"sweep {sweep.name}: the plots failed ({summary['plot_error']}); the table is complete\n")
+    summary["plots"] = [str(p.relative_to(out)) for p in made]
+    summary["table"] = table_path.name
+    _write_json(out / "summary.json", summary)
+    return SweepResult(sweep=sweep, out=out, table=table, summary=summary, table_path=table_path, plots=made,
+                       ran=len(todo), skipped=skipped)
+
+
+class _AbortSweep(Exception):
+    pass
