@@ -12,7 +12,7 @@ class ScenarioFileError(ScenarioError):
     def __init__(self, path, key: str, message: str, line: int | None = None):
         where = f"{path}" + (f":{line}" if line else "")
         super().__init__(f"{where}: {key}: {message}" if key else f"{where}: {message}")
-        self.path, self.key, self.line = path, key, line
+        self.path, self.key, self.line, self.message = path, key, line, message
 
 
 class LogError(ScenarioError):
