@@ -41,6 +41,7 @@ def run_dask(address, payloads, on_result) -> None:
     """
     import uuid
 
+    distributed = _distributed()
     client, own = dask_client(address)
     from distributed import as_completed
 
@@ -72,11 +73,8 @@ def run_dask(address, payloads, on_result) -> None:
             try:
                 rec = fut.result()
             except Exception as e:  # noqa: BLE001 - KilledWorker, CancelledError, a worker-side failure
-                kind = type(e).__name__
-                status = "lost" if kind == "KilledWorker" else "error"
-                text = str(e).split(". ")[0].rstrip(".")
-                rec = _lost_record(p, status, f"{kind}: {text}" + (" (a worker process died each time)"
-                                                                     if kind == "KilledWorker" else ""))
+                status = "lost" if isinstance(e, distributed.KilledWorker) else "error"
+                rec = _lost_record(p, status, _failure_text(e, distributed))
             fut.release()
             top_up()
             on_result(rec)
@@ -86,3 +84,11 @@ def run_dask(address, payloads, on_result) -> None:
     finally:
         if own:
             client.close()
+
+
+def _failure_text(e: Exception, distributed) -> str:
+    """What a run's future raised, for its record; a KilledWorker's from its fields."""
+    if isinstance(e, distributed.KilledWorker):
+        return (f"KilledWorker: Attempted to run task {e.task!r} on {e.allowed_failures + 1} different workers, "
+                "but all those workers died while running it (a worker process died each time)")
+    return f"{type(e).__name__}: {e}"

@@ -9,7 +9,7 @@ import time
 import traceback
 from pathlib import Path
 
-from ..errors import ScenarioError
+from ..errors import ExpectationError, ScenarioError
 from .spec import InjectedFault, _fmt, _plain
 
 
@@ -17,12 +17,15 @@ def execute_run(payload: dict) -> dict:
     """Run one sweep run: load the scenario with its overrides, run it, return a plain-data record.
 
     This is what every worker calls, local or on a cluster; an exception in
-    the run is caught and recorded (status ``error``), never raised.
+    the run is caught and recorded (status ``error``), never raised. An
+    ``[expect]`` metric this backend does not measure (an ExpectationError)
+    is recorded with ``error_kind`` ``expect`` and its facts in
+    ``expect_error`` (``metric``, ``reason``, ``known``): the sweep stops on it.
     """
     t0 = time.monotonic()
     rec = {"index": payload["index"], "run_id": payload["run_id"], "params": payload["params"],
            "seed": payload["seed"], "status": "error", "passed": False, "failed": "", "fault": None, "error": None,
-           "error_kind": None, "log": "", "metrics": {}, "expectations": [], "host": socket.gethostname(),
+           "error_kind": None, "expect_error": None, "log": "", "metrics": {}, "expectations": [], "host": socket.gethostname(),
            "pid": os.getpid()}
     run_dir = Path(payload["run_dir"])
     try:
@@ -42,9 +45,9 @@ def execute_run(payload: dict) -> dict:
             os.kill(os.getpid(), signal.SIGKILL)
         try:
             outcome = run_scenario(scn, backend=payload["backend"], out=run_dir, progress=False, plots=False)
-        except ScenarioError as e:
-            if "[expect]" in str(e) and ("no such metric" in str(e) or "no backend measures" in str(e)):
-                rec["error_kind"] = "expect"
+        except ExpectationError as e:
+            rec["error_kind"] = "expect"
+            rec["expect_error"] = {"metric": e.metric, "reason": e.reason, "known": list(e.known)}
             raise
         rec["status"] = "passed" if outcome.passed else "failed"
         rec["passed"] = bool(outcome.passed)
@@ -75,5 +78,5 @@ def execute_run(payload: dict) -> dict:
 def _lost_record(payload: dict, status: str, message: str) -> dict:
     return {"index": payload["index"], "run_id": payload["run_id"], "params": payload["params"],
             "seed": payload["seed"], "status": status, "passed": False, "failed": "", "fault": None,
-            "error": message, "error_kind": None, "log": "", "metrics": {}, "expectations": [],
+            "error": message, "error_kind": None, "expect_error": None, "log": "", "metrics": {}, "expectations": [],
             "host": None, "pid": None, "wall_time_s": float("nan")}

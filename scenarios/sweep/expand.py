@@ -87,25 +87,21 @@ def _current(scn, ax: Axis):
     return copy.deepcopy(cur)
 
 
-def _axis_error(f: _File, sweep: Sweep, run_params: dict, e: Exception) -> SweepFileError:
-    """A scenario error from building one run, re-worded at the axis that caused it."""
-    key = getattr(e, "key", "") or ""
-    msg = str(e)
-    if isinstance(e, ScenarioFileError):  # drop the base file's "path:line: key: " (the value is ours)
-        head = f"{e.path}" + (f":{e.line}" if e.line else "") + ": " + (f"{key}: " if key else "")
-        if msg.startswith(head):
-            msg = msg[len(head):]
+def _axis_error(f: _File, sweep: Sweep, run_params: dict, e: ScenarioError) -> SweepFileError:
+    """A scenario error from building one run, re-worded at the axis whose key it names.
+
+    A :class:`ScenarioFileError` carries the key and the message apart from
+    the base file's ``path:line``, which is dropped (the value is the sweep's);
+    an error naming no swept key is reported at ``base`` with the run's values.
+    """
+    key = (e.key or "") if isinstance(e, ScenarioFileError) else ""
+    msg = e.message if isinstance(e, ScenarioFileError) else str(e)
     culprit = None
     for ax in sweep.axes:
         t = ".".join(ax.path)
         if key and (key == t or key.startswith(t + ".") or t.startswith(key + ".") or key == ax.key):
             culprit = ax
             break
-    if culprit is None:
-        for ax in sweep.axes:
-            if ".".join(ax.path) in msg or ax.path[-1] in msg:
-                culprit = ax
-                break
     if culprit is None:
         return f.error(None, "base", f"the run with {run_params} is not a valid scenario: {msg}")
     v = run_params[culprit.key]

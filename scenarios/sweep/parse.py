@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ExpectationError, ScenarioError
+from ..errors import ExpectationError, ScenarioFileError
 from .expand import _expand
 from .spec import (AXIS_SECTIONS, DISTS, FAULT_KEY, FAULTS, GRID_RANGE_KEYS, REPORT_KEYS, SWEEP_BACKENDS, SWEEP_KEYS,
                    Axis, Sweep, SweepFileError, _File, sweep_library, sweep_library_dir)
@@ -221,8 +221,8 @@ def load_sweep(path, *, backend: str | None = None) -> Sweep:
         raise f.error(None, "base", f"expected a scenario name or path (a string), got {base!r}")
     try:
         base_path = find_scenario(base, base_dir=path.parent).resolve()
-    except ScenarioError as e:
-        raise f.error(None, "base", str(e).split(": ", 1)[-1]) from e
+    except ScenarioFileError as e:
+        raise f.error(None, "base", e.message) from e
     seed = data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise f.error(None, "seed", f"expected a whole number >= 0, got {seed!r}")

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -86,10 +85,10 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
             else:
                 LocalPool(n_workers, start_method=start_method, timeout=timeout).run(payloads, on_result)
     except _AbortSweep:
-        rec = abort[0]
-        metric = re.search(r"\[expect\] (\S+):", rec["error"] or "")
-        raise SweepFileError(sweep.path, f"expect.{metric.group(1) if metric else ''}",
-                             f"runs on {sweep.backend}: {rec['error'].split(': ', 2)[-1]}") from None
+        e = abort[0]["expect_error"]
+        raise SweepFileError(sweep.path, f"expect.{e['metric']}",
+                             f"runs on {sweep.backend}: [expect] {e['metric']}: {e['reason']}; known metrics: "
+                             f"{', '.join(e['known'])}") from None
     finally:
         if bar is not None:
             bar.close()

@@ -245,7 +245,8 @@ def test_a_killed_dask_worker_leaves_the_other_results(tmp_path):
     st = dict(zip(zip(df["task.lift_height"], df["sweep.fault"]), df["status"]))
     assert st == {(0.04, "none"): "passed", (0.04, "raise"): "error", (0.04, "kill"): "lost",
                   (0.06, "none"): "passed", (0.06, "raise"): "error", (0.06, "kill"): "lost"}
-    assert df.loc[df["sweep.fault"] == "kill", "error"].str.contains("KilledWorker").all()
+    killed = df.loc[df["sweep.fault"] == "kill", "error"]
+    assert killed.str.contains("KilledWorker").all() and killed.str.contains("workers died while running it").all()
 
 
 def test_resume_skips_done_runs_and_retry_failed_reruns_only_errors(tmp_path):
@@ -303,6 +304,19 @@ def test_an_expect_metric_no_backend_measures_is_refused_before_anything_runs(tm
     p = sweep_file(tmp_path, '[grid]\n"task.lift_height" = [0.04, 0.06]\n[expect]\nsag_mm_stedy_max = "< 3"\n')
     with pytest.raises(SweepFileError, match=r"s\.toml:\d+: expect\.sag_mm_stedy_max: .*sag_mm_steady_max"):
         load_sweep(p)
+
+
+def test_an_expect_metric_a_worker_cannot_measure_stops_the_sweep_at_that_key(tmp_path):
+    s = load_sweep(sweep_file(tmp_path, '[grid]\n"task.lift_height" = [0.04, 0.06]\n'))
+    s.expect = {"sag_mm_stedy_max": "< 3"}  # past load_sweep's own check: only the worker finds out
+    with pytest.raises(SweepFileError) as ei:
+        run_sweep(s, out=tmp_path / "out", workers=1, progress=False, plots=False)
+    assert ei.value.key == "expect.sag_mm_stedy_max"
+    assert "runs on kinematic: [expect] sag_mm_stedy_max: no backend measures such a metric" in str(ei.value)
+    assert "did you mean sag_mm_steady_max" in str(ei.value) and "; known metrics: " in str(ei.value)
+    rec = json.loads(next((tmp_path / "out" / "results").glob("*.json")).read_text())
+    assert rec["error_kind"] == "expect" and rec["expect_error"]["metric"] == "sag_mm_stedy_max"
+    assert "sag_mm_steady_max" in rec["expect_error"]["known"]
 
 
 def test_twin_metrics_on_the_kinematic_backend_are_listed_as_not_measured(tmp_path):
