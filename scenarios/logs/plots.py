@@ -21,6 +21,7 @@ import numpy as np
 from planner import N_JOINTS, fk
 
 from ..errors import ScenarioError
+from .figures import pyplot as _plt, save_figure as _save
 
 LINE_SEGMENT = "A=>B"
 _JOINT_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
@@ -51,23 +52,6 @@ def resolve_scene(scene=None):
         except ConfigError as e:
             raise PlotError(str(e)) from e
     raise PlotError(f"plot scene: expected a SceneDescription or a dict of its fields, got {type(scene).__name__}")
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    _plt().close(fig)
-    return path
 
 
 def _spans(t, labels, name=LINE_SEGMENT):

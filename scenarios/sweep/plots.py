@@ -6,17 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..logs.figures import pyplot, save_figure
 from .analysis import _numeric_axes
 from .spec import FAULT_KEY, Sweep, _fmt
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _threshold(sweep: Sweep, metric: str):
@@ -70,7 +62,7 @@ def plot_heatmap(sweep: Sweep, df, x: str, y: str, metric: str, path: Path) -> P
     Grid axes give a cell per combination (the mean metric and the share of
     passing runs over any other axes); random axes give a scatter plot.
     """
-    plt = _plt()
+    plt = pyplot()
     from matplotlib.patches import Patch
 
     ax_x, ax_y = sweep.axis(x), sweep.axis(y)
@@ -138,10 +130,7 @@ def plot_heatmap(sweep: Sweep, df, x: str, y: str, metric: str, path: Path) -> P
     ax.set_title(f"{title}\npass = {cond}" + (f"; threshold {exp}" if exp and exp.metric != metric else ""),
                  fontsize=10)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def pd_numeric(s) -> np.ndarray:
@@ -152,7 +141,7 @@ def pd_numeric(s) -> np.ndarray:
 
 def plot_metric_vs_axis(sweep: Sweep, df, x: str, metric: str, path: Path) -> Path:
     """``metric`` against one axis, one line per combination of the other axes, the threshold drawn."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8.6, 5.4))
     k = df[df["status"].isin(["passed", "failed"])].copy()
     others = [a for a in sweep.param_keys if a != x and sweep.axis(a).target != FAULT_KEY]
@@ -194,10 +183,7 @@ def plot_metric_vs_axis(sweep: Sweep, df, x: str, metric: str, path: Path) -> Pa
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _short(key: str) -> str:
