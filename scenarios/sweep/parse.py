@@ -192,21 +192,47 @@ def load_sweep(path, *, backend: str | None = None) -> Sweep:
     ``backend`` overrides the file's. Raises :class:`SweepFileError` naming
     the sweep file, the line and the key of anything wrong, before any run.
     """
-    from ..schema import parse_expectations, find_scenario
+    from ..schema import parse_expectations
 
-    path = Path(path)
-    if not path.is_file():
-        lib = sweep_library_dir() / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
-        if "/" not in str(path) and lib.is_file():
-            path = lib
-        else:
-            names = ", ".join(sweep_library()) or "none"
-            raise SweepFileError(path, "", f"no such sweep file, and no shipped sweep of that name (shipped: {names})")
+    path = _find_file(Path(path))
     f = _File(path)
     data = f.data
     for k in data:
         if k not in SWEEP_KEYS:
             raise f.error(None, k, f"unknown key; expected one of {list(SWEEP_KEYS)}")
+    head = _header(f, data, path, backend)
+    for sec in ("grid", "random", "expect", "report"):
+        if sec in data and not isinstance(data[sec], dict):
+            raise f.error(None, sec, f"expected a table [{sec}], got {data[sec]!r}")
+    axes, n_random = _axes(f, data)
+    expect = None
+    if "expect" in data:
+        expect = dict(data["expect"])
+        parse_expectations(expect, lambda k, m: f.error(None, k, m))
+    report = _report(f, data.get("report", {}), axes)
+
+    sweep = Sweep(path=path.resolve(), **head, axes=axes, n_random=n_random, expect=expect, report=report,
+                  text=f.text)
+    sweep.runs = _expand(sweep, f)
+    _check_metrics(sweep, f)
+    return sweep
+
+
+def _find_file(path: Path) -> Path:
+    """``path``, or the shipped sweep of that name."""
+    if path.is_file():
+        return path
+    lib = sweep_library_dir() / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
+    if "/" not in str(path) and lib.is_file():
+        return lib
+    names = ", ".join(sweep_library()) or "none"
+    raise SweepFileError(path, "", f"no such sweep file, and no shipped sweep of that name (shipped: {names})")
+
+
+def _header(f: _File, data: dict, path: Path, backend: str | None) -> dict:
+    """The sweep's name, description, base scenario, seed and backend (``backend`` overrides the file's)."""
+    from ..schema import find_scenario
+
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name or not re.fullmatch(r"[\w.-]+", name):
         raise f.error(None, "name", f"expected a non-empty name of letters, digits, '_', '-', '.', got {name!r}")
@@ -229,10 +255,11 @@ def load_sweep(path, *, backend: str | None = None) -> Sweep:
     be = backend or data.get("backend", "twin")
     if be not in SWEEP_BACKENDS:
         raise f.error(None, "backend", f"expected one of {list(SWEEP_BACKENDS)}, got {be!r}")
-    for sec in ("grid", "random", "expect", "report"):
-        if sec in data and not isinstance(data[sec], dict):
-            raise f.error(None, sec, f"expected a table [{sec}], got {data[sec]!r}")
+    return {"name": name, "description": desc, "base": base, "base_path": base_path, "seed": seed, "backend": be}
 
+
+def _axes(f: _File, data: dict) -> tuple[list[Axis], int]:
+    """The [grid] and [random] axes, in file order, and the number of random draws."""
     axes: list[Axis] = []
     seen: dict[str, str] = {}
 
@@ -269,18 +296,7 @@ def load_sweep(path, *, backend: str | None = None) -> Sweep:
             bad = [v for v in vals if v not in FAULTS]
             if ax.section == "random" and ax.dist["dist"] != "choice" or bad:
                 raise f.error(ax.section, ax.key, f"expected values from {list(FAULTS)}, got {bad or ax.dist}")
-
-    expect = None
-    if "expect" in data:
-        expect = dict(data["expect"])
-        parse_expectations(expect, lambda k, m: f.error(None, k, m))
-    report = _report(f, data.get("report", {}), axes)
-
-    sweep = Sweep(path=path.resolve(), name=name, description=desc, base=base, base_path=base_path, seed=seed,
-                  backend=be, axes=axes, n_random=n_random, expect=expect, report=report, text=f.text)
-    sweep.runs = _expand(sweep, f)
-    _check_metrics(sweep, f)
-    return sweep
+    return axes, n_random
 
 
 def _check_metrics(sweep: Sweep, f: _File) -> None:

@@ -63,67 +63,14 @@ def plot_heatmap(sweep: Sweep, df, x: str, y: str, metric: str, path: Path) -> P
     passing runs over any other axes); random axes give a scatter plot.
     """
     plt = pyplot()
-    from matplotlib.patches import Patch
-
     ax_x, ax_y = sweep.axis(x), sweep.axis(y)
     fig, ax = plt.subplots(figsize=(8.6, 6.2))
     exp = _threshold(sweep, metric)
     cond = ", ".join(str(e) for e in sweep.expectations()) or "no [expect]"
     if ax_x.section == "grid" and ax_y.section == "grid":
-        xs, ys = sorted(set(ax_x.values)), sorted(set(ax_y.values))
-        M = np.full((len(ys), len(xs)), np.nan)
-        P = np.full((len(ys), len(xs)), np.nan)
-        N = np.zeros((len(ys), len(xs)), int)
-        E = np.zeros((len(ys), len(xs)), int)
-        for (vx, vy), g in df.groupby([x, y]):
-            i, j = ys.index(vy), xs.index(vx)
-            k = g[g["status"].isin(["passed", "failed"])]
-            N[i, j] = len(k)
-            E[i, j] = len(g) - len(k)
-            if len(k):
-                vals = pd_numeric(k[metric])
-                M[i, j] = np.nanmean(vals) if np.isfinite(vals).any() else np.nan
-                P[i, j] = k["passed"].astype(bool).mean()
-        im = ax.imshow(M, origin="lower", cmap="viridis", aspect="auto")
-        cb = fig.colorbar(im, ax=ax)
-        cb.set_label(metric + (" (mean)" if N.max() > 1 else ""))
-        finite = M[np.isfinite(M)]
-        mid = (finite.min() + finite.max()) / 2 if finite.size else 0
-        for i in range(len(ys)):
-            for j in range(len(xs)):
-                if N[i, j] == 0:
-                    txt, col = ("ERR" if E[i, j] else "—"), "#888888"
-                    ax.add_patch(plt.Rectangle((j - .5, i - .5), 1, 1, color="#dddddd", zorder=1))
-                else:
-                    ok = P[i, j]
-                    mark = "PASS" if ok == 1 else "FAIL" if ok == 0 else f"{ok * 100:.0f}% pass"
-                    txt = f"{mark}\n{_fmt(M[i, j]) if np.isfinite(M[i, j]) else ''}"
-                    col = "black" if np.isfinite(M[i, j]) and M[i, j] > mid else "white"
-                ax.text(j, i, txt, ha="center", va="center", fontsize=8, color=col, zorder=3,
-                        fontweight="bold" if txt.startswith("FAIL") else "normal")
-        # the boundary: a thick line between a passing cell and a failing neighbour
-        passed = P >= 0.5
-        has = N > 0
-        for i in range(len(ys)):
-            for j in range(len(xs)):
-                if j + 1 < len(xs) and has[i, j] and has[i, j + 1] and passed[i, j] != passed[i, j + 1]:
-                    ax.plot([j + .5, j + .5], [i - .5, i + .5], color="#ff3030", lw=3, zorder=4)
-                if i + 1 < len(ys) and has[i, j] and has[i + 1, j] and passed[i, j] != passed[i + 1, j]:
-                    ax.plot([j - .5, j + .5], [i + .5, i + .5], color="#ff3030", lw=3, zorder=4)
-        ax.set_xticks(range(len(xs)), [_fmt(v) for v in xs])
-        ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys])
-        ax.legend(handles=[Patch(color="#ff3030", label="pass/fail boundary")], loc="upper left",
-                  bbox_to_anchor=(0, -0.13), fontsize=8, frameon=False)
+        _heatmap_cells(fig, ax, df, x, y, metric, sorted(set(ax_x.values)), sorted(set(ax_y.values)))
     else:
-        k = df[df["status"].isin(["passed", "failed"])]
-        ok = k["passed"].astype(bool).to_numpy()
-        vals = pd_numeric(k[metric])
-        sc = ax.scatter(k[x][ok], k[y][ok], c=vals[ok], cmap="viridis", marker="o", s=45, label="pass",
-                        vmin=np.nanmin(vals) if len(vals) else None, vmax=np.nanmax(vals) if len(vals) else None)
-        ax.scatter(k[x][~ok], k[y][~ok], c=vals[~ok], cmap="viridis", marker="X", s=70, edgecolors="#ff3030",
-                   linewidths=1.2, label="fail", vmin=sc.get_clim()[0], vmax=sc.get_clim()[1])
-        fig.colorbar(sc, ax=ax).set_label(metric)
-        ax.legend(loc="best", fontsize=8)
+        _heatmap_scatter(fig, ax, df, x, y, metric)
     ax.set_xlabel(_label(x))
     ax.set_ylabel(_label(y))
     title = f"{sweep.name}: {metric} over {len(df)} runs on {sweep.backend}"
@@ -131,6 +78,68 @@ def plot_heatmap(sweep: Sweep, df, x: str, y: str, metric: str, path: Path) -> P
                  fontsize=10)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def _heatmap_cells(fig, ax, df, x: str, y: str, metric: str, xs: list, ys: list) -> None:
+    """A cell per grid point ``(xs[j], ys[i])``: the mean metric, PASS/FAIL (or the share passing), the boundary."""
+    from matplotlib.patches import Patch, Rectangle
+
+    M = np.full((len(ys), len(xs)), np.nan)
+    P = np.full((len(ys), len(xs)), np.nan)
+    N = np.zeros((len(ys), len(xs)), int)
+    E = np.zeros((len(ys), len(xs)), int)
+    for (vx, vy), g in df.groupby([x, y]):
+        i, j = ys.index(vy), xs.index(vx)
+        k = g[g["status"].isin(["passed", "failed"])]
+        N[i, j] = len(k)
+        E[i, j] = len(g) - len(k)
+        if len(k):
+            vals = pd_numeric(k[metric])
+            M[i, j] = np.nanmean(vals) if np.isfinite(vals).any() else np.nan
+            P[i, j] = k["passed"].astype(bool).mean()
+    im = ax.imshow(M, origin="lower", cmap="viridis", aspect="auto")
+    cb = fig.colorbar(im, ax=ax)
+    cb.set_label(metric + (" (mean)" if N.max() > 1 else ""))
+    finite = M[np.isfinite(M)]
+    mid = (finite.min() + finite.max()) / 2 if finite.size else 0
+    for i in range(len(ys)):
+        for j in range(len(xs)):
+            if N[i, j] == 0:
+                txt, col = ("ERR" if E[i, j] else "—"), "#888888"
+                ax.add_patch(Rectangle((j - .5, i - .5), 1, 1, color="#dddddd", zorder=1))
+            else:
+                ok = P[i, j]
+                mark = "PASS" if ok == 1 else "FAIL" if ok == 0 else f"{ok * 100:.0f}% pass"
+                txt = f"{mark}\n{_fmt(M[i, j]) if np.isfinite(M[i, j]) else ''}"
+                col = "black" if np.isfinite(M[i, j]) and M[i, j] > mid else "white"
+            ax.text(j, i, txt, ha="center", va="center", fontsize=8, color=col, zorder=3,
+                    fontweight="bold" if txt.startswith("FAIL") else "normal")
+    # the boundary: a thick line between a passing cell and a failing neighbour
+    passed = P >= 0.5
+    has = N > 0
+    for i in range(len(ys)):
+        for j in range(len(xs)):
+            if j + 1 < len(xs) and has[i, j] and has[i, j + 1] and passed[i, j] != passed[i, j + 1]:
+                ax.plot([j + .5, j + .5], [i - .5, i + .5], color="#ff3030", lw=3, zorder=4)
+            if i + 1 < len(ys) and has[i, j] and has[i + 1, j] and passed[i, j] != passed[i + 1, j]:
+                ax.plot([j - .5, j + .5], [i + .5, i + .5], color="#ff3030", lw=3, zorder=4)
+    ax.set_xticks(range(len(xs)), [_fmt(v) for v in xs])
+    ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys])
+    ax.legend(handles=[Patch(color="#ff3030", label="pass/fail boundary")], loc="upper left",
+              bbox_to_anchor=(0, -0.13), fontsize=8, frameon=False)
+
+
+def _heatmap_scatter(fig, ax, df, x: str, y: str, metric: str) -> None:
+    """Random axes: a point per run, coloured by ``metric``, failures as red-edged crosses."""
+    k = df[df["status"].isin(["passed", "failed"])]
+    ok = k["passed"].astype(bool).to_numpy()
+    vals = pd_numeric(k[metric])
+    sc = ax.scatter(k[x][ok], k[y][ok], c=vals[ok], cmap="viridis", marker="o", s=45, label="pass",
+                    vmin=np.nanmin(vals) if len(vals) else None, vmax=np.nanmax(vals) if len(vals) else None)
+    ax.scatter(k[x][~ok], k[y][~ok], c=vals[~ok], cmap="viridis", marker="X", s=70, edgecolors="#ff3030",
+               linewidths=1.2, label="fail", vmin=sc.get_clim()[0], vmax=sc.get_clim()[1])
+    fig.colorbar(sc, ax=ax).set_label(metric)
+    ax.legend(loc="best", fontsize=8)
 
 
 def pd_numeric(s) -> np.ndarray:

@@ -35,7 +35,43 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
         raise SweepError("give either local workers or a Dask cluster, not both")
     if dask is not None:
         _distributed()  # a missing optional extra fails before anything is written
-    out = Path(out) if out is not None else default_out(sweep)
+    out = _prepare(sweep, Path(out) if out is not None else default_out(sweep))
+    todo, records = _pending(sweep, out, retry_failed)
+    skipped = len(sweep.runs) - len(todo)
+    stream = stream if stream is not None else sys.stderr
+    n_workers = workers if workers is not None else (os.cpu_count() or 1)
+    where = f"Dask cluster {getattr(dask, 'scheduler_address', None) or dask}" if dask is not None \
+        else f"{min(n_workers, max(len(todo), 1))} local worker process(es)"
+    if progress:
+        stream.write(f"sweep {sweep.name}: {len(sweep.runs)} runs on {sweep.backend}, {skipped} already done in "
+                     f"{out}, {len(todo)} to run on {where}\n")
+
+    def execute(payloads, on_result):
+        if dask is not None:
+            run_dask(dask, payloads, on_result)
+        else:
+            LocalPool(n_workers, start_method=start_method, timeout=timeout).run(payloads, on_result)
+
+    payloads = [r.payload(sweep, out, logs) for r in todo]
+    t0 = time.monotonic()
+    try:
+        _run_all(sweep, payloads, records, out, execute, stream if progress else None)
+    finally:
+        table = results_table(sweep, records)
+        table_path = write_table(table, out)
+    elapsed = time.monotonic() - t0
+    summary = summarise(sweep, table, out=out, ran=len(todo), skipped=skipped, elapsed=elapsed,
+                        executor=where)
+    made = _plots(sweep, table, out, summary, stream) if plots and len(table) else []
+    summary["plots"] = [str(p.relative_to(out)) for p in made]
+    summary["table"] = table_path.name
+    _write_json(out / "summary.json", summary)
+    return SweepResult(sweep=sweep, out=out, table=table, summary=summary, table_path=table_path, plots=made,
+                       ran=len(todo), skipped=skipped)
+
+
+def _prepare(sweep: Sweep, out: Path) -> Path:
+    """The output folder, made, with the sweep file and the plan of every run in it."""
     out = out.resolve()
     (out / "results").mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
@@ -44,24 +80,32 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
                                     "backend": sweep.backend, "seed": sweep.seed,
                                     "runs": [{"run": r.index, "run_id": r.run_id, "seed": r.seed,
                                               "params": r.params} for r in sweep.runs]})
+    return out
+
+
+def _pending(sweep: Sweep, out: Path, retry_failed: bool) -> tuple[list, dict]:
+    """The runs to do (not in ``out`` yet, or errored when ``retry_failed``) and the records of those done."""
     done = load_done(out)
     wanted = {r.run_id for r in sweep.runs}
     redo = ("error", "lost", "timeout") if retry_failed else ()
     todo = [r for r in sweep.runs if r.run_id not in done or done[r.run_id].get("status") in redo]
-    skipped = len(sweep.runs) - len(todo)
-    records = {k: v for k, v in done.items() if k in wanted}
-    stream = stream if stream is not None else sys.stderr
-    n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    where = f"Dask cluster {getattr(dask, 'scheduler_address', None) or dask}" if dask is not None \
-        else f"{min(n_workers, max(len(todo), 1))} local worker process(es)"
-    if progress:
-        stream.write(f"sweep {sweep.name}: {len(sweep.runs)} runs on {sweep.backend}, {skipped} already done in "
-                     f"{out}, {len(todo)} to run on {where}\n")
+    return todo, {k: v for k, v in done.items() if k in wanted}
+
+
+def _run_all(sweep: Sweep, payloads: list, records: dict, out: Path, execute, stream) -> None:
+    """Run ``payloads`` through ``execute``, storing each record as it comes (a progress bar on ``stream``).
+
+    A run whose ``[expect]`` names a metric its backend does not measure
+    stops the sweep: a :class:`SweepFileError` at that key, from the
+    record's ``expect_error``.
+    """
+    if not payloads:
+        return
     bar = None
-    if progress and todo:
+    if stream is not None:
         from ..progress import Progress
 
-        bar = Progress(len(todo), f"sweep {sweep.name}", unit="runs", stream=stream)
+        bar = Progress(len(payloads), f"sweep {sweep.name}", unit="runs", stream=stream)
     finished = [0]
     abort: list = []
 
@@ -76,14 +120,8 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
             abort.append(rec)
             raise _AbortSweep()
 
-    payloads = [r.payload(sweep, out, logs) for r in todo]
-    t0 = time.monotonic()
     try:
-        if payloads:
-            if dask is not None:
-                run_dask(dask, payloads, on_result)
-            else:
-                LocalPool(n_workers, start_method=start_method, timeout=timeout).run(payloads, on_result)
+        execute(payloads, on_result)
     except _AbortSweep:
         e = abort[0]["expect_error"]
         raise SweepFileError(sweep.path, f"expect.{e['metric']}",
@@ -92,23 +130,16 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
     finally:
         if bar is not None:
             bar.close()
-        table = results_table(sweep, records)
-        table_path = write_table(table, out)
-    elapsed = time.monotonic() - t0
-    summary = summarise(sweep, table, out=out, ran=len(todo), skipped=skipped, elapsed=elapsed,
-                        executor=where)
-    made = []
-    if plots and len(table):
-        try:
-            made = make_plots(sweep, table, out)
-        except Exception as e:  # noqa: BLE001 - a plot must never cost the table and the summary
-            summary["plot_error"] = f"{type(e).__name__}: {e}"
-            stream.write(f"sweep {sweep.name}: the plots failed ({summary['plot_error']}); the table is complete\n")
-    summary["plots"] = [str(p.relative_to(out)) for p in made]
-    summary["table"] = table_path.name
-    _write_json(out / "summary.json", summary)
-    return SweepResult(sweep=sweep, out=out, table=table, summary=summary, table_path=table_path, plots=made,
-                       ran=len(todo), skipped=skipped)
+
+
+def _plots(sweep: Sweep, table, out: Path, summary: dict, stream) -> list:
+    """The plots, or none and the reason in ``summary["plot_error"]``: a plot never costs the table."""
+    try:
+        return make_plots(sweep, table, out)
+    except Exception as e:  # noqa: BLE001 - a plot must never cost the table and the summary
+        summary["plot_error"] = f"{type(e).__name__}: {e}"
+        stream.write(f"sweep {sweep.name}: the plots failed ({summary['plot_error']}); the table is complete\n")
+        return []
 
 
 class _AbortSweep(Exception):
