@@ -30,7 +30,8 @@ sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 
 from helpers import ONE_BLOCK, acceptance_truth, imported, sixty_second_task  # noqa: E402
-from scenarios.logs.calibrate import _replay_q, calibrate  # noqa: E402
+from scenarios.logs.calibrate import calibrate  # noqa: E402
+from scenarios.logs.calibrate_fit import _replay_q  # noqa: E402
 from scenarios.logs.replay import log_to_samples, tick_period  # noqa: E402
 
 

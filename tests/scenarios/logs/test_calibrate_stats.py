@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from scenarios.logs.calibrate import CONFOUNDED, error_bars
+from scenarios.logs.calibrate_stats import CONFOUNDED, error_bars
 
 
 def test_error_bars_match_the_scatter_of_repeated_fits():
