@@ -52,6 +52,7 @@ class LocalPool:
         return {"proc": proc, "conn": parent, "job": None, "t0": 0.0}
 
     def run(self, payloads, on_result) -> None:
+        """Run every payload, calling ``on_result(record)`` as each finishes, is lost or times out."""
         from multiprocessing.connection import wait
 
         todo = list(payloads)[::-1]
@@ -90,42 +91,53 @@ class LocalPool:
                     tmo = max(0.05, min(w["t0"] + self.timeout for w in busy) - time.monotonic())
                 ready = set(wait(waits, timeout=tmo))
                 for w in busy:
-                    job = w["job"]
-                    if w["conn"] in ready or (w["proc"].sentinel in ready and w["conn"].poll()):
-                        try:
-                            rec = w["conn"].recv()
-                        except (EOFError, OSError):
-                            w["proc"].join(2)
-                            code = w["proc"].exitcode
-                            on_result(_lost_record(job, "lost", f"worker process lost mid-run ({_exit_text(code)})"))
-                            replace(w)
-                            continue
-                        on_result(rec)
+                    rec, usable = self._collect(w, ready)
+                    if rec is None:
+                        continue
+                    on_result(rec)
+                    if usable:
                         feed(w)
-                    elif w["proc"].sentinel in ready:
-                        w["proc"].join(1)
-                        code = w["proc"].exitcode
-                        on_result(_lost_record(job, "lost", f"worker process lost mid-run ({_exit_text(code)})"))
-                        replace(w)
-                    elif self.timeout and time.monotonic() - w["t0"] > self.timeout:
-                        on_result(_lost_record(job, "timeout", f"run took longer than {self.timeout:g} s; "
-                                                              "its worker was stopped"))
+                    else:
                         replace(w)
         finally:
-            for w in workers:
-                try:
-                    w["conn"].send(None)
-                except (OSError, ValueError):
-                    pass
-            for w in workers:
+            _stop(workers)
+
+    def _collect(self, w, ready) -> tuple:
+        """``(record, worker still usable)`` of a busy worker ``w``, or ``(None, True)`` while its run goes on."""
+        job = w["job"]
+        if w["conn"] in ready or (w["proc"].sentinel in ready and w["conn"].poll()):
+            try:
+                return w["conn"].recv(), True
+            except (EOFError, OSError):
                 w["proc"].join(2)
-                if w["proc"].is_alive():
-                    w["proc"].kill()
-                    w["proc"].join(2)
-                try:
-                    w["conn"].close()
-                except OSError:
-                    pass
+                code = w["proc"].exitcode
+                return _lost_record(job, "lost", f"worker process lost mid-run ({_exit_text(code)})"), False
+        if w["proc"].sentinel in ready:
+            w["proc"].join(1)
+            code = w["proc"].exitcode
+            return _lost_record(job, "lost", f"worker process lost mid-run ({_exit_text(code)})"), False
+        if self.timeout and time.monotonic() - w["t0"] > self.timeout:
+            return _lost_record(job, "timeout", f"run took longer than {self.timeout:g} s; its worker was stopped"), \
+                False
+        return None, True
+
+
+def _stop(workers) -> None:
+    """Ask every worker to exit, then make sure it has (killed after 2 s)."""
+    for w in workers:
+        try:
+            w["conn"].send(None)
+        except (OSError, ValueError):
+            pass
+    for w in workers:
+        w["proc"].join(2)
+        if w["proc"].is_alive():
+            w["proc"].kill()
+            w["proc"].join(2)
+        try:
+            w["conn"].close()
+        except OSError:
+            pass
 
 
 def _exit_text(code) -> str:

@@ -1,6 +1,7 @@
 """Parameter sweeps: the file format and its errors, local workers and Dask, lost workers, resume, boundary."""
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from helpers import DATA as HELPER_DATA, ROOT
 from scenarios.errors import ScenarioError
 from scenarios.schema import build_profile, load_scenario
-from scenarios.sweep import (SweepError, SweepFileError, boundary, comparable, load_sweep, monotonic_violations,
+from scenarios.sweep import (LocalPool, SweepError, SweepFileError, boundary, comparable, load_sweep, monotonic_violations,
                              read_results, run_sweep, write_table)
 
 DATA = HELPER_DATA
@@ -234,6 +235,23 @@ def test_a_run_that_raises_and_a_killed_worker_leave_the_other_results(tmp_path)
     assert res.counts == {**res.counts, "passed": 2, "error": 2, "lost": 4}
     # the error's traceback is kept next to the run
     assert (res.out / "runs" / by[0.04, "raise"]["run_id"] / "error.txt").is_file()
+
+
+def _sleeping_run(payload):
+    """A worker function for the pool's own test: sleeps as long as the payload says, then passes."""
+    time.sleep(payload["sleep"])
+    return {"run_id": payload["run_id"], "status": "passed"}
+
+
+def test_a_run_past_the_timeout_is_stopped_and_its_worker_replaced():
+    jobs = [{"index": i, "run_id": f"r{i}", "params": {}, "seed": 0, "sleep": t} for i, t in enumerate([600, 0, 0])]
+    got = []
+    pool = LocalPool(1, _sleeping_run, timeout=5.0)
+    pool.run(jobs, got.append)
+    by = {r["run_id"]: r for r in got}
+    assert by["r0"]["status"] == "timeout" and "longer than 5 s" in by["r0"]["error"]
+    assert by["r1"]["status"] == by["r2"]["status"] == "passed"
+    assert pool.started == 2  # the stopped worker's replacement did the other two
 
 
 def test_a_killed_dask_worker_leaves_the_other_results(tmp_path):
