@@ -1,6 +1,7 @@
 """Parameter sweeps: the file format and its errors, local workers and Dask, lost workers, resume, boundary."""
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from helpers import DATA as HELPER_DATA, ROOT
 from scenarios.errors import ScenarioError
 from scenarios.schema import build_profile, load_scenario
-from scenarios.sweep import (SweepError, SweepFileError, boundary, comparable, load_sweep, monotonic_violations,
+from scenarios.sweep import (LocalPool, SweepError, SweepFileError, boundary, comparable, load_sweep, monotonic_violations,
                              read_results, run_sweep, write_table)
 
 DATA = HELPER_DATA
@@ -236,6 +237,23 @@ def test_a_run_that_raises_and_a_killed_worker_leave_the_other_results(tmp_path)
     assert (res.out / "runs" / by[0.04, "raise"]["run_id"] / "error.txt").is_file()
 
 
+def _sleeping_run(payload):
+    """A worker function for the pool's own test: sleeps as long as the payload says, then passes."""
+    time.sleep(payload["sleep"])
+    return {"run_id": payload["run_id"], "status": "passed"}
+
+
+def test_a_run_past_the_timeout_is_stopped_and_its_worker_replaced():
+    jobs = [{"index": i, "run_id": f"r{i}", "params": {}, "seed": 0, "sleep": t} for i, t in enumerate([600, 0, 0])]
+    got = []
+    pool = LocalPool(1, _sleeping_run, timeout=5.0)
+    pool.run(jobs, got.append)
+    by = {r["run_id"]: r for r in got}
+    assert by["r0"]["status"] == "timeout" and "longer than 5 s" in by["r0"]["error"]
+    assert by["r1"]["status"] == by["r2"]["status"] == "passed"
+    assert pool.started == 2  # the stopped worker's replacement did the other two
+
+
 def test_a_killed_dask_worker_leaves_the_other_results(tmp_path):
     distributed = pytest.importorskip("distributed")
     p = sweep_file(tmp_path, FAULT_BODY.replace('"raise", "kill", "exit"', '"raise", "kill"'), name="dfaults")
@@ -245,7 +263,8 @@ def test_a_killed_dask_worker_leaves_the_other_results(tmp_path):
     st = dict(zip(zip(df["task.lift_height"], df["sweep.fault"]), df["status"]))
     assert st == {(0.04, "none"): "passed", (0.04, "raise"): "error", (0.04, "kill"): "lost",
                   (0.06, "none"): "passed", (0.06, "raise"): "error", (0.06, "kill"): "lost"}
-    assert df.loc[df["sweep.fault"] == "kill", "error"].str.contains("KilledWorker").all()
+    killed = df.loc[df["sweep.fault"] == "kill", "error"]
+    assert killed.str.contains("KilledWorker").all() and killed.str.contains("workers died while running it").all()
 
 
 def test_resume_skips_done_runs_and_retry_failed_reruns_only_errors(tmp_path):
@@ -303,6 +322,19 @@ def test_an_expect_metric_no_backend_measures_is_refused_before_anything_runs(tm
     p = sweep_file(tmp_path, '[grid]\n"task.lift_height" = [0.04, 0.06]\n[expect]\nsag_mm_stedy_max = "< 3"\n')
     with pytest.raises(SweepFileError, match=r"s\.toml:\d+: expect\.sag_mm_stedy_max: .*sag_mm_steady_max"):
         load_sweep(p)
+
+
+def test_an_expect_metric_a_worker_cannot_measure_stops_the_sweep_at_that_key(tmp_path):
+    s = load_sweep(sweep_file(tmp_path, '[grid]\n"task.lift_height" = [0.04, 0.06]\n'))
+    s.expect = {"sag_mm_stedy_max": "< 3"}  # past load_sweep's own check: only the worker finds out
+    with pytest.raises(SweepFileError) as ei:
+        run_sweep(s, out=tmp_path / "out", workers=1, progress=False, plots=False)
+    assert ei.value.key == "expect.sag_mm_stedy_max"
+    assert "runs on kinematic: [expect] sag_mm_stedy_max: no backend measures such a metric" in str(ei.value)
+    assert "did you mean sag_mm_steady_max" in str(ei.value) and "; known metrics: " in str(ei.value)
+    rec = json.loads(next((tmp_path / "out" / "results").glob("*.json")).read_text())
+    assert rec["error_kind"] == "expect" and rec["expect_error"]["metric"] == "sag_mm_stedy_max"
+    assert "sag_mm_steady_max" in rec["expect_error"]["known"]
 
 
 def test_twin_metrics_on_the_kinematic_backend_are_listed_as_not_measured(tmp_path):
