@@ -29,7 +29,7 @@ import numpy as np
 import serial
 
 from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
-from planner.robot import Feedback, Robot, check_setpoint
+from planner.robot import Feedback, Pacer, Robot, check_setpoint
 
 from . import protocol as P
 from .errors import ConfigError, HardwareFault
@@ -98,7 +98,7 @@ class SerialRobot(Robot):
         self.bytes_in = 0
         self.timeouts = 0
         self.late_frames = 0
-        self.overruns = 0
+        self._pacer = Pacer(self.control_period)
         self.max_consecutive_misses = 0
         self._misses = 0
         self._fb: P.FeedbackMsg | None = None
@@ -106,8 +106,12 @@ class SerialRobot(Robot):
         self._t_wrap = 0
         self._last_t_us = None
         self._window = self._window_start()
-        self._next_tick = None
         self.stop_acked = None
+
+    @property
+    def overruns(self) -> int:
+        """Ticks that came more than a control period late (the pacing restarted from then)."""
+        return self._pacer.overruns
 
     def _window_start(self) -> dict:
         p = self._parser
@@ -129,6 +133,11 @@ class SerialRobot(Robot):
                 "max_consecutive_misses": self.max_consecutive_misses}
 
     # ------------------------------------------------------------------ port
+    @property
+    def connected(self) -> bool:
+        """The port is open, the handshake done and no STOP went unanswered."""
+        return self._ser is not None and self._running
+
     def _fault(self, kind: str, text: str) -> HardwareFault:
         return HardwareFault(f"serial {self.url}: {text}", kind=kind)
 
@@ -271,6 +280,7 @@ class SerialRobot(Robot):
 
     # ------------------------------------------------------------------ Robot API
     def connect(self) -> None:
+        """Open the port and handshake (HELLO, limits, faults, ENABLE); does nothing while the port is open."""
         if self._ser is not None:
             return
         self._reset_counters()
@@ -330,11 +340,6 @@ class SerialRobot(Robot):
         self._misses = 0
         self._window = self._window_start()
 
-    def _require(self):
-        if self._ser is None or not self._running:
-            raise HardwareFault(f"serial {self.url}: not connected (use it as a context manager or call connect())",
-                                kind="not_connected")
-
     def _drain(self):
         while True:
             msg = self._next(0)
@@ -343,7 +348,7 @@ class SerialRobot(Robot):
             self._dispatch(msg)
 
     def read_feedback(self) -> Feedback:
-        self._require()
+        self.require_connected()
         self._drain()
         fb = self._fb
         return Feedback(time=self._fb_time, q=np.array(fb.q), qd=np.array(fb.qd), suction=fb.suction,
@@ -351,12 +356,12 @@ class SerialRobot(Robot):
                         extra={"ack_seq": float(fb.ack_seq), "fw_enabled": float(bool(fb.flags & P.FLAG_ENABLED))})
 
     def send_setpoint(self, q, suction: bool) -> None:
-        self._require()
+        self.require_connected()
         q = check_setpoint(self.arm, q)
         self._sp_seq = self._write(P.Setpoint(tuple(q), bool(suction)), "SETPOINT")
 
     def wait_tick(self) -> None:
-        self._require()
+        self.require_connected()
         target = self._sp_seq
         deadline = time.monotonic() + self.feedback_timeout
         got = target is None
@@ -375,15 +380,8 @@ class SerialRobot(Robot):
             self.max_consecutive_misses = max(self.max_consecutive_misses, self._misses)
             if self._misses > self.miss_budget:
                 raise self._timeout_fault()
-        now = time.monotonic()
         if self.pace:
-            if self._next_tick is None or now > self._next_tick + self.control_period:
-                if self._next_tick is not None:
-                    self.overruns += 1
-                self._next_tick = now + self.control_period
-            else:
-                time.sleep(max(0.0, self._next_tick - now))
-                self._next_tick += self.control_period
+            self._pacer.wait()
 
     def _timeout_fault(self) -> HardwareFault:
         w, p = self._window, self._parser
@@ -429,7 +427,7 @@ class SerialRobot(Robot):
             self.stop_acked = False
         self._running = was and self.stop_acked
         self._sp_seq = None
-        self._next_tick = None
+        self._pacer.reset()
 
     def close(self) -> None:
         if self._ser is None:

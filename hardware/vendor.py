@@ -41,7 +41,7 @@ import time
 import numpy as np
 
 from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
-from planner.robot import Feedback, Robot, check_setpoint
+from planner.robot import Feedback, Pacer, Robot, check_setpoint
 
 from .errors import ConfigError, HardwareFault
 
@@ -91,6 +91,7 @@ class VendorRobot(Robot):
         self.pace = pace
         self._scale = 1.0 if units == "rad" else np.degrees(1.0)
         self._connected = False
+        self._pacer = Pacer(self.control_period)
         self.moves = 0
 
     def _call(self, what: str, fn, *args):
@@ -100,10 +101,12 @@ class VendorRobot(Robot):
             raise HardwareFault(f"vendor {type(self.sdk).__name__}.{what} failed: {type(e).__name__}: {e}",
                                 kind="vendor_error") from e
 
-    def _require(self):
-        if not self._connected:
-            raise HardwareFault("vendor: not connected (use it as a context manager or call connect())",
-                                kind="not_connected")
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    def _fault(self, kind: str, text: str) -> HardwareFault:
+        return HardwareFault(f"vendor: {text}", kind=kind)
 
     def _to_sdk(self, q) -> list:
         return [float(v) * self._scale for v in q]
@@ -136,14 +139,24 @@ class VendorRobot(Robot):
         return fb
 
     def connect(self) -> None:
+        """``sdk.connect()`` if it exists, then read where the arm is; does nothing when connected."""
+        if self._connected:
+            return
         if callable(getattr(self.sdk, "connect", None)):
             self._call("connect()", self.sdk.connect)
         self._t0 = time.monotonic()
         self._last = None
         self._suction = False
         self._connected = True
-        self._cmd = self._measure().q.copy()
-        self._next_tick = None
+        try:
+            self._cmd = self._measure().q.copy()
+        except BaseException as e:  # a failed connect leaves the adapter (and the SDK) closed
+            try:
+                self.close()
+            except HardwareFault as again:
+                e.add_note(f"closing the SDK after the failed connect failed too: {again}")
+            raise
+        self._pacer.reset()
 
     def close(self) -> None:
         if not self._connected:
@@ -155,11 +168,11 @@ class VendorRobot(Robot):
                 break
 
     def read_feedback(self) -> Feedback:
-        self._require()
+        self.require_connected()
         return self._measure()
 
     def send_setpoint(self, q, suction: bool) -> None:
-        self._require()
+        self.require_connected()
         q = check_setpoint(self.arm, q)
         if self.move_style == "segment":
             self._call("move(q_from, q_to)", self.sdk.move, self._to_sdk(self._cmd), self._to_sdk(q))
@@ -180,19 +193,17 @@ class VendorRobot(Robot):
             self._suction = bool(suction)
 
     def wait_tick(self) -> None:
-        self._require()
-        if not self.pace:
-            return
-        now = time.monotonic()
-        if self._next_tick is None or now > self._next_tick + self.control_period:
-            self._next_tick = now + self.control_period
-        else:
-            time.sleep(max(0.0, self._next_tick - now))
-            self._next_tick += self.control_period
+        self.require_connected()
+        if self.pace:
+            self._pacer.wait()
 
     def stop(self) -> None:
-        """Hold position: ``sdk.stop()`` if it exists, else move from the measured joints to themselves."""
-        self._require()
+        """Hold position: ``sdk.stop()`` if it exists, else move from the measured joints to themselves.
+
+        The suction is never touched; does nothing when not connected.
+        """
+        if not self._connected:
+            return
         if callable(getattr(self.sdk, "stop", None)):
             self._call("stop()", self.sdk.stop)
         else:

@@ -27,6 +27,7 @@ from planner.robot import Feedback, Robot, check_setpoint
 
 from .errors import ConfigError, TwinFault
 from .fastfk import FastFK
+from .metric_names import BLOCK_METRICS, RUN_METRICS, SUMMED_BLOCK_METRICS, metric_names  # noqa: F401
 from .profile import ArmProfile, load_profile
 from .scene import SceneDescription, build_scene
 from .servo import compile_servo
@@ -46,14 +47,8 @@ MOVE_EPS = 2e-6
 #: reported as ``slip_mm``; the seed's dragging is centimetres.
 DRAG_SLIP = 1e-3
 
-#: Names of :meth:`TwinRobot.metrics`: whole-run ones, per-block ones (``<name>_block<k>``), and the
-#: per-block ones that are also summed over the blocks (no suffix).
-RUN_METRICS = ("sim_time_s", "ticks", "physics_steps", "sag_mm_max", "sag_mm_steady_max", "cup_err_mm_max",
-               "cup_err_mm_rms", "grips", "grip_lost", "suction_misses", "stall_events")
-SUMMED_BLOCK_METRICS = ("drag_mm", "slip_mm", "support_contact_carried_ticks", "wall_contact_ticks",
-                        "block_contact_ticks", "block_strike_ticks")
-BLOCK_METRICS = SUMMED_BLOCK_METRICS + ("place_err_mm", "place_dz_mm", "place_err3d_mm", "tilt_deg", "knocked_mm",
-                                        "arm_contact_ticks", "grip_offset_mm", "sag_mm_at_release")
+#: The names of :meth:`TwinRobot.metrics` (RUN_METRICS, SUMMED_BLOCK_METRICS, BLOCK_METRICS) live in
+#: :mod:`twin.metric_names`, which loads without PyBullet.
 
 #: Joint speed (rad/s) above which the physics is considered to have blown up.
 QD_BLOWUP = 200.0
@@ -68,8 +63,10 @@ class TwinRobot(Robot):
     ``physics_step`` and ``control_period`` in seconds (the tick must be a
     whole number of steps). ``q0``: start joints (rest pose by default).
     ``gui``: open PyBullet's GUI instead of DIRECT. ``check_rates``: refuse
-    (``RobotFault(kind="limit")``) a setpoint that moves a joint faster than
-    its velocity limit, as the lab's checker did.
+    (``TwinFault(kind="limit")``, a RobotFault that stops the run) a setpoint
+    that moves a joint faster than its velocity limit, as the lab's checker
+    did. A setpoint of the wrong shape, not finite or outside the position
+    limits is an :class:`~planner.errors.InputError`, as on every backend.
     """
 
     name = "twin"
@@ -102,9 +99,14 @@ class TwinRobot(Robot):
         self.cid = None
 
     # ------------------------------------------------------------------ lifecycle
+    @property
+    def connected(self) -> bool:
+        return self.cid is not None
+
     def connect(self) -> None:
+        """Start PyBullet and load the scene; does nothing when connected (``close()`` first to start afresh)."""
         if self.cid is not None:
-            self.close()
+            return
         cid = p.connect(p.GUI if self.gui else p.DIRECT)
         if cid < 0:
             raise TwinFault("twin: could not start PyBullet" + (" GUI (is there a display?)" if self.gui else ""),
@@ -148,10 +150,8 @@ class TwinRobot(Robot):
             finally:
                 self.cid = None
 
-    def _require(self):
-        if self.cid is None:
-            raise TwinFault("twin: not connected (use it as a context manager or call connect())",
-                            kind="not_connected")
+    def _fault(self, kind: str, text: str) -> TwinFault:
+        return TwinFault(f"twin: {text}", kind=kind)
 
     def _setup_state(self) -> None:
         prof = self.profile
@@ -222,17 +222,15 @@ class TwinRobot(Robot):
 
     # ------------------------------------------------------------------ Robot API
     def read_feedback(self) -> Feedback:
-        self._require()
+        self.require_connected()
         return self._latency[0]  # latency_ticks old once the buffer is full
 
     def send_setpoint(self, q, suction: bool) -> None:
-        self._require()
-        q = np.asarray(q, dtype=float)
+        self.require_connected()
+        if not (isinstance(q, np.ndarray) and q.dtype == np.float64):
+            q = check_setpoint(self.arm, q)  # lists, ints, junk: the slow path (InputError on junk)
         if q.shape != (N_JOINTS,) or not ((q >= self._qlo).all() and (q <= self._qhi).all()):
-            try:  # the slow path names the joint and the limit (NaN fails the test above too)
-                check_setpoint(self.arm, q)
-            except InputError as e:
-                raise TwinFault(f"twin: {e}", kind="limit") from e
+            check_setpoint(self.arm, q)  # raises InputError naming the joint and the limit (NaN fails above too)
         dq = q - self._cmd_arr
         if self.check_rates and (np.abs(dq) > self._dq_max).any():
             v = np.abs(dq) / self.control_period
@@ -250,7 +248,7 @@ class TwinRobot(Robot):
         self._cmd_suction = bool(suction)
 
     def wait_tick(self) -> None:
-        self._require()
+        self.require_connected()
         st, self._tau, sat = self._servo(self.substeps, self._st, self._cmd, p.getJointStates,
                                          p.setJointMotorControlArray, p.stepSimulation, self.arm_id,
                                          self._jidx, p.TORQUE_CONTROL, self.cid)
@@ -262,8 +260,9 @@ class TwinRobot(Robot):
         self._probe()
 
     def stop(self) -> None:
-        """Hold where the arm is now (the measured joints); the suction is left as it is."""
-        self._require()
+        """Hold where the arm is now (the measured joints); the suction is left as it is. No-op when closed."""
+        if self.cid is None:
+            return
         q = np.array([s[0] for s in self._st])
         q = np.clip(q, self.arm.q_min, self.arm.q_max)
         self._cmd_arr = q
@@ -432,24 +431,19 @@ class TwinRobot(Robot):
     # ------------------------------------------------------------------ results
     def block_poses(self) -> np.ndarray:
         """Current block poses ``(n_blocks, 7)``: x, y, z, qx, qy, qz, qw."""
-        self._require()
+        self.require_connected()
         out = []
         for b in self.bodies.blocks:
             pos, quat = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
             out.append([*pos, *quat])
         return np.array(out)
 
-    @staticmethod
-    def metric_names(n_blocks: int) -> set:
-        """Every name :meth:`metrics` returns for a scene of ``n_blocks`` blocks (no robot needed)."""
-        names = set(RUN_METRICS) | set(SUMMED_BLOCK_METRICS)
-        names |= {f"saturated_s_joint{j + 1}" for j in range(N_JOINTS)}
-        names |= {f"{m}_block{k + 1}" for m in BLOCK_METRICS for k in range(n_blocks)}
-        return names
+    #: Every name :meth:`metrics` returns for a scene of ``n_blocks`` blocks (see :mod:`twin.metric_names`).
+    metric_names = staticmethod(metric_names)
 
     def metrics(self) -> dict:
         """Summary of the run so far (flat ``name -> float``, lengths in mm); see ``docs/twin.md``."""
-        self._require()
+        self.require_connected()
         m = {"sim_time_s": self.t, "ticks": float(self.ticks), "physics_steps": float(self.steps),
              "sag_mm_max": self._sag_max * 1000, "sag_mm_steady_max": self._sag_steady_max * 1000,
              "cup_err_mm_max": self._err_max * 1000,
@@ -492,7 +486,7 @@ class TwinRobot(Robot):
     def snapshot(self, path, width: int = 640, height: int = 480, *, target=(-0.05, 0.05, 0.25),
                  distance: float = 1.3, yaw: float = 140.0, pitch: float = -30.0) -> str:
         """Write a PNG of the scene with the tiny (software) renderer; no display needed. Returns the path."""
-        self._require()
+        self.require_connected()
         from .snapshot import render_png
 
         return render_png(self.cid, path, width, height, target, distance, yaw, pitch)

@@ -3,7 +3,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from planner import RobotFault, solve_near
+from planner import InputError, RobotFault, solve_near
 from twin import ConfigError, TwinFault, TwinRobot, load_profile
 
 #: The cup over the stack, stretched out: block 2's place pose (arm.md).
@@ -90,17 +90,20 @@ def test_physics_step_and_control_tick_are_separate():
         TwinRobot("nominal", physics_step=0.003, control_period=0.01)
 
 
-def test_faults_are_robot_faults_that_name_the_joint():
+def test_bad_setpoints_are_input_errors_and_rate_refusals_faults_that_name_the_joint():
     tw = TwinRobot("nominal")
-    with pytest.raises(RobotFault, match="not connected"):
+    with pytest.raises(RobotFault, match="not connected") as e:
         tw.read_feedback()
+    assert e.value.kind == "not_connected"
     with tw:
-        with pytest.raises(TwinFault, match="joint2 = 95.00 deg is outside") as e:
+        with pytest.raises(InputError, match="joint2 = 95.00 deg is outside") as e:
             tw.send_setpoint(np.radians([0, 95, 0, 0, 0, 0]), False)
-        assert e.value.kind == "limit"
+        assert not isinstance(e.value, RobotFault)  # the same type as on every other backend
+        with pytest.raises(InputError, match="finite"):
+            tw.send_setpoint([0, np.nan, 0, 0, 0, 0], False)
         with pytest.raises(TwinFault, match="joint3 at 500.0 deg/s") as e:
             tw.send_setpoint(np.radians([0, 0, 5, 0, 0, 0]), False)
-        assert isinstance(e.value, RobotFault)
+        assert isinstance(e.value, RobotFault) and e.value.kind == "limit"
         tw.send_setpoint(np.radians([0, 0, 0.5, 0, 0, 0]), False)  # 50 deg/s is fine
     tw.close()  # twice is fine
 
