@@ -279,7 +279,12 @@ class TwinRobot(Robot):
 
     # ------------------------------------------------------------------ probes
     def _probe(self) -> None:
-        cid = self.cid
+        """After a tick: update the cup and every probe, and queue the feedback the tick produced.
+
+        In order: the blow-up check, the cup (suction, tracking error, sag,
+        saturation), each block (contacts, drag, knocks), then the feedback
+        (noise, latency). Called once per control tick, so it is kept lean.
+        """
         st = self._st
         q = [s[0] for s in st]
         qd = [s[1] for s in st]
@@ -287,16 +292,43 @@ class TwinRobot(Robot):
             if not (abs(v) < QD_BLOWUP):
                 raise TwinFault(f"twin: physics blew up at t={self.t:.3f} s (joint speeds {qd}); lower "
                                 "physics_step or the servo gains", kind="physics")
-        ls = p.getLinkState(self.arm_id, CUP_LINK, computeForwardKinematics=1, physicsClientId=cid)
+        extra = self._probe_cup(q)
+        carried = self.cup.gripped
+        for k, b in enumerate(self.bodies.blocks):
+            self._probe_block(k, b, carried == k, extra)
+        self._push_feedback(q, qd, carried, extra)
+
+    def _probe_cup(self, q) -> dict:
+        """Update the suction cup and the cup-error statistics; the tick's extra probes of the cup and servos."""
+        ls = p.getLinkState(self.arm_id, CUP_LINK, computeForwardKinematics=1, physicsClientId=self.cid)
         cx, cy, cz = ls[4]
         Rm = p.getMatrixFromQuaternion(ls[5])  # row-major 3x3
         if self._cmd_changed:
             self._cmd_pose = self._fk(self._cmd)
-        kx, ky, kz, zx, zy, zz = self._cmd_pose
         t = self.t
         cup = self.cup
         if self._cmd_suction or cup.vacuum or cup.commanded:
             cup.update(t, self._cmd_suction, np.array((cx, cy, cz)), np.array(Rm).reshape(3, 3))
+        err, sag, tilt = self._cup_error(cx, cy, cz, Rm)
+        if self._prev_gripped is not None and cup.gripped is None and self.events[-1]["kind"] == "release":
+            self._release_sag[self._prev_gripped] = sag  # where the cup was when it let go
+        self._prev_gripped = cup.gripped
+        sat = self._sat
+        if any(sat) or any(self._stall_ticks):
+            self._track_saturation(t, q, sat)
+        tau = self._tau
+        carried = cup.gripped
+        # the suction point itself is not repeated here: the log has it from FK of q and q_cmd
+        return {"cup_err_mm": err * 1000, "sag_mm": sag * 1000, "cup_tilt_err_deg": tilt,
+                "suction_vacuum": 1.0 if cup.vacuum else 0.0,
+                "gripped_block": 0.0 if carried is None else float(carried + 1), "grip_lost": float(cup.lost),
+                "tau1": tau[0], "tau2": tau[1], "tau3": tau[2], "tau4": tau[3], "tau5": tau[4], "tau6": tau[5],
+                "sat1": float(sat[0]), "sat2": float(sat[1]), "sat3": float(sat[2]), "sat4": float(sat[3]),
+                "sat5": float(sat[4]), "sat6": float(sat[5])}
+
+    def _cup_error(self, cx, cy, cz, Rm):
+        """The cup point's distance from the commanded one, its sag (m) and its axis tilt (deg); keeps the maxima."""
+        kx, ky, kz, zx, zy, zz = self._cmd_pose
         dx, dy, sag = kx - cx, ky - cy, kz - cz
         err = math.sqrt(dx * dx + dy * dy + sag * sag)
         cosz = zx * Rm[2] + zy * Rm[5] + zz * Rm[8]
@@ -309,90 +341,93 @@ class TwinRobot(Robot):
                 self._sag_max = sag
             if not self._cmd_changed and sag > self._sag_steady_max:
                 self._sag_steady_max = sag
-        if self._prev_gripped is not None and cup.gripped is None and self.events[-1]["kind"] == "release":
-            self._release_sag[self._prev_gripped] = sag  # where the cup was when it let go
-        self._prev_gripped = cup.gripped
-        sat = self._sat
-        if any(sat) or any(self._stall_ticks):
-            self._track_saturation(t, q, sat)
-        tau = self._tau
-        carried = cup.gripped
-        # the suction point itself is not repeated here: the log has it from FK of q and q_cmd
-        extra = {"cup_err_mm": err * 1000, "sag_mm": sag * 1000, "cup_tilt_err_deg": tilt,
-                 "suction_vacuum": 1.0 if cup.vacuum else 0.0,
-                 "gripped_block": 0.0 if carried is None else float(carried + 1), "grip_lost": float(cup.lost),
-                 "tau1": tau[0], "tau2": tau[1], "tau3": tau[2], "tau4": tau[3], "tau5": tau[4], "tau6": tau[5],
-                 "sat1": float(sat[0]), "sat2": float(sat[1]), "sat3": float(sat[2]), "sat4": float(sat[3]),
-                 "sat5": float(sat[4]), "sat6": float(sat[5])}
+        return err, sag, tilt
+
+    def _probe_block(self, k: int, b: int, is_carried: bool, extra: dict) -> None:
+        """Block ``k`` (body ``b``): its contacts, drag and knock tracking, and its extra probes."""
+        t = self.t
+        pos = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)[0]
+        px, py, pz = pos
+        last = self._last_pos[k]
+        if is_carried or abs(px - last[0]) + abs(py - last[1]) + abs(pz - last[2]) > MOVE_EPS \
+                or t <= self._knock_ref_time[k]:
+            self._flags[k] = self._block_contacts(b)
+            self._last_pos[k] = pos
+        # else: a block at rest keeps its contacts (the query is skipped)
+        sup, wall, bb, side, armc = self._flags[k]
+        if is_carried:
+            self._track_carried(k, px, py, sup)
+        else:
+            self._track_resting(k, pos, armc)
+        if wall:
+            self._wall_ticks[k] += 1
+        if bb:
+            self._bb_ticks[k] += 1
+            if side:
+                self._bb_side_ticks[k] += 1
+        kx_, ky_, kz_, kc, ks, kw, kb, kd_, kk = self._bkeys[k]
+        extra[kx_] = px
+        extra[ky_] = py
+        extra[kz_] = pz
+        extra[kc] = 1.0 if is_carried else 0.0
+        extra[ks] = 1.0 if (sup and is_carried) else 0.0
+        extra[kw] = float(wall)
+        extra[kb] = float(bb)
+        extra[kd_] = self._drag_mm(k) * 1000
+        extra[kk] = self._knocked[k] * 1000
+
+    def _block_contacts(self, b: int) -> tuple:
+        """Contact flags of body ``b``: (support, wall, block, block side strike, arm other than the cup)."""
         supports, walls, blocks_ids, arm_id = self._supports, self._walls, self._block_ids, self.arm_id
-        getc, getb = p.getContactPoints, p.getBasePositionAndOrientation
-        for k, b in enumerate(self.bodies.blocks):
-            pos = getb(b, physicsClientId=cid)[0]
-            px, py, pz = pos
-            is_carried = carried == k
-            last = self._last_pos[k]
-            if is_carried or abs(px - last[0]) + abs(py - last[1]) + abs(pz - last[2]) > MOVE_EPS \
-                    or t <= self._knock_ref_time[k]:
-                sup = wall = bb = side = armc = 0
-                for c in getc(bodyA=b, physicsClientId=cid):
-                    if c[8] > CONTACT_DISTANCE:
-                        continue
-                    other = c[2]
-                    if other in supports:
-                        sup = 1
-                    elif other in walls:
-                        wall = 1
-                    elif other in blocks_ids:
-                        bb = 1
-                        if abs(c[7][2]) < SIDE_NORMAL_Z:
-                            side = 1
-                    elif other == arm_id and c[4] != CUP_LINK:  # the cup seated on a block is no knock
-                        armc = 1
-                self._flags[k] = (sup, wall, bb, side, armc)
-                self._last_pos[k] = pos
-            else:  # a block at rest keeps its contacts: skip the query
-                sup, wall, bb, side, armc = self._flags[k]
-            ep = self._drag_open[k]
-            if is_carried:
-                self._knock_ref_time[k] = t + SETTLE_TIME
-                if sup:
-                    self._support_ticks[k] += 1
-                    if ep is None:
-                        self._drag_open[k] = [px, py, 0.0]
-                    else:
-                        d = math.hypot(px - ep[0], py - ep[1])
-                        if d > ep[2]:
-                            ep[2] = d
-                elif ep is not None:
-                    self._close_drag(k, ep)
+        sup = wall = bb = side = armc = 0
+        for c in p.getContactPoints(bodyA=b, physicsClientId=self.cid):
+            if c[8] > CONTACT_DISTANCE:
+                continue
+            other = c[2]
+            if other in supports:
+                sup = 1
+            elif other in walls:
+                wall = 1
+            elif other in blocks_ids:
+                bb = 1
+                if abs(c[7][2]) < SIDE_NORMAL_Z:
+                    side = 1
+            elif other == arm_id and c[4] != CUP_LINK:  # the cup seated on a block is no knock
+                armc = 1
+        return sup, wall, bb, side, armc
+
+    def _track_carried(self, k: int, px: float, py: float, sup: int) -> None:
+        """A carried block: open, extend or close its episode of sliding on a support (drag or slip)."""
+        self._knock_ref_time[k] = self.t + SETTLE_TIME
+        ep = self._drag_open[k]
+        if sup:
+            self._support_ticks[k] += 1
+            if ep is None:
+                self._drag_open[k] = [px, py, 0.0]
             else:
-                if ep is not None:
-                    self._close_drag(k, ep)
-                if t < self._knock_ref_time[k]:
-                    self._knock_ref[k] = pos
-                else:
-                    r = self._knock_ref[k]
-                    d = math.sqrt((px - r[0]) ** 2 + (py - r[1]) ** 2 + (pz - r[2]) ** 2)
-                    if d > self._knocked[k]:
-                        self._knocked[k] = d
-                if armc:
-                    self._arm_knock_ticks[k] += 1
-            if wall:
-                self._wall_ticks[k] += 1
-            if bb:
-                self._bb_ticks[k] += 1
-                if side:
-                    self._bb_side_ticks[k] += 1
-            kx_, ky_, kz_, kc, ks, kw, kb, kd_, kk = self._bkeys[k]
-            extra[kx_] = px
-            extra[ky_] = py
-            extra[kz_] = pz
-            extra[kc] = 1.0 if is_carried else 0.0
-            extra[ks] = 1.0 if (sup and is_carried) else 0.0
-            extra[kw] = float(wall)
-            extra[kb] = float(bb)
-            extra[kd_] = self._drag_mm(k) * 1000
-            extra[kk] = self._knocked[k] * 1000
+                d = math.hypot(px - ep[0], py - ep[1])
+                if d > ep[2]:
+                    ep[2] = d
+        elif ep is not None:
+            self._close_drag(k, ep)
+
+    def _track_resting(self, k: int, pos, armc: int) -> None:
+        """A block not carried: close a drag episode, settle its reference, then measure how far it was knocked."""
+        ep = self._drag_open[k]
+        if ep is not None:
+            self._close_drag(k, ep)
+        if self.t < self._knock_ref_time[k]:
+            self._knock_ref[k] = pos
+        else:
+            r = self._knock_ref[k]
+            d = math.sqrt((pos[0] - r[0]) ** 2 + (pos[1] - r[1]) ** 2 + (pos[2] - r[2]) ** 2)
+            if d > self._knocked[k]:
+                self._knocked[k] = d
+        if armc:
+            self._arm_knock_ticks[k] += 1
+
+    def _push_feedback(self, q, qd, carried, extra: dict) -> None:
+        """Queue this tick's feedback (with the profile's noise) behind the profile's latency."""
         if self._noisy:
             qm = np.array(q) + self._rng.normal(0.0, self._noise_q, N_JOINTS)
             qdm = np.array(qd) + self._rng.normal(0.0, self._noise_qd, N_JOINTS)
@@ -400,7 +435,7 @@ class TwinRobot(Robot):
             qm, qdm = np.array(q), np.array(qd)
         faults = tuple(f"stall_joint{j + 1}" for j in range(N_JOINTS) if self._stalled[j]) \
             if True in self._stalled else ()
-        self._latency.append(Feedback(time=t, q=qm, qd=qdm, suction=cup.vacuum,
+        self._latency.append(Feedback(time=self.t, q=qm, qd=qdm, suction=self.cup.vacuum,
                                       gripping=carried is not None, faults=faults, extra=extra))
 
     def _track_saturation(self, t, q, sat) -> None:
