@@ -2,10 +2,12 @@
 
 The state machine knows nothing about the backend. Per control tick it reads
 feedback, sends the planned setpoint and suction, hands both to the
-recorder, and waits for the next tick. On a :class:`RobotFault` it stops
-streaming (``robot.stop()``: hold position, suction untouched, so a carried
-block is not dropped), stamps the fault with the segment and time, and
-re-raises it: one error type, on every backend.
+recorder, and waits for the next tick. Every way out of :func:`run_plan`
+by an exception (a :class:`RobotFault`, a recorder's error, a bad setpoint,
+``KeyboardInterrupt``) stops the robot first (``robot.stop()``: hold
+position, suction untouched, so a carried block is not dropped) and then
+re-raises that exception. A fault during the stream is stamped with the
+segment and time it happened at: one error type, on every backend.
 """
 from __future__ import annotations
 
@@ -59,8 +61,23 @@ def run_plan(plan: Plan | Samples, robot: Robot, recorder: Callable[[Tick], None
     called every tick; ``progress(done, total)`` every tick too (keep it
     cheap). The plan is limit-checked first unless ``check_limits=False``,
     and refused if the robot is more than ``start_tolerance`` (rad, any
-    joint) away from the plan's first setpoint.
+    joint) away from the plan's first setpoint. Whatever exception ends
+    the call, ``robot.stop()`` runs first (hold, suction untouched) and the
+    exception is re-raised; a :class:`RobotFault` from the stream carries
+    the ``segment`` and ``time`` it happened at.
     """
+    try:
+        samples = _checked_samples(plan, robot, check_limits)
+        fb = robot.read_feedback()
+        _check_start(robot, fb, samples, start_tolerance)
+        fb = _stream(samples, robot, fb, recorder, progress)
+    except BaseException as exc:
+        _stop_after(robot, exc)
+        raise
+    return RunResult(ticks=len(samples), duration=float(samples.t[-1]), last_feedback=fb)
+
+
+def _checked_samples(plan, robot: Robot, check_limits: bool) -> Samples:
     samples = plan.sample(robot.control_period) if isinstance(plan, Plan) else plan
     if not isinstance(samples, Samples):
         raise InputError(f"run_plan(plan): expected a Plan or Samples, got {type(plan).__name__}")
@@ -72,15 +89,22 @@ def run_plan(plan: Plan | Samples, robot: Robot, recorder: Callable[[Tick], None
 
         raise_if_violated(_check(samples.t, samples.q, samples.control_period, robot.arm,
                                  samples.segment_names, samples.segment, samples.block), "plan")
-    names = samples.segment_names
-    total = len(samples)
-    fb = robot.read_feedback()
+    return samples
+
+
+def _check_start(robot: Robot, fb: Feedback, samples: Samples, start_tolerance: float) -> None:
     gap = np.abs(fb.q - samples.q[0])
     if np.any(gap > start_tolerance):
         j = int(np.argmax(gap))
         raise PlanError(f"run_plan: robot {robot.name!r} is at joint{j + 1} = {np.degrees(fb.q[j]):.1f} deg "
                         f"but the plan starts at {np.degrees(samples.q[0, j]):.1f} deg "
                         f"(tolerance {np.degrees(start_tolerance):.1f} deg); move it to the start pose first")
+
+
+def _stream(samples: Samples, robot: Robot, fb: Feedback, recorder, progress) -> Feedback:
+    """The control loop; a RobotFault is stamped with the segment and time of the tick it happened in."""
+    names = samples.segment_names
+    total = len(samples)
     k = 0
     try:
         for k in range(total):
@@ -97,9 +121,14 @@ def run_plan(plan: Plan | Samples, robot: Robot, recorder: Callable[[Tick], None
     except RobotFault as fault:
         fault.segment = names[int(samples.segment[k])]
         fault.time = float(samples.t[k])
-        try:
-            robot.stop()
-        except RobotFault as again:
-            fault.add_note(f"robot.stop() after the fault failed too: {again}")
         raise
-    return RunResult(ticks=total, duration=float(samples.t[-1]), last_feedback=fb)
+    return fb
+
+
+def _stop_after(robot: Robot, exc: BaseException) -> None:
+    """``robot.stop()`` on the way out of a failed run; a failure of the stop itself becomes a note on ``exc``."""
+    try:
+        robot.stop()
+    except Exception as again:  # noqa: BLE001 - the first error is the one to report
+        what = "fault" if isinstance(exc, RobotFault) else type(exc).__name__
+        exc.add_note(f"robot.stop() after the {what} failed too: {again}")

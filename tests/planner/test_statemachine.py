@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from planner import KinematicRobot, LimitError, PlanError, RobotFault, build_plan, run_plan
+from planner import InputError, KinematicRobot, LimitError, PlanError, RobotFault, build_plan, run_plan
 from planner.robot import Robot
 
 
@@ -84,3 +84,52 @@ def test_kinematic_robot_refuses_out_of_limit_setpoint():
 
     with KinematicRobot() as r, pytest.raises(InputError, match=r"joint2 = 95.00 deg is outside \[-90, 90\]"):
         r.send_setpoint(np.radians([0, 95, 0, 0, 0, 0]), False)
+
+
+class Interrupted(Exception):
+    pass
+
+
+@pytest.mark.parametrize("error", [Interrupted("the recorder failed"), KeyboardInterrupt()],
+                         ids=["recorder_error", "keyboard_interrupt"])
+def test_any_exception_out_of_run_plan_stops_the_robot_and_keeps_the_suction(plan, error):
+    s = plan.sample(0.01)
+    k = int(np.flatnonzero(s.labels == "A=>B")[10])  # carrying block 1
+
+    def recorder(tick):
+        if tick.index == k:
+            raise error
+
+    robot = FailingRobot(fail_at=-1)
+    with robot:
+        with pytest.raises(type(error)) as e:
+            run_plan(plan, robot, recorder)
+        assert e.value is error and robot.stopped
+        fb = robot.read_feedback()
+        robot.wait_tick()  # holding: the stop replaced the last command by the measured joints
+        assert robot.read_feedback().suction and fb.suction
+        np.testing.assert_array_equal(robot.read_feedback().q, fb.q)
+
+
+def test_a_bad_setpoint_mid_run_stops_the_robot():
+    s = build_plan().sample(0.01)
+    s.q[50, 0] = np.nan  # not caught by the limit check: the backend refuses it
+    robot = FailingRobot(fail_at=-1)
+    with robot:
+        with pytest.raises(InputError, match="finite"):
+            run_plan(s, robot, check_limits=False)
+        assert robot.stopped and robot.sent == 50
+
+
+def test_a_failing_stop_is_a_note_on_the_first_error(plan):
+    class StopFails(FailingRobot):
+        def stop(self):
+            super().stop()
+            raise RobotFault("link: STOP not acknowledged", kind="no_reply")
+
+    robot = StopFails(fail_at=20)
+    with robot, pytest.raises(RobotFault, match="3 feedback frames missed") as e:
+        run_plan(plan, robot)
+    assert robot.stopped and e.value.kind == "timeout"
+    assert any("robot.stop() after the fault failed too: link: STOP not acknowledged" in n
+               for n in e.value.__notes__)
