@@ -2,9 +2,10 @@
 
 Every backend's log yields the same log metrics (tracking, cup error,
 line-end speed, the smoothness gate); a backend adds its own (the twin:
-sag, drag, contacts, placement) and declares their names in
-:attr:`planner.robot.Robot.metric_names`. ``<name>_blockN`` metrics get a
-``<name>_max`` over blocks.
+sag, drag, contacts, placement) and declares their names as data,
+:meth:`planner.robot.Robot.metric_names` (the twin's in
+:mod:`twin.metric_names`, which loads without PyBullet). ``<name>_blockN``
+metrics get a ``<name>_max`` over blocks.
 """
 from __future__ import annotations
 
@@ -105,11 +106,22 @@ LOG_METRICS = ("duration_s", "ticks", "tracking_rms_deg", "tracking_max_deg", "c
                "smooth_failures", "line_speed_ratio_min")
 
 
+def backend_metric_names(n_blocks: int) -> set:
+    """The names the backends declare for their own :meth:`~planner.robot.Robot.metrics`.
+
+    Read from the declarations, not from a robot: the kinematic and serial
+    backends keep the contract's default (none), the twin's vocabulary comes
+    from :mod:`twin.metric_names` (no PyBullet, no :mod:`twin.robot`).
+    """
+    from planner import KinematicRobot
+    from twin.metric_names import metric_names as twin_metric_names
+
+    return set(KinematicRobot.metric_names(n_blocks)) | set(twin_metric_names(n_blocks))
+
+
 def known_metrics(n_blocks: int) -> set:
     """Every metric name some backend can produce for a task of ``n_blocks`` blocks."""
-    from twin import TwinRobot
-
-    names = set(LOG_METRICS) | TwinRobot.metric_names(n_blocks)
+    names = set(LOG_METRICS) | backend_metric_names(n_blocks)
     names |= {f"line_speed_ratio_{end}_block{k + 1}" for end in "AB" for k in range(n_blocks)}
     return set(aggregate(dict.fromkeys(names, 0.0)))
 

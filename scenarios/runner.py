@@ -22,7 +22,7 @@ from planner import DEFAULT_ARM, KinematicRobot, PlanError, RobotFault, build_pl
 from .errors import ScenarioError
 from .logs.format import read_log
 from .logs.record import record
-from .metrics import ExpectationResult, aggregate, check_expectations, evaluate, log_metrics
+from .metrics import ExpectationResult, aggregate, check_expectations, evaluate, known_metrics, log_metrics
 from .schema import BACKENDS, Expectation, Scenario
 
 @dataclass

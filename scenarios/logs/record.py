@@ -46,8 +46,9 @@ def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: 
             writer.write_metadata(fault={"message": fault, "kind": f.kind, "segment": f.segment, "time": f.time})
         finally:
             bar.close()
-        metrics = dict(robot.metrics()) if hasattr(robot, "metrics") else {}
+        metrics = dict(robot.metrics())  # the Robot contract: {} from a backend without metrics of its own
         writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
-        if snapshot is not None and hasattr(robot, "snapshot"):
-            files["snapshot"] = Path(robot.snapshot(snapshot))
+        shot = robot.snapshot(snapshot) if snapshot is not None else None  # None: the backend has no picture
+        if shot is not None:
+            files["snapshot"] = Path(shot)
     return Recorded(fault, metrics, files)
