@@ -1,11 +1,12 @@
 """Pure-numpy planning for the six-joint suction-cup arm.
 
 Arm model, FK/IK, trajectories, the task plan, the limit check, the Robot
-contract and the state machine. This package imports numpy and the standard
+contract, the state machine and the contract's checks (conformance). This package imports numpy and the standard
 library only; the twin and the hardware adapter depend on it, never the
 other way round.
 """
 from .arm import DEFAULT_ARM, N_JOINTS, ArmModel
+from .conformance import ConformanceError, check_robot, check_robots_match
 from .errors import IKError, InputError, LimitError, PlanError, PlannerError, RobotFault
 from .ik import ik_all, ik_branches, solve, solve_near, solve_path
 from .kinematics import fk, fk_frames, jacobian, matrix_to_pose, pose_to_matrix
@@ -25,5 +26,6 @@ __all__ = [
     "Task", "default_task", "build_plan", "Plan", "Samples",
     "Violation", "check_limits",
     "Tick", "RunResult", "run_plan",
+    "ConformanceError", "check_robot", "check_robots_match",
 ]
 __version__ = "0.1.0"
