@@ -1,12 +1,11 @@
 """Hardware in the loop: the PyBullet twin behind the emulated firmware, against the twin run directly."""
-import numpy as np
 import pytest
 
 pytest.importorskip("pybullet")
 
 from hardware.emulator import Emulator, make_backend  # noqa: E402
 from hardware.serial_robot import SerialRobot  # noqa: E402
-from planner import build_plan, run_plan  # noqa: E402
+from planner import build_plan, check_robots_match  # noqa: E402
 from twin import TwinRobot  # noqa: E402
 
 #: Joint agreement between the twin run directly and the twin behind the link.
@@ -22,23 +21,13 @@ JOINT_TOL = 1e-3
 @pytest.mark.slow
 def test_twin_behind_the_emulator_matches_the_twin_direct():
     samples = build_plan().sample(0.01)
-    direct, linked = [], []
-    with TwinRobot("nominal") as robot:
-        run_plan(samples, robot, direct.append)
     with Emulator(make_backend("twin", "nominal")) as emu:
-        with SerialRobot(emu.port, pace=False, feedback_timeout=0.08) as robot:
-            run_plan(samples, robot, linked.append)
-            meta = robot.metadata()
-    assert len(direct) == len(linked) == len(samples)
-    qa = np.stack([t.feedback.q for t in direct])
-    qb = np.stack([t.feedback.q for t in linked])
-    # a FEEDBACK that misses its budget on a loaded machine is read again a tick late (its firmware time
-    # repeats): the bound is for the ticks with fresh feedback, and those must be nearly all of them
-    fw = np.array([t.feedback.time for t in linked])
-    fresh = np.r_[True, np.diff(fw) > 0]
-    assert fresh.mean() > 0.99
-    assert np.abs(qa - qb)[fresh].max() < JOINT_TOL
-    assert [t.feedback.suction for t in direct] == [t.feedback.suction for t in linked]
-    assert [t.feedback.gripping for t in direct] == [t.feedback.gripping for t in linked]
+        linked = SerialRobot(emu.port, pace=False, feedback_timeout=0.08)
+        # a FEEDBACK that misses its budget on a loaded machine is read again a tick late (its firmware time
+        # repeats): the bound is for the ticks with fresh feedback, and those must be nearly all of them;
+        # commands, labels, suction and gripping must agree too
+        report = check_robots_match(TwinRobot("nominal"), linked, samples, joint_tol=JOINT_TOL, min_fresh=0.99)
+        meta = linked.metadata()
+    assert report.ticks == len(samples)
     # no timing assertion: on a shared machine a FEEDBACK may still miss the 80 ms budget now and then
     assert meta["crc_errors"] == 0 and meta["frames_received"] >= len(samples)

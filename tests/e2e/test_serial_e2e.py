@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 
+from planner.conformance import Trace, compare_traces
 from scenarios.logs.format import read_log
 from helpers import rig
 
@@ -87,20 +88,23 @@ def test_seed_fixed_over_the_serial_link_matches_the_twin(emulator, tmp_path):
     r = rig("run", "seed_fixed", "--out", tmp_path / "twin", "--quiet", "--no-plots")
     assert r.returncode == 0, r.stdout + r.stderr
     serial, twin = read_log(tmp_path / "serial"), read_log(tmp_path / "twin")
-    # the same planner, state machine and scenario code: the very same commands, tick by tick
-    np.testing.assert_array_equal(serial.joints("q_cmd"), twin.joints("q_cmd"))
-    np.testing.assert_array_equal(serial.df["segment"], twin.df["segment"])
-    np.testing.assert_array_equal(serial.df["suction_cmd"], twin.df["suction_cmd"])
-    fw_time = serial.df["fb_time"].to_numpy()
-    fresh = np.r_[True, np.diff(fw_time) > 0]
-    assert fresh.mean() > 0.95
-    assert np.abs(serial.joints("q") - twin.joints("q"))[fresh].max() < 1e-3
+    # the same planner, state machine and scenario code: the very same commands, tick by tick; the joints
+    # within 1e-3 rad and the same suction on the ticks with fresh feedback (at least 95 % of them)
+    report = compare_traces(_trace(twin), _trace(serial), joint_tol=1e-3, min_fresh=0.95, names=("twin", "serial"))
+    assert report.ticks == len(twin.df) >= 3701
     meta = serial.meta["backend"]
     # (feedback timeouts within the miss budget are ridden through on this shared machine: not asserted)
     assert meta["frames_sent"] >= 3701 and meta["crc_errors"] == 0
     r = rig("compare", tmp_path / "twin", tmp_path / "serial", "--tolerance", "joint_rms_deg=0.02",
             "--tolerance", "latency_s=0.005")
     assert r.returncode == 0, r.stdout
+
+
+def _trace(log) -> Trace:
+    """A run's log as the commands and feedback compare_traces checks."""
+    df = log.df
+    return Trace(q_cmd=log.joints("q_cmd"), segment=df["segment"].to_numpy(), suction_cmd=df["suction_cmd"] == 1,
+                 q=log.joints("q"), time=df["fb_time"].to_numpy(float), suction=df["suction"] == 1)
 
 
 @pytest.mark.parametrize("flag,kind,words", [

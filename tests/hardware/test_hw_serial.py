@@ -14,7 +14,7 @@ from hardware.backends import IdealServo
 from hardware.emulator import Emulator, FaultConfig
 from hardware.errors import ConfigError, HardwareFault
 from hardware.serial_robot import SerialRobot
-from planner import KinematicRobot, RobotFault, build_plan, run_plan
+from planner import InputError, KinematicRobot, RobotFault, build_plan, check_robots_match, run_plan
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -81,25 +81,17 @@ def test_stream_tracks_and_counts(emulators):
 
 
 def test_same_state_machine_and_plan_through_the_link(emulators, samples):
-    """run_plan is the same code on both backends; over the link it gives the same log (1 urad codec steps)."""
-    direct = []
-    with KinematicRobot() as robot:
-        run_plan(samples, robot, direct.append)
+    """run_plan is the same code on both backends; over the link it gives the same log (1 urad codec steps).
+
+    A FEEDBACK over its budget is read again a tick late (the firmware time repeats): the joints are
+    compared on the ticks with fresh feedback, which must be nearly all of them.
+    """
     emu = emulators(KinematicRobot())
-    linked = []
     # the widest feedback budget the 200 ms watchdog allows: this test is about equal logs, not timing
-    with SerialRobot(emu.port, pace=False, feedback_timeout=0.08) as robot:
-        res = run_plan(samples, robot, linked.append)
-        meta = robot.metadata()
-    assert res.ticks == len(samples) == len(linked)
-    qa = np.stack([t.feedback.q for t in direct])
-    qb = np.stack([t.feedback.q for t in linked])
-    # a FEEDBACK over its budget is read again a tick late (firmware time repeats): compare fresh ticks
-    fresh = np.r_[True, np.diff([t.feedback.time for t in linked]) > 0]
-    assert fresh.mean() > 0.99
-    np.testing.assert_allclose(qb[fresh], qa[fresh], atol=1e-6)
-    assert [t.feedback.suction for t in direct] == [t.feedback.suction for t in linked]
-    assert meta["crc_errors"] == 0
+    linked = SerialRobot(emu.port, pace=False, feedback_timeout=0.08)
+    report = check_robots_match(KinematicRobot(), linked, samples, joint_tol=1e-6, min_fresh=0.99)
+    assert report.ticks == len(samples)
+    assert linked.metadata()["crc_errors"] == 0
 
 
 def test_default_plan_through_the_ideal_emulator(emulators, samples):
@@ -303,7 +295,7 @@ def test_joint_limit_mismatch_is_refused(emulators):
 def test_host_refuses_bad_setpoints_and_config(emulators):
     emu = emulators()
     with SerialRobot(emu.port) as robot:
-        with pytest.raises(Exception, match="joint2 = 100.00 deg is outside"):
+        with pytest.raises(InputError, match="joint2 = 100.00 deg is outside"):
             robot.send_setpoint(np.radians([0, 100, 0, 0, 0, 0]), False)
     with pytest.raises(ConfigError, match="control_period"):
         SerialRobot(emu.port, control_period=0)
