@@ -25,6 +25,8 @@ The contract, the same on every backend (the safest choice for a real arm):
 * ``stop()`` stops motion and holds position; it never changes the suction,
   so a carried block is not dropped because the software gave up. On a
   robot that is not connected it does nothing (there is no stream to stop).
+  It raises nothing but a :class:`RobotFault` (a vendor SDK whose stop
+  fails); the serial link's STOP is best effort and never raises.
 * A bad setpoint (wrong shape, not finite, outside the position limits) is
   refused with :class:`planner.errors.InputError` before anything is sent,
   on every backend (:func:`check_setpoint`); the robot stays usable.
