@@ -28,6 +28,7 @@ from .bodies import build_scene
 from .bullet import p
 from .errors import ConfigError, TwinFault
 from .fastfk import FastFK
+from .metric_names import BLOCK_METRICS, RUN_METRICS, SUMMED_BLOCK_METRICS, metric_names  # noqa: F401
 from .profile import ArmProfile, load_profile
 from .scene import SceneDescription
 from .servo import compile_servo
@@ -47,14 +48,8 @@ MOVE_EPS = 2e-6
 #: reported as ``slip_mm``; the seed's dragging is centimetres.
 DRAG_SLIP = 1e-3
 
-#: Names of :meth:`TwinRobot.metrics`: whole-run ones, per-block ones (``<name>_block<k>``), and the
-#: per-block ones that are also summed over the blocks (no suffix).
-RUN_METRICS = ("sim_time_s", "ticks", "physics_steps", "sag_mm_max", "sag_mm_steady_max", "cup_err_mm_max",
-               "cup_err_mm_rms", "grips", "grip_lost", "suction_misses", "stall_events")
-SUMMED_BLOCK_METRICS = ("drag_mm", "slip_mm", "support_contact_carried_ticks", "wall_contact_ticks",
-                        "block_contact_ticks", "block_strike_ticks")
-BLOCK_METRICS = SUMMED_BLOCK_METRICS + ("place_err_mm", "place_dz_mm", "place_err3d_mm", "tilt_deg", "knocked_mm",
-                                        "arm_contact_ticks", "grip_offset_mm", "sag_mm_at_release")
+#: The names of :meth:`TwinRobot.metrics` (RUN_METRICS, SUMMED_BLOCK_METRICS, BLOCK_METRICS) live in
+#: :mod:`twin.metric_names`, which loads without PyBullet.
 
 #: Joint speed (rad/s) above which the physics is considered to have blown up.
 QD_BLOWUP = 200.0
@@ -69,8 +64,10 @@ class TwinRobot(Robot):
     ``physics_step`` and ``control_period`` in seconds (the tick must be a
     whole number of steps). ``q0``: start joints (rest pose by default).
     ``gui``: open PyBullet's GUI instead of DIRECT. ``check_rates``: refuse
-    (``RobotFault(kind="limit")``) a setpoint that moves a joint faster than
-    its velocity limit, as the lab's checker did.
+    (``TwinFault(kind="limit")``, a RobotFault that stops the run) a setpoint
+    that moves a joint faster than its velocity limit, as the lab's checker
+    did. A setpoint of the wrong shape, not finite or outside the position
+    limits is an :class:`~planner.errors.InputError`, as on every backend.
     """
 
     name = "twin"
@@ -103,9 +100,14 @@ class TwinRobot(Robot):
         self.cid = None
 
     # ------------------------------------------------------------------ lifecycle
+    @property
+    def connected(self) -> bool:
+        return self.cid is not None
+
     def connect(self) -> None:
+        """Start PyBullet and load the scene; does nothing when connected (``close()`` first to start afresh)."""
         if self.cid is not None:
-            self.close()
+            return
         cid = p.connect(p.GUI if self.gui else p.DIRECT)
         if cid < 0:
             raise TwinFault("twin: could not start PyBullet" + (" GUI (is there a display?)" if self.gui else ""),
@@ -149,10 +151,8 @@ class TwinRobot(Robot):
             finally:
                 self.cid = None
 
-    def _require(self):
-        if self.cid is None:
-            raise TwinFault("twin: not connected (use it as a context manager or call connect())",
-                            kind="not_connected")
+    def _fault(self, kind: str, text: str) -> TwinFault:
+        return TwinFault(f"twin: {text}", kind=kind)
 
     def _setup_state(self) -> None:
         prof = self.profile
@@ -223,17 +223,15 @@ class TwinRobot(Robot):
 
     # ------------------------------------------------------------------ Robot API
     def read_feedback(self) -> Feedback:
-        self._require()
+        self.require_connected()
         return self._latency[0]  # latency_ticks old once the buffer is full
 
     def send_setpoint(self, q, suction: bool) -> None:
-        self._require()
-        q = np.asarray(q, dtype=float)
+        self.require_connected()
+        if not (isinstance(q, np.ndarray) and q.dtype == np.float64):
+            q = check_setpoint(self.arm, q)  # lists, ints, junk: the slow path (InputError on junk)
         if q.shape != (N_JOINTS,) or not ((q >= self._qlo).all() and (q <= self._qhi).all()):
-            try:  # the slow path names the joint and the limit (NaN fails the test above too)
-                check_setpoint(self.arm, q)
-            except InputError as e:
-                raise TwinFault(f"twin: {e}", kind="limit") from e
+            check_setpoint(self.arm, q)  # raises InputError naming the joint and the limit (NaN fails above too)
         dq = q - self._cmd_arr
         if self.check_rates and (np.abs(dq) > self._dq_max).any():
             v = np.abs(dq) / self.control_period
@@ -251,7 +249,7 @@ class TwinRobot(Robot):
         self._cmd_suction = bool(suction)
 
     def wait_tick(self) -> None:
-        self._require()
+        self.require_connected()
         st, self._tau, sat = self._servo(self.substeps, self._st, self._cmd, p.getJointStates,
                                          p.setJointMotorControlArray, p.stepSimulation, self.arm_id,
                                          self._jidx, p.TORQUE_CONTROL, self.cid)
@@ -263,8 +261,9 @@ class TwinRobot(Robot):
         self._probe()
 
     def stop(self) -> None:
-        """Hold where the arm is now (the measured joints); the suction is left as it is."""
-        self._require()
+        """Hold where the arm is now (the measured joints); the suction is left as it is. No-op when closed."""
+        if self.cid is None:
+            return
         q = np.array([s[0] for s in self._st])
         q = np.clip(q, self.arm.q_min, self.arm.q_max)
         self._cmd_arr = q
@@ -281,7 +280,12 @@ class TwinRobot(Robot):
 
     # ------------------------------------------------------------------ probes
     def _probe(self) -> None:
-        cid = self.cid
+        """After a tick: update the cup and every probe, and queue the feedback the tick produced.
+
+        In order: the blow-up check, the cup (suction, tracking error, sag,
+        saturation), each block (contacts, drag, knocks), then the feedback
+        (noise, latency). Called once per control tick, so it is kept lean.
+        """
         st = self._st
         q = [s[0] for s in st]
         qd = [s[1] for s in st]
@@ -289,16 +293,43 @@ class TwinRobot(Robot):
             if not (abs(v) < QD_BLOWUP):
                 raise TwinFault(f"twin: physics blew up at t={self.t:.3f} s (joint speeds {qd}); lower "
                                 "physics_step or the servo gains", kind="physics")
-        ls = p.getLinkState(self.arm_id, CUP_LINK, computeForwardKinematics=1, physicsClientId=cid)
+        extra = self._probe_cup(q)
+        carried = self.cup.gripped
+        for k, b in enumerate(self.bodies.blocks):
+            self._probe_block(k, b, carried == k, extra)
+        self._push_feedback(q, qd, carried, extra)
+
+    def _probe_cup(self, q) -> dict:
+        """Update the suction cup and the cup-error statistics; the tick's extra probes of the cup and servos."""
+        ls = p.getLinkState(self.arm_id, CUP_LINK, computeForwardKinematics=1, physicsClientId=self.cid)
         cx, cy, cz = ls[4]
         Rm = p.getMatrixFromQuaternion(ls[5])  # row-major 3x3
         if self._cmd_changed:
             self._cmd_pose = self._fk(self._cmd)
-        kx, ky, kz, zx, zy, zz = self._cmd_pose
         t = self.t
         cup = self.cup
         if self._cmd_suction or cup.vacuum or cup.commanded:
             cup.update(t, self._cmd_suction, np.array((cx, cy, cz)), np.array(Rm).reshape(3, 3))
+        err, sag, tilt = self._cup_error(cx, cy, cz, Rm)
+        if self._prev_gripped is not None and cup.gripped is None and self.events[-1]["kind"] == "release":
+            self._release_sag[self._prev_gripped] = sag  # where the cup was when it let go
+        self._prev_gripped = cup.gripped
+        sat = self._sat
+        if any(sat) or any(self._stall_ticks):
+            self._track_saturation(t, q, sat)
+        tau = self._tau
+        carried = cup.gripped
+        # the suction point itself is not repeated here: the log has it from FK of q and q_cmd
+        return {"cup_err_mm": err * 1000, "sag_mm": sag * 1000, "cup_tilt_err_deg": tilt,
+                "suction_vacuum": 1.0 if cup.vacuum else 0.0,
+                "gripped_block": 0.0 if carried is None else float(carried + 1), "grip_lost": float(cup.lost),
+                "tau1": tau[0], "tau2": tau[1], "tau3": tau[2], "tau4": tau[3], "tau5": tau[4], "tau6": tau[5],
+                "sat1": float(sat[0]), "sat2": float(sat[1]), "sat3": float(sat[2]), "sat4": float(sat[3]),
+                "sat5": float(sat[4]), "sat6": float(sat[5])}
+
+    def _cup_error(self, cx, cy, cz, Rm):
+        """The cup point's distance from the commanded one, its sag (m) and its axis tilt (deg); keeps the maxima."""
+        kx, ky, kz, zx, zy, zz = self._cmd_pose
         dx, dy, sag = kx - cx, ky - cy, kz - cz
         err = math.sqrt(dx * dx + dy * dy + sag * sag)
         cosz = zx * Rm[2] + zy * Rm[5] + zz * Rm[8]
@@ -311,90 +342,93 @@ class TwinRobot(Robot):
                 self._sag_max = sag
             if not self._cmd_changed and sag > self._sag_steady_max:
                 self._sag_steady_max = sag
-        if self._prev_gripped is not None and cup.gripped is None and self.events[-1]["kind"] == "release":
-            self._release_sag[self._prev_gripped] = sag  # where the cup was when it let go
-        self._prev_gripped = cup.gripped
-        sat = self._sat
-        if any(sat) or any(self._stall_ticks):
-            self._track_saturation(t, q, sat)
-        tau = self._tau
-        carried = cup.gripped
-        # the suction point itself is not repeated here: the log has it from FK of q and q_cmd
-        extra = {"cup_err_mm": err * 1000, "sag_mm": sag * 1000, "cup_tilt_err_deg": tilt,
-                 "suction_vacuum": 1.0 if cup.vacuum else 0.0,
-                 "gripped_block": 0.0 if carried is None else float(carried + 1), "grip_lost": float(cup.lost),
-                 "tau1": tau[0], "tau2": tau[1], "tau3": tau[2], "tau4": tau[3], "tau5": tau[4], "tau6": tau[5],
-                 "sat1": float(sat[0]), "sat2": float(sat[1]), "sat3": float(sat[2]), "sat4": float(sat[3]),
-                 "sat5": float(sat[4]), "sat6": float(sat[5])}
+        return err, sag, tilt
+
+    def _probe_block(self, k: int, b: int, is_carried: bool, extra: dict) -> None:
+        """Block ``k`` (body ``b``): its contacts, drag and knock tracking, and its extra probes."""
+        t = self.t
+        pos = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)[0]
+        px, py, pz = pos
+        last = self._last_pos[k]
+        if is_carried or abs(px - last[0]) + abs(py - last[1]) + abs(pz - last[2]) > MOVE_EPS \
+                or t <= self._knock_ref_time[k]:
+            self._flags[k] = self._block_contacts(b)
+            self._last_pos[k] = pos
+        # else: a block at rest keeps its contacts (the query is skipped)
+        sup, wall, bb, side, armc = self._flags[k]
+        if is_carried:
+            self._track_carried(k, px, py, sup)
+        else:
+            self._track_resting(k, pos, armc)
+        if wall:
+            self._wall_ticks[k] += 1
+        if bb:
+            self._bb_ticks[k] += 1
+            if side:
+                self._bb_side_ticks[k] += 1
+        kx_, ky_, kz_, kc, ks, kw, kb, kd_, kk = self._bkeys[k]
+        extra[kx_] = px
+        extra[ky_] = py
+        extra[kz_] = pz
+        extra[kc] = 1.0 if is_carried else 0.0
+        extra[ks] = 1.0 if (sup and is_carried) else 0.0
+        extra[kw] = float(wall)
+        extra[kb] = float(bb)
+        extra[kd_] = self._drag_mm(k) * 1000
+        extra[kk] = self._knocked[k] * 1000
+
+    def _block_contacts(self, b: int) -> tuple:
+        """Contact flags of body ``b``: (support, wall, block, block side strike, arm other than the cup)."""
         supports, walls, blocks_ids, arm_id = self._supports, self._walls, self._block_ids, self.arm_id
-        getc, getb = p.getContactPoints, p.getBasePositionAndOrientation
-        for k, b in enumerate(self.bodies.blocks):
-            pos = getb(b, physicsClientId=cid)[0]
-            px, py, pz = pos
-            is_carried = carried == k
-            last = self._last_pos[k]
-            if is_carried or abs(px - last[0]) + abs(py - last[1]) + abs(pz - last[2]) > MOVE_EPS \
-                    or t <= self._knock_ref_time[k]:
-                sup = wall = bb = side = armc = 0
-                for c in getc(bodyA=b, physicsClientId=cid):
-                    if c[8] > CONTACT_DISTANCE:
-                        continue
-                    other = c[2]
-                    if other in supports:
-                        sup = 1
-                    elif other in walls:
-                        wall = 1
-                    elif other in blocks_ids:
-                        bb = 1
-                        if abs(c[7][2]) < SIDE_NORMAL_Z:
-                            side = 1
-                    elif other == arm_id and c[4] != CUP_LINK:  # the cup seated on a block is no knock
-                        armc = 1
-                self._flags[k] = (sup, wall, bb, side, armc)
-                self._last_pos[k] = pos
-            else:  # a block at rest keeps its contacts: skip the query
-                sup, wall, bb, side, armc = self._flags[k]
-            ep = self._drag_open[k]
-            if is_carried:
-                self._knock_ref_time[k] = t + SETTLE_TIME
-                if sup:
-                    self._support_ticks[k] += 1
-                    if ep is None:
-                        self._drag_open[k] = [px, py, 0.0]
-                    else:
-                        d = math.hypot(px - ep[0], py - ep[1])
-                        if d > ep[2]:
-                            ep[2] = d
-                elif ep is not None:
-                    self._close_drag(k, ep)
+        sup = wall = bb = side = armc = 0
+        for c in p.getContactPoints(bodyA=b, physicsClientId=self.cid):
+            if c[8] > CONTACT_DISTANCE:
+                continue
+            other = c[2]
+            if other in supports:
+                sup = 1
+            elif other in walls:
+                wall = 1
+            elif other in blocks_ids:
+                bb = 1
+                if abs(c[7][2]) < SIDE_NORMAL_Z:
+                    side = 1
+            elif other == arm_id and c[4] != CUP_LINK:  # the cup seated on a block is no knock
+                armc = 1
+        return sup, wall, bb, side, armc
+
+    def _track_carried(self, k: int, px: float, py: float, sup: int) -> None:
+        """A carried block: open, extend or close its episode of sliding on a support (drag or slip)."""
+        self._knock_ref_time[k] = self.t + SETTLE_TIME
+        ep = self._drag_open[k]
+        if sup:
+            self._support_ticks[k] += 1
+            if ep is None:
+                self._drag_open[k] = [px, py, 0.0]
             else:
-                if ep is not None:
-                    self._close_drag(k, ep)
-                if t < self._knock_ref_time[k]:
-                    self._knock_ref[k] = pos
-                else:
-                    r = self._knock_ref[k]
-                    d = math.sqrt((px - r[0]) ** 2 + (py - r[1]) ** 2 + (pz - r[2]) ** 2)
-                    if d > self._knocked[k]:
-                        self._knocked[k] = d
-                if armc:
-                    self._arm_knock_ticks[k] += 1
-            if wall:
-                self._wall_ticks[k] += 1
-            if bb:
-                self._bb_ticks[k] += 1
-                if side:
-                    self._bb_side_ticks[k] += 1
-            kx_, ky_, kz_, kc, ks, kw, kb, kd_, kk = self._bkeys[k]
-            extra[kx_] = px
-            extra[ky_] = py
-            extra[kz_] = pz
-            extra[kc] = 1.0 if is_carried else 0.0
-            extra[ks] = 1.0 if (sup and is_carried) else 0.0
-            extra[kw] = float(wall)
-            extra[kb] = float(bb)
-            extra[kd_] = self._drag_mm(k) * 1000
-            extra[kk] = self._knocked[k] * 1000
+                d = math.hypot(px - ep[0], py - ep[1])
+                if d > ep[2]:
+                    ep[2] = d
+        elif ep is not None:
+            self._close_drag(k, ep)
+
+    def _track_resting(self, k: int, pos, armc: int) -> None:
+        """A block not carried: close a drag episode, settle its reference, then measure how far it was knocked."""
+        ep = self._drag_open[k]
+        if ep is not None:
+            self._close_drag(k, ep)
+        if self.t < self._knock_ref_time[k]:
+            self._knock_ref[k] = pos
+        else:
+            r = self._knock_ref[k]
+            d = math.sqrt((pos[0] - r[0]) ** 2 + (pos[1] - r[1]) ** 2 + (pos[2] - r[2]) ** 2)
+            if d > self._knocked[k]:
+                self._knocked[k] = d
+        if armc:
+            self._arm_knock_ticks[k] += 1
+
+    def _push_feedback(self, q, qd, carried, extra: dict) -> None:
+        """Queue this tick's feedback (with the profile's noise) behind the profile's latency."""
         if self._noisy:
             qm = np.array(q) + self._rng.normal(0.0, self._noise_q, N_JOINTS)
             qdm = np.array(qd) + self._rng.normal(0.0, self._noise_qd, N_JOINTS)
@@ -402,7 +436,7 @@ class TwinRobot(Robot):
             qm, qdm = np.array(q), np.array(qd)
         faults = tuple(f"stall_joint{j + 1}" for j in range(N_JOINTS) if self._stalled[j]) \
             if True in self._stalled else ()
-        self._latency.append(Feedback(time=t, q=qm, qd=qdm, suction=cup.vacuum,
+        self._latency.append(Feedback(time=self.t, q=qm, qd=qdm, suction=self.cup.vacuum,
                                       gripping=carried is not None, faults=faults, extra=extra))
 
     def _track_saturation(self, t, q, sat) -> None:
@@ -433,24 +467,19 @@ class TwinRobot(Robot):
     # ------------------------------------------------------------------ results
     def block_poses(self) -> np.ndarray:
         """Current block poses ``(n_blocks, 7)``: x, y, z, qx, qy, qz, qw."""
-        self._require()
+        self.require_connected()
         out = []
         for b in self.bodies.blocks:
             pos, quat = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
             out.append([*pos, *quat])
         return np.array(out)
 
-    @staticmethod
-    def metric_names(n_blocks: int) -> set:
-        """Every name :meth:`metrics` returns for a scene of ``n_blocks`` blocks (no robot needed)."""
-        names = set(RUN_METRICS) | set(SUMMED_BLOCK_METRICS)
-        names |= {f"saturated_s_joint{j + 1}" for j in range(N_JOINTS)}
-        names |= {f"{m}_block{k + 1}" for m in BLOCK_METRICS for k in range(n_blocks)}
-        return names
+    #: Every name :meth:`metrics` returns for a scene of ``n_blocks`` blocks (see :mod:`twin.metric_names`).
+    metric_names = staticmethod(metric_names)
 
     def metrics(self) -> dict:
         """Summary of the run so far (flat ``name -> float``, lengths in mm); see ``docs/twin.md``."""
-        self._require()
+        self.require_connected()
         m = {"sim_time_s": self.t, "ticks": float(self.ticks), "physics_steps": float(self.steps),
              "sag_mm_max": self._sag_max * 1000, "sag_mm_steady_max": self._sag_steady_max * 1000,
              "cup_err_mm_max": self._err_max * 1000,
@@ -493,7 +522,7 @@ class TwinRobot(Robot):
     def snapshot(self, path, width: int = 640, height: int = 480, *, target=(-0.05, 0.05, 0.25),
                  distance: float = 1.3, yaw: float = 140.0, pitch: float = -30.0) -> str:
         """Write a PNG of the scene with the tiny (software) renderer; no display needed. Returns the path."""
-        self._require()
+        self.require_connected()
         from .snapshot import render_png
 
         return render_png(self.cid, path, width, height, target, distance, yaw, pitch)
