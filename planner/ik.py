@@ -78,6 +78,10 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
     ``q6_ref`` (scalar or ``(N,)``, rad) and the rest solved around it; such
     branches are exact solutions marked ``WRIST_SINGULAR`` (a limit breach
     there still reads ``JOINT_LIMITS``).
+
+    One algorithm that reads top to bottom (wrist centre, the shoulder, elbow
+    and wrist branches in closed form, then the limit check), so it is kept
+    in one function.
     """
     _check_structure(arm)
     T, _ = as_transforms(poses, "ik(poses)")

@@ -6,9 +6,7 @@ tests, sweeps and replays use the very same path.
 from __future__ import annotations
 
 import json
-import math
 import platform
-import re
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -17,13 +15,13 @@ from pathlib import Path
 import numpy as np
 
 import planner
-from planner import DEFAULT_ARM, KinematicRobot, PlanError, RobotFault, build_plan, run_plan
+from planner import DEFAULT_ARM, KinematicRobot, PlanError, build_plan
 
 from .errors import ScenarioError
 from .logs.format import read_log
 from .logs.record import record
 from .metrics import ExpectationResult, aggregate, check_expectations, evaluate, known_metrics, log_metrics
-from .schema import BACKENDS, Expectation, Scenario
+from .schema import BACKENDS, Scenario
 
 @dataclass
 class RunOutcome:

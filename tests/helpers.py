@@ -45,6 +45,51 @@ def wrap(x):
     return np.pi - np.mod(np.pi - x, 2 * np.pi)
 
 
+class StandInSDK:
+    """What the seed's vendor Robot looked like: ``syncFeedback()`` and ``move(start, end)``, in degrees.
+
+    ``move`` raises ``IOError`` once ``fail_at`` moves were made, or while ``broken`` is set;
+    ``calls`` holds every move, ``stops`` counts ``stop()`` calls.
+    """
+
+    def __init__(self, fail_at=None):
+        self.q = [0.0] * 6
+        self.calls = []
+        self.pump = False
+        self.fail_at = fail_at
+        self.broken = False
+        self.stops = 0
+
+    @property
+    def stopped(self) -> bool:
+        return self.stops > 0
+
+    def syncFeedback(self):
+        return list(self.q)
+
+    def move(self, q_from, q_to):
+        if self.broken or (self.fail_at is not None and len(self.calls) >= self.fail_at):
+            raise IOError("servo bus timeout on id 3")
+        self.calls.append((list(q_from), list(q_to)))
+        self.q = list(q_to)
+
+    def setSuction(self, on):
+        self.pump = on
+
+    def stop(self):
+        self.stops += 1
+
+
+def kinematic_log(path, plan):
+    """Run ``plan`` on the ideal kinematic robot, log it to ``path`` (CSV only) and read the log back."""
+    from planner import KinematicRobot
+    from scenarios.logs.format import LogWriter, read_log
+
+    with KinematicRobot() as robot, LogWriter(path, parquet=False) as w:
+        run_plan(plan, robot, w)
+    return read_log(path)
+
+
 ONE_BLOCK = default_task().replace(picks=(default_task().picks[0],))  # 18.5 s: enough to see every phase
 MAP = ColumnMap(time="stamp_ms", time_unit="ms", units="deg", joints=[f"enc{j}" for j in range(1, 7)],
                 commanded=[f"goal{j}" for j in range(1, 7)], suction="vac", state="phase")

@@ -379,12 +379,7 @@ def compare_logs(a: Log, b: Log, *, max_latency: float = 0.5, tolerances: dict |
     fewer than 3 samples.
     """
     tol = check_tolerances(tolerances)
-    if kind not in ("q", "q_cmd"):
-        raise CompareError(f"compare_logs(kind): expected 'q' or 'q_cmd', got {kind!r}")
-    if cup_source not in ("auto", "columns", "fk"):
-        raise CompareError(f"compare_logs(cup_source): expected 'auto', 'columns' or 'fk', got {cup_source!r}")
-    if not (isinstance(max_latency, (int, float)) and math.isfinite(max_latency) and max_latency >= 0):
-        raise CompareError(f"compare_logs(max_latency): expected seconds >= 0, got {max_latency!r}")
+    _check_arguments(kind, cup_source, max_latency)
     na, nb = _name(a), _name(b)
     ja, jb = _joints_of(a, kind), _joints_of(b, kind)
     joints = [j for j in ja if j in jb]
@@ -394,35 +389,19 @@ def compare_logs(a: Log, b: Log, *, max_latency: float = 0.5, tolerances: dict |
     idx = [j - 1 for j in joints]
     ta, qa_full = _series(a, kind)
     tb, qb_full = _series(b, kind)
-    dta, dtb = _median_dt(ta, na), _median_dt(tb, nb)
-    dt = max(dta, dtb)
+    dt = max(_median_dt(ta, na), _median_dt(tb, nb))
     if ta[0] > tb[-1] + max_latency or tb[0] > ta[-1] + max_latency:
         raise CompareError(f"the logs do not overlap in time: {na} covers {ta[0]:.3f}-{ta[-1]:.3f} s, "
                            f"{nb} covers {tb[0]:.3f}-{tb[-1]:.3f} s (max_latency {max_latency} s)")
     warnings = []
     latency, corr = 0.0, float("nan")
     if estimate and max_latency > 0:
-        va = np.gradient(qa_full[:, idx], ta, axis=0)
-        vb = np.gradient(qb_full[:, idx], tb, axis=0)
-        latency, corr, at_bound = estimate_latency(ta, va, tb, vb, dt, max_latency)
-        if not np.isfinite(corr):
-            warnings.append("no motion to align on (velocities are zero): latency taken as 0")
-            latency = 0.0
-        elif at_bound:
-            warnings.append(f"the correlation peaks at the search bound ({latency:+.3f} s): "
-                            "raise max_latency")
+        latency, corr = _latency(ta, qa_full[:, idx], tb, qb_full[:, idx], dt, max_latency, warnings)
     tb_s = tb - latency
-    t0, t1 = max(ta[0], tb_s[0]), min(ta[-1], tb_s[-1])
-    n = int(math.floor((t1 - t0) / dt + 1e-9)) + 1 if t1 >= t0 else 0
-    if n < 3:
-        raise CompareError(f"the logs overlap for {max(t1 - t0, 0):.3f} s only after the latency shift of "
-                           f"{latency:+.3f} s: {na} covers {ta[0]:.3f}-{ta[-1]:.3f} s, {nb} covers "
-                           f"{tb[0]:.3f}-{tb[-1]:.3f} s")
-    t = t0 + np.arange(n) * dt
+    t = _common_grid(ta, tb_s, dt, latency, na, nb, tb)
     qa = _interp(t, ta, qa_full[:, idx])
     qb = _interp(t, tb_s, qb_full[:, idx])
     err = np.degrees(np.angle(np.exp(1j * (qb - qa))))
-    rms = np.sqrt(np.mean(err ** 2, axis=0))
     aerr = np.abs(err)
     kmax = np.argmax(aerr, axis=0)
     ca, sa = _cup(a, kind, qa_full, cup_source)
@@ -430,18 +409,66 @@ def compare_logs(a: Log, b: Log, *, max_latency: float = 0.5, tolerances: dict |
     cup_a, cup_b = _interp(t, ta, ca), _interp(t, tb_s, cb)
     cerr = np.linalg.norm(cup_b - cup_a, axis=1) * 1000
     kc = int(np.argmax(cerr))
+    labels = _labels_on(t, a, ta, b, tb_s)
+    res = CompareResult(
+        a=na, b=nb, kind=kind, joints=joints, dt=dt, latency_s=latency, correlation=corr,
+        t_start=float(t[0]), t_end=float(t[-1]), samples=len(t),
+        joint_rms_deg=np.sqrt(np.mean(err ** 2, axis=0)).tolist(), joint_max_deg=aerr.max(axis=0).tolist(),
+        joint_max_time=[float(t[k]) for k in kmax],
+        cup_rms_mm=float(np.sqrt(np.mean(cerr ** 2))), cup_max_mm=float(cerr[kc]), cup_max_time=float(t[kc]),
+        cup_source={"a": sa, "b": sb}, segments=_segment_table(labels, err, cerr, dt),
+        events=_match_events(_events(a), _events(b), latency), tolerances=tol, failures=[],
+        warnings=warnings, t=t, qa=qa, qb=qb, cup_a=cup_a, cup_b=cup_b, labels=labels)
+    _apply_tolerances(res, tol)
+    return res
 
-    lab = _labels(a)
+
+def _check_arguments(kind: str, cup_source: str, max_latency) -> None:
+    if kind not in ("q", "q_cmd"):
+        raise CompareError(f"compare_logs(kind): expected 'q' or 'q_cmd', got {kind!r}")
+    if cup_source not in ("auto", "columns", "fk"):
+        raise CompareError(f"compare_logs(cup_source): expected 'auto', 'columns' or 'fk', got {cup_source!r}")
+    if not (isinstance(max_latency, (int, float)) and math.isfinite(max_latency) and max_latency >= 0):
+        raise CompareError(f"compare_logs(max_latency): expected seconds >= 0, got {max_latency!r}")
+
+
+def _latency(ta, qa, tb, qb, dt: float, max_latency: float, warnings: list) -> tuple[float, float]:
+    """``(latency s, correlation)`` of ``b`` behind ``a`` from their joint velocities; a doubt goes to ``warnings``."""
+    va = np.gradient(qa, ta, axis=0)
+    vb = np.gradient(qb, tb, axis=0)
+    latency, corr, at_bound = estimate_latency(ta, va, tb, vb, dt, max_latency)
+    if not np.isfinite(corr):
+        warnings.append("no motion to align on (velocities are zero): latency taken as 0")
+        latency = 0.0
+    elif at_bound:
+        warnings.append(f"the correlation peaks at the search bound ({latency:+.3f} s): raise max_latency")
+    return latency, corr
+
+
+def _common_grid(ta, tb_s, dt: float, latency: float, na: str, nb: str, tb) -> np.ndarray:
+    """The times both logs cover after the shift, every ``dt``; at least 3 of them or a :class:`CompareError`."""
+    t0, t1 = max(ta[0], tb_s[0]), min(ta[-1], tb_s[-1])
+    n = int(math.floor((t1 - t0) / dt + 1e-9)) + 1 if t1 >= t0 else 0
+    if n < 3:
+        raise CompareError(f"the logs overlap for {max(t1 - t0, 0):.3f} s only after the latency shift of "
+                           f"{latency:+.3f} s: {na} covers {ta[0]:.3f}-{ta[-1]:.3f} s, {nb} covers "
+                           f"{tb[0]:.3f}-{tb[-1]:.3f} s")
+    return t0 + np.arange(n) * dt
+
+
+def _labels_on(t, a: Log, ta, b: Log, tb_s) -> np.ndarray:
+    """The segment label at each time of ``t``: ``a``'s labels, else ``b``'s, else ``"all"``."""
+    lab, lab_t = _labels(a), ta
     if lab is None:
-        lab = _labels(b)
-        lab_t = tb_s
-    else:
-        lab_t = ta
+        lab, lab_t = _labels(b), tb_s
     if lab is None:
-        labels = np.full(n, "all", dtype=object)
-    else:
-        pos = np.clip(np.searchsorted(lab_t, t + 1e-9, side="right") - 1, 0, lab.size - 1)
-        labels = lab[pos]
+        return np.full(len(t), "all", dtype=object)
+    pos = np.clip(np.searchsorted(lab_t, t + 1e-9, side="right") - 1, 0, lab.size - 1)
+    return lab[pos]
+
+
+def _segment_table(labels, err, cerr, dt: float) -> list[dict]:
+    """Joint and cup errors per segment label, in the order the labels first appear."""
     segments = []
     for name in dict.fromkeys(labels.tolist()):
         m = labels == name
@@ -451,23 +478,17 @@ def compare_logs(a: Log, b: Log, *, max_latency: float = 0.5, tolerances: dict |
                          "joint_max_deg": np.abs(e).max(axis=0).tolist(),
                          "cup_rms_mm": float(np.sqrt(np.mean(cerr[m] ** 2))),
                          "cup_max_mm": float(cerr[m].max())})
-    events = _match_events(_events(a), _events(b), latency)
+    return segments
 
-    res = CompareResult(
-        a=na, b=nb, kind=kind, joints=joints, dt=dt, latency_s=latency, correlation=corr,
-        t_start=float(t0), t_end=float(t[-1]), samples=n,
-        joint_rms_deg=rms.tolist(), joint_max_deg=aerr.max(axis=0).tolist(),
-        joint_max_time=[float(t[k]) for k in kmax],
-        cup_rms_mm=float(np.sqrt(np.mean(cerr ** 2))), cup_max_mm=float(cerr[kc]), cup_max_time=float(t[kc]),
-        cup_source={"a": sa, "b": sb}, segments=segments, events=events, tolerances=tol, failures=[],
-        warnings=warnings, t=t, qa=qa, qb=qb, cup_a=cup_a, cup_b=cup_b, labels=labels)
+
+def _apply_tolerances(res: CompareResult, tol: dict) -> None:
+    """Add a failure to ``res`` for every metric above its tolerance."""
     metrics = res.metrics()
     for key, bound in tol.items():
         value = metrics[key]
         if value > bound + 1e-12:
             res.failures.append(f"{key} = {value:.4g} exceeds {bound:.4g} ({TOLERANCE_KEYS[key]})"
                                 + _where(res, key))
-    return res
 
 
 def _where(res: CompareResult, key: str) -> str:

@@ -3,34 +3,9 @@ import numpy as np
 import pytest
 
 from hardware.errors import ConfigError, HardwareFault
+from helpers import StandInSDK
 from hardware.vendor import VendorRobot
 from planner import RobotFault, build_plan, run_plan
-
-
-class StandInSDK:
-    """What the seed's vendor Robot looked like: syncFeedback() and move(start, end), degrees."""
-
-    def __init__(self, fail_at=None):
-        self.q = [0.0] * 6
-        self.calls = []
-        self.pump = False
-        self.fail_at = fail_at
-        self.stopped = False
-
-    def syncFeedback(self):
-        return list(self.q)
-
-    def move(self, q_from, q_to):
-        if self.fail_at is not None and len(self.calls) >= self.fail_at:
-            raise IOError("servo bus timeout on id 3")
-        self.calls.append((list(q_from), list(q_to)))
-        self.q = list(q_to)
-
-    def setSuction(self, on):
-        self.pump = on
-
-    def stop(self):
-        self.stopped = True
 
 
 @pytest.fixture(scope="module")

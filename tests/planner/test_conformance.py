@@ -5,6 +5,7 @@ import pathlib
 import numpy as np
 import pytest
 
+from helpers import StandInSDK
 from planner import InputError, KinematicRobot, RobotFault, build_plan
 from planner.conformance import RULES, ConformanceError, Trace, check_robot, check_robots_match, compare_traces
 from planner.robot import Robot
@@ -48,30 +49,6 @@ def test_serial_robot_over_a_pty_to_the_emulator_keeps_the_contract():
         snap = emu.snapshot()
     assert snap["faults"] == ("servo_error",) and snap["suction"]  # the host never switched the suction off
     assert emu.error is None
-
-
-class StandInSDK:
-    """The seed's vendor Robot (as in tests/hardware/test_hw_vendor.py): syncFeedback(), move(start, end), degrees."""
-
-    def __init__(self):
-        self.q = [0.0] * 6
-        self.pump = False
-        self.broken = False
-        self.stops = 0
-
-    def syncFeedback(self):
-        return list(self.q)
-
-    def move(self, q_from, q_to):
-        if self.broken:
-            raise IOError("servo bus timeout on id 3")
-        self.q = list(q_to)
-
-    def setSuction(self, on):
-        self.pump = on
-
-    def stop(self):
-        self.stops += 1
 
 
 def test_vendor_adapter_over_the_stand_in_sdk_keeps_the_contract():

@@ -170,27 +170,28 @@ def test_arm_limits_come_from_the_model():
     assert DEFAULT_ARM.v_max[0] == pytest.approx(np.radians(100))
 
 
-#: sha256 of ``Plan.sample(0.01).q`` (float64 bytes) recorded from build_plan before it was split into
-#: functions (numpy 2.4, x86-64): the split must give the same plans bit for bit. A mismatch on another
-#: platform's libm may be an ulp, not a change; the other plan tests then still say whether it matters.
+#: sha256 of ``Plan.sample(0.01).q`` rounded to 1e-9 rad (float64 bytes), recorded from build_plan before
+#: it was split into functions (the unrounded bits were checked equal then): a change of the planner
+#: that moves any sample of these six plans by a nanoradian fails here, a libm's last-ulp difference
+#: does not. A deliberate change of the plans updates these digests in the same commit.
 PLAN_DIGESTS = {
-    "default": ({}, "f4350a27e8c861a1275ae97a0c837338de25df6fa0a10d8dd8487157ee8b6a82"),
+    "default": ({}, "a113b4fea0c91cb5e90e767ab2f0d33940b375dfd797cff9abdf44f7c243e382"),
     "via": (dict(via_path="via", durations={"to_q0": 6.0}),
-            "cd471fda4791dce7fc96855d4cb9aa79056a2459e526704cfb8ddef6cad668c3"),
+            "065b680bf1747442001b85413affbf0762480f7f1166dd232cb38f65e523b938"),
     "seed3": (dict(via_path="seed3", durations={"to_q0": 6.0}),
-              "146009795d2eec81c9b35ccf6394f8d4a2d60b826a9a7c35cc5308b14543cd87"),
-    "rest": (dict(line_ends="rest"), "ade44a40366586418a22568754758f02c4d9e5e2b601af14a5534c237cb3633f"),
+              "6175fab88f2b5cd25d630fb6f20ff534961209c7785edd2f4148945b0fd405b7"),
+    "rest": (dict(line_ends="rest"), "a1f0ba0ffc6febbaa05c84fa679d484106742655b82ad474bb7b4beeb6e92b22"),
     "no_lift_lay": (dict(lift=False, lay=False),
-                    "199ae97cbd577f590cd9907d2a471c22942892961be31038e6bd46b3c722c6ba"),
+                    "0f01ef3fe0c75ee4440f78aaa89b6df3d86877e23942d356c5a0d817c27d1b82"),
     "per_block": (dict(lay=(True, False), approach=False, retreat=False, boundary_velocity="difference"),
-                  "5c07088eb92bd33ecfbd3ecddd091272c802a2bd4be942d8efb629c9b3c7e586"),
+                  "a23ad40e5e9d1f8216a0997c5a94bb317c1727d51afeeebbc0d2570bf6446cae"),
 }
 
 
 @pytest.mark.parametrize("variant", sorted(PLAN_DIGESTS))
-def test_plan_samples_are_unchanged_bit_for_bit(variant):
+def test_plan_samples_are_unchanged(variant):
     import hashlib
 
     change, digest = PLAN_DIGESTS[variant]
     q = build_plan(default_task().replace(**change), check=False).sample(DT).q
-    assert hashlib.sha256(np.ascontiguousarray(q).tobytes()).hexdigest() == digest
+    assert hashlib.sha256(np.ascontiguousarray(np.round(q, 9)).tobytes()).hexdigest() == digest

@@ -1,6 +1,5 @@
 """End to end through the real ``rig`` command, in a subprocess."""
 import json
-import subprocess
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -206,7 +205,6 @@ def test_malformed_log_exits_2_naming_row_and_column(tmp_path, two_runs):
 
 
 def test_the_example_ci_workflow_gate_passes_on_the_fixed_scenarios(tmp_path):
-    import pathlib
     import re
 
     wf = (ROOT / ".github" / "workflows" / "rig-gate.yml").read_text()

@@ -4,6 +4,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from helpers import kinematic_log
+
 from planner import DEFAULT_ARM, ArmModel, KinematicRobot, build_plan, default_task, run_plan
 from planner.trajectory import Quintic
 from scenarios.errors import ScenarioError
@@ -26,10 +28,7 @@ def rest_plan():
 
 @pytest.fixture(scope="module")
 def kin_log(tmp_path_factory, default_plan):
-    path = tmp_path_factory.mktemp("gate") / "log.csv"
-    with KinematicRobot() as robot, LogWriter(path, parquet=False) as w:
-        run_plan(default_plan, robot, w)
-    return read_log(path)
+    return kinematic_log(tmp_path_factory.mktemp("gate") / "log.csv", default_plan)
 
 
 def test_default_plan_passes(default_plan):

@@ -7,9 +7,11 @@ import matplotlib.image as mpimg  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from planner import KinematicRobot, build_plan, run_plan  # noqa: E402
+from helpers import kinematic_log  # noqa: E402
+
+from planner import build_plan  # noqa: E402
 from scenarios.logs.compare import compare_logs  # noqa: E402
-from scenarios.logs.format import LogWriter, read_log  # noqa: E402
+from scenarios.logs.format import read_log  # noqa: E402
 from scenarios.logs.plots import PlotError, plot_compare, plot_cup_path, plot_run, resolve_scene  # noqa: E402
 from twin.scene import SceneDescription  # noqa: E402
 
@@ -21,10 +23,7 @@ def plan():
 
 @pytest.fixture(scope="module")
 def log(tmp_path_factory, plan):
-    path = tmp_path_factory.mktemp("plots") / "log.csv"
-    with KinematicRobot() as robot, LogWriter(path, parquet=False) as w:
-        run_plan(plan, robot, w)
-    return read_log(path)
+    return kinematic_log(tmp_path_factory.mktemp("plots") / "log.csv", plan)
 
 
 def image(path):

@@ -2,7 +2,6 @@
 import json
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
