@@ -48,12 +48,12 @@
   <joint name="joint2" type="revolute">
     <parent link="link1"/><child link="link2"/>
     <origin xyz="0.0 0.0 0.23" rpy="-1.5707963267948966 -1.5707963267948966 0.0"/><axis xyz="0 0 1"/>
-    <limit lower="-1.5707963267948966" upper="1.5707963267948966" effort="18.0" velocity="1.7453292519943295"/><dynamics damping="0" friction="0"/>
+    <limit lower="-1.5707963267948966" upper="1.5707963267948966" effort="40.0" velocity="1.7453292519943295"/><dynamics damping="0" friction="0"/>
   </joint>
   <joint name="joint3" type="revolute">
     <parent link="link2"/><child link="link3"/>
     <origin xyz="0.185 0.0 0.0" rpy="0.0 -0.0 0.0"/><axis xyz="0 0 1"/>
-    <limit lower="-2.0943951023931953" upper="2.0943951023931953" effort="10.0" velocity="1.7453292519943295"/><dynamics damping="0" friction="0"/>
+    <limit lower="-2.0943951023931953" upper="2.0943951023931953" effort="20.0" velocity="1.7453292519943295"/><dynamics damping="0" friction="0"/>
   </joint>
   <joint name="joint4" type="revolute">
     <parent link="link3"/><child link="link4"/>

@@ -13,8 +13,9 @@ number for all six joints.
 Sections and keys (see ``docs/twin.md`` for the meaning of every one)::
 
     name, description, extends
-    [servo]    kp (N m/rad), kd (N m s/rad), tau_max (N m), coulomb (N m),
-               viscous (N m s/rad), deadband_deg, armature (kg m^2)
+    [servo]    model ("motor" or "pd_clip"), kp (N m/rad), kd (N m s/rad), tau_max (N m),
+               tau_ref (N m), supply (fraction of the rated voltage), no_load_speed (rad/s),
+               coulomb (N m), viscous (N m s/rad), deadband_deg, armature (kg m^2)
     [links]    mass (kg, links 1-6), radius (m, links 1-6), base_mass,
                base_radius, cup_mass, cup_radius, cup_length, inertia
                (optional 6 x [ixx, iyy, izz] kg m^2, replaces the cylinder estimate)
@@ -36,6 +37,7 @@ import numpy as np
 
 from .configfile import read_toml
 from .errors import ConfigError
+from .servo import MODELS
 
 N = 6
 
@@ -85,18 +87,32 @@ def _vector(src, key, value, n, *, shown=None):
 
 @dataclass(frozen=True)
 class ServoParams:
-    """Per-joint servo: ``tau = clip(kp (q_cmd - q) - kd qd, +-tau_max) - friction``."""
+    """Per-joint servo, one of :data:`twin.servo.MODELS` (formulas in :mod:`twin.servo`).
+
+    ``model = "motor"`` (the default): the duty ``clip((kp e - kd qd) / tau_ref, +-1)`` drives a
+    motor of stall torque ``tau_max`` (at full supply) with a linear torque-speed curve to
+    ``no_load_speed``, at ``supply`` times its rated voltage; its stiffness is
+    ``kp supply tau_max / tau_ref``. ``tau_ref`` (default ``tau_max``) is the stall torque the gains
+    ``kp`` and ``kd`` are stated for. ``model = "pd_clip"``: ``clip(kp e - kd qd, +-tau_max)``;
+    it does not read ``tau_ref``, ``supply`` or ``no_load_speed``.
+    """
 
     kp: tuple
     kd: tuple
     tau_max: tuple
+    model: str = "motor"
+    tau_ref: tuple | None = None
+    supply: tuple = (1.0,) * N
+    no_load_speed: tuple | None = None
     coulomb: tuple = (0.0,) * N
     viscous: tuple = (0.0,) * N
     deadband_deg: tuple = (0.0,) * N
     armature: tuple = (0.0,) * N
 
     _rules = {"kp": dict(minimum=0.0, strict=True), "kd": dict(minimum=0.0),
-              "tau_max": dict(minimum=0.0, strict=True), "coulomb": dict(minimum=0.0),
+              "tau_max": dict(minimum=0.0, strict=True), "tau_ref": dict(minimum=0.0, strict=True),
+              "supply": dict(minimum=0.0, strict=True), "no_load_speed": dict(minimum=0.0, strict=True),
+              "coulomb": dict(minimum=0.0),
               "viscous": dict(minimum=0.0), "deadband_deg": dict(minimum=0.0), "armature": dict(minimum=0.0)}
 
 
@@ -176,6 +192,17 @@ class ArmProfile:
                 "coulomb": np.array(s.coulomb), "viscous": np.array(s.viscous),
                 "deadband": np.radians(np.array(s.deadband_deg)), "armature": np.array(s.armature)}
 
+    def servo_model(self) -> dict:
+        """The keyword arguments of :func:`twin.servo.compile_servo` (and ``servo_reference``), SI units."""
+        s = self.servo
+        out = {k: list(getattr(s, k)) for k in ("kp", "kd", "tau_max", "coulomb", "viscous")}
+        out["deadband"] = np.radians(np.array(s.deadband_deg)).tolist()
+        out["model"] = s.model
+        for k in ("tau_ref", "supply", "no_load_speed"):
+            v = getattr(s, k)
+            out[k] = None if v is None else list(v)
+        return out
+
 
 _SECTIONS = {"servo": ServoParams, "links": LinkParams, "suction": SuctionParams, "feedback": FeedbackParams}
 _TOP = {"name", "description", "extends", *_SECTIONS}
@@ -209,7 +236,13 @@ def _section(src: str, sec: str, data) -> object:
     key = lambda k: f"{sec}.{k}"  # noqa: E731
     if sec == "servo":
         for k, v in data.items():
-            vals[k] = _per_joint(src, key(k), v, **ServoParams._rules[k])
+            if k == "model":
+                if v not in MODELS:
+                    raise ConfigError(f"key {key(k)!r}: expected one of {list(MODELS)}, got {v!r}",
+                                      source=src, key=key(k))
+                vals[k] = v
+            else:
+                vals[k] = _per_joint(src, key(k), v, **ServoParams._rules[k])
     elif sec == "links":
         for k, v in data.items():
             if k in ("mass", "radius"):

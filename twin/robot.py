@@ -1,13 +1,10 @@
 """The PyBullet twin as a :class:`planner.robot.Robot`.
 
 One control tick (``wait_tick``) runs ``control_period / physics_step``
-physics steps; in each, every joint's servo computes
-
-    tau = clip(kp (q_cmd - q') - kd qd, +-tau_max) - viscous qd - coulomb qd / max(|qd|, 0.01)
-
-(``q_cmd - q'`` is the error with the deadband taken off; see
-:mod:`twin.servo`, which compiles this loop per profile) and applies it in
-TORQUE_CONTROL, PyBullet's own velocity motors being switched off. After the
+physics steps; in each, every joint's servo computes its torque by the
+profile's servo model (:mod:`twin.servo`, which compiles this loop per
+profile: a duty-driven DC motor by default, or PD with a torque clip) and
+applies it in TORQUE_CONTROL, PyBullet's own velocity motors being switched off. After the
 steps the suction cup and the probes update once and the feedback for the
 next :meth:`read_feedback` is built (with the profile's noise and latency).
 """
@@ -156,10 +153,9 @@ class TwinRobot(Robot):
 
     def _setup_state(self) -> None:
         prof = self.profile
-        sv = prof.servo_arrays()
-        self._kp, self._kd, self._tm = sv["kp"].tolist(), sv["kd"].tolist(), sv["tau_max"].tolist()
-        self._cf, self._vf, self._db = sv["coulomb"].tolist(), sv["viscous"].tolist(), sv["deadband"].tolist()
-        self._servo = compile_servo(self._kp, self._kd, self._tm, self._cf, self._vf, self._db)
+        sm = prof.servo_model()
+        self._tm = sm["tau_max"]
+        self._servo = compile_servo(**sm)
         self._nosat = [0] * N_JOINTS
         self.t = 0.0
         self.ticks = 0

@@ -1,12 +1,27 @@
 """The joint servos, compiled for the hot path.
 
-Per joint and physics step::
+Two models (``[servo] model`` in the profile; ``docs/twin.md`` gives every
+parameter and its unit). Per joint and physics step, with ``e`` the error
+``q_cmd - q`` less the deadband (0 inside ``+-deadband``)::
 
-    e   = q_cmd - q              (less the deadband: 0 inside +-deadband)
-    u   = clip(kp e - kd qd, -tau_max, +tau_max)                 # servo output
-    tau = u - viscous qd - coulomb qd / max(|qd|, QD_EPS)        # plus joint friction
+    model = "motor" (the default): a position servo driving a DC motor
+        d   = clip((kp e - kd qd) / tau_ref, -1, +1)                 # the controller's duty
+        u   = clip(tau_max (supply d - qd / no_load_speed), -supply tau_max, +supply tau_max)
+    model = "pd_clip": an ideal torque source
+        u   = clip(kp e - kd qd, -tau_max, +tau_max)
+    then, for both,
+        tau = u - viscous qd - coulomb qd / max(|qd|, QD_EPS)        # plus joint friction
 
-:func:`servo_reference` is that formula on arrays, for tests and readers.
+In the motor model ``kp / tau_ref`` is the duty per radian of error (a
+property of the servo's electronics) and ``tau_max`` the motor's stall torque
+at full supply, so the stiffness is ``kp supply tau_max / tau_ref``: a weaker
+motor (or a lower supply) is a softer servo, and ``tau_max (1 - |qd| /
+no_load_speed)`` is all the motor has at speed (back-EMF). ``u`` is the
+motor's (or the torque source's) output, the ``tau<j>`` probe; a joint is
+*saturated* on a step when its duty (motor) or its torque (pd_clip) is
+clipped.
+
+:func:`servo_reference` is the formula on arrays, for tests and readers.
 :func:`compile_servo` returns a function that runs ``n`` physics steps with
 the formula unrolled over the six joints and the profile's numbers written
 in as constants (no loops, no per-joint tuples), because the loop runs at
@@ -14,62 +29,122 @@ the physics rate (1 kHz) in Python and is most of the twin's own cost.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Below this speed (rad/s) Coulomb friction is linear in speed (regularised, no chatter at rest).
 QD_EPS = 0.01
+#: The servo models a profile can choose.
+MODELS = ("motor", "pd_clip")
 
 
-def servo_reference(q, qd, q_cmd, kp, kd, tau_max, coulomb, viscous, deadband):
+def motor_constants(kp, kd, tau_max, tau_ref=None, supply=None, no_load_speed=None) -> dict:
+    """The motor model's per-joint constants, as both implementations use them (lists of six floats):
+    ``gp = kp / tau_ref`` (1/rad), ``gd = kd / tau_ref`` (s/rad), ``S = supply tau_max`` (N m, the
+    stall torque at this supply and the current limit), ``B = tau_max / no_load_speed`` (N m s/rad,
+    the back-EMF's; 0 when ``no_load_speed`` is None). ``tau_ref`` None: ``tau_max``."""
+    n = len(kp)
+    tau_ref = tau_max if tau_ref is None else tau_ref
+    supply = [1.0] * n if supply is None else supply
+    out = {"gp": [], "gd": [], "S": [], "B": []}
+    for j in range(n):
+        out["gp"].append(float(kp[j]) / float(tau_ref[j]))
+        out["gd"].append(float(kd[j]) / float(tau_ref[j]))
+        out["S"].append(float(supply[j]) * float(tau_max[j]))
+        w = None if no_load_speed is None else float(no_load_speed[j])
+        out["B"].append(0.0 if w is None or math.isinf(w) else float(tau_max[j]) / w)
+    return out
+
+
+def _deadband(e, db):
+    return np.where(e > db, e - db, np.where(e < -db, e + db, 0.0))
+
+
+def servo_reference(q, qd, q_cmd, kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
+                    tau_ref=None, supply=None, no_load_speed=None):
     """``(tau, u, saturated)`` for arrays of shape ``(6,)`` (see the module docstring)."""
     q, qd, q_cmd = (np.asarray(x, dtype=float) for x in (q, qd, q_cmd))
-    e = q_cmd - q
-    db = np.asarray(deadband, dtype=float)
-    e = np.where(e > db, e - db, np.where(e < -db, e + db, 0.0))
-    raw = np.asarray(kp) * e - np.asarray(kd) * qd
-    tm = np.asarray(tau_max)
-    u = np.clip(raw, -tm, tm)
+    e = _deadband(q_cmd - q, np.asarray(deadband, dtype=float))
+    if model == "pd_clip":
+        raw = np.asarray(kp) * e - np.asarray(kd) * qd
+        tm = np.asarray(tau_max)
+        u = np.clip(raw, -tm, tm)
+        sat = np.abs(raw) > tm
+    elif model == "motor":
+        c = {k: np.asarray(v) for k, v in motor_constants(kp, kd, tau_max, tau_ref, supply, no_load_speed).items()}
+        raw = c["gp"] * e - c["gd"] * qd
+        d = np.clip(raw, -1.0, 1.0)
+        ur = c["S"] * d - c["B"] * qd
+        u = np.clip(ur, -c["S"], c["S"])
+        sat = (np.abs(raw) > 1.0) | (np.abs(ur) > c["S"])
+    else:
+        raise ValueError(f"servo_reference(model): expected one of {list(MODELS)}, got {model!r}")
     tau = u - np.asarray(viscous) * qd - np.asarray(coulomb) * qd / np.maximum(np.abs(qd), QD_EPS)
-    return tau, u, np.abs(raw) > tm
+    return tau, u, sat
 
 
-def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband):
+def _clip_lines(j: int, var: str, lo: str, hi: str) -> list:
+    """Source lines clipping ``var`` to ``[lo, hi]`` and setting joint ``j``'s saturation bit."""
+    return [f"        if {var} > {hi}:",
+            f"            {var} = {hi}",
+            f"            sat |= {1 << j}",
+            f"        elif {var} < {lo}:",
+            f"            {var} = {lo}",
+            f"            sat |= {1 << j}"]
+
+
+def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband, mc) -> list:
+    """The unrolled source of joint ``j``'s servo for one physics step (``mc``: :func:`motor_constants`)."""
+    f = repr
+    lines = []
+    e = f"(c{j} - q{j})"
+    if deadband[j] > 0:
+        d = f(float(deadband[j]))
+        lines.append(f"        e{j} = c{j} - q{j}")
+        lines.append(f"        e{j} = e{j} - {d} if e{j} > {d} else (e{j} + {d} if e{j} < -{d} else 0.0)")
+        e = f"e{j}"
+    if model == "pd_clip":
+        m = f(float(tau_max[j]))
+        lines.append(f"        u{j} = {f(float(kp[j]))} * {e} - {f(float(kd[j]))} * v{j}")
+        lines += _clip_lines(j, f"u{j}", f"-{m}", m)
+    else:
+        lines.append(f"        d{j} = {f(mc['gp'][j])} * {e} - {f(mc['gd'][j])} * v{j}")
+        lines += _clip_lines(j, f"d{j}", "-1.0", "1.0")
+        S, B = f(mc["S"][j]), f(mc["B"][j])
+        lines.append(f"        u{j} = {S} * d{j} - {B} * v{j}")
+        lines += _clip_lines(j, f"u{j}", f"-{S}", S)
+    t = f"u{j}"
+    if viscous[j] > 0:
+        t += f" - {f(float(viscous[j]))} * v{j}"
+    if coulomb[j] > 0:
+        lines.append(f"        a{j} = v{j} if v{j} > {QD_EPS!r} else (-v{j} if v{j} < -{QD_EPS!r} else {QD_EPS!r})")
+        t += f" - {f(float(coulomb[j]))} * v{j} / a{j}"
+    lines.append(f"        t{j} = {t}")
+    return lines
+
+
+def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor", tau_ref=None, supply=None,
+                  no_load_speed=None):
     """A function ``run(n, st, qc, get, setm, step, arm, idx, mode, cid) -> (st, u, satmask)``.
 
     ``st``: the last ``getJointStates`` result; ``qc``: six commanded angles.
-    Each of the ``n`` steps computes the torques, applies them with ``setm``
-    (``setJointMotorControlArray`` in ``mode``), steps and reads the joints
-    again. ``u`` is the servo output of the last step, ``satmask`` has bit
-    ``j`` set if joint ``j`` hit its torque limit on any step.
+    Each of the ``n`` steps computes the torques of ``model`` (the module
+    docstring), applies them with ``setm`` (``setJointMotorControlArray`` in
+    ``mode``), steps and reads the joints again. ``u`` is the servo output of
+    the last step, ``satmask`` has bit ``j`` set if joint ``j`` saturated on
+    any step.
     """
-    f = repr
+    if model not in MODELS:
+        raise ValueError(f"compile_servo(model): expected one of {list(MODELS)}, got {model!r}")
+    mc = motor_constants(kp, kd, tau_max, tau_ref, supply, no_load_speed) if model == "motor" else None
     lines = ["def run(n, st, qc, get, setm, step, arm, idx, mode, cid):",
              "    c0, c1, c2, c3, c4, c5 = qc",
              "    sat = 0",
              "    for _ in range(n):",
              "        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _), (q3, v3, _, _), (q4, v4, _, _), (q5, v5, _, _) = st"]
     for j in range(6):
-        e = f"(c{j} - q{j})"
-        if deadband[j] > 0:
-            d = f(float(deadband[j]))
-            lines.append(f"        e{j} = c{j} - q{j}")
-            lines.append(f"        e{j} = e{j} - {d} if e{j} > {d} else (e{j} + {d} if e{j} < -{d} else 0.0)")
-            e = f"e{j}"
-        lines.append(f"        u{j} = {f(float(kp[j]))} * {e} - {f(float(kd[j]))} * v{j}")
-        m = f(float(tau_max[j]))
-        lines.append(f"        if u{j} > {m}:")
-        lines.append(f"            u{j} = {m}")
-        lines.append(f"            sat |= {1 << j}")
-        lines.append(f"        elif u{j} < -{m}:")
-        lines.append(f"            u{j} = -{m}")
-        lines.append(f"            sat |= {1 << j}")
-        t = f"u{j}"
-        if viscous[j] > 0:
-            t += f" - {f(float(viscous[j]))} * v{j}"
-        if coulomb[j] > 0:
-            lines.append(f"        a{j} = v{j} if v{j} > {QD_EPS!r} else (-v{j} if v{j} < -{QD_EPS!r} else {QD_EPS!r})")
-            t += f" - {f(float(coulomb[j]))} * v{j} / a{j}"
-        lines.append(f"        t{j} = {t}")
+        lines += _joint_lines(j, model, kp, kd, tau_max, coulomb, viscous, deadband, mc)
     lines += ["        setm(arm, idx, mode, forces=[t0, t1, t2, t3, t4, t5], physicsClientId=cid)",
               "        step(physicsClientId=cid)",
               "        st = get(arm, idx, physicsClientId=cid)",
