@@ -163,7 +163,7 @@ def test_nominal_carries_1_to_2mm_low_and_weak_10_to_20mm():
 @pytest.mark.slow
 def test_the_torque_knob_alone_sweeps_the_sag_from_nominal_to_the_collapse():
     nom = own_servo()
-    values = [40.0, 16.0, 8.0, 5.0, 4.0, 3.5, 3.2]  # joint 2 stall torque, N m: nominal down to the collapse
+    values = [40.0, 16.0, 8.0, 5.0, 4.0, 3.5, 3.2, 3.0]  # joint 2 stall torque, N m: nominal down to the collapse
     sags = [carried_sag(with_joint(nom, "tau_max", 2, v))[0] for v in values]
     steps = np.diff(sags)
     assert (steps > 0).all(), dict(zip(values, sags))      # monotonic: a weaker motor never sags less
@@ -171,7 +171,7 @@ def test_the_torque_knob_alone_sweeps_the_sag_from_nominal_to_the_collapse():
     assert span >= 10.0, dict(zip(values, sags))
     # continuous, no flat stretch: every step adds sag, none takes more than half the span
     assert (steps > 0.02 * span).all() and (steps < 0.5 * span).all(), dict(zip(values, sags))
-    collapsed = carried_sag(with_joint(nom, "tau_max", 2, 2.5))[0]  # under the gravity torque: it cannot hold
+    collapsed = carried_sag(with_joint(nom, "tau_max", 2, 2.8))[0]  # under the gravity torque: it cannot hold
     assert collapsed > 3 * sags[-1]
 
 
