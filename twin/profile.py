@@ -109,6 +109,14 @@ class ServoParams:
     deadband_deg: tuple = (0.0,) * N
     armature: tuple = (0.0,) * N
 
+    @property
+    def stiffness(self) -> tuple:
+        """The static stiffness per joint (N m/rad): ``kp supply tau_max / tau_ref`` (motor), ``kp`` (pd_clip)."""
+        if self.model == "pd_clip":
+            return self.kp
+        ref = self.tau_max if self.tau_ref is None else self.tau_ref
+        return tuple(k * s * t / r for k, s, t, r in zip(self.kp, self.supply, self.tau_max, ref))
+
     _rules = {"kp": dict(minimum=0.0, strict=True), "kd": dict(minimum=0.0),
               "tau_max": dict(minimum=0.0, strict=True), "tau_ref": dict(minimum=0.0, strict=True),
               "supply": dict(minimum=0.0, strict=True), "no_load_speed": dict(minimum=0.0, strict=True),

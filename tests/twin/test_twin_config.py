@@ -10,8 +10,8 @@ def test_shipped_profiles_load_and_weak_is_weaker():
     assert {"nominal", "weak"} <= set(available_profiles())
     nom, weak = load_profile("nominal"), load_profile("weak")
     assert nom.source.endswith("nominal.toml") and weak.name == "weak"
-    assert all(w <= n for w, n in zip(weak.servo.kp, nom.servo.kp))
-    assert weak.servo.kp[1] < nom.servo.kp[1] and weak.servo.tau_max[1] < nom.servo.tau_max[1]
+    assert all(w <= n for w, n in zip(weak.servo.stiffness, nom.servo.stiffness))
+    assert weak.servo.stiffness[1] < nom.servo.stiffness[1] and weak.servo.tau_max[1] < nom.servo.tau_max[1]
     assert weak.links == nom.links  # extends = "nominal": only the servo differs
 
 

@@ -30,10 +30,8 @@ def test_steady_error_is_gravity_torque_over_kp(profile):
         fb = hold(tw, Q_TOP)
         err = Q_TOP - fb.q
         tau_g = gravity_torque(tw, fb.q)  # the torque that holds the arm here
-        sv = tw.profile.servo
-        assert sv.model == "motor"  # stiffness kp supply tau_max / tau_ref
-        tau_ref = np.array(sv.tau_max if sv.tau_ref is None else sv.tau_ref)
-        kp = np.array(sv.kp) * np.array(sv.supply) * np.array(sv.tau_max) / tau_ref
+        assert tw.profile.servo.model == "motor"
+        kp = np.array(tw.profile.servo.stiffness)  # kp supply tau_max / tau_ref
         for j in (1, 2):  # shoulder and elbow carry the load
             assert err[j] == pytest.approx(tau_g[j] / kp[j], rel=0.15, abs=np.radians(0.01)), f"joint{j + 1}"
         assert abs(fb.qd).max() < 1e-3
