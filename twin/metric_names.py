@@ -11,12 +11,13 @@ from planner.arm import N_JOINTS
 
 #: Names of :meth:`TwinRobot.metrics`: whole-run ones, per-block ones (``<name>_block<k>``), and the
 #: per-block ones that are also summed over the blocks (no suffix).
-RUN_METRICS = ("sim_time_s", "ticks", "physics_steps", "sag_mm_max", "sag_mm_steady_max", "cup_err_mm_max",
-               "cup_err_mm_rms", "grips", "grip_lost", "suction_misses", "stall_events")
-SUMMED_BLOCK_METRICS = ("drag_mm", "slip_mm", "support_contact_carried_ticks", "wall_contact_ticks",
+RUN_METRICS = ("sim_time_s", "ticks", "physics_steps", "sag_mm_max", "sag_mm_steady_max", "sag_carried_mm_max",
+               "cup_err_mm_max", "cup_err_mm_rms", "grips", "grip_lost", "suction_misses", "stall_events")
+SUMMED_BLOCK_METRICS = ("drag_mm", "support_contact_carried_ticks", "wall_contact_ticks",
                         "block_contact_ticks", "block_strike_ticks")
 BLOCK_METRICS = SUMMED_BLOCK_METRICS + ("place_err_mm", "place_dz_mm", "place_err3d_mm", "tilt_deg", "knocked_mm",
-                                        "arm_contact_ticks", "grip_offset_mm", "sag_mm_at_release")
+                                        "arm_contact_ticks", "grip_offset_mm", "sag_mm_at_release",
+                                        "sag_carried_mm")
 #: Per-joint metrics (``<name><j>``, j = 1..6).
 JOINT_METRICS = ("saturated_s_joint",)
 

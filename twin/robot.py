@@ -43,10 +43,10 @@ SIDE_NORMAL_Z = 0.5
 SETTLE_TIME = 0.3
 #: A block that moved less than this (m, summed over x, y, z) since its last contact query is at rest.
 MOVE_EPS = 2e-6
-#: An episode of a carried block sliding on a support shorter than this (m) is slip, not drag:
-#: the compliant arm settling as it takes the block's load at lift-off, or as it lands it. It is
-#: reported as ``slip_mm``; the seed's dragging is centimetres.
-DRAG_SLIP = 1e-3
+#: The command is at rest (rad/s): no joint commanded faster than this (1 deg/s, 1 % of the lab's
+#: velocity limit). A definition, not a noise floor: at a stop of the plan (the lift point, the lay
+#: point, a dwell) the commanded speed falls to ~0.01 deg/s, while moving it is tens of deg/s.
+REST_SPEED = math.radians(1.0)
 
 #: The names of :meth:`TwinRobot.metrics` (RUN_METRICS, SUMMED_BLOCK_METRICS, BLOCK_METRICS) live in
 #: :mod:`twin.metric_names`, which loads without PyBullet.
@@ -189,8 +189,10 @@ class TwinRobot(Robot):
         self._flags = [(0, 0, 0, 0, 0)] * nb
         self._knocked = [0.0] * nb
         self._drag_done = [0.0] * nb
-        self._slip_done = [0.0] * nb      # episodes under DRAG_SLIP: lift-off and landing slip
-        self._drag_open = [None] * nb     # (start_xy, max_so_far) of an open drag episode
+        self._drag_open = [None] * nb     # [start_x, start_y, max_so_far] of an open episode on a support
+        self._sag_carried = [math.nan] * nb   # max sag at a rest point of the command, block in free air
+        self._speed_prev = self._speed = math.inf  # commanded joint speed (rad/s) of the last two ticks
+        self._rest_cand = None            # (block, sag) of the last tick when the block hung in free air
         self._support_ticks = [0] * nb
         self._wall_ticks = [0] * nb
         self._bb_ticks = [0] * nb
@@ -233,6 +235,8 @@ class TwinRobot(Robot):
         if q.shape != (N_JOINTS,) or not ((q >= self._qlo).all() and (q <= self._qhi).all()):
             check_setpoint(self.arm, q)  # raises InputError naming the joint and the limit (NaN fails above too)
         dq = q - self._cmd_arr
+        speed = float(np.abs(dq).max()) / self.control_period
+        self._rest_point(speed)
         if self.check_rates and (np.abs(dq) > self._dq_max).any():
             v = np.abs(dq) / self.control_period
             j = int(np.argmax(np.abs(dq) > self._dq_max))
@@ -247,6 +251,17 @@ class TwinRobot(Robot):
         else:
             self._cmd_changed = False
         self._cmd_suction = bool(suction)
+
+    def _rest_point(self, speed_next: float) -> None:
+        """Was the last tick a rest point of the command (a local minimum of the commanded joint speed,
+        at most REST_SPEED) with a block hanging in free air? Then its sag counts as carried sag."""
+        s = self._speed
+        cand = self._rest_cand
+        if cand is not None and s <= REST_SPEED and s <= self._speed_prev and s < speed_next:
+            k, sag = cand
+            if not sag <= self._sag_carried[k]:  # NaN (none yet) or larger
+                self._sag_carried[k] = sag
+        self._speed_prev, self._speed = s, speed_next
 
     def wait_tick(self) -> None:
         self.require_connected()
@@ -297,6 +312,9 @@ class TwinRobot(Robot):
         carried = self.cup.gripped
         for k, b in enumerate(self.bodies.blocks):
             self._probe_block(k, b, carried == k, extra)
+        # a block that touches nothing but the cup hangs in free air: its sag is carried sag
+        self._rest_cand = (carried, extra["sag_mm"] / 1000) \
+            if carried is not None and not any(self._flags[carried]) else None
         self._push_feedback(q, qd, carried, extra)
 
     def _probe_cup(self, q) -> dict:
@@ -350,12 +368,20 @@ class TwinRobot(Robot):
         pos = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)[0]
         px, py, pz = pos
         last = self._last_pos[k]
+        before = self._flags[k]
         if is_carried or abs(px - last[0]) + abs(py - last[1]) + abs(pz - last[2]) > MOVE_EPS \
                 or t <= self._knock_ref_time[k]:
             self._flags[k] = self._block_contacts(b)
             self._last_pos[k] = pos
         # else: a block at rest keeps its contacts (the query is skipped)
         sup, wall, bb, side, armc = self._flags[k]
+        if side and not before[3]:
+            if is_carried:
+                self._log(t, "strike", k, f"block{k + 1}, carried, strikes a block from the side")
+            else:
+                self._log(t, "knock", k, f"block{k + 1}, at rest, is hit from the side by a block")
+        if armc and not before[4] and not is_carried:
+            self._log(t, "knock", k, f"block{k + 1}, at rest, is hit by the arm")
         if is_carried:
             self._track_carried(k, px, py, sup)
         else:
@@ -398,7 +424,7 @@ class TwinRobot(Robot):
         return sup, wall, bb, side, armc
 
     def _track_carried(self, k: int, px: float, py: float, sup: int) -> None:
-        """A carried block: open, extend or close its episode of sliding on a support (drag or slip)."""
+        """A carried block: open, extend or close its episode on a support (how far it slid there: drag)."""
         self._knock_ref_time[k] = self.t + SETTLE_TIME
         ep = self._drag_open[k]
         if sup:
@@ -453,16 +479,14 @@ class TwinRobot(Robot):
                 self._stalled[j] = False
 
     def _close_drag(self, k, ep) -> None:
-        """End a carried-block-on-a-support episode: drag if it slid DRAG_SLIP or more, else slip."""
-        if ep[2] >= DRAG_SLIP:
-            self._drag_done[k] += ep[2]
-        else:
-            self._slip_done[k] += ep[2]
+        """End a carried-block-on-a-support episode: the farthest it slid from where it was is drag."""
+        self._drag_done[k] += ep[2]
         self._drag_open[k] = None
 
     def _drag_mm(self, k) -> float:
+        """Drag of block ``k`` so far (m, despite the name): every closed episode and the open one."""
         ep = self._drag_open[k]
-        return self._drag_done[k] + (ep[2] if ep is not None and ep[2] >= DRAG_SLIP else 0.0)
+        return self._drag_done[k] + (ep[2] if ep is not None else 0.0)
 
     # ------------------------------------------------------------------ results
     def block_poses(self) -> np.ndarray:
@@ -497,9 +521,7 @@ class TwinRobot(Robot):
             pos = poses[k, :3]
             R = np.array(p.getMatrixFromQuaternion(poses[k, 3:].tolist())).reshape(3, 3)
             up = float(np.max(np.abs(R[2, :])))
-            ep = self._drag_open[k]
-            open_slip = ep[2] if ep is not None and ep[2] < DRAG_SLIP else 0.0
-            vals = {"drag_mm": self._drag_mm(k) * 1000, "slip_mm": (self._slip_done[k] + open_slip) * 1000,
+            vals = {"drag_mm": self._drag_mm(k) * 1000,
                     "support_contact_carried_ticks": float(self._support_ticks[k]),
                     "wall_contact_ticks": float(self._wall_ticks[k]),
                     "block_contact_ticks": float(self._bb_ticks[k]),
@@ -515,7 +537,10 @@ class TwinRobot(Robot):
             m["arm_contact_ticks" + n] = float(self._arm_knock_ticks[k])
             m["grip_offset_mm" + n] = self.cup.grip_offset_mm.get(k, float("nan"))
             m["sag_mm_at_release" + n] = self._release_sag.get(k, float("nan")) * 1000
+            m["sag_carried_mm" + n] = self._sag_carried[k] * 1000
         m.update(tot)
+        carried = [v for v in self._sag_carried if not math.isnan(v)]
+        m["sag_carried_mm_max"] = max(carried) * 1000 if carried else math.nan
         m["block_contact_ticks"] /= 2.0  # each block-block contact is seen from both blocks
         return m
 

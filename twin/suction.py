@@ -8,9 +8,13 @@ touches a block face, but here:
   face and its axis is within ``capture_angle_deg`` of the face normal;
 * the attachment frame is the block's pose relative to the cup *at contact*
   (so a block off its nominal spot stays off-centre; one captured from a
-  small gap is pulled flush to the cup), then shifted by
-  ``offset_mm`` (cup frame, +z = out of the cup, i.e. the block hangs low) and
-  turned by ``tilt_deg`` about the cup's x axis, pivoting at the cup point;
+  small gap is pulled flush to the cup), then shifted by ``offset_mm[2]``
+  along the cup axis (+z = out of the cup: the block hangs low) and turned
+  by ``tilt_deg`` about the cup's x axis, pivoting at the cup point;
+* ``offset_mm[0:2]`` is a cup mounted off the tool point, rigidly: its seal
+  is that far from the cup point in the cup's x/y, so it grips the block
+  where the block lies (no sideways pull) but off the face centre
+  (``grip_offset_mm`` is measured at the seal);
 * the constraint's force is limited to ``hold_force``; a block pulled more
   than ``tear_distance_mm`` from where the seal allows (between its seat at
   contact and the offset frame) is torn off;
@@ -72,8 +76,10 @@ class SuctionCup:
         self.cos_angle = math.cos(math.radians(s.capture_angle_deg))
         self.tear = s.tear_distance_mm / 1000.0
         c, sn = math.cos(math.radians(s.tilt_deg)), math.sin(math.radians(s.tilt_deg))
-        self.T_off = np.array([[1, 0, 0, s.offset_mm[0] / 1000], [0, c, -sn, s.offset_mm[1] / 1000],
-                               [0, sn, c, s.offset_mm[2] / 1000], [0, 0, 0, 1.0]])
+        # the seal hangs low along the cup axis and tilts; the x/y offset moves the seal, not the block
+        self.T_off = np.array([[1, 0, 0, 0.0], [0, c, -sn, 0.0], [0, sn, c, s.offset_mm[2] / 1000],
+                               [0, 0, 0, 1.0]])
+        self.seal = np.array([s.offset_mm[0] / 1000, s.offset_mm[1] / 1000, 0.0])  # in the cup frame
         self.vacuum = False          # the pump/valve state after the delays
         self.commanded = False
         self._cmd_since = 0.0
@@ -157,8 +163,9 @@ class SuctionCup:
         p.changeConstraint(self.constraint, maxForce=self.p.hold_force, physicsClientId=self.cid)
         for link in self.no_collide:
             p.setCollisionFilterPair(self.arm, b, link, -1, 0, physicsClientId=self.cid)
-        # where on the face the cup sits: cup point in the block frame, minus the normal part
-        pc = T_blk[:3, :3].T @ (np.asarray(cup_pos) - T_blk[:3, 3])
+        # where on the face the seal sits: the seal in the block frame, minus the normal part
+        seal = np.asarray(cup_pos) + np.asarray(cup_R) @ self.seal
+        pc = T_blk[:3, :3].T @ (seal - T_blk[:3, 3])
         axis = int(np.argmax(np.abs(pc)))
         inface = np.delete(pc, axis)
         off = float(np.linalg.norm(inface)) * 1000
