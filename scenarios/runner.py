@@ -20,7 +20,7 @@ import planner
 from planner import DEFAULT_ARM, KinematicRobot, PlanError, RobotFault, build_plan, run_plan
 
 from .errors import ScenarioError
-from .logs.format import read_log
+from .logs.format import EVENTS_FILE, read_log, write_events
 from .logs.record import record
 from .metrics import ExpectationResult, aggregate, check_expectations, evaluate, known_metrics, log_metrics
 from .schema import BACKENDS, Expectation, Scenario
@@ -119,6 +119,8 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     rec = record(samples, robot, log_path, meta, f"{scn.name} on {kind}", progress=progress,
                  snapshot=run_dir / "snapshot.png" if plots else None)
     fault, metrics, files = rec.fault, rec.metrics, {"log": log_path, **rec.files}
+    events = label_events(rec.events, samples)
+    files["events"] = write_events(run_dir / EVENTS_FILE, events)
     log = read_log(log_path)
     metrics.update(log_metrics(log))
     metrics = aggregate(metrics)
@@ -129,12 +131,27 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     if plots:
         from .logs.plots import plot_cup_path, plot_run
 
-        files["joints_plot"] = Path(plot_run(log, run_dir / "joints.png", expectations=results, samples=samples))
+        files["joints_plot"] = Path(plot_run(log, run_dir / "joints.png", expectations=results, samples=samples,
+                                             events=events))
         files["cup_path_plot"] = Path(plot_cup_path(log, run_dir / "cup_path.png", planned=samples))
     outcome.wall_time = time.monotonic() - t_wall
     (run_dir / "summary.json").write_text(json.dumps(outcome.to_dict(), indent=2, default=_jsonable))
     files["summary"] = run_dir / "summary.json"
     return outcome
+
+
+def label_events(events, samples) -> list[dict]:
+    """The backend's events with the plan segment of the tick each happened in (``segment``).
+
+    A backend's event at time ``t`` comes from the tick that ends at ``t``,
+    whose command is sample ``round(t / period) - 1`` of the plan.
+    """
+    names, n, dt = samples.segment_names, len(samples.t), samples.control_period
+    out = []
+    for e in events:
+        k = min(max(int(round(float(e["time"]) / dt)) - 1, 0), n - 1)
+        out.append({**e, "segment": names[int(samples.segment[k])]})
+    return out
 
 
 def _jsonable(o):

@@ -334,3 +334,47 @@ def first_bad_text(series) -> int:
     coerced = pd.to_numeric(series, errors="coerce")
     bad = coerced.isna() & series.notna()
     return int(np.argmax(bad.to_numpy()))
+
+
+# ----------------------------------------------------------------------------- events
+#: ``events.csv`` in a run folder: one row per backend event, in time order (see docs/log-format.md).
+EVENTS_FILE = "events.csv"
+EVENT_COLUMNS = ("time", "kind", "block", "segment", "message")
+
+
+def write_events(path, events) -> Path:
+    """Write ``events`` (dicts with ``time``, ``kind``, ``block`` (1-based or None), ``segment``,
+    ``message``) to ``path`` as CSV, atomically; an empty list writes the header alone."""
+    from ..files import atomic_write
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(EVENT_COLUMNS)
+    for e in events:
+        w.writerow([_fmt(e.get(c)) for c in EVENT_COLUMNS])
+    return atomic_write(path, buf.getvalue())
+
+
+def read_events(path) -> list[dict]:
+    """The events of ``events.csv`` (a file or a run folder): ``time`` float, ``block`` int or None."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / EVENTS_FILE
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError as e:
+        raise LogError(f"{p}: no such events file") from e
+    rows = list(csv.DictReader(io.StringIO(text)))
+    if text and (not rows and text.split("\n", 1)[0].split(",") != list(EVENT_COLUMNS)):
+        raise LogError(f"{p}: header must be {','.join(EVENT_COLUMNS)}")
+    out = []
+    for i, r in enumerate(rows):
+        if set(r) != set(EVENT_COLUMNS):
+            raise LogError(f"{p}: line {i + 2}: expected the columns {list(EVENT_COLUMNS)}, got {list(r)}")
+        try:
+            t = float(r["time"])
+            block = int(r["block"]) if r["block"] else None
+        except ValueError as e:
+            raise LogError(f"{p}: line {i + 2}: time {r['time']!r} and block {r['block']!r} must be numbers") from e
+        out.append({"time": t, "kind": r["kind"], "block": block, "segment": r["segment"], "message": r["message"]})
+    return out

@@ -87,7 +87,24 @@ def _exp_fields(e):
     return str(get("name", "?")), bool(get("passed", True)), get("time"), msg
 
 
-def plot_run(log, path, expectations=None, samples=None, *, title: str | None = None) -> Path:
+#: Colours of the event kinds on the joint plot's time axis (others grey).
+_EVENT_COLORS = {"grip": "#2ca02c", "release": "#1f77b4", "grip_lost": _FAIL, "stall": "#9467bd",
+                 "strike": "#ff7f0e", "knock": "#8c564b"}
+
+
+def _events(ax_q, ax_v, events):
+    """Each event as a thin vertical line over both axes, its kind (and block) written at the top."""
+    for e in events:
+        when = float(e["time"])
+        c = _EVENT_COLORS.get(e["kind"], "#7f7f7f")
+        for ax in (ax_q, ax_v):
+            ax.axvline(when, color=c, lw=0.9, ls="-.", alpha=0.8)
+        label = e["kind"] + (f" {e['block']}" if e.get("block") else "")
+        ax_v.annotate(label, xy=(when, 0.0), xycoords=("data", "axes fraction"), xytext=(2, 3),
+                      textcoords="offset points", color=c, fontsize=7, rotation=90)
+
+
+def plot_run(log, path, expectations=None, samples=None, *, title: str | None = None, events=None) -> Path:
     """Joint angles (deg) and velocities (deg/s) over time, written to ``path`` (PNG).
 
     ``log``: a :class:`scenarios.logs.format.Log` (measured solid, commanded dashed;
@@ -96,7 +113,9 @@ def plot_run(log, path, expectations=None, samples=None, *, title: str | None = 
     ``A=>B`` segments are shaded. ``expectations``: objects or dicts with
     ``name``, ``passed`` and optionally ``time`` (s), ``message`` or ``actual``; failed
     ones with a time get a red vertical line and label, failed ones
-    without a time are listed in red under the title.
+    without a time are listed in red under the title. ``events``: the
+    run's events (dicts with ``time``, ``kind``, ``block``, as in
+    ``events.csv``), drawn as dash-dotted lines labelled on the time axis.
     """
     if log is None and samples is None:
         raise PlotError("plot_run: give a log, samples, or both")
@@ -134,6 +153,7 @@ def plot_run(log, path, expectations=None, samples=None, *, title: str | None = 
     spans = _spans(t, labels)
     _shade(ax_q, spans)
     _shade(ax_v, spans, label=False)
+    _events(ax_q, ax_v, events or [])
 
     notes = []
     for e in expectations or []:
@@ -166,6 +186,9 @@ def plot_run(log, path, expectations=None, samples=None, *, title: str | None = 
         handles.append(Line2D([], [], color="k", lw=1.0, ls=":", label="planned"))
     if spans:
         handles.append(Patch(color=_SHADE, alpha=0.3, label="A=>B line"))
+    for kind in dict.fromkeys(e["kind"] for e in events or []):
+        handles.append(Line2D([], [], color=_EVENT_COLORS.get(kind, "#7f7f7f"), lw=0.9, ls="-.",
+                              label=f"event: {kind}"))
     nfail = sum(1 for e in expectations or [] if not _exp_fields(e)[1])
     if expectations:
         handles.append(Line2D([], [], color=_FAIL, lw=1.8, label=f"expectation failed ({nfail})"))

@@ -6,7 +6,7 @@ the fault is kept.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from planner import RobotFault, run_plan
@@ -18,11 +18,13 @@ from .format import LogWriter
 @dataclass
 class Recorded:
     """What :func:`record` leaves: the fault that stopped the stream (None if it ran to the end),
-    the backend's own metrics and any extra files it wrote (the twin's snapshot)."""
+    the backend's own metrics, any extra files it wrote (the twin's snapshot) and its events
+    (dicts with ``time``, ``kind``, ``block``, ``message``; empty for a backend that keeps none)."""
 
     fault: str | None
     metrics: dict
     files: dict
+    events: list = field(default_factory=list)
 
 
 def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: bool = True,
@@ -47,8 +49,9 @@ def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: 
         finally:
             bar.close()
         metrics = dict(robot.metrics())  # the Robot contract: {} from a backend without metrics of its own
+        events = [dict(e) for e in getattr(robot, "events", ())]  # the twin keeps them; others none
         writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
         shot = robot.snapshot(snapshot) if snapshot is not None else None  # None: the backend has no picture
         if shot is not None:
             files["snapshot"] = Path(shot)
-    return Recorded(fault, metrics, files)
+    return Recorded(fault, metrics, files, events)
