@@ -252,6 +252,14 @@ class TwinRobot(Robot):
             self._cmd_changed = False
         self._cmd_suction = bool(suction)
 
+    def _hang(self, k: int) -> float:
+        """How far (m) the seal point of carried block ``k`` is below the commanded suction point."""
+        pos, orn = p.getBasePositionAndOrientation(self.bodies.blocks[k], physicsClientId=self.cid)
+        R = p.getMatrixFromQuaternion(orn)
+        g = self.cup.grip_point
+        z = pos[2] + R[6] * g[0] + R[7] * g[1] + R[8] * g[2]
+        return self._cmd_pose[2] - z
+
     def _rest_point(self, speed_next: float) -> None:
         """Was the last tick a rest point of the command (a local minimum of the commanded joint speed,
         at most REST_SPEED) with a block hanging in free air? Then its sag counts as carried sag."""
@@ -312,8 +320,8 @@ class TwinRobot(Robot):
         carried = self.cup.gripped
         for k, b in enumerate(self.bodies.blocks):
             self._probe_block(k, b, carried == k, extra)
-        # a block that touches nothing but the cup hangs in free air: its sag is carried sag
-        self._rest_cand = (carried, extra["sag_mm"] / 1000) \
+        # a block that touches nothing but the cup hangs in free air: how low it hangs is carried sag
+        self._rest_cand = (carried, self._hang(carried)) \
             if carried is not None and not any(self._flags[carried]) else None
         self._push_feedback(q, qd, carried, extra)
 

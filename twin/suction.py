@@ -84,6 +84,7 @@ class SuctionCup:
         self.commanded = False
         self._cmd_since = 0.0
         self.gripped = None          # index into blocks, or None
+        self.grip_point = None       # the gripped block's seal point, in the block frame (m)
         self.constraint = None
         self._seat = self._target = None
         self._period_gripped = False
@@ -155,6 +156,9 @@ class SuctionCup:
         T_rel[2, 3] -= gap  # the vacuum pulls a block captured from a distance flush to the cup
         T_att = self.T_off @ T_rel
         self._seat, self._target = T_rel[:3, 3].copy(), T_att[:3, 3].copy()
+        # the block's own point that was at the cup point when it was gripped (its seal point):
+        # where the carried block is held, to measure how low it hangs (carried sag)
+        self.grip_point = -T_rel[:3, :3].T @ T_rel[:3, 3]
         self.constraint = p.createConstraint(self.arm, self.link, b, -1, p.JOINT_FIXED, [0, 0, 0],
                                              parentFramePosition=T_att[:3, 3].tolist(),
                                              childFramePosition=[0, 0, 0],

@@ -73,6 +73,7 @@ def test_weak_motors_end_10_to_20mm_low_and_block2_strikes_block1(weak_no_lay):
           f"{r.metrics['knocked_mm_block1']:.0f} mm")
     assert 10.0 <= sag <= 20.0 and 10.0 <= at_end <= 20.0
     assert 10.0 <= r.metrics["sag_mm_at_release_block2"] <= 20.0
+    assert 10.0 <= r.metrics["sag_carried_mm_block2"] <= 20.0
     assert r.metrics["block_strike_ticks_block2"] > 0
     assert r.metrics["knocked_mm_block1"] > 5.0
 
@@ -94,6 +95,9 @@ def test_nominal_sags_under_2mm_and_weak_never_less(nominal_no_lay, weak_no_lay)
           f"weak {line_weak:.1f} mm")
     assert 0.0 < nom < 2.0 and 0.0 < line_nom < 2.0
     assert weak >= nom and line_weak >= line_nom
+    carried_nom, carried_weak = (r.metrics["sag_carried_mm_max"] for r in (nominal_no_lay, weak_no_lay))
+    print(f"carried sag (lift end, lay point): nominal {carried_nom:.2f} mm, weak {carried_weak:.1f} mm")
+    assert 1.0 <= carried_nom <= 2.0 and carried_weak > carried_nom + 5.0
 
 
 # 2. dragging (seed 3.2) -------------------------------------------------------------------------

@@ -56,15 +56,29 @@ def test_grip_on_contact_carries_the_block_and_suction_off_releases_it():
         assert m["knocked_mm_block2"] < 0.5
 
 
-def test_offset_lets_the_block_hang_low_and_off_centre():
+def test_offset_lets_the_block_hang_low_and_grips_it_off_centre_where_it_lies():
     prof = load_profile("nominal").with_overrides({"suction": {"offset_mm": [4.0, 0.0, 8.0]}})
     with TwinRobot(prof, q0=Q_ABOVE) as tw:
+        x0, y0 = tw.block_poses()[0, :2]
         fb = pick(tw)
         assert fb.gripping
         assert fk(fb.q)[2, 3] - fb.extra["block1_z"] == pytest.approx(0.025 + 0.008, abs=0.0015)
+        # a rigidly offset seal grips the block where it lies: not pulled 4 mm sideways at the grip
         cup = fk(fb.q)[:3, 3]
-        dxy = np.hypot(cup[0] - fb.extra["block1_x"], cup[1] - fb.extra["block1_y"])
-        assert dxy == pytest.approx(0.004, abs=0.0015)
+        assert np.hypot(cup[0] - fb.extra["block1_x"], cup[1] - fb.extra["block1_y"]) < 0.0015
+        assert np.hypot(fb.extra["block1_x"] - x0, fb.extra["block1_y"] - y0) < 0.0015
+        assert tw.metrics()["grip_offset_mm_block1"] == pytest.approx(4.0, abs=0.5)  # measured at the seal
+
+
+def test_a_grip_in_place_does_not_slide_the_block_on_the_platform():
+    """The grip itself (cup at rest on the block, suction on) moves the block by nothing measurable."""
+    with TwinRobot("nominal", q0=Q_ABOVE) as tw:
+        move(tw, Q_ABOVE, Q_ON, 1.0, False)
+        before = tw.block_poses()[0, :3]
+        move(tw, Q_ON, Q_ON, 0.5, True)
+        assert tw.read_feedback().gripping
+        assert np.linalg.norm(tw.block_poses()[0, :3] - before) < 2e-4
+        assert tw.metrics()["drag_mm_block1"] < 0.2
 
 
 def test_tilted_cup_outside_the_capture_angle_does_not_grip():
