@@ -82,7 +82,7 @@ def test_carried_sag_never_less_for_a_weaker_joint_a_heavier_block_a_lower_grip(
     sags = [run(**{knob: v})["sag_carried_mm_max"] for v in values]
     print(f"\ncarried sag over {knob} {values}: {np.round(sags, 3).tolist()} mm")
     assert nondecreasing(sags)
-    assert sags[-1] - sags[0] > 0.5, f"{knob} must move the carried sag"
+    assert all(b > a for a, b in zip(sags, sags[1:])), f"every step of {knob} must move the carried sag"
 
 
 def test_carried_sag_follows_the_z_offset_mm_for_mm():
