@@ -1,12 +1,24 @@
-"""CI runs the whole scenario library on the twin: every failure reproduced, every fix holds."""
+"""CI runs the whole scenario library on the twin: every failure reproduced, every fix holds.
+
+Also: a run folder's ``events.csv`` (written, read back, each kind where a
+scenario makes it happen), byte-identical logs for a repeated run, and the
+physics step (1 ms against 0.5 ms) moving no library metric by 0.5 mm or more.
+"""
+import math
+
+import numpy as np
 import pytest
 
+from planner import KinematicRobot
+from scenarios.logs.format import EVENTS_FILE, read_events
 from scenarios.runner import run_scenario
 from scenarios.schema import library, load_scenario
 
-pytestmark = pytest.mark.slow
-
 NAMES = [n for n, _ in library()]
+LIBRARY = load_scenario("seed_fixed").path.parent
+
+#: Events a library scenario must produce (beyond a grip and a release per block, which all do).
+EVENTS = {"lift_sag_no_lay": {"strike", "knock"}}
 
 
 def test_every_seed_failure_has_its_fixed_counterpart():
@@ -18,6 +30,7 @@ def test_every_seed_failure_has_its_fixed_counterpart():
     assert "seed_fixed" in NAMES
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_library_scenario_meets_its_expectations_on_the_twin(name, tmp_path):
     scn = load_scenario(name)
@@ -27,3 +40,90 @@ def test_library_scenario_meets_its_expectations_on_the_twin(name, tmp_path):
     assert out.fault is None, out.fault
     assert not [e for e in out.expectations if e.skipped], "the twin measures every library metric"
     assert out.passed, f"{name}: {failed}"
+    # the run folder's events agree with the metrics
+    events = read_events(tmp_path)
+    kinds = [e["kind"] for e in events]
+    m = out.metrics
+    assert kinds.count("grip") == m["grips"] == len(scn.task.picks)
+    assert kinds.count("release") == m["grips"] - m["grip_lost"]
+    assert kinds.count("grip_lost") == m["grip_lost"] and kinds.count("stall") == m["stall_events"]
+    assert ("strike" in kinds) == (m["block_strike_ticks"] > 0)
+    assert EVENTS.get(name, set()) <= set(kinds), f"{name}: events {kinds}"
+    for e in events:
+        if e["kind"] in ("grip", "release"):
+            assert e["segment"] == e["kind"], e  # the suction acts in the grip and release dwells
+
+
+class EventfulRobot(KinematicRobot):
+    """The ideal robot, with a backend's event list: one event of each kind at set ticks."""
+
+    KINDS = ("grip", "release", "grip_lost", "stall", "strike", "knock")
+
+    def connect(self):
+        super().connect()
+        self.events, self._ticks = [], 0
+
+    def wait_tick(self):
+        super().wait_tick()
+        self._ticks += 1
+        if self._ticks % 100 == 0 and self._ticks // 100 <= len(self.KINDS):
+            kind = self.KINDS[self._ticks // 100 - 1]
+            self.events.append({"time": self._ticks * self.control_period, "kind": kind,
+                                "block": None if kind == "stall" else 1, "message": f"{kind}, with a comma"})
+
+
+def test_events_are_written_to_the_run_folder_with_their_segment_and_read_back(tmp_path):
+    scn = load_scenario("seed_fixed")
+    robot = EventfulRobot(control_period=scn.control_period, q0=scn.task.q0)
+    out = run_scenario(scn, robot=robot, out=tmp_path, progress=False, plots=True)
+    assert out.files["events"] == tmp_path / EVENTS_FILE
+    events = read_events(tmp_path)
+    assert [e["kind"] for e in events] == list(EventfulRobot.KINDS)
+    assert [e["time"] for e in events] == pytest.approx([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    assert events[3]["block"] is None and events[0]["block"] == 1
+    assert events[0]["message"] == "grip, with a comma"
+    # the event at 3.0 s comes from the tick whose command is the plan's sample at 2.99 s: lift->start
+    assert [e["segment"] for e in events][:4] == ["q0->lift", "q0->lift", "lift->start", "start->lift"]
+    assert out.files["joints_plot"].exists()
+
+
+def test_a_backend_without_events_writes_the_header_alone(tmp_path):
+    scn = load_scenario("seed_fixed")
+    run_scenario(scn, backend="kinematic", out=tmp_path, progress=False, plots=False)
+    assert (tmp_path / EVENTS_FILE).read_text() == "time,kind,block,segment,message\n"
+    assert read_events(tmp_path) == []
+
+
+def _one_block(tmp_path, physics_step):
+    """drag_fixed with one block (the cup grips 5 mm low, with the lift point): 18.5 s of plan."""
+    path = tmp_path / f"one_block_{physics_step * 1e4:.0f}.toml"
+    path.write_text(f'extends = "{(LIBRARY / "drag_fixed.toml").as_posix()}"\nname = "one_block"\n'
+                    f"[timing]\nphysics_step = {physics_step}\n[scene]\nblocks = [[0.40, 0.12]]\n")
+    return load_scenario(path)
+
+
+#: Metrics in seconds or physics steps, which a finer step changes by design.
+TIME_METRICS = {"physics_steps", "sim_time_s", "duration_s"}
+
+
+@pytest.mark.slow
+def test_repeated_runs_write_identical_logs_and_a_finer_physics_step_moves_no_metric(tmp_path):
+    runs = [run_scenario(_one_block(tmp_path, dt), out=tmp_path / f"run{k}", progress=False, plots=False)
+            for k, dt in enumerate((0.001, 0.001, 0.0005))]
+    for name in ("log.csv", EVENTS_FILE):
+        assert (tmp_path / "run0" / name).read_bytes() == (tmp_path / "run1" / name).read_bytes(), name
+    a, b = runs[0].metrics, runs[2].metrics
+    moved = {}
+    for key, va in a.items():
+        vb = b[key]
+        if isinstance(va, bool) or key in TIME_METRICS or key.startswith("saturated_s_joint"):
+            continue  # seconds and step counts, not lengths
+        if isinstance(va, float) and math.isnan(va):
+            assert math.isnan(vb), key
+            continue
+        tol = 1.0 if key.endswith("ticks") or "_ticks_" in key else 0.5  # mm, deg, or one tick
+        if abs(vb - va) >= tol:
+            moved[key] = (va, vb)
+    print(f"\n1 ms vs 0.5 ms: carried sag {a['sag_carried_mm_max']:.3f} / {b['sag_carried_mm_max']:.3f} mm, "
+          f"drag {a['drag_mm']:.3f} / {b['drag_mm']:.3f} mm")
+    assert not moved, moved
