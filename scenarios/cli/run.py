@@ -103,7 +103,7 @@ def print_outcome(o, out=sys.stdout) -> None:
             out.write(f"  [{'pass' if e.passed else 'FAIL'}] {str(e.expectation):<{w}}   actual {shown}\n")
     else:
         out.write("  (no [expect] section: nothing to pass or fail)\n")
-    keys = ["duration_s", "tracking_rms_deg", "sag_mm_steady_max", "drag_mm", "place_err_mm_max",
+    keys = ["duration_s", "tracking_rms_deg", "sag_carried_mm_max", "drag_mm_max", "place_err_mm_max",
             "wall_contact_ticks", "grip_lost", "smooth"]
     shown = [(k, o.metrics[k]) for k in keys if k in o.metrics]
     if shown:
