@@ -98,9 +98,16 @@ def cmd_replay(args) -> int:
     log = read_log(args.log)
     out = Path(args.out) if args.out else log.path.parent / "replay"
     res = replay(log, profile=args.profile, scene=_scene_of(args.scene), out=out, progress=not args.quiet,
-                 tolerances=tolerances(args.tolerance))
+                 tolerances=tolerances(args.tolerance), check_limits=args.check_limits)
     for note in res.source.notes:
         print(f"note: {note}")
+    if res.breaches:
+        print(f"the replayed trajectory breaks {len(res.breaches)} of the lab's joint limit(s) (replayed anyway; "
+              "--check-limits refuses such a log):")
+        for v in res.breaches[:10]:
+            print(f"  {v}")
+        if len(res.breaches) > 10:
+            print(f"  ... and {len(res.breaches) - 10} more (replay.json lists them all)")
     if res.fault:
         print(f"the twin stopped on a fault: {res.fault}")
     print(res.compare.table())
@@ -196,13 +203,19 @@ def add_replay(sub) -> None:
                            "and it says so. Suction follows the log. Then compare the twin's measured motion "
                            "with the log's, per joint, at the suction point and per state, and write the twin's "
                            "log, compare.json, compare.png and replay.json. Exit 1 when a --tolerance is "
-                           "exceeded (see rig compare --help for the keys)."))
+                           "exceeded (see rig compare --help for the keys).\n\n"
+                           "Measured joints are smoothed first (a centred cubic Savitzky-Golay filter over "
+                           "0.15 s: no lag). The lab's joint limits are checked on the replayed trajectory and "
+                           "what it breaks is listed, not refused: what the hardware did is a fact. "
+                           "--check-limits refuses such a log (exit 2) as rig run refuses a plan."))
     p.add_argument("log", help="log file or run folder (rig import turns a foreign CSV into one)")
     p.add_argument("--profile", default="nominal", help="twin profile: a shipped name or a profile file")
     p.add_argument("--scene", help="scene: a scenario (name or file) whose [scene] to use, or a scene file")
     p.add_argument("--tolerance", action="append", metavar="KEY=VALUE",
                    help="fail (exit 1) past this, e.g. cup_rms_mm=1; repeatable (keys: rig compare --help)")
     p.add_argument("--out", type=Path, help="folder for the replay (default: <log folder>/replay)")
+    p.add_argument("--check-limits", action="store_true",
+                   help="refuse (exit 2) a log whose trajectory breaks the lab's joint limits, before anything moves")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_replay)
 

@@ -26,7 +26,7 @@ class Recorded:
 
 
 def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: bool = True,
-           snapshot: Path | None = None) -> Recorded:
+           snapshot: Path | None = None, check_limits: bool = True) -> Recorded:
     """Stream ``samples`` to ``robot`` (connected here) while logging every tick to ``log_path``.
 
     A :class:`RobotFault` ends the stream: it is written to the log's
@@ -39,7 +39,7 @@ def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: 
     with LogWriter(log_path, meta) as writer, robot:
         writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
         try:
-            run_plan(samples, robot, writer, progress=bar)
+            run_plan(samples, robot, writer, progress=bar, check_limits=check_limits)
         except RobotFault as f:
             fault = str(f)
             writer.incomplete = True

@@ -7,6 +7,20 @@ log, and the state machine streams them exactly as it streams a plan. When
 the log has no commands the measured trajectory is used instead, and the
 result says so. Then :func:`scenarios.logs.compare.compare_logs` tells the two
 apart per joint, at the suction point and per state.
+
+Measured joints carry encoder noise, and differencing it twice for the
+acceleration turns a 0.05 deg noise into thousands of deg/s^2. So measured
+joints are smoothed before they drive the twin (:func:`smooth_measured`):
+a Savitzky-Golay filter, cubic, over ``SMOOTH_WINDOW_S`` (a moving
+least-squares cubic fit; it keeps the shape of a move, peaks included). It is
+applied centred on each tick: a causal filter of the same width would lag
+the motion by half its window (75 ms), and centring it compensates that lag
+exactly (zero phase). Commanded angles are never smoothed.
+
+What the hardware did is a fact: the lab's joint-limit check on a replay is
+a report (:attr:`ReplayResult.breaches`, listed by ``rig replay``), and only
+``check_limits=True`` (``rig replay --check-limits``) refuses a log that
+breaks a limit, as ``rig run`` refuses such a plan.
 """
 from __future__ import annotations
 
@@ -17,11 +31,20 @@ from pathlib import Path
 import numpy as np
 
 from planner import N_JOINTS, Samples
+from planner.limits import check_limits as lab_limits, raise_if_violated
 
 from .compare import CompareResult, compare_logs
 from ..errors import ScenarioError
 from .format import Log, read_log
 from .record import record
+
+
+#: The smoothing window of measured joints (s): a cubic fit over it follows a 0.6 s rest-to-rest move
+#: to within 0.05 deg, and divides the acceleration that white encoder noise differences into by about
+#: twelve (tests/scenarios/logs/test_replay_source.py measures both).
+SMOOTH_WINDOW_S = 0.15
+#: The cubic of the Savitzky-Golay filter.
+SMOOTH_ORDER = 3
 
 
 class ReplayError(ScenarioError):
@@ -80,9 +103,20 @@ def regular_times(t: np.ndarray, gap_factor: float = 3.0) -> tuple[np.ndarray, f
     return out, float(np.max(np.abs(out - t)))
 
 
+def smooth_measured(q: np.ndarray, control_period: float, window_s: float = SMOOTH_WINDOW_S) -> np.ndarray:
+    """Measured joints ``(K, 6)`` on a fixed period, smoothed by the centred cubic Savitzky-Golay filter of the
+    module docstring (``window_s`` long, an odd number of ticks; a log shorter than that is left as it is)."""
+    from scipy.signal import savgol_filter
+
+    n = int(round(window_s / control_period)) | 1  # odd
+    if n <= SMOOTH_ORDER + 1 or q.shape[0] < n:
+        return q.copy()
+    return savgol_filter(q, n, SMOOTH_ORDER, axis=0, mode="interp")
+
+
 def log_to_samples(log: Log, control_period: float, *, prefer: str = "q_cmd") -> ReplaySource:
     """Resample a log's trajectory onto a fixed control period (linear in time; suction and labels from the
-    row nearest each tick).
+    row nearest each tick); measured joints are then smoothed (:func:`smooth_measured`).
 
     Jittered timestamps are regularised first (:func:`regular_times`) when
     the jitter is under a third of the period; the result says by how much.
@@ -100,6 +134,10 @@ def log_to_samples(log: Log, control_period: float, *, prefer: str = "q_cmd") ->
     q_log = log.joints(source)
     t = np.arange(int(round(t_log[-1] / control_period)) + 1) * control_period  # the last row's tick too
     q = np.stack([np.interp(t, t_log, q_log[:, j]) for j in range(N_JOINTS)], axis=1)
+    if source == "q":
+        q = smooth_measured(q, control_period)
+        notes.append(f"the measured joints were smoothed (centred cubic Savitzky-Golay over "
+                     f"{SMOOTH_WINDOW_S * 1000:.0f} ms, no lag) before driving the twin")
     qd = np.gradient(q, control_period, axis=0)
     qdd = np.gradient(qd, control_period, axis=0)
     # suction and labels: the row nearest each tick (a regularised row may sit a few us after its tick,
@@ -134,21 +172,29 @@ class ReplayResult:
     out: Path
     fault: str | None = None
     files: dict = field(default_factory=dict)
+    #: the lab's joint limits the replayed trajectory breaks (:class:`planner.Violation`), reported, not refused
+    breaches: list = field(default_factory=list)
 
     def summary(self) -> dict:
         return {"source_columns": self.source.source, "suction_from": self.source.suction_source,
-                "notes": self.source.notes, "fault": self.fault, "compare": self.compare.to_dict(),
+                "notes": self.source.notes, "fault": self.fault,
+                "limit_breaches": [{"kind": v.kind, "joint": v.joint + 1, "time": v.time, "value": v.value,
+                                    "limit": v.limit, "segment": v.segment} for v in self.breaches],
+                "compare": self.compare.to_dict(),
                 "files": {k: str(v) for k, v in self.files.items()}}
 
 
 def replay(log: Log | str | Path, *, profile="nominal", scene=None, out: Path | str, physics_step: float = 0.001,
            progress: bool = True, plots: bool = True, tolerances: dict | None = None,
-           make_robot=None) -> ReplayResult:
+           make_robot=None, check_limits: bool = False) -> ReplayResult:
     """Drive the twin with ``log``'s trajectory, record the twin's log in ``out``, compare the two.
 
     ``profile``: a twin profile (name, path or ArmProfile); ``scene``: a
     SceneDescription (the lab layout by default). ``make_robot(dt, q0)`` can
-    replace the twin (tests, other backends).
+    replace the twin (tests, other backends). The lab's joint limits are
+    checked on the trajectory and what it breaks is in ``breaches``; with
+    ``check_limits`` a breach refuses the replay (:class:`planner.LimitError`)
+    before anything moves.
     """
     hw = log if isinstance(log, Log) else read_log(log)
     out = Path(out)
@@ -162,15 +208,19 @@ def replay(log: Log | str | Path, *, profile="nominal", scene=None, out: Path | 
             return TwinRobot(profile=profile, scene=scene, physics_step=physics_step,
                              control_period=control_period, q0=q0)
     robot = make_robot(dt, s.q[0])
+    breaches = lab_limits(s.t, s.q, dt, robot.arm, s.segment_names, s.segment, s.block)
+    if check_limits:
+        raise_if_violated(breaches, f"replay of {hw.path}")
     meta = {"replay": {"of": str(hw.path), "source_columns": src.source, "notes": src.notes,
                        "control_period": dt}, "backend": {"kind": robot.name}}
-    fault = record(s, robot, out / "log.csv", meta, f"replay {hw.path.name}", progress=progress).fault
+    fault = record(s, robot, out / "log.csv", meta, f"replay {hw.path.name}", progress=progress,
+                   check_limits=False).fault
     twin_log = read_log(out / "log.csv")
     # the twin's clock starts at 0 where the log's first row was: put it back on the log's clock
     twin_log.df["t"] = twin_log.df["t"] + src.t0
     hw = src.reference(hw)  # a jittered log is compared on the ticks its samples were taken on
     res = compare_logs(hw, twin_log, tolerances=tolerances)
-    result = ReplayResult(twin_log, res, src, out, fault, {"twin_log": out / "log.csv"})
+    result = ReplayResult(twin_log, res, src, out, fault, {"twin_log": out / "log.csv"}, breaches)
     res.to_json(out / "compare.json")
     result.files["compare"] = out / "compare.json"
     if plots:

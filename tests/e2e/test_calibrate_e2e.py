@@ -150,3 +150,25 @@ def test_cli_calibrate_writes_a_profile_a_scenario_can_use(tmp_path):
     assert r.returncode == 0, r.stdout
     r = rig("calibrate", log.path, "--params", "stiffness")
     assert r.returncode == 2 and "unknown parameter 'stiffness'" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def measured_only_noisy(tmp_path_factory):
+    """A hardware-style log of encoder angles only, 0.05 deg of noise (the issue's measured-only log)."""
+    folder = tmp_path_factory.mktemp("measured_only")
+    noisy = load_profile("nominal").with_overrides({"feedback": {"noise_q_deg": 0.05, "seed": 3}})
+    return imported(folder, noisy, commands=False)
+
+
+def test_replay_of_a_measured_only_noisy_log_compares_and_refuses_only_when_asked(measured_only_noisy, tmp_path):
+    log = measured_only_noisy
+    r = rig("replay", log.path, "--out", tmp_path / "rp", "--quiet")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "measured joints were smoothed" in r.stdout
+    summary = json.loads((tmp_path / "rp" / "replay.json").read_text())
+    breaches = summary["limit_breaches"]
+    assert breaches and f"breaks {len(breaches)} of the lab's joint limit(s)" in r.stdout  # a report, listed
+    assert summary["compare"]["cup_rms_mm"] < 2.0  # and the twin did follow the arm
+    r = rig("replay", log.path, "--out", tmp_path / "refused", "--quiet", "--check-limits")
+    assert r.returncode == 2 and "refused before anything moves" in r.stderr, r.stdout + r.stderr
+    assert not (tmp_path / "refused" / "log.csv").exists()

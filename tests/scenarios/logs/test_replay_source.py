@@ -3,7 +3,7 @@ import numpy as np
 import pandas as pd
 
 from scenarios.logs.format import write_log_frame
-from scenarios.logs.replay import log_to_samples, regular_times, tick_period
+from scenarios.logs.replay import log_to_samples, regular_times, smooth_measured, tick_period
 
 DT = 0.01
 
@@ -53,3 +53,40 @@ def test_without_commands_the_measured_joints_drive_the_twin(tmp_path):
     src = log_to_samples(log, tick_period(log))
     assert src.source == "q"
     assert np.allclose(src.samples.q[:, 2], log.df["q_3"].to_numpy(), atol=2e-4)  # sampled on its own rows
+
+
+def test_measured_joints_are_smoothed_without_lag_and_commands_are_not(tmp_path):
+    rng = np.random.default_rng(2)
+    k = np.arange(400)
+    clean = 0.5 * np.sin(2 * np.pi * 0.5 * k * DT)  # a 2 s swing, 0.5 rad
+    noise = np.radians(0.05) * rng.standard_normal(k.size)
+    df = pd.DataFrame({"t": k * DT})
+    for j in range(1, 7):
+        df[f"q_{j}"] = clean + noise
+    log = write_log_frame(df, tmp_path / "log.csv", parquet=False)
+    s = log_to_samples(log, DT).samples
+    err = s.q[:, 0] - clean
+    assert np.degrees(np.std(err[20:-20])) < 0.5 * np.degrees(0.05)  # the noise is cut
+    # no lag: the smoothed swing lines up with the clean one, not a tick later or earlier
+    lags = [np.sum((s.q[20:-20, 0] - np.roll(clean, d)[20:-20]) ** 2) for d in (-2, -1, 0, 1, 2)]
+    assert int(np.argmin(lags)) == 2
+    # the twice-differenced noise is over a thousand deg/s^2 (the lab's limit: 500); smoothed, a tenth of it
+    acc_noise = lambda e: np.degrees(np.std(np.diff(e[20:-20], 2)) / DT ** 2)  # noqa: E731
+    assert acc_noise(noise) > 1000 and acc_noise(err) < 0.1 * acc_noise(noise)
+    # the same log with commands: the commands drive the twin as they are
+    df = df.assign(**{f"q_cmd_{j}": clean + noise for j in range(1, 7)})
+    log = write_log_frame(df, tmp_path / "cmd" / "log.csv", parquet=False)
+    assert np.allclose(log_to_samples(log, DT).samples.q[:, 0], clean + noise)
+
+
+def test_the_smoothing_follows_a_rest_to_rest_move():
+    t = np.arange(300) * DT
+    x = np.where(t < 0.6, 0.5 * (1 - np.cos(np.pi * t / 0.6)), 1.0)  # 1 rad in 0.6 s
+    assert np.degrees(np.abs(smooth_measured(np.tile(x[:, None], (1, 6)), DT)[:, 0] - x).max()) < 0.05
+
+
+def test_a_longer_smoothing_window_cuts_more_noise():
+    rng = np.random.default_rng(4)
+    q = np.radians(0.05) * rng.standard_normal((500, 6))
+    left = [np.std(smooth_measured(q, DT, w)[20:-20]) for w in (0.05, 0.1, 0.15, 0.3)]
+    assert all(a > b for a, b in zip(left, left[1:])) and left[0] < np.std(q)
