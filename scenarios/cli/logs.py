@@ -121,7 +121,8 @@ def cmd_calibrate(args) -> int:
 
     log = read_log(args.log)
     res = calibrate(log, args.params, profile=args.profile, scene=_scene_of(args.scene), workers=args.workers,
-                    max_replays=args.max_replays, progress=not args.quiet)
+                    max_replays=args.max_replays, time_limit=args.time_limit, progress=not args.quiet,
+                    explained_within=args.explained_within, resolution_mm=args.resolution_mm)
     print(res.table())
     out = Path(args.out) if args.out else log.path.parent / "fitted.toml"
     write_profile(res.profile, out, header=f"fitted by rig calibrate to {log.path}\n"
@@ -221,6 +222,8 @@ def add_replay(sub) -> None:
 
 
 def add_calibrate(sub) -> None:
+    from ..logs.calibrate_verdict import EXPLAINED_WITHIN, RESOLUTION_MM
+
     p = sub.add_parser("calibrate", help="fit twin profile parameters so that a replay matches the log",
                        formatter_class=_FMT, description=(
                            "Fit twin parameters by replaying the log (scipy.optimize.least_squares on the "
@@ -230,12 +233,21 @@ def add_calibrate(sub) -> None:
                            "and writes a profile file a scenario can use (profile = \"fitted.toml\").\n\n"
                            "parameters: kpJ kdJ tau_maxJ coulombJ viscousJ (J = 1..6; without J every joint), "
                            "offset_x offset_y offset_z (mm), latency (s, whole ticks).\n\n"
-                           "Torque limits are first tried on a grid of fractions of the torque the log asks of "
-                           "their joint, then fitted with the rest if the log reaches them; a limit the log never "
-                           "reaches is left as the profile has it and flagged.\n\n"
-                           "A 60 s log with the six default parameters takes 2.5-3.5 minutes on two cores "
-                           "(about 110 replays). See docs/calibration.md for what a log must show to pin "
-                           "each parameter down."))
+                           "parameters also: deadband_degJ, massL (link L's mass, kg), payload (the carried "
+                           "block's mass, kg: the scene's block_mass).\n\n"
+                           "First a grid stage (stiffness, damping, masses at a tenth to ten times their start, "
+                           "one at a time), then the local fit. Torque limits are tried on a grid of fractions of "
+                           "the torque the log asks of their joint, then fitted with the rest if the log reaches "
+                           "them; a limit the log never reaches is reported as 'not reached: at least ...', "
+                           "never as a value.\n\n"
+                           "The log's noise floor is estimated from the high-frequency part of its measured "
+                           "joints. If the fitted suction-point RMS is over --explained-within times it, the "
+                           "report says the model does not explain the log, marks no parameter identifiable and "
+                           "names the fields most likely missing.\n\n"
+                           "--max-replays and --time-limit cap the whole job (grid, fit, probes); the result is "
+                           "the best point found. benchmarks/bench_calibrate.py measures the time a 60 s log "
+                           "takes. See docs/calibration.md for what a log must show to pin each parameter "
+                           "down."))
     p.add_argument("log", help="log file or run folder with measured (and ideally commanded) joints")
     p.add_argument("--params", default="kp2,kp3,tau_max2,tau_max3,offset_z,latency",
                    help="comma-separated parameters to fit (default: %(default)s)")
@@ -244,8 +256,17 @@ def add_calibrate(sub) -> None:
     p.add_argument("--workers", type=int, default=2,
                    help="replays run in parallel (grid, Jacobian, probes; default: %(default)s)")
     p.add_argument("--max-replays", type=int, default=150,
-                   help="replay budget: the least-squares steps stop when it is spent; the torque-limit grid and "
-                        "the final probes always run (default: %(default)s)")
+                   help="replay budget for the whole job (grid, fit, probes): never exceeded; what it cannot pay for "
+                        "is skipped and said so (default: %(default)s)")
+    p.add_argument("--time-limit", type=float, metavar="S",
+                   help="wall-time budget for the whole job (s): a batch of replays that would pass it is not "
+                        "started (default: none)")
+    p.add_argument("--explained-within", type=float, default=EXPLAINED_WITHIN, metavar="X",
+                   help="the fit explains the log if its suction-point RMS is within X times the log's noise "
+                        "floor (default: %(default)s)")
+    p.add_argument("--resolution-mm", type=float, default=RESOLUTION_MM, metavar="MM",
+                   help="the smallest noise floor the verdict uses: a noise-free log is held to this "
+                        "(default: %(default)s mm)")
     p.add_argument("--out", type=Path, help="profile file to write (default: <log folder>/fitted.toml)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_calibrate)

@@ -68,10 +68,12 @@ import numpy as np
 from planner import N_JOINTS, fk
 
 from ..progress import Progress
-from .calibrate_fit import _Fit, _fit_values
+from .calibrate_fit import BudgetSpent, _Fit, _fit_values
 from .calibrate_params import CalibrationError, Param, parse_params
 from .calibrate_profile import profile_with, write_profile
-from .calibrate_stats import CONFOUNDED, error_bars
+from .calibrate_search import basin_search
+from .calibrate_stats import CONFOUNDED, _judge, error_bars
+from .calibrate_verdict import EXPLAINED_WITHIN, RESOLUTION_MM, explained, missing_candidates, noise_floor
 from .format import Log, read_log
 from .replay import log_to_samples, tick_period
 
@@ -93,51 +95,83 @@ class CalibrationResult:
     wall_time: float
     profile: dict
     notes: list = field(default_factory=list)
+    #: why each parameter is identifiable or not (one line each)
+    reasons: list = field(default_factory=list)
+    #: the log's noise floor at the suction point (mm, :func:`.calibrate_verdict.noise_floor`)
+    noise_floor_mm: float = 0.0
+    #: whether the fitted twin explains the log (:func:`.calibrate_verdict.explained`)
+    explained: bool = True
+    #: ``[(name, share), ...]``: what is most likely missing when it does not
+    missing: list = field(default_factory=list)
+    #: the parameters' values as the log left them: a torque limit never reached is None (it is at least ...)
+    reported: list = field(default_factory=list)
+    #: the twins' joints over the log: nominal (the start) and fitted, (K, 6), and the log's, for the overlay
+    traces: dict = field(default_factory=dict, repr=False)
 
     @property
     def time_per_replay(self) -> float:
         return self.wall_time / max(self.replays, 1)
 
     def table(self) -> str:
-        lines = [f"{'parameter':<12}{'start':>12}{'fitted':>12}{'std err':>11}  identifiable"]
-        for p, a, b, s, ok in zip(self.params, self.start, self.fitted, self.std_error, self.identifiable):
+        lines = [f"{'parameter':<12}{'start':>12}{'fitted':>12}{'error bar':>11}  identifiable (why)"]
+        for p, a, b, s, ok, why, rep in zip(self.params, self.start, self.fitted, self.std_error,
+                                            self.identifiable, self.reasons, self.reported):
             if p.section == "feedback":
                 lines.append(f"{p.name:<12}{'0 ms':>12}{self.latency_s * 1000:>9.1f} ms{'':>11}  "
-                             f"yes ({self.latency_ticks} ticks)")
+                             f"yes ({self.latency_ticks} ticks, from the velocities' cross-correlation)")
                 continue
-            verdict = "yes" if ok else "NO: the log does not pin it down"
-            lines.append(f"{p.name:<12}{a:>12.4g}{b:>12.4g}{s:>11.2g}  {verdict}")
+            shown = f"{b:>12.4g}" if rep is not None else f"{'-':>12}"
+            err = f"{s:>11.2g}" if np.isfinite(s) else f"{'-':>11}"
+            lines.append(f"{p.name:<12}{a:>12.4g}{shown}{err}  {'yes' if ok else 'NO'} ({why})")
+        verdict = ("explained" if self.explained else "NOT explained: the model does not explain this log")
         lines += ["",
                   f"suction-point RMS error: {self.cup_rms_before_mm:.3g} mm before, {self.cup_rms_after_mm:.3g} mm "
                   f"after ({self.cup_rms_before_mm / max(self.cup_rms_after_mm, 1e-12):.3g}x better)",
+                  f"the log's noise floor: {self.noise_floor_mm:.3g} mm at the suction point; {verdict}",
                   f"joint RMS error: {self.joint_rms_before_deg:.3g} deg before, {self.joint_rms_after_deg:.3g} deg "
                   "after",
                   f"{self.replays} replays in {self.wall_time:.1f} s ({self.time_per_replay:.2f} s per replay)"]
+        if self.missing:
+            lines.append("most likely missing from the fit: " + ", ".join(
+                f"{n} ({100 * share:.0f} % of what is left)" for n, share in self.missing))
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
-        return {"parameters": [{"name": p.name, "start": float(a), "fitted": float(b), "std_error": float(s),
-                                "identifiable": bool(ok)}
-                               for p, a, b, s, ok in zip(self.params, self.start, self.fitted, self.std_error,
-                                                         self.identifiable)],
+        return {"parameters": [{"name": p.name, "start": float(a), "fitted": None if rep is None else float(b),
+                                "std_error": float(s) if np.isfinite(s) else None, "identifiable": bool(ok),
+                                "why": why}
+                               for p, a, b, s, ok, why, rep in zip(self.params, self.start, self.fitted,
+                                                                   self.std_error, self.identifiable, self.reasons,
+                                                                   self.reported)],
                 "latency_s": self.latency_s, "latency_ticks": self.latency_ticks,
                 "cup_rms_before_mm": self.cup_rms_before_mm, "cup_rms_after_mm": self.cup_rms_after_mm,
+                "noise_floor_mm": self.noise_floor_mm, "explained": self.explained,
+                "missing": [{"name": n, "share": s} for n, s in self.missing],
                 "joint_rms_before_deg": self.joint_rms_before_deg, "joint_rms_after_deg": self.joint_rms_after_deg,
                 "replays": self.replays, "wall_time_s": self.wall_time, "notes": self.notes}
 
 
 def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, physics_step: float = 0.001,
-              workers: int = 2, max_replays: int = 150, progress: bool = True) -> CalibrationResult:
-    """Fit ``params`` (see the module docstring) so the twin's replay matches the log's measured motion."""
+              workers: int = 2, max_replays: int = 150, time_limit: float | None = None, progress: bool = True,
+              explained_within: float = EXPLAINED_WITHIN, resolution_mm: float = RESOLUTION_MM,
+              progress_stream=None) -> CalibrationResult:
+    """Fit ``params`` (see the module docstring) so the twin's replay matches the log's measured motion.
+
+    ``max_replays`` and ``time_limit`` (s of wall time) cap the whole job:
+    a batch of replays either would pass is not started, and the result is
+    the best found so far.
+    """
     from twin.profile import load_profile
 
     for name, v in (("max_replays", max_replays), ("workers", workers)):
         if not (isinstance(v, int) and v >= 1):
             raise CalibrationError(f"calibrate: {name} must be a whole number >= 1, got {v!r}")
+    if time_limit is not None and not time_limit > 0:
+        raise CalibrationError(f"calibrate: time_limit must be > 0 s, got {time_limit!r}")
     hw = log if isinstance(log, Log) else read_log(log)
     base = load_profile(profile)
-    plist = parse_params(params, base)
+    plist = parse_params(params, base, scene)
     fit = [p for p in plist if p.section != "feedback"]
     want_latency = any(p.section == "feedback" for p in plist)
     dt = tick_period(hw, physics_step)
@@ -151,33 +185,41 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
     q_hw = hw.joints("q")
     q_target = np.stack([np.interp(s.t, t_hw, q_hw[:, j]) for j in range(N_JOINTS)], axis=1)
     t0 = time.monotonic()
-    bar = Progress(max_replays, "calibrate", unit="replays", enabled=progress)
+    bar = Progress(max_replays, "calibrate", unit="replays", enabled=progress, stream=progress_stream)
     pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
-    F = _Fit(fit, base, scene, s, physics_step, q_target, pool, bar)
+    F = _Fit(fit, base, scene, s, physics_step, q_target, pool, bar, max_replays=max_replays,
+             deadline=None if time_limit is None else t0 + time_limit, workers=workers)
     F.latency_ticks = 0 if want_latency else int(base.feedback.latency_ticks)
     try:
-        before, fitted, std, ident, after = _run(F, want_latency, t_hw, q_hw, dt, max_replays, notes)
-        bar.finish(F.replays)  # the fit converged inside its budget (or spent it)
+        with bar.heartbeat():
+            res = _run(F, want_latency, t_hw, q_hw, dt, notes, explained_within, resolution_mm)
+        bar.finish(F.replays)  # the job ended inside its budget (or spent it): show it complete there
     finally:
         bar.close()
         if pool is not None:
             pool.shutdown()
-    prof = profile_with(base, fit, fitted, F.latency_ticks)
+    prof = profile_with(base, fit, res.values, F.latency_ticks)
     prof["name"] = f"{base.name}-fitted"
     prof["description"] = f"fitted to {hw.path} by rig calibrate"
-    return _result(F, plist, (fitted, std, ident), dt, before, after, prof, notes, t0)
+    return _result(F, plist, res, dt, prof, notes, t0)
 
 
-def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, max_replays: int, notes: list) -> tuple:
-    """The replays of a calibration: ``(q_before, fitted, std_error, identifiable, q_after)``.
+def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio: float, resolution_mm: float):
+    """The replays of a calibration, as a namespace (``before``, ``after``, ``values``, ``std``, ``ident``,
+    ``reasons``, ``floor``, ``explained``, ``missing``).
 
     The profile as given and, with torque limits to fit, the same with every
     limit out of reach (how much torque the log's motion asks of each joint),
-    in one parallel batch; the latency from the first; then the fit.
+    in one parallel batch; the latency from the first; the noise floor from
+    the log; the grid stage; the local fit; the verdict; then either the
+    identifiability tests or what is missing.
     """
+    from types import SimpleNamespace
+
     from .compare import estimate_latency
 
     fit = F.fit
+    n = len(fit)
     is_tau = np.array([p.key == "tau_max" for p in fit], dtype=bool)
     taus = np.flatnonzero(is_tau)
     start = np.array([p.start for p in fit])
@@ -194,39 +236,66 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, max_replays: int, n
         F.latency_ticks = max(0, int(round(shift / dt)))
         if at_bound:
             notes.append("latency estimate hit the search window (0.3 s); check the log's timing")
-    if fit:
-        fitted, std, ident, after, fit_notes = _fit_values(F, start, demand, is_tau, max_replays)
-        notes += fit_notes
-    else:
-        fitted, std, ident = np.array([]), np.array([]), []
-        after = F.run([start])[0][0] if F.latency_ticks else before
-    return before, fitted, std, ident, after
+    floor, _ = noise_floor(F.q_target, dt)
+    out = SimpleNamespace(before=before, after=before, values=start, std=np.full(n, np.nan), ident=[False] * n,
+                          reasons=[""] * n, floor=floor, explained=True, missing=[])
+    if not fit:
+        if F.latency_ticks:
+            out.after = F.run([start])[0][0]
+        return out
+    reserve = 2 * n + 1 + 8  # the probes, and what the missing-parameter search needs if the fit fails
+    try:
+        c0 = float(np.sum(F.resid(F.run([start])[0][0]) ** 2)) if F.latency_ticks else float(
+            np.sum(F.resid(before) ** 2))
+        grid_start, _, grid_notes = basin_search(F, start, c0)
+        notes += grid_notes
+    except BudgetSpent as spent:
+        grid_start = start
+        notes.append(f"no grid stage: the {spent.reason} budget was spent")
+    local = _fit_values(F, grid_start, demand, is_tau, reserve)
+    notes += local.notes
+    out.values, out.reasons = local.values, local.reasons
+    out.after = F.joints_of(local.f0)
+    cup_after = float(np.sqrt(np.mean(np.sum(local.f0[:F.cup_target.size].reshape(-1, 3) ** 2, axis=1)))) * 1000
+    out.explained = explained(cup_after, floor, ratio, resolution_mm)
+    if out.explained:
+        out.std, out.ident = _judge(F, local.values, local.J, local.f0, local.active & ~local.pinned, is_tau,
+                                    local.lo, local.hi, notes, out.reasons)
+        out.ident = [bool(ok) and bool(a) for ok, a in zip(out.ident, local.active & ~local.pinned)]
+        return out
+    out.missing = missing_candidates(F, local.values, local.f0)
+    notes.append(f"the model does not explain this log: the fitted suction-point RMS ({cup_after:.3g} mm) is "
+                 f"over {ratio:g}x the log's noise floor ({max(floor, resolution_mm):.3g} mm); no parameter is "
+                 "marked identifiable and no error bar is given")
+    out.reasons = [r or "the model does not explain this log" for r in out.reasons]
+    return out
 
 
-def _result(F: _Fit, plist: list, fitted_std_ident: tuple, dt: float, before, after, prof: dict, notes: list,
-            t0: float) -> CalibrationResult:
+def _result(F: _Fit, plist: list, res, dt: float, prof: dict, notes: list, t0: float) -> CalibrationResult:
     """Every parameter of ``plist`` (latency included) with its fitted value, and the errors before and after."""
     cup_t, q_target = F.cup_target, F.q_target
     rms = lambda q: float(np.sqrt(np.mean(np.sum((fk(q)[:, :3, 3] - cup_t) ** 2, axis=1)))) * 1000  # noqa: E731
     jrms = lambda q: float(np.degrees(np.sqrt(np.mean((q - q_target) ** 2))))  # noqa: E731
     latency_ticks = F.latency_ticks
-    all_start = [p.start for p in plist]
-    all_fit, all_std, all_ok, it = [], [], [], iter(zip(*fitted_std_ident))
+    cols = {"fit": [], "std": [], "ok": [], "why": [], "rep": []}
+    it = iter(zip(res.values, res.std, res.ident, res.reasons))
     for p in plist:
         if p.section == "feedback":
-            all_fit.append(latency_ticks * dt)
-            all_std.append(0.0)
-            all_ok.append(True)
+            row = (latency_ticks * dt, 0.0, True, "from the velocities' cross-correlation", latency_ticks * dt)
         else:
-            f, sd, ok = next(it)
-            all_fit.append(f)
-            all_std.append(sd)
-            all_ok.append(bool(ok))
-    return CalibrationResult(params=plist, start=np.array(all_start), fitted=np.array(all_fit),
-                             identifiable=all_ok, std_error=np.array(all_std), latency_s=latency_ticks * dt,
-                             latency_ticks=latency_ticks, cup_rms_before_mm=rms(before), cup_rms_after_mm=rms(after),
-                             joint_rms_before_deg=jrms(before), joint_rms_after_deg=jrms(after), replays=F.replays,
-                             wall_time=time.monotonic() - t0, profile=prof, notes=notes)
+            f, sd, ok, why = next(it)
+            row = (f, sd, bool(ok), why, None if why.startswith("not reached") else f)
+        for k, v in zip(cols, row):
+            cols[k].append(v)
+    return CalibrationResult(params=plist, start=np.array([p.start for p in plist]), fitted=np.array(cols["fit"]),
+                             identifiable=cols["ok"], std_error=np.array(cols["std"], dtype=float),
+                             latency_s=latency_ticks * dt, latency_ticks=latency_ticks,
+                             cup_rms_before_mm=rms(res.before), cup_rms_after_mm=rms(res.after),
+                             joint_rms_before_deg=jrms(res.before), joint_rms_after_deg=jrms(res.after),
+                             replays=F.replays, wall_time=time.monotonic() - t0, profile=prof, notes=notes,
+                             reasons=cols["why"], noise_floor_mm=res.floor, explained=res.explained,
+                             missing=res.missing, reported=cols["rep"],
+                             traces={"t": F.samples.t, "log": q_target, "start": res.before, "fitted": res.after})
 
 
 __all__ = ["calibrate", "CalibrationResult", "CalibrationError", "Param", "parse_params", "profile_with",

@@ -3,13 +3,14 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
+from types import SimpleNamespace
 
 import numpy as np
 
 from planner import N_JOINTS, fk, run_plan
 
-from .calibrate_profile import profile_with
-from .calibrate_stats import _judge
+from .calibrate_profile import profile_with, scene_with
 
 #: A torque limit's grid, as fractions of the torque its joint needs to follow the log without one
 #: (in the default task, holding the arm up takes about 60 % of the peak on joints 2 and 3).
@@ -46,20 +47,37 @@ def _replay_q(args):
     return np.asarray(qs), np.abs(np.asarray(taus)).max(axis=0)
 
 
+class BudgetSpent(Exception):
+    """The calibration's budget cannot pay for the next batch of replays: ``reason`` is "replays" or "time".
+    Raised by :meth:`_Fit.run` before anything runs; every stage catches it and keeps what it has."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
 class _Fit:
     """One calibration's replays: the fitted parameters, their scaling and bounds, and the residual to the log.
+
+    The budget is the whole job's: ``max_replays`` replays and ``deadline``
+    (a :func:`time.monotonic` time, or None). A batch that would go past
+    either (its time estimated from the batches so far) is not started:
+    :class:`BudgetSpent` is raised instead.
 
     Each parameter is fitted as ``x``: ``log(value / start)`` for positive ones
     (stiffness, limits, ...), ``(value - start) / 5 mm`` for offsets, so a unit
     step means about the same to the fit for all of them.
     """
 
-    def __init__(self, fit, base, scene, samples, physics_step, q_target, pool, bar):
+    def __init__(self, fit, base, scene, samples, physics_step, q_target, pool, bar, *, max_replays: int,
+                 deadline: float | None = None, workers: int = 1):
         self.fit, self.base, self.scene, self.samples = fit, base, scene, samples
         self.physics_step, self.q_target, self.pool, self.bar = physics_step, q_target, pool, bar
+        self.max_replays, self.deadline, self.workers = max_replays, deadline, max(1, workers)
         self.cup_target = fk(q_target)[:, :3, 3]
         self.latency_ticks = 0
         self.replays = 0
+        self.round_times = []  # wall time of one round of parallel replays, per batch so far
         self.lo = self.pack([p.lower for p in fit])
         self.hi = self.pack([p.upper for p in fit])
 
@@ -70,15 +88,30 @@ class _Fit:
         return np.array([math.log(v / p.start) if p.log_scale else (v - p.start) / 5.0
                          for p, v in zip(self.fit, values)])
 
-    def run(self, value_sets) -> list:
-        """Replay the log once per value set (in parallel): ``[(q, servo_max), ...]``."""
-        jobs = [(profile_with(self.base, self.fit, v, self.latency_ticks), self.scene, self.samples,
-                 self.physics_step) for v in value_sets]
+    def affordable(self, n: int) -> bool:
+        """Whether the budget can pay for a batch of ``n`` replays now."""
+        if self.replays + n > self.max_replays:
+            return False
+        if self.deadline is not None and self.round_times:
+            rounds = math.ceil(n / (self.workers if self.pool is not None else 1))
+            return time.monotonic() + rounds * max(self.round_times[-3:]) <= self.deadline
+        return self.deadline is None or time.monotonic() < self.deadline
+
+    def run(self, value_sets, params=None) -> list:
+        """Replay the log once per value set (in parallel): ``[(q, servo_max), ...]``; :class:`BudgetSpent`
+        if the budget cannot pay for them. ``params``: what the values are of (the fitted ones by default)."""
+        params = self.fit if params is None else params
+        if not self.affordable(len(value_sets)):
+            raise BudgetSpent("replays" if self.replays + len(value_sets) > self.max_replays else "time")
+        t0 = time.monotonic()
+        jobs = [(profile_with(self.base, params, v, self.latency_ticks), scene_with(self.scene, params, v),
+                 self.samples, self.physics_step) for v in value_sets]
         if self.pool is not None and len(jobs) > 1:
             res = list(self.pool.map(_replay_q, jobs))
         else:
             res = [_replay_q(j) for j in jobs]
         self.replays += len(jobs)
+        self.round_times.append((time.monotonic() - t0) / math.ceil(len(jobs) / (self.workers if self.pool else 1)))
         self.bar.update(self.replays)
         return res
 
@@ -110,6 +143,7 @@ class _Fit:
         x_all = self.pack(values)
         idx = np.flatnonzero(active)
         memo = {}
+        best = {}  # the best point evaluated so far, kept when the budget runs out in the middle
 
         def full(x):
             xa = x_all.copy()
@@ -128,12 +162,19 @@ class _Fit:
                 r = [self.resid(q) for q, _ in self.run([self.unpack(pt) for pt in pts])]
                 memo.clear()
                 memo[key] = (r[0], np.stack([(ri - r[0]) / h for ri, h in zip(r[1:], steps)], axis=1))
+                if not best or r[0] @ r[0] < best["cost"]:
+                    best.update(cost=float(r[0] @ r[0]), x=x.copy(), fun=r[0], jac=memo[key][1])
             return memo[key]
 
         x0 = np.clip(x_all[idx], lo[idx] + 1e-9, hi[idx] - 1e-9)
-        sol = least_squares(lambda x: evaluate(x)[0], x0, jac=lambda x: evaluate(x)[1],
-                            bounds=(lo[idx], hi[idx]), method="trf", x_scale="jac",
-                            max_nfev=max(2, budget // (idx.size + 1)), xtol=1e-3, ftol=1e-4)
+        try:
+            sol = least_squares(lambda x: evaluate(x)[0], x0, jac=lambda x: evaluate(x)[1],
+                                bounds=(lo[idx], hi[idx]), method="trf", x_scale="jac",
+                                max_nfev=max(2, budget // (idx.size + 1)), xtol=1e-3, ftol=1e-4)
+        except BudgetSpent:
+            if not best:
+                raise
+            sol = SimpleNamespace(x=best["x"], fun=best["fun"], jac=best["jac"])
         return self.unpack(full(sol.x)), sol
 
 
@@ -164,8 +205,9 @@ def _tau_grid(F: _Fit, values, taus, top) -> list:
     return pick
 
 
-def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
-    """The fit proper: ``(fitted, std_error, identifiable, q_after, notes)`` for ``F.fit``.
+def _fit_values(F: _Fit, start, demand, is_tau, reserve: int) -> SimpleNamespace:
+    """The local fit from ``start`` (the grid stage's best): what :func:`_judge` needs, as a namespace
+    ``values, J, f0, active, pinned, lo, hi, reasons, notes``.
 
     1. the smooth parameters (least squares), torque limits as given;
     2. each torque limit on a grid of fractions of the torque the log's motion
@@ -173,61 +215,79 @@ def _fit_values(F: _Fit, start, demand, is_tau, max_replays):
        joint grid for up to two limits, a scan per limit beyond;
     3. least squares over everything from the best grid point, each limit
        within ``TAU_LOWEST..TAU_HIGHEST`` of its demand; a limit the fitted
-       twin never runs into was not reached and is put back as it was;
-    4. error bars and the identifiability tests at the result (:func:`_judge`).
+       twin never runs into was not reached and is put back as it was.
+
+    ``reserve`` replays are left for what follows (the verdict, the probes).
+    A stage the budget cannot pay for keeps the best point so far.
     """
     fit = F.fit
     n = len(fit)
-    notes = []
+    out = SimpleNamespace(values=start.copy(), J=None, f0=None, active=np.ones(n, dtype=bool),
+                          pinned=np.zeros(n, dtype=bool), lo=F.lo.copy(), hi=F.hi.copy(), reasons=[""] * n,
+                          notes=[])
     smooth = ~is_tau
     taus = np.flatnonzero(is_tau)
-    values = start.copy()
-    reserve = 2 * n + 1  # the identifiability probes
-    if smooth.any():
-        share = 4 if taus.size else 1  # with limits to fit, most of the budget is for the joint fit after the grid
-        budget = max(2 * (int(smooth.sum()) + 1), (max_replays - F.replays - reserve) // share)
-        values, sol = F.lsq(values, smooth, budget)
-    lo, hi = F.lo.copy(), F.hi.copy()
+    left = lambda: F.max_replays - F.replays - reserve  # noqa: E731
+    try:
+        if smooth.any():
+            share = 4 if taus.size else 1  # with limits to fit, most of the budget is for the joint fit
+            out.values, sol = F.lsq(out.values, smooth, max(2 * (int(smooth.sum()) + 1), left() // share))
+            out.J, out.f0 = _full_jac(sol.jac, smooth), sol.fun
+        if taus.size:
+            _fit_limits(F, out, demand, taus, left)
+    except BudgetSpent as spent:
+        out.notes.append(f"the local fit stopped early: the {spent.reason} budget was spent")
+    if out.f0 is None:  # nothing could be afforded past the start
+        (q, _), = F.run([out.values])
+        out.f0, out.J = F.resid(q), np.zeros((F.resid(q).size, n))
+    x = F.pack(out.values)
+    # a value stopped by a bound is not an estimate: the log wants something outside the range searched
+    for i in np.flatnonzero(out.active):
+        side = "lower" if x[i] <= out.lo[i] + 1e-6 else "upper" if x[i] >= out.hi[i] - 1e-6 else None
+        if side:
+            out.pinned[i] = True
+            out.reasons[i] = f"stopped at the {side} bound of its search range"
+            out.notes.append(f"{fit[i].name}: stopped at the {side} bound of its search range "
+                             f"({out.values[i]:.4g}); the log asks for a value beyond it, or for something the "
+                             "twin does not model")
+    return out
+
+
+def _full_jac(J, active) -> np.ndarray:
+    """A Jacobian over the ``active`` parameters widened to all of them (zero columns for the others)."""
+    full = np.zeros((J.shape[0], active.size))
+    full[:, active] = J
+    return full
+
+
+def _fit_limits(F: _Fit, out: SimpleNamespace, demand, taus, left) -> None:
+    """Steps 2 and 3 of :func:`_fit_values`, and which limits the fitted twin reaches, into ``out``."""
+    fit = F.fit
+    n = len(fit)
     top = np.zeros(n)
-    if taus.size:
-        top[taus] = [max(demand[fit[i].index], 1e-3 * fit[i].start) for i in taus]
-        pick = _tau_grid(F, values, taus, top)
-        # every limit goes into the joint fit from its grid point, even one the grid found at its demand:
-        # at the demand the fit's difference is taken from below, where a limit the log does reach shows
-        for i, level in zip(taus, pick):
-            values[i] = top[i] * level
-            lo[i] = math.log(TAU_LOWEST * top[i] / fit[i].start)
-            hi[i] = math.log(TAU_HIGHEST * top[i] / fit[i].start)
-        values, sol = F.lsq(values, np.ones(n, dtype=bool),
-                            max(2 * (n + 1), max_replays - F.replays - reserve), lo, hi)
+    top[taus] = [max(demand[fit[i].index], 1e-3 * fit[i].start) for i in taus]
+    pick = _tau_grid(F, out.values, taus, top)
+    # every limit goes into the joint fit from its grid point, even one the grid found at its demand:
+    # at the demand the fit's difference is taken from below, where a limit the log does reach shows
+    for i, level in zip(taus, pick):
+        out.values[i] = top[i] * level
+        out.lo[i] = math.log(TAU_LOWEST * top[i] / fit[i].start)
+        out.hi[i] = math.log(TAU_HIGHEST * top[i] / fit[i].start)
+    out.values, sol = F.lsq(out.values, np.ones(n, dtype=bool), max(2 * (n + 1), left()), out.lo, out.hi)
+    out.J, out.f0 = sol.jac.copy(), sol.fun
     # a limit the fitted twin never runs into was not reached: the log says nothing against the profile.
     # (The servo output is clipped to the limit, so a joint that saturated shows exactly its limit.)
-    active = np.ones(n, dtype=bool)
-    f_end = None
-    if taus.size:
-        (q_end, servo_max), = F.run([values])
-        f_end = F.resid(q_end)
-        for i in taus:
-            asked = float(servo_max[fit[i].index])
-            if asked < values[i] * (1 - 1e-6):
-                active[i] = False
-                values[i] = max(fit[i].start, top[i], asked)  # still out of reach: the motion is the same
-                notes.append(f"{fit[i].name}: never reached in the log (the fitted twin asks its joint for at most "
-                             f"{asked:.3g} N m); left at {values[i]:.3g}")
-            else:
-                notes.append(f"{fit[i].name}: reached (without a limit its joint would ask for up to "
+    (q_end, servo_max), = F.run([out.values])
+    out.f0 = F.resid(q_end)
+    for i in taus:
+        asked = float(servo_max[fit[i].index])
+        if asked < out.values[i] * (1 - 1e-6):
+            out.active[i] = False
+            out.values[i] = max(fit[i].start, top[i], asked)  # still out of reach: the motion is the same
+            out.reasons[i] = f"not reached: at least {asked:.3g} N m"
+            out.notes.append(f"{fit[i].name}: never reached in the log (the fitted twin asks its joint for at "
+                             f"most {asked:.3g} N m); the limit is at least that, no value is reported")
+        else:
+            out.notes.append(f"{fit[i].name}: reached (without a limit its joint would ask for up to "
                              f"{top[i]:.3g} N m)")
-    x = F.pack(values)
-    # a value stopped by a bound is not an estimate: the log wants something outside the range searched
-    pinned = np.zeros(n, dtype=bool)
-    for i in np.flatnonzero(active):
-        side = "lower" if x[i] <= lo[i] + 1e-6 else "upper" if x[i] >= hi[i] - 1e-6 else None
-        if side:
-            pinned[i] = True
-            notes.append(f"{fit[i].name}: stopped at the {side} bound of its search range ({values[i]:.4g}); the "
-                         "log asks for a value beyond it, or for something the twin does not model")
-    J = sol.jac.copy()  # the last fit covered every parameter
-    J[:, ~active] = 0.0  # and a limit never reached carries no information
-    f0 = sol.fun if f_end is None else f_end
-    std, ident = _judge(F, values, J, f0, active & ~pinned, is_tau, lo, hi, notes)
-    return values, std, ident, F.joints_of(f0), notes
+    out.J[:, ~out.active] = 0.0  # a limit never reached carries no information

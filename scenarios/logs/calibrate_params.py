@@ -1,5 +1,7 @@
-"""The calibration's parameters: the names ``--params`` takes (``kp2``, ``offset_z``, ``latency``, ...),
-where each lives in a twin profile, its start value and its search range."""
+"""The calibration's parameters: the names ``--params`` takes (``kp2``, ``offset_z``, ``mass3``, ``payload``,
+``latency``, ...), where each lives in a twin profile (or, the payload, in the scene), its start value and its
+search range. A name is a profile field's name plus the joint or link: whatever servo model the profile
+describes, ``kpJ`` is its ``servo.kp[J-1]``."""
 from __future__ import annotations
 
 import re
@@ -9,8 +11,18 @@ from planner import N_JOINTS
 
 from ..errors import ScenarioError
 
-_PARAM = re.compile(r"^(?:(?P<servo>kp|kd|tau_max|coulomb|viscous)(?P<joint>[1-6])?|offset_(?P<axis>[xyz])|"
+_PARAM = re.compile(r"^(?:(?P<servo>kp|kd|tau_max|coulomb|viscous|deadband_deg)(?P<joint>[1-6])?|"
+                    r"(?P<links>mass)(?P<link>[1-6])?|offset_(?P<axis>[xyz])|(?P<payload>payload)|"
                     r"(?P<latency>latency))$")
+#: What ``--params`` takes, for the messages.
+VOCABULARY = ("kpJ, kdJ, tau_maxJ, coulombJ, viscousJ, deadband_degJ (J = 1..6, or none for all joints), massL "
+              "(link L's mass, L = 1..6, or none for all), payload (the carried block's mass, kg), offset_x, "
+              "offset_y, offset_z, latency")
+
+
+#: How far above its start a positive servo field is searched (below: a twentieth): a torque limit is
+#: searched within what the log asks of its joint instead (calibrate_fit.TAU_LOWEST..TAU_HIGHEST).
+RANGE = {"tau_max": 5.0}
 
 
 class CalibrationError(ScenarioError):
@@ -22,7 +34,7 @@ class Param:
     """One fitted number: ``name`` as the user wrote it, where it lives in the profile, and its bounds."""
 
     name: str
-    section: str      # "servo", "suction" or "feedback"
+    section: str      # "servo", "links", "suction", "scene" (the payload) or "feedback"
     key: str
     index: int | None
     start: float
@@ -31,8 +43,9 @@ class Param:
     log_scale: bool
 
 
-def parse_params(spec, profile) -> list[Param]:
-    """``"kp2,tau_max2,offset_z,latency"`` -> parameters, with start values from ``profile``."""
+def parse_params(spec, profile, scene=None) -> list[Param]:
+    """``"kp2,tau_max2,offset_z,latency"`` -> parameters, with start values from ``profile`` (and the payload's
+    from ``scene``, a :class:`twin.scene.SceneDescription`; the lab layout's when None)."""
     names = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
     if not names:
         raise CalibrationError("calibrate --params: name at least one parameter, e.g. kp2,kp3,tau_max2,latency")
@@ -41,19 +54,28 @@ def parse_params(spec, profile) -> list[Param]:
     for name in names:
         m = _PARAM.match(name)
         if not m:
-            raise CalibrationError(f"calibrate --params: unknown parameter {name!r}; expected kpJ, kdJ, tau_maxJ, "
-                                   "coulombJ, viscousJ (J = 1..6, or none for all joints), offset_x, offset_y, "
-                                   "offset_z, latency")
+            raise CalibrationError(f"calibrate --params: unknown parameter {name!r}; expected {VOCABULARY}")
         if m.group("servo"):
             key = m.group("servo")
             joints = [int(m.group("joint")) - 1] if m.group("joint") else range(N_JOINTS)
             for j in joints:
                 v = float(prof["servo"][key][j])
                 pos = v > 0
-                # torque limits get their own bounds from what the log asks of the joint (_fit_values)
-                low = v / 20 if key == "tau_max" else v / 5
-                out.append(Param(f"{key}{j + 1}", "servo", key, j, v, low if pos else 0.0,
-                                 v * 5 if pos else 1.0, pos))
+                # torque limits get their own bounds from what the log asks of the joint (_fit_values);
+                # the others may be twenty times off either way (a real arm's stiffness can be ten)
+                span = RANGE.get(key, 20.0)
+                out.append(Param(f"{key}{j + 1}", "servo", key, j, v, v / 20 if pos else 0.0,
+                                 v * span if pos else 1.0, pos))
+        elif m.group("links"):
+            links = [int(m.group("link")) - 1] if m.group("link") else range(N_JOINTS)
+            for j in links:
+                v = float(prof["links"]["mass"][j])
+                out.append(Param(f"mass{j + 1}", "links", "mass", j, v, v / 5, v * 5, True))
+        elif m.group("payload"):
+            from twin.scene import SceneDescription
+
+            v = float((scene or SceneDescription()).block_mass)
+            out.append(Param("payload", "scene", "block_mass", None, v, v / 5, v * 5, True))
         elif m.group("axis"):
             axis = "xyz".index(m.group("axis"))
             v = float(prof["suction"]["offset_mm"][axis])

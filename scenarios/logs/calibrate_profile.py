@@ -6,10 +6,10 @@ from pathlib import Path
 
 
 def profile_with(profile, params, values, latency_ticks: int | None = None) -> dict:
-    """The profile as a dict with the fitted values written in."""
+    """The profile as a dict with the fitted values written in (the payload lives in the scene: :func:`scene_with`)."""
     d = profile.to_dict()
     for p, v in zip(params, values):
-        if p.section == "feedback":
+        if p.section in ("feedback", "scene"):
             continue
         vec = list(d[p.section][p.key])
         vec[p.index] = float(v)
@@ -17,6 +17,17 @@ def profile_with(profile, params, values, latency_ticks: int | None = None) -> d
     if latency_ticks is not None:
         d["feedback"]["latency_ticks"] = int(latency_ticks)
     return d
+
+
+def scene_with(scene, params, values):
+    """The scene (a :class:`twin.scene.SceneDescription`, or None for the lab layout) with a fitted payload
+    written in; ``scene`` itself when no payload is fitted."""
+    changes = {p.key: float(v) for p, v in zip(params, values) if p.section == "scene"}
+    if not changes:
+        return scene
+    from twin.scene import SceneDescription
+
+    return (scene or SceneDescription()).replace(**changes)
 
 
 def _toml_value(v) -> str:

@@ -49,14 +49,19 @@ def _identifiable(p: Param, std: float, value: float) -> bool:
     return bool(std < allowed)
 
 
-def _judge(F, values, J, f0, candidates, is_tau, lo, hi, notes) -> tuple:
+def _judge(F, values, J, f0, candidates, is_tau, lo, hi, notes, reasons) -> tuple:
     """``(std_error, identifiable)`` at the fit's result (the tests: :mod:`scenarios.logs.calibrate`'s docstring).
 
     ``F``: the calibration's replays (a :class:`.calibrate_fit._Fit`);
     ``J`` and ``f0``: the Jacobian and residual there; ``candidates``: the
     parameters that can be identifiable at all (not a limit never reached,
-    not stopped by a bound); notes on confounded pairs go to ``notes``.
+    not stopped by a bound); notes on confounded pairs go to ``notes``, why
+    each parameter is or is not identifiable to ``reasons`` (filled where
+    empty). Probes the budget cannot pay for leave their parameters not
+    identifiable ("not probed").
     """
+    from .calibrate_fit import BudgetSpent
+
     fit = F.fit
     n = len(fit)
     x = F.pack(values)
@@ -94,8 +99,24 @@ def _judge(F, values, J, f0, candidates, is_tau, lo, hi, notes) -> tuple:
                 owner.append(i)
     sigma2 = max(c0 / dof, 1e-300)
     shows = np.full(n, -np.inf)  # the probe's rise in units of the residual variance, the better side
-    for i, c in zip(owner, F.costs(probes) if probes else []):
+    try:
+        costs = F.costs(probes) if probes else []
+    except BudgetSpent as spent:
+        costs, probed = [], False
+        notes.append(f"the identifiability probes were not run: the {spent.reason} budget was spent")
+    else:
+        probed = True
+    for i, c in zip(owner, costs):
         shows[i] = max(shows[i], (c - c0) / sigma2)
-    ident = [bool(candidates[i]) and not confounded[i] and shows[i] >= PROBE_SIGNIFICANCE
-             and _identifiable(p, std[i], values[i]) for i, p in enumerate(fit)]
+    ident = []
+    for i, p in enumerate(fit):
+        why = ("not moved by the log" if not live[i] else "confounded with another parameter" if confounded[i]
+               else "not probed (budget)" if not probed
+               else f"the cost barely changes when it moves ({max(shows[i], 0):.3g} x the residual variance)"
+               if shows[i] < PROBE_SIGNIFICANCE
+               else "error bar over half its value" if not _identifiable(p, std[i], values[i]) else "")
+        ok = bool(candidates[i]) and not why
+        ident.append(ok)
+        if not reasons[i]:
+            reasons[i] = why or f"the cost rises {shows[i]:.3g} x the residual variance when it moves"
     return std, ident

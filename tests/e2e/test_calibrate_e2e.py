@@ -101,7 +101,7 @@ def test_a_log_without_commands_gives_a_fit_that_says_what_is_wrong_with_it(tmp_
     log = imported(tmp_path, nom.with_overrides({"servo": {"kp": kp}}), commands=False)
     res = calibrate(log, "kp2", progress=False, max_replays=20)
     # following its own lagging feedback, the twin needs ever stiffer servos: the fit runs into its bound
-    assert res.fitted[0] == pytest.approx(5 * nom.servo.kp[1]) and res.identifiable == [False]
+    assert res.fitted[0] == pytest.approx(20 * nom.servo.kp[1]) and res.identifiable == [False]
     assert any("kp2: stopped at the upper bound" in n for n in res.notes)
     assert any("without commanded angles" in n for n in res.notes)
 

@@ -1,7 +1,7 @@
 """The progress bar as CI logs see it (not a terminal): a line per tenth, counts as counts."""
 import io
 
-from scenarios.progress import Progress
+from scenarios.progress import QUIET_S, Progress
 
 
 def test_a_line_per_tenth_and_robot_seconds_with_their_rate():
@@ -34,3 +34,25 @@ def test_disabled_writes_nothing():
     bar.finish(10)
     bar.close()
     assert out.getvalue() == ""
+
+
+def test_the_count_never_passes_the_total():
+    out = io.StringIO()
+    bar = Progress(40, "calibrate", unit="replays", stream=out)
+    bar.update(48)  # a caller that overspends still shows 40/40, never 48/40
+    bar.close()
+    assert "40/40 replays" in out.getvalue() and "48" not in out.getvalue() and "120%" not in out.getvalue()
+
+
+def test_a_heartbeat_line_when_the_work_has_been_quiet():
+    out = io.StringIO()
+    bar = Progress(100, "calibrate", unit="replays", stream=out)
+    bar.update(3)
+    lines = len(out.getvalue().splitlines())
+    bar.beat(now=bar._last_line + 0.5 * QUIET_S)  # not yet quiet for long: nothing
+    assert len(out.getvalue().splitlines()) == lines
+    bar.beat(now=bar._last_line + QUIET_S)
+    assert out.getvalue().splitlines()[-1].startswith("calibrate   3% 3/100 replays") and "working" in out.getvalue()
+    with bar.heartbeat(period=0.01):  # the thread starts and stops cleanly
+        bar.update(50)
+    bar.close()

@@ -1,0 +1,66 @@
+"""The calibration's global stage: find the basin before the local fit.
+
+A least-squares fit follows the gradient from where it starts; started at
+the nominal profile on an arm whose shoulder is ten times softer, it settles
+in the nearest valley (the issue's kp2 296.8 "identifiable", truth 115). So
+before it, every positive smooth parameter (stiffness, damping, link mass,
+payload: not the torque limits, which get their own grid from what the log
+asks of the joint, nor offsets and friction that start at zero) is scanned on
+a log-spaced grid, one parameter at a time from the best point so far
+(coordinate descent), each scan one parallel batch of replays:
+
+1. ``COARSE`` multiples of its value (a tenth to ten times);
+2. ``FINE`` multiples around the best of the first pass, once every
+   parameter has moved (the others may have moved under it).
+
+The scans use only replays of the twin with a profile, so they hold for
+whatever servo model the profile describes. A scan the budget cannot pay for
+is skipped (:class:`.calibrate_fit.BudgetSpent`) and the local fit starts
+from the best point found.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .calibrate_fit import BudgetSpent, _Fit
+
+#: The first pass: each parameter at these multiples of its value (log-spaced, a tenth to ten times).
+COARSE = (0.1, 0.3, 3.0, 10.0)
+#: The second pass, around the first's best.
+FINE = (0.55, 1.8)
+
+
+def scanned(fit) -> np.ndarray:
+    """Which parameters the grid scans: the positive smooth ones (not torque limits)."""
+    return np.array([p.log_scale and p.key != "tau_max" for p in fit], dtype=bool)
+
+
+def basin_search(F: _Fit, values: np.ndarray, cost: float) -> tuple[np.ndarray, float, list]:
+    """``(values, cost, notes)``: the best point of the scans (module docstring) from ``values`` (its cost
+    ``cost``, from a replay already made)."""
+    fit = F.fit
+    notes = []
+    values = values.copy()
+    start = values.copy()
+    for factors in (COARSE, FINE):
+        for i in np.flatnonzero(scanned(fit)):
+            trials = []
+            for f in factors:
+                v = values.copy()
+                v[i] = float(np.clip(values[i] * f, fit[i].lower, fit[i].upper))
+                if v[i] != values[i]:
+                    trials.append(v)
+            if not trials:
+                continue
+            try:
+                costs = F.costs(trials)
+            except BudgetSpent as spent:
+                notes.append(f"the grid stage stopped at {fit[i].name}: the {spent.reason} budget was spent")
+                return values, cost, notes
+            k = int(np.argmin(costs))
+            if costs[k] < cost:
+                values, cost = trials[k], costs[k]
+    moved = [f"{p.name} {a:.4g} -> {b:.4g}" for p, a, b in zip(fit, start, values) if a != b]
+    if moved:
+        notes.append("the grid stage moved the start: " + ", ".join(moved))
+    return values, cost, notes
