@@ -39,6 +39,26 @@ class LogImportError(ScenarioError):
     """A foreign log cannot be imported: names the file, row and column."""
 
 
+class UnitsError(LogImportError):
+    """The angles' unit (given, or the only one the import could assume) is impossible for the data and the
+    other is plausible: ``path``, ``given`` ("deg"/"rad"), ``likely`` (the other), ``evidence`` (what gave it
+    away, in words), ``column`` (the joint column that shows it)."""
+
+    def __init__(self, path, given: str, likely: str, evidence: str, column: str):
+        self.path, self.given, self.likely, self.evidence, self.column = path, given, likely, evidence, column
+        names = {"deg": "degrees", "rad": "radians"}
+        super().__init__(f"{path}: the angles look like {names[likely]}, not {names[given]}: {evidence} "
+                         f"(column {column!r}); use --{likely} (or units = \"{likely}\" in the mapping)")
+
+
+#: Units from the data: a measured joint faster than this many times the lab's speed limit (99th percentile
+#: of its row-to-row speed) is impossible in that unit.
+IMPOSSIBLE_SPEED = 3.0
+#: ... and a log whose joints all move less than this (deg, largest excursion of any joint) shows too little
+#: motion to tell its unit by the motion.
+STILL_DEG = 2.0
+
+
 @dataclass
 class ColumnMap:
     """Which columns of the foreign file mean what.
@@ -99,6 +119,7 @@ class ImportReport:
     assumptions: list = field(default_factory=list)
     repairs: list = field(default_factory=list)
     gaps: list = field(default_factory=list)  # (row, t_before, t_after, dt)
+    warnings: list = field(default_factory=list)
     rows: int = 0
     median_dt: float = float("nan")
 
@@ -106,6 +127,7 @@ class ImportReport:
         lines = [f"imported {self.rows} rows from {self.source} (median period {self.median_dt * 1000:.2f} ms)"]
         lines += [f"  assumed: {a}" for a in self.assumptions]
         lines += [f"  repaired: {r}" for r in self.repairs]
+        lines += [f"  warning: {w}" for w in self.warnings]
         for row, t0, t1, dt in self.gaps[:10]:
             lines.append(f"  gap: {dt * 1000:.1f} ms between t={t0:.4f} and t={t1:.4f} s (before data row {row}); "
                          "kept, not interpolated")
@@ -115,7 +137,8 @@ class ImportReport:
 
     def to_dict(self) -> dict:
         return {"source": str(self.source), "mapping": self.mapping, "assumptions": self.assumptions,
-                "repairs": self.repairs, "gaps": [list(g) for g in self.gaps], "rows": self.rows,
+                "repairs": self.repairs, "warnings": self.warnings, "gaps": [list(g) for g in self.gaps],
+                "rows": self.rows,
                 "median_dt_s": self.median_dt}
 
 
@@ -237,8 +260,9 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
     report.mapping = {k: getattr(m, k) for k in sorted(MAP_KEYS) if getattr(m, k) is not None}
     t = _time_seconds(raw, m, report, where)
     values = _numeric_columns(raw, m, where)
-    scale = _angle_scale(values, m, report)
     idx, t = _time_order(t, m, sort, drop_duplicates, report, where)
+    scale = _angle_scale(values, m, report)
+    _check_units(values, idx, t, m, "deg" if scale != 1.0 else "rad", arm, report, where)
     q = np.stack([values[c][idx] * scale for c in m.joints], axis=1)
     _check_joint_limits(q, idx, m, arm, where)
     df = _log_frame(raw, m, t, q, idx, values, scale, arm, report, where)
@@ -328,6 +352,46 @@ def _angle_scale(values: dict, m: ColumnMap, report: ImportReport) -> float:
         units = "deg" if biggest > 2 * math.pi + 0.1 or any("deg" in c.lower() for c in m.joints) else "rad"
         report.assumptions.append(f"angles in {units} (largest |angle| {biggest:.3f})")
     return math.pi / 180 if units == "deg" else 1.0
+
+
+def _reading(values: dict, m: ColumnMap, idx, t, scale: float, arm) -> dict:
+    """The measured joints read with ``scale`` (rad per unit): whether a joint goes beyond its limits, its
+    99th-percentile speed over the lab's limit (the largest of the joints, and which), its excursion (deg)."""
+    q = np.stack([values[c][idx] * scale for c in m.joints], axis=1)
+    beyond = bool(np.any((q < arm.q_min - 1e-9) | (q > arm.q_max + 1e-9)))
+    dt = np.diff(t)
+    ok = dt > 0
+    if ok.sum() >= 2:
+        speed = np.percentile(np.abs(np.diff(q, axis=0)[ok] / dt[ok, None]), 99, axis=0) / arm.v_max
+    else:
+        speed = np.zeros(N_JOINTS)
+    moved = np.degrees(q.max(axis=0) - q.min(axis=0))
+    return {"beyond": beyond, "speed": float(speed.max()), "fast": int(np.argmax(speed)),
+            "moved": float(moved.max()), "most": int(np.argmax(moved))}
+
+
+def _check_units(values: dict, idx, t, m: ColumnMap, given: str, arm, report: ImportReport, where: str) -> None:
+    """Degrees given as radians or the reverse (:class:`UnitsError`), from what the joints do in each reading;
+    a log with too little motion to tell gets a warning in ``report``."""
+    other = "rad" if given == "deg" else "deg"
+    scales = {"deg": math.pi / 180, "rad": 1.0}
+    r = {u: _reading(values, m, idx, t, scales[u], arm) for u in ("deg", "rad")}
+    impossible = {u: r[u]["beyond"] or r[u]["speed"] > IMPOSSIBLE_SPEED for u in r}
+    still = {u: r[u]["moved"] < STILL_DEG for u in r}
+    g, o = r[given], r[other]
+    if impossible[given] and not impossible[other]:
+        why = (f"read as {given}, joint{g['fast'] + 1} moves at {g['speed']:.3g}x the lab's speed limit"
+               if g["speed"] > IMPOSSIBLE_SPEED and not g["beyond"] else f"read as {given}, a joint goes beyond its "
+               f"limits; read as {other}, every joint stays inside them at up to {o['speed']:.2g}x the speed limit")
+        raise UnitsError(where, given, other, why, m.joints[g["fast"]])
+    if still[given] and not still[other] and not impossible[other]:
+        raise UnitsError(where, given, other, f"read as {given}, no joint moves more than {g['moved']:.3g} deg in "
+                         f"{t[-1] - t[0]:.3g} s; read as {other}, joint{o['most'] + 1} moves {o['moved']:.3g} deg, "
+                         "as an arm at work does", m.joints[o["most"]])
+    if not impossible[given] and not impossible[other] and still[given] == still[other]:
+        report.warnings.append(f"too little motion to tell degrees from radians: the angles were taken as {given} "
+                               f"(no joint moves more than {g['moved']:.3g} deg that way, {o['moved']:.3g} deg the "
+                               "other); check them")
 
 
 def _time_order(t, m: ColumnMap, sort: bool, drop_duplicates: bool, report: ImportReport, where: str) -> tuple:

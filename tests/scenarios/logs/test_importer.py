@@ -3,7 +3,7 @@ import pandas as pd
 import pytest
 
 from planner import KinematicRobot, build_plan, run_plan
-from scenarios.logs.importer import ColumnMap, LogImportError, import_log
+from scenarios.logs.importer import ColumnMap, LogImportError, UnitsError, import_log
 from scenarios.logs.format import LogWriter, read_log, write_log_frame
 
 
@@ -149,3 +149,36 @@ def test_missing_file_and_unknown_mapping_key(tmp_path):
     mp.write_text('tyme = "t"\n')
     with pytest.raises(LogImportError, match="unknown key"):
         ColumnMap.from_file(mp)
+
+
+def test_degrees_given_as_radians_are_caught_and_the_error_says_so(tmp_path, rig_log, rng):
+    # small angles (all within the joint limits read as radians too): only the speed gives it away
+    small = rig_log.copy()
+    for j in range(1, 7):
+        for c in (f"q_{j}", f"q_cmd_{j}"):
+            small[c] = 0.03 * small[c]  # under 2.6 deg, a radian's worth of joint limit
+    p = write(tmp_path, foreign(small, rng, deg=True, jitter=0.0))
+    with pytest.raises(UnitsError, match="look like degrees, not radians.*speed limit.*use --deg") as e:
+        import_log(p, ColumnMap(units="rad"))
+    assert (e.value.given, e.value.likely) == ("rad", "deg")
+    df, rep = import_log(p, ColumnMap(units="deg"))  # said right, it imports
+    assert len(df) == len(small)
+
+
+def test_radians_given_as_degrees_are_caught_and_the_error_says_so(tmp_path, rig_log, rng):
+    p = write(tmp_path, foreign(rig_log, rng, deg=False, jitter=0.0))
+    with pytest.raises(UnitsError, match="look like radians, not degrees.*no joint moves more than.*use --rad") as e:
+        import_log(p, ColumnMap(units="deg"))
+    assert (e.value.given, e.value.likely, e.value.column) == ("deg", "rad", "Joint2")
+    df, rep = import_log(p, ColumnMap(units="rad"))
+    assert not rep.warnings and np.allclose(df["q_2"], rig_log["q_2"])
+
+
+def test_too_little_motion_to_tell_imports_with_a_warning(tmp_path, rig_log, rng):
+    still = rig_log.iloc[:5].copy()  # the arm at rest near q0 for 50 ms
+    for j in range(1, 7):
+        for c in (f"q_{j}", f"q_cmd_{j}"):
+            still[c] = 0.01 * still[c]
+    p = write(tmp_path, foreign(still, rng, deg=False, jitter=0.0))
+    df, rep = import_log(p, ColumnMap(units="rad"))
+    assert len(df) == 5 and rep.warnings and "too little motion to tell" in rep.text()
