@@ -76,10 +76,11 @@ def acceptance_truth(noise_q_deg: float = 0.0):
     return profile, truth
 
 
-def foreign_csv(path, profile, task=ONE_BLOCK, seed=3, commands=True):
-    """Record ``task`` on the twin with ``profile``; write it as a foreign logger would (see the module)."""
+def foreign_csv(path, profile, task=ONE_BLOCK, seed=3, commands=True, scene=None):
+    """Record ``task`` on the twin with ``profile`` (and ``scene``, the lab layout by default); write it as a
+    foreign logger would (see the module)."""
     rows, labels = [], []
-    with TwinRobot(profile) as tw:
+    with TwinRobot(profile, scene=scene) as tw:
         run_plan(build_plan(task), tw, lambda tk: (rows.append((tk.t, *tk.q_cmd, *tk.feedback.q, tk.suction_cmd)),
                                                    labels.append(tk.segment)))
     a = np.array(rows)
@@ -96,8 +97,11 @@ def foreign_csv(path, profile, task=ONE_BLOCK, seed=3, commands=True):
     return path
 
 
-def imported(folder, profile, **kw):
-    """:func:`foreign_csv` in ``folder``, imported with :data:`MAP` and written as the project's log."""
+def imported(folder, profile, seconds=None, **kw):
+    """:func:`foreign_csv` in ``folder``, imported with :data:`MAP` and written as the project's log; only its
+    first ``seconds`` when given (a short log keeps a calibration test short)."""
     mapping = MAP if kw.get("commands", True) else ColumnMap(**{**MAP.__dict__, "commanded": None})
     df, _ = import_log(foreign_csv(folder / "arm.csv", profile, **kw), mapping)
+    if seconds is not None:
+        df = df[df["t"] <= df["t"].iloc[0] + seconds].reset_index(drop=True)
     return write_log_frame(df, folder / "imported" / "log.csv", parquet=False)

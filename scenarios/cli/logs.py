@@ -117,6 +117,7 @@ def cmd_replay(args) -> int:
 
 def cmd_calibrate(args) -> int:
     from ..logs.calibrate import calibrate, write_profile
+    from ..logs.calibrate_plot import plot_calibration
     from ..logs.format import read_log
 
     log = read_log(args.log)
@@ -127,9 +128,16 @@ def cmd_calibrate(args) -> int:
     out = Path(args.out) if args.out else log.path.parent / "fitted.toml"
     write_profile(res.profile, out, header=f"fitted by rig calibrate to {log.path}\n"
                                            f"{res.replays} replays; suction-point RMS {res.cup_rms_before_mm:.2f} -> "
-                                           f"{res.cup_rms_after_mm:.2f} mm")
+                                           f"{res.cup_rms_after_mm:.2f} mm"
+                                           + ("" if res.explained else "\nNOT explained by the model: check the "
+                                              "report before using these values"))
+    for p, v in zip(res.params, res.fitted):
+        if p.section == "scene":
+            print(f"\nnote: {p.name} {v:.4g} kg is the scene's block_mass, not a profile field: put it in a "
+                  f"scenario's [scene] (block_mass = {v:.4g})")
     (out.with_suffix(".json")).write_text(json.dumps(res.to_dict(), indent=2))
-    print(f"\nwritten: {out} (use it in a scenario: profile = \"{out}\"), {out.with_suffix('.json')}")
+    plot = plot_calibration(res, out.with_suffix(".png"))
+    print(f"\nwritten: {out} (use it in a scenario: profile = \"{out}\"), {out.with_suffix('.json')}, {plot}")
     return EXIT_OK
 
 

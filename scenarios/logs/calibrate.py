@@ -68,7 +68,7 @@ import numpy as np
 from planner import N_JOINTS, fk
 
 from ..progress import Progress
-from .calibrate_fit import BudgetSpent, _Fit, _fit_values
+from .calibrate_fit import _Fit, _fit_values
 from .calibrate_params import CalibrationError, Param, parse_params
 from .calibrate_profile import profile_with, write_profile
 from .calibrate_search import basin_search
@@ -225,10 +225,12 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
     start = np.array([p.start for p in fit])
     free = start.copy()
     free[taus] = [fit[i].upper for i in taus]
-    if taus.size:
-        (before, _), (_, demand) = F.run([start, free])
-    else:
-        (before, _), demand = F.run([start])[0], None
+    first = [start, free] if taus.size else [start]
+    if F.replays + len(first) > F.max_replays:
+        raise CalibrationError(f"calibrate: max_replays {F.max_replays} cannot pay for the first replays "
+                               f"({len(first)}: the profile as given{', and without torque limits' if taus.size else ''})")
+    runs = F.run(first)
+    before, demand = runs[0][0], (runs[1][1] if taus.size else None)
     if want_latency:
         v_tw = np.gradient(before, dt, axis=0)
         v_hw = np.gradient(q_hw, t_hw, axis=0)
@@ -245,14 +247,13 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
         return out
     reserve = 2 * n + 1 + 8  # the probes, and what the missing-parameter search needs if the fit fails
     try:
-        c0 = float(np.sum(F.resid(F.run([start])[0][0]) ** 2)) if F.latency_ticks else float(
-            np.sum(F.resid(before) ** 2))
-        grid_start, _, grid_notes = basin_search(F, start, c0)
-        notes += grid_notes
-    except BudgetSpent as spent:
-        grid_start = start
-        notes.append(f"no grid stage: the {spent.reason} budget was spent")
-    local = _fit_values(F, grid_start, demand, is_tau, reserve)
+        f_start = F.resid(F.run([start])[0][0] if want_latency and F.latency_ticks else before)
+    except BudgetSpent as spent:  # the latency's replay: without it, the start as replayed at no latency
+        f_start, F.latency_ticks = F.resid(before), 0
+        notes.append(f"the latency was left at 0: the {spent.reason} budget was spent")
+    grid_start, f_grid, grid_notes = basin_search(F, start, f_start)
+    notes += grid_notes
+    local = _fit_values(F, grid_start, f_grid, demand, is_tau, reserve)
     notes += local.notes
     out.values, out.reasons = local.values, local.reasons
     out.after = F.joints_of(local.f0)

@@ -205,7 +205,7 @@ def _tau_grid(F: _Fit, values, taus, top) -> list:
     return pick
 
 
-def _fit_values(F: _Fit, start, demand, is_tau, reserve: int) -> SimpleNamespace:
+def _fit_values(F: _Fit, start, f_start, demand, is_tau, reserve: int) -> SimpleNamespace:
     """The local fit from ``start`` (the grid stage's best): what :func:`_judge` needs, as a namespace
     ``values, J, f0, active, pinned, lo, hi, reasons, notes``.
 
@@ -217,8 +217,9 @@ def _fit_values(F: _Fit, start, demand, is_tau, reserve: int) -> SimpleNamespace
        within ``TAU_LOWEST..TAU_HIGHEST`` of its demand; a limit the fitted
        twin never runs into was not reached and is put back as it was.
 
-    ``reserve`` replays are left for what follows (the verdict, the probes).
-    A stage the budget cannot pay for keeps the best point so far.
+    ``f_start``: the residual at ``start``. ``reserve`` replays are left for
+    what follows (the verdict, the probes). A stage the budget cannot pay
+    for keeps the best point so far.
     """
     fit = F.fit
     n = len(fit)
@@ -238,8 +239,7 @@ def _fit_values(F: _Fit, start, demand, is_tau, reserve: int) -> SimpleNamespace
     except BudgetSpent as spent:
         out.notes.append(f"the local fit stopped early: the {spent.reason} budget was spent")
     if out.f0 is None:  # nothing could be afforded past the start
-        (q, _), = F.run([out.values])
-        out.f0, out.J = F.resid(q), np.zeros((F.resid(q).size, n))
+        out.values, out.f0, out.J = start.copy(), f_start, np.zeros((f_start.size, n))
     x = F.pack(out.values)
     # a value stopped by a bound is not an estimate: the log wants something outside the range searched
     for i in np.flatnonzero(out.active):

@@ -35,11 +35,12 @@ def scanned(fit) -> np.ndarray:
     return np.array([p.log_scale and p.key != "tau_max" for p in fit], dtype=bool)
 
 
-def basin_search(F: _Fit, values: np.ndarray, cost: float) -> tuple[np.ndarray, float, list]:
-    """``(values, cost, notes)``: the best point of the scans (module docstring) from ``values`` (its cost
-    ``cost``, from a replay already made)."""
+def basin_search(F: _Fit, values: np.ndarray, resid: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
+    """``(values, resid, notes)``: the best point of the scans (module docstring) from ``values`` and its
+    residual there (``resid``, from a replay already made)."""
     fit = F.fit
     notes = []
+    cost = float(resid @ resid)
     values = values.copy()
     start = values.copy()
     for factors in (COARSE, FINE):
@@ -53,14 +54,15 @@ def basin_search(F: _Fit, values: np.ndarray, cost: float) -> tuple[np.ndarray, 
             if not trials:
                 continue
             try:
-                costs = F.costs(trials)
+                rs = [F.resid(q) for q, _ in F.run(trials)]
             except BudgetSpent as spent:
                 notes.append(f"the grid stage stopped at {fit[i].name}: the {spent.reason} budget was spent")
-                return values, cost, notes
+                return values, resid, notes
+            costs = [float(r @ r) for r in rs]
             k = int(np.argmin(costs))
             if costs[k] < cost:
-                values, cost = trials[k], costs[k]
+                values, resid, cost = trials[k], rs[k], costs[k]
     moved = [f"{p.name} {a:.4g} -> {b:.4g}" for p, a, b in zip(fit, start, values) if a != b]
     if moved:
         notes.append("the grid stage moved the start: " + ", ".join(moved))
-    return values, cost, notes
+    return values, resid, notes

@@ -1,6 +1,7 @@
 """Replay and calibration against the twin, from a foreign hardware-style CSV (issue 6)."""
 import json
 
+import numpy as np
 import pytest
 
 from helpers import acceptance_truth, imported
@@ -172,3 +173,81 @@ def test_replay_of_a_measured_only_noisy_log_compares_and_refuses_only_when_aske
     r = rig("replay", log.path, "--out", tmp_path / "refused", "--quiet", "--check-limits")
     assert r.returncode == 2 and "refused before anything moves" in r.stderr, r.stdout + r.stderr
     assert not (tmp_path / "refused" / "log.csv").exists()
+
+
+# ----------------------------------------------------------------------------- issue 13's acceptance
+# Each truth is a twin log made with a profile (the twin's own servo model, whatever the profile describes),
+# through a foreign CSV with 0.02 deg of encoder noise, and recovered by the same twin from the nominal start.
+NOISE = {"feedback": {"noise_q_deg": 0.02, "seed": 7}}
+SHORT_S = 12.0  # the fast first move, the approach, the grip and the start of the lift
+
+
+def _check_against_truth(res, truth):
+    """Every fitted value within 10 % of the truth or flagged, none outside 10 % marked identifiable; where the
+    fit explains the log, its suction-point RMS within 2x of the noise floor."""
+    for p, v, ok, rep in zip(res.params, res.fitted, res.identifiable, res.reported):
+        if p.name not in truth:
+            continue
+        if p.name == "latency":
+            assert abs(v - truth[p.name]) <= 0.005, res.table()
+            continue
+        close = abs(v / truth[p.name] - 1) < 0.10
+        assert close or not ok, (p.name, res.table())
+        if rep is None:  # a limit never reached gives no value and is never identifiable
+            assert not ok, res.table()
+    if res.explained:
+        assert res.cup_rms_after_mm <= 2.0 * max(res.noise_floor_mm, 0.05), res.table()
+
+
+@pytest.fixture(scope="module")
+def weak_log(tmp_path_factory):
+    """(a) the shipped weak profile, stiffness ten times under nominal on joint 2."""
+    return imported(tmp_path_factory.mktemp("weak"), load_profile("weak").with_overrides(NOISE), seconds=SHORT_S)
+
+
+def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
+    weak = load_profile("weak")
+    res = calibrate(weak_log, "kp2,kp3,tau_max2,tau_max3", progress=False, max_replays=90)
+    truth = {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2], "tau_max2": weak.servo.tau_max[1],
+             "tau_max3": weak.servo.tau_max[2]}
+    _check_against_truth(res, truth)
+    assert res.explained and any(res.identifiable), res.table()  # found, not merely flagged
+
+
+def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):
+    """A deadband of 1.5 deg on joints 2 and 3 (a backlash the fit does not include): not explained."""
+    nom = load_profile("nominal")
+    truth = nom.with_overrides({"servo": {"deadband_deg": [0.0, 1.5, 1.5, 0.0, 0.0, 0.0]}, **NOISE})
+    res = calibrate(imported(tmp_path, truth, seconds=SHORT_S), "kp2,kp3", progress=False, max_replays=40)
+    assert not res.explained and not any(res.identifiable), res.table()
+    assert "the model does not explain this log" in res.table()
+    assert res.missing and all(np.isnan(res.std_error)), res.table()
+
+
+def test_c_a_heavier_payload_is_fitted(tmp_path):
+    from twin.scene import SceneDescription
+
+    scene = SceneDescription().replace(block_mass=0.10)
+    log = imported(tmp_path, load_profile("nominal").with_overrides(NOISE), scene=scene)  # the carry is needed
+    res = calibrate(log, "payload", progress=False, max_replays=30)
+    _check_against_truth(res, {"payload": 0.10})
+    assert res.identifiable == [True], res.table()
+
+
+def test_d_measured_joints_only(tmp_path):
+    log = imported(tmp_path, load_profile("weak").with_overrides(NOISE), seconds=SHORT_S, commands=False)
+    weak = load_profile("weak")
+    res = calibrate(log, "kp2,kp3", progress=False, max_replays=40)
+    _check_against_truth(res, {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2]})
+
+
+def test_budgets_are_hard_caps_for_the_whole_job(weak_log, tmp_path):
+    out = tmp_path / "fitted.toml"
+    r = rig("calibrate", weak_log.path, "--params", "kp2,kp3,tau_max2", "--max-replays", "10", "--out", out)
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert report["replays"] <= 10 and "budget was spent" in r.stdout
+    assert "/10 replays" in r.stderr and "11/10" not in r.stderr and " 110%" not in r.stderr
+    assert out.with_suffix(".png").exists()
+    res = calibrate(weak_log, "kp2,kp3", progress=False, max_replays=500, time_limit=1.0)
+    assert res.replays <= 3 and any("time budget was spent" in n for n in res.notes), res.table()
