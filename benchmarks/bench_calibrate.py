@@ -1,9 +1,12 @@
-"""Benchmark: calibrating a 60 s log with six parameters (issue 6: under 5 minutes on 2 cores).
+"""Benchmark: calibrating a 60 s log with six parameters from the nominal start (issue 13: under 3 minutes on
+2 cores).
 
-Makes the issue's "foreign" log on the twin (weaker joints 2 and 3,
-stiffness off by 30 %, a 5 mm cup offset, 20 ms latency; see
-``tests/helpers.py``): both blocks with every move 1.75x slower but the
-first one out of q0, 60.25 s. Then, in this run:
+Makes issue 13's truth (a) on the twin: the shipped ``weak`` profile
+(joint 2 ten times softer than nominal, torque limits that bind) with
+0.02 deg of encoder noise, through a foreign CSV (``tests/helpers.py``):
+both blocks with every move 1.75x slower but the first one out of q0,
+60.25 s. ``--truth issue6`` uses issue 6's arm instead (stiffness off by
+30 %, a 5 mm cup offset, 20 ms latency). Then, in this run:
 
 - the baseline: one plain replay of the log in this process, best of two
   (the twin's speed on this log);
@@ -11,10 +14,10 @@ first one out of q0, 60.25 s. Then, in this run:
   tau_max3, offset_z, latency) on ``--workers`` processes.
 
 Prints the wall time, the number of replays, the time per replay, their
-ratios to the baseline replay, and each fitted value against the truth.
-No asserts.
+ratios to the baseline replay, and each fitted value against the truth
+(with whether it was marked identifiable). No asserts.
 
-    python benchmarks/bench_calibrate.py [--workers 2] [--short]
+    python benchmarks/bench_calibrate.py [--workers 2] [--short] [--truth weak|issue6] [--time-limit S]
 """
 from __future__ import annotations
 
@@ -39,8 +42,10 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2, help="parallel replays (default: %(default)s)")
     ap.add_argument("--short", action="store_true", help="the one-block 18.5 s log instead of the 60 s one")
+    ap.add_argument("--truth", choices=["weak", "issue6"], default="weak", help="the arm to recover")
+    ap.add_argument("--time-limit", type=float, help="calibrate's wall-time budget (s)")
     args = ap.parse_args(argv)
-    profile, truth = acceptance_truth()
+    profile, truth = weak_truth() if args.truth == "weak" else acceptance_truth()
     with tempfile.TemporaryDirectory() as tmp:
         log = imported(Path(tmp), profile, task=ONE_BLOCK if args.short else sixty_second_task())
         length = float(log.t[-1] - log.t[0])
@@ -56,20 +61,38 @@ def main(argv=None) -> None:
         base = min(times)
         print(f"log: {length:.2f} s, {len(log.t)} rows; baseline: one replay {base:.2f} s (best of 2) "
               f"({length / base:.1f}x real time)")
-        res = calibrate(log, "kp2,kp3,tau_max2,tau_max3,offset_z,latency", workers=args.workers)
+        res = calibrate(log, "kp2,kp3,tau_max2,tau_max3,offset_z,latency", workers=args.workers,
+                        time_limit=args.time_limit)
     print(res.table())
-    print(f"\ncalibration: {res.wall_time:.1f} s wall (target < 300 s for 60 s) = {res.wall_time / base:.1f} "
+    print(f"\ncalibration: {res.wall_time:.1f} s wall (target < 180 s for 60 s) = {res.wall_time / base:.1f} "
           f"baseline replays; {res.replays} replays at {res.time_per_replay:.2f} s each = "
           f"{res.time_per_replay / base:.2f}x the baseline replay ({args.workers} workers)")
-    fitted = dict(zip([p.name for p in res.params], res.fitted))
+    fitted = dict(zip([p.name for p in res.params], zip(res.fitted, res.identifiable, res.reported)))
     print("fitted against the truth:")
     for name, want in truth.items():
-        got = fitted[name]
+        got, ok, rep = fitted[name]
+        if rep is None:
+            print(f"  {name:<9} not reached (truth {want:.4g}); identifiable: {ok}")
+            continue
         if name in ("offset_z", "latency"):
             unit, k = ("mm", 1.0) if name == "offset_z" else ("ms", 1000.0)
-            print(f"  {name:<9} {got * k:8.3f} {unit} (truth {want * k:.3f}, off by {(got - want) * k:+.3f} {unit})")
+            print(f"  {name:<9} {got * k:8.3f} {unit} (truth {want * k:.3f}, off by {(got - want) * k:+.3f} {unit}); "
+                  f"identifiable: {ok}")
         else:
-            print(f"  {name:<9} {got:8.4g}    (truth {want:.4g}, off by {100 * (got / want - 1):+.1f} %)")
+            print(f"  {name:<9} {got:8.4g}    (truth {want:.4g}, off by {100 * (got / want - 1):+.1f} %); "
+                  f"identifiable: {ok}")
+
+
+def weak_truth():
+    """Issue 13's truth (a): the shipped weak profile, 0.02 deg of encoder noise; ``(profile, truth)``."""
+    from twin import load_profile
+
+    weak = load_profile("weak")
+    profile = weak.with_overrides({"feedback": {"noise_q_deg": 0.02, "seed": 7}})
+    truth = {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2], "tau_max2": weak.servo.tau_max[1],
+             "tau_max3": weak.servo.tau_max[2], "offset_z": weak.suction.offset_mm[2],
+             "latency": weak.feedback.latency_ticks * 0.01}
+    return profile, truth
 
 
 if __name__ == "__main__":

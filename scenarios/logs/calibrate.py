@@ -68,7 +68,7 @@ import numpy as np
 from planner import N_JOINTS, fk
 
 from ..progress import Progress
-from .calibrate_fit import _Fit, _fit_values
+from .calibrate_fit import BudgetSpent, _Fit, _fit_values
 from .calibrate_params import CalibrationError, Param, parse_params
 from .calibrate_profile import profile_with, write_profile
 from .calibrate_search import basin_search
@@ -227,8 +227,9 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
     free[taus] = [fit[i].upper for i in taus]
     first = [start, free] if taus.size else [start]
     if F.replays + len(first) > F.max_replays:
+        what = "the profile as given" + (", and without torque limits" if taus.size else "")
         raise CalibrationError(f"calibrate: max_replays {F.max_replays} cannot pay for the first replays "
-                               f"({len(first)}: the profile as given{', and without torque limits' if taus.size else ''})")
+                               f"({len(first)}: {what})")
     runs = F.run(first)
     before, demand = runs[0][0], (runs[1][1] if taus.size else None)
     if want_latency:
@@ -245,7 +246,9 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
         if F.latency_ticks:
             out.after = F.run([start])[0][0]
         return out
-    reserve = 2 * n + 1 + 8  # the probes, and what the missing-parameter search needs if the fit fails
+    # kept back for the probes (two per parameter) or the missing-parameter search (up to nine), when the
+    # budget is large enough to leave the fit some
+    F.reserve = min(max(2 * n, 9), max(0, F.max_replays - F.replays - 2 * (n + 1)))
     try:
         f_start = F.resid(F.run([start])[0][0] if want_latency and F.latency_ticks else before)
     except BudgetSpent as spent:  # the latency's replay: without it, the start as replayed at no latency
@@ -253,7 +256,8 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
         notes.append(f"the latency was left at 0: the {spent.reason} budget was spent")
     grid_start, f_grid, grid_notes = basin_search(F, start, f_start)
     notes += grid_notes
-    local = _fit_values(F, grid_start, f_grid, demand, is_tau, reserve)
+    local = _fit_values(F, grid_start, f_grid, demand, is_tau)
+    F.reserve = 0
     notes += local.notes
     out.values, out.reasons = local.values, local.reasons
     out.after = F.joints_of(local.f0)

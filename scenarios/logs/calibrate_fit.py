@@ -78,6 +78,8 @@ class _Fit:
         self.latency_ticks = 0
         self.replays = 0
         self.round_times = []  # wall time of one round of parallel replays, per batch so far
+        #: replays kept back for a later stage (the verdict, the probes): the stages before it cannot spend them
+        self.reserve = 0
         self.lo = self.pack([p.lower for p in fit])
         self.hi = self.pack([p.upper for p in fit])
 
@@ -90,7 +92,7 @@ class _Fit:
 
     def affordable(self, n: int) -> bool:
         """Whether the budget can pay for a batch of ``n`` replays now."""
-        if self.replays + n > self.max_replays:
+        if self.replays + n > self.max_replays - self.reserve:
             return False
         if self.deadline is not None and self.round_times:
             rounds = math.ceil(n / (self.workers if self.pool is not None else 1))
@@ -102,7 +104,8 @@ class _Fit:
         if the budget cannot pay for them. ``params``: what the values are of (the fitted ones by default)."""
         params = self.fit if params is None else params
         if not self.affordable(len(value_sets)):
-            raise BudgetSpent("replays" if self.replays + len(value_sets) > self.max_replays else "time")
+            over = self.replays + len(value_sets) > self.max_replays - self.reserve
+            raise BudgetSpent("replays" if over else "time")
         t0 = time.monotonic()
         jobs = [(profile_with(self.base, params, v, self.latency_ticks), scene_with(self.scene, params, v),
                  self.samples, self.physics_step) for v in value_sets]
@@ -205,7 +208,7 @@ def _tau_grid(F: _Fit, values, taus, top) -> list:
     return pick
 
 
-def _fit_values(F: _Fit, start, f_start, demand, is_tau, reserve: int) -> SimpleNamespace:
+def _fit_values(F: _Fit, start, f_start, demand, is_tau) -> SimpleNamespace:
     """The local fit from ``start`` (the grid stage's best): what :func:`_judge` needs, as a namespace
     ``values, J, f0, active, pinned, lo, hi, reasons, notes``.
 
@@ -217,9 +220,9 @@ def _fit_values(F: _Fit, start, f_start, demand, is_tau, reserve: int) -> Simple
        within ``TAU_LOWEST..TAU_HIGHEST`` of its demand; a limit the fitted
        twin never runs into was not reached and is put back as it was.
 
-    ``f_start``: the residual at ``start``. ``reserve`` replays are left for
-    what follows (the verdict, the probes). A stage the budget cannot pay
-    for keeps the best point so far.
+    ``f_start``: the residual at ``start``. ``F.reserve`` replays are left
+    for what follows (the verdict, the probes). A stage the budget cannot
+    pay for keeps the best point so far.
     """
     fit = F.fit
     n = len(fit)
@@ -228,7 +231,7 @@ def _fit_values(F: _Fit, start, f_start, demand, is_tau, reserve: int) -> Simple
                           notes=[])
     smooth = ~is_tau
     taus = np.flatnonzero(is_tau)
-    left = lambda: F.max_replays - F.replays - reserve  # noqa: E731
+    left = lambda: F.max_replays - F.replays - F.reserve  # noqa: E731
     try:
         if smooth.any():
             share = 4 if taus.size else 1  # with limits to fit, most of the budget is for the joint fit

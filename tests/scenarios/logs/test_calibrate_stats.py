@@ -1,4 +1,7 @@
-"""The calibration's error bars and confounding test, on Jacobians made up to know the answer (no physics)."""
+"""The calibration's error bars, confounding test, noise floor, verdict, grid stage and budget, on made-up
+Jacobians, signals and costs that know the answer (no physics)."""
+import time
+
 import numpy as np
 import pytest
 
@@ -41,3 +44,95 @@ def test_two_columns_that_move_the_residual_alike_are_confounded():
     _, corr, _ = error_bars(J, 1.0, 297)
     assert abs(corr[0, 1]) > CONFOUNDED
     assert abs(corr[0, 2]) < CONFOUNDED and abs(corr[1, 2]) < CONFOUNDED
+
+
+# ----------------------------------------------------------------------------- noise floor and verdict
+def test_the_noise_floor_recovers_the_encoder_noise_and_grows_with_it():
+    from scenarios.logs.calibrate_verdict import noise_floor
+
+    rng = np.random.default_rng(6)
+    t = np.arange(1500) * 0.01
+    q = np.stack([0.3 * np.sin(0.7 * t + j) for j in range(6)], axis=1) + 0.2
+    floors = []
+    for sigma_deg in (0.0, 0.01, 0.02, 0.05):
+        noisy = q + np.radians(sigma_deg) * rng.standard_normal(q.shape)
+        cup_mm, joint_deg = noise_floor(noisy, 0.01)
+        if sigma_deg:
+            assert joint_deg == pytest.approx(np.full(6, sigma_deg), rel=0.1)
+        floors.append(cup_mm)
+    assert floors[0] < 0.01 and all(a < b for a, b in zip(floors, floors[1:]))
+
+
+def test_the_verdict_holds_a_fit_to_its_log_s_noise_floor():
+    from scenarios.logs.calibrate_verdict import explained
+
+    assert explained(0.3, 0.2) and not explained(0.7, 0.2)  # 3x the floor by default
+    assert explained(0.3, 0.2, ratio=2.0) and not explained(0.5, 0.2, ratio=2.0)
+    assert explained(0.1, 0.0) and not explained(8.0, 0.0)  # a noise-free log is held to the resolution
+
+
+# ----------------------------------------------------------------------------- the grid stage and the budget
+class _FakeFit:
+    """The calibration's replays stood in for by a cost with its valley at ``truth`` (log-scale), no physics."""
+
+    def __init__(self, fit, truth, max_replays):
+        from scenarios.logs.calibrate_fit import _Fit
+
+        self.fit, self.truth, self.max_replays, self.replays, self.reserve = fit, np.asarray(truth), max_replays, 0, 0
+        self.pack = lambda v: _Fit.pack(self, v)
+
+    def run(self, value_sets, params=None):
+        from scenarios.logs.calibrate_fit import BudgetSpent
+
+        if self.replays + len(value_sets) > self.max_replays:
+            raise BudgetSpent("replays")
+        self.replays += len(value_sets)
+        return [(np.asarray(v, float), None) for v in value_sets]
+
+    def resid(self, v):
+        d = np.log(v / self.truth)
+        return np.r_[d, 0.3 * d[0] * d[1]]  # coupled, with one valley
+
+
+def _params(names):
+    from twin import load_profile
+
+    from scenarios.logs.calibrate_params import parse_params
+
+    return parse_params(names, load_profile("nominal"))
+
+
+def test_the_grid_stage_finds_a_stiffness_ten_times_off_and_a_damping_three_times_off():
+    from scenarios.logs.calibrate_search import basin_search
+
+    fit = _params("kp2,kd3,tau_max2")
+    start = np.array([p.start for p in fit])
+    truth = start * [0.1, 3.0, 1.0]
+    F = _FakeFit(fit, truth, max_replays=100)
+    values, resid, notes = basin_search(F, start, F.resid(start))
+    assert np.all(np.abs(np.log(values / truth)) < np.log(1.8)), values  # in the basin of the truth
+    assert values[2] == start[2]  # torque limits are not the grid's
+    assert any("moved the start" in n for n in notes)
+
+
+def test_the_grid_stage_stops_inside_its_budget_and_keeps_its_best():
+    from scenarios.logs.calibrate_search import basin_search
+
+    fit = _params("kp2,kp3")
+    start = np.array([p.start for p in fit])
+    F = _FakeFit(fit, start * [0.1, 0.1], max_replays=6)
+    values, resid, notes = basin_search(F, start, F.resid(start))
+    assert F.replays <= 6 and any("budget was spent" in n for n in notes)
+    assert float(resid @ resid) < float(F.resid(start) @ F.resid(start))  # the first scan's best is kept
+
+
+def test_a_batch_the_budget_cannot_pay_for_is_not_started():
+    from scenarios.logs.calibrate_fit import _Fit
+    from scenarios.progress import Progress
+
+    F = _Fit([], None, None, None, 0.001, np.zeros((3, 6)), None, Progress(1, enabled=False), max_replays=10)
+    assert F.affordable(10) and not F.affordable(11)
+    F.reserve = 4
+    assert F.affordable(6) and not F.affordable(7)
+    F.deadline, F.round_times = time.monotonic() + 5.0, [3.0]
+    assert F.affordable(1) and not F.affordable(2)  # two rounds of 3 s on one worker would pass the deadline
