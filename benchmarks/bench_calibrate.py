@@ -2,7 +2,8 @@
 2 cores).
 
 Makes issue 13's truth (a) on the twin: the shipped ``weak`` profile
-(joint 2 ten times softer than nominal, torque limits that bind) with
+(joints 2 and 3 ten times softer than nominal, damping a third, torque
+limits that bind), six parameters (kp, kd, tau_max of joints 2 and 3), with
 0.02 deg of encoder noise, through a foreign CSV (``tests/helpers.py``):
 both blocks with every move 1.75x slower but the first one out of q0,
 60.25 s. ``--truth issue6`` uses issue 6's arm instead (stiffness off by
@@ -10,8 +11,8 @@ both blocks with every move 1.75x slower but the first one out of q0,
 
 - the baseline: one plain replay of the log in this process, best of two
   (the twin's speed on this log);
-- ``calibrate`` with the six default parameters (kp2, kp3, tau_max2,
-  tau_max3, offset_z, latency) on ``--workers`` processes.
+- ``calibrate`` with the truth's six parameters (issue 6's: kp2, kp3,
+  tau_max2, tau_max3, offset_z, latency) on ``--workers`` processes.
 
 Prints the wall time, the number of replays, the time per replay, their
 ratios to the baseline replay, and each fitted value against the truth
@@ -61,8 +62,7 @@ def main(argv=None) -> None:
         base = min(times)
         print(f"log: {length:.2f} s, {len(log.t)} rows; baseline: one replay {base:.2f} s (best of 2) "
               f"({length / base:.1f}x real time)")
-        res = calibrate(log, "kp2,kp3,tau_max2,tau_max3,offset_z,latency", workers=args.workers,
-                        time_limit=args.time_limit)
+        res = calibrate(log, ",".join(truth), workers=args.workers, time_limit=args.time_limit)
     print(res.table())
     print(f"\ncalibration: {res.wall_time:.1f} s wall (target < 180 s for 60 s) = {res.wall_time / base:.1f} "
           f"baseline replays; {res.replays} replays at {res.time_per_replay:.2f} s each = "
@@ -89,9 +89,8 @@ def weak_truth():
 
     weak = load_profile("weak")
     profile = weak.with_overrides({"feedback": {"noise_q_deg": 0.02, "seed": 7}})
-    truth = {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2], "tau_max2": weak.servo.tau_max[1],
-             "tau_max3": weak.servo.tau_max[2], "offset_z": weak.suction.offset_mm[2],
-             "latency": weak.feedback.latency_ticks * 0.01}
+    truth = {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2], "kd2": weak.servo.kd[1], "kd3": weak.servo.kd[2],
+             "tau_max2": weak.servo.tau_max[1], "tau_max3": weak.servo.tau_max[2]}
     return profile, truth
 
 

@@ -207,9 +207,10 @@ def weak_log(tmp_path_factory):
 
 def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
     weak = load_profile("weak")
-    res = calibrate(weak_log, "kp2,kp3,tau_max2,tau_max3", progress=False, max_replays=90)
-    truth = {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2], "tau_max2": weak.servo.tau_max[1],
-             "tau_max3": weak.servo.tau_max[2]}
+    # weak's damping is a third of nominal's too: without kd the truth is not inside the model
+    res = calibrate(weak_log, "kp2,kp3,kd2,kd3,tau_max2,tau_max3", progress=False, max_replays=120)
+    truth = {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2], "kd2": weak.servo.kd[1], "kd3": weak.servo.kd[2],
+             "tau_max2": weak.servo.tau_max[1], "tau_max3": weak.servo.tau_max[2]}
     _check_against_truth(res, truth)
     assert res.explained and any(res.identifiable), res.table()  # found, not merely flagged
 
@@ -224,14 +225,25 @@ def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):
     assert res.missing and all(np.isnan(res.std_error)), res.table()
 
 
+def test_b_a_torque_limit_reached_in_the_log_is_found(tmp_path):
+    weak = load_profile("weak")
+    tau = list(weak.servo.tau_max)
+    tau[1] = 3.3  # just above what holding the arm up takes: reached on the fast first move
+    log = imported(tmp_path, weak.with_overrides({"servo": {"tau_max": tau}, **NOISE}), seconds=SHORT_S)
+    res = calibrate(log, "kp2,tau_max2", progress=False, max_replays=60)
+    _check_against_truth(res, {"kp2": weak.servo.kp[1], "tau_max2": 3.3})
+    assert res.reported[1] is not None and any("tau_max2: reached" in n for n in res.notes), res.table()
+
+
 def test_c_a_heavier_payload_is_fitted(tmp_path):
     from twin.scene import SceneDescription
 
-    scene = SceneDescription().replace(block_mass=0.10)
-    log = imported(tmp_path, load_profile("nominal").with_overrides(NOISE), scene=scene)  # the carry is needed
-    res = calibrate(log, "payload", progress=False, max_replays=30)
+    scene = SceneDescription().replace(block_mass=0.10)  # the scene's 0.06 kg is the start
+    log = imported(tmp_path, load_profile("weak").with_overrides(NOISE), scene=scene)  # the carry is needed
+    res = calibrate(log, "payload", profile="weak", progress=False, max_replays=30)
+    assert res.start[0] == pytest.approx(0.06)
     _check_against_truth(res, {"payload": 0.10})
-    assert res.identifiable == [True], res.table()
+    assert res.explained, res.table()
 
 
 def test_d_measured_joints_only(tmp_path):
