@@ -1,6 +1,7 @@
 """Replay and calibration against the twin, from a foreign hardware-style CSV (issue 6)."""
 import json
 
+import numpy as np
 import pytest
 
 from helpers import acceptance_truth, imported
@@ -101,7 +102,7 @@ def test_a_log_without_commands_gives_a_fit_that_says_what_is_wrong_with_it(tmp_
     log = imported(tmp_path, nom.with_overrides({"servo": {"kp": kp}}), commands=False)
     res = calibrate(log, "kp2", progress=False, max_replays=20)
     # following its own lagging feedback, the twin needs ever stiffer servos: the fit runs into its bound
-    assert res.fitted[0] == pytest.approx(5 * nom.servo.kp[1]) and res.identifiable == [False]
+    assert res.fitted[0] == pytest.approx(20 * nom.servo.kp[1]) and res.identifiable == [False]
     assert any("kp2: stopped at the upper bound" in n for n in res.notes)
     assert any("without commanded angles" in n for n in res.notes)
 
@@ -150,3 +151,115 @@ def test_cli_calibrate_writes_a_profile_a_scenario_can_use(tmp_path):
     assert r.returncode == 0, r.stdout
     r = rig("calibrate", log.path, "--params", "stiffness")
     assert r.returncode == 2 and "unknown parameter 'stiffness'" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def measured_only_noisy(tmp_path_factory):
+    """A hardware-style log of encoder angles only, 0.05 deg of noise (the issue's measured-only log)."""
+    folder = tmp_path_factory.mktemp("measured_only")
+    noisy = load_profile("nominal").with_overrides({"feedback": {"noise_q_deg": 0.05, "seed": 3}})
+    return imported(folder, noisy, commands=False)
+
+
+def test_replay_of_a_measured_only_noisy_log_compares_and_refuses_only_when_asked(measured_only_noisy, tmp_path):
+    log = measured_only_noisy
+    r = rig("replay", log.path, "--out", tmp_path / "rp", "--quiet")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "measured joints were smoothed" in r.stdout
+    summary = json.loads((tmp_path / "rp" / "replay.json").read_text())
+    breaches = summary["limit_breaches"]
+    assert breaches and f"breaks {len(breaches)} of the lab's joint limit(s)" in r.stdout  # a report, listed
+    assert summary["compare"]["cup_rms_mm"] < 2.0  # and the twin did follow the arm
+    r = rig("replay", log.path, "--out", tmp_path / "refused", "--quiet", "--check-limits")
+    assert r.returncode == 2 and "refused before anything moves" in r.stderr, r.stdout + r.stderr
+    assert not (tmp_path / "refused" / "log.csv").exists()
+
+
+# ----------------------------------------------------------------------------- issue 13's acceptance
+# Each truth is a twin log made with a profile (the twin's own servo model, whatever the profile describes),
+# through a foreign CSV with 0.02 deg of encoder noise, and recovered by the same twin from the nominal start.
+NOISE = {"feedback": {"noise_q_deg": 0.02, "seed": 7}}
+SHORT_S = 12.0  # the fast first move, the approach, the grip and the start of the lift
+
+
+def _check_against_truth(res, truth):
+    """Every fitted value within 10 % of the truth or flagged, none outside 10 % marked identifiable; where the
+    fit explains the log, its suction-point RMS within 2x of the noise floor."""
+    for p, v, ok, rep in zip(res.params, res.fitted, res.identifiable, res.reported):
+        if p.name not in truth:
+            continue
+        if p.name == "latency":
+            assert abs(v - truth[p.name]) <= 0.005, res.table()
+            continue
+        close = abs(v / truth[p.name] - 1) < 0.10
+        assert close or not ok, (p.name, res.table())
+        if rep is None:  # a limit never reached gives no value and is never identifiable
+            assert not ok, res.table()
+    if res.explained:
+        assert res.cup_rms_after_mm <= 2.0 * max(res.noise_floor_mm, 0.05), res.table()
+
+
+@pytest.fixture(scope="module")
+def weak_log(tmp_path_factory):
+    """(a) the shipped weak profile, stiffness ten times under nominal on joint 2."""
+    return imported(tmp_path_factory.mktemp("weak"), load_profile("weak").with_overrides(NOISE), seconds=SHORT_S)
+
+
+def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
+    weak = load_profile("weak")
+    # weak's damping is a third of nominal's too: without kd the truth is not inside the model
+    res = calibrate(weak_log, "kp2,kp3,kd2,kd3,tau_max2,tau_max3", progress=False, max_replays=120)
+    truth = {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2], "kd2": weak.servo.kd[1], "kd3": weak.servo.kd[2],
+             "tau_max2": weak.servo.tau_max[1], "tau_max3": weak.servo.tau_max[2]}
+    _check_against_truth(res, truth)
+    assert res.explained and any(res.identifiable), res.table()  # found, not merely flagged
+
+
+def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):
+    """A deadband of 1.5 deg on joints 2 and 3 (a backlash the fit does not include): not explained."""
+    nom = load_profile("nominal")
+    truth = nom.with_overrides({"servo": {"deadband_deg": [0.0, 1.5, 1.5, 0.0, 0.0, 0.0]}, **NOISE})
+    res = calibrate(imported(tmp_path, truth, seconds=SHORT_S), "kp2,kp3", progress=False, max_replays=40)
+    assert not res.explained and not any(res.identifiable), res.table()
+    assert "the model does not explain this log" in res.table()
+    assert res.missing and all(np.isnan(res.std_error)), res.table()
+
+
+def test_b_a_torque_limit_reached_in_the_log_is_found(tmp_path):
+    weak = load_profile("weak")
+    tau = list(weak.servo.tau_max)
+    tau[1] = 3.3  # just above what holding the arm up takes: reached on the fast first move
+    log = imported(tmp_path, weak.with_overrides({"servo": {"tau_max": tau}, **NOISE}), seconds=SHORT_S)
+    res = calibrate(log, "kp2,tau_max2", progress=False, max_replays=60)
+    _check_against_truth(res, {"kp2": weak.servo.kp[1], "tau_max2": 3.3})
+    assert res.reported[1] is not None and any("tau_max2: reached" in n for n in res.notes), res.table()
+
+
+def test_c_a_heavier_payload_is_fitted(tmp_path):
+    from twin.scene import SceneDescription
+
+    scene = SceneDescription().replace(block_mass=0.10)  # the scene's 0.06 kg is the start
+    log = imported(tmp_path, load_profile("weak").with_overrides(NOISE), scene=scene)  # the carry is needed
+    res = calibrate(log, "payload", profile="weak", progress=False, max_replays=30)
+    assert res.start[0] == pytest.approx(0.06)
+    _check_against_truth(res, {"payload": 0.10})
+    assert res.explained, res.table()
+
+
+def test_d_measured_joints_only(tmp_path):
+    log = imported(tmp_path, load_profile("weak").with_overrides(NOISE), seconds=SHORT_S, commands=False)
+    weak = load_profile("weak")
+    res = calibrate(log, "kp2,kp3", progress=False, max_replays=40)
+    _check_against_truth(res, {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2]})
+
+
+def test_budgets_are_hard_caps_for_the_whole_job(weak_log, tmp_path):
+    out = tmp_path / "fitted.toml"
+    r = rig("calibrate", weak_log.path, "--params", "kp2,kp3,tau_max2", "--max-replays", "10", "--out", out)
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert report["replays"] <= 10 and "budget was spent" in r.stdout
+    assert "/10 replays" in r.stderr and "11/10" not in r.stderr and " 110%" not in r.stderr
+    assert out.with_suffix(".png").exists()
+    res = calibrate(weak_log, "kp2,kp3", progress=False, max_replays=500, time_limit=1.0)
+    assert res.replays <= 3 and any("time budget was spent" in n for n in res.notes), res.table()
