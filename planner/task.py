@@ -48,6 +48,12 @@ BOUNDARY_METHODS = ("jacobian", "difference")
 
 DEFAULT_DURATIONS = {"to_start": 3.0, "grip": 0.5, "to_a": 3.0, "line": 3.0, "to_end": 3.5,
                      "release": 0.5, "to_q0": 5.0}
+#: Bounds on the sizes a task may ask for, checked before anything is allocated: seconds of one
+#: arrow (or vertical leg), IK samples of the line, blocks. A plan of the largest task is a few
+#: million samples, not a few terabytes.
+MIN_DURATION_S, MAX_DURATION_S = 0.02, 600.0
+MAX_LINE_SAMPLES = 100_000
+MAX_BLOCKS = 20
 
 
 @dataclass(frozen=True)
@@ -113,6 +119,9 @@ class Task:
         for k, v in merged.items():
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError.of_field("Task", f"durations.{k}", f"expected a positive number of seconds, got {v!r}")
+            if not MIN_DURATION_S <= v <= MAX_DURATION_S:
+                raise InputError.of_field("Task", f"durations.{k}", f"expected between {MIN_DURATION_S:g} and "
+                                                                    f"{MAX_DURATION_S:g} s, got {float(v):g} s")
         object.__setattr__(self, "durations", merged)
         for name, allowed in (("via_path", VIA_PATHS), ("line_ends", LINE_ENDS),
                               ("boundary_velocity", BOUNDARY_METHODS)):
@@ -122,13 +131,18 @@ class Task:
             raise InputError.of_field("Task", "via_fraction", f"expected a number in (0, 1), got {self.via_fraction}")
         if len(self.picks) == 0:
             raise InputError.of_field("Task", "picks", "need at least one block to move")
+        if len(self.picks) > MAX_BLOCKS:
+            raise InputError.of_field("Task", "picks", f"at most {MAX_BLOCKS} blocks, got {len(self.picks)}")
         for i, p in enumerate(self.picks):
             if len(p) != 2:
                 raise InputError.of_field("Task", f"picks[{i}]", f"expected (x, y), got {p!r}")
-        for name in ("lift_height", "lay_height", "block_size", "leg_time"):
+        for name in ("lift_height", "lay_height", "block_size"):
             if not getattr(self, name) > 0:
                 raise InputError.of_field("Task", name,
                                           f"expected a positive length in metres, got {getattr(self, name)}")
+        if not MIN_DURATION_S <= self.leg_time <= MAX_DURATION_S:
+            raise InputError.of_field("Task", "leg_time", f"expected between {MIN_DURATION_S:g} and "
+                                                          f"{MAX_DURATION_S:g} s, got {self.leg_time:g} s")
         for name in ("lift", "lay"):
             v = getattr(self, name)
             if isinstance(v, (list, tuple)):
@@ -138,8 +152,9 @@ class Task:
                 object.__setattr__(self, name, tuple(v))
             elif not isinstance(v, bool):
                 raise InputError.of_field("Task", name, f"expected true/false or one flag per block, got {v!r}")
-        if int(self.line_samples) < 2:
-            raise InputError.of_field("Task", "line_samples", f"need at least 2, got {self.line_samples}")
+        if not 2 <= int(self.line_samples) <= MAX_LINE_SAMPLES:
+            raise InputError.of_field("Task", "line_samples",
+                                      f"expected between 2 and {MAX_LINE_SAMPLES}, got {self.line_samples}")
 
     def uses(self, waypoint: str, block: int) -> bool:
         """Whether ``waypoint`` (``"lift"`` or ``"lay"``) is used for ``block`` (1-based)."""

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner import InputError, PlannerError, Task
+from planner import DEFAULT_ARM, InputError, PlannerError, Task
 from planner.task import DURATION_KEYS
 from twin.profile import merge_tables
 
@@ -52,6 +52,11 @@ OPS = {"<=": lambda a, b: a <= b, "<": lambda a, b: a < b, ">=": lambda a, b: a 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _EXPR = re.compile(rf"^\s*(<=|>=|==|!=|<|>)\s*({_NUM})\s*$")
 _RANGE = re.compile(rf"^\s*in\s*\[\s*({_NUM})\s*,\s*({_NUM})\s*\]\s*$")
+#: Bounds of the timing: the control period (s), the shortest physics step (s), and the most
+#: control ticks a plan may have (about 5.5 h at 10 ms), checked before anything is sampled.
+CONTROL_PERIOD_RANGE = (0.001, 0.1)
+MIN_PHYSICS_STEP = 1e-4
+MAX_PLAN_TICKS = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -158,7 +163,10 @@ def _resolve(path: Path, chain: tuple = ()) -> tuple[dict, list, dict]:
         ext = data["extends"]
         if not isinstance(ext, str):
             raise rd.error("extends", f"expected a scenario name or path (a string), got {ext!r}")
-        parent_path = find_scenario(ext, base_dir=path.parent)
+        try:
+            parent_path = find_scenario(ext, base_dir=path.parent)
+        except ScenarioFileError as e:  # say which file and line hold the extends
+            raise rd.error("extends", f"{ext!r}: {e.message}") from e
         parent, pfiles, powners = _resolve(parent_path, (*chain, path))
         owners.update(powners)
         files = pfiles + files
@@ -218,17 +226,29 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
 
     control_period, physics_step = _timing(data.get("timing", {}), err)
     backend = _backend(data.get("backend", {}), err)
-    task = _task(data.get("task", {}), data.get("scene", {}), err)
-    expect = parse_expectations(data.get("expect", {}), err)
-    scn = Scenario(path=path, name=name, description=desc, data=data, task=task,
+    scn = Scenario(path=path, name=name, description=desc, data=data, task=None,
                    control_period=control_period, physics_step=physics_step, backend=backend,
-                   expect=expect, chain=files)
+                   expect=[], chain=files)
     # the twin's own validators check the profile and scene now, so a typo fails before anything runs
+    # (the scene first: the task's layout is read from it)
     if backend["kind"] == "twin" or "scene" in data:
         build_scene(scn)
+    scn.task = _task(data.get("task", {}), data.get("scene", {}), err)
+    _check_size(scn.task, control_period, err)
+    scn.expect = parse_expectations(data.get("expect", {}), err)
     if backend["kind"] == "twin" or "profile" in data:
         build_profile(scn)
     return scn
+
+
+def _check_size(task: Task, control_period: float, err) -> None:
+    """Refuse a plan of more than :data:`MAX_PLAN_TICKS` control ticks before it is sampled."""
+    seconds = sum(task.durations.values()) * len(task.picks)
+    ticks = seconds / control_period
+    if ticks > MAX_PLAN_TICKS:
+        raise err("task.durations", f"the plan would last {seconds:g} s ({len(task.picks)} blocks), "
+                                    f"{ticks:.3g} ticks of {control_period:g} s; at most {MAX_PLAN_TICKS} "
+                                    "ticks: shorten the durations or lengthen the control period")
 
 
 def _positive(value, key, err, unit="s"):
@@ -243,6 +263,11 @@ def _timing(t: dict, err) -> tuple[float, float]:
             raise err(f"timing.{k}", f"unknown key; expected one of {sorted(TIMING_KEYS)}")
     cp = _positive(t.get("control_period", 0.01), "timing.control_period", err)
     ps = _positive(t.get("physics_step", 0.001), "timing.physics_step", err)
+    lo, hi = CONTROL_PERIOD_RANGE
+    if not lo <= cp <= hi:
+        raise err("timing.control_period", f"expected between {lo:g} and {hi:g} s, got {cp:g} s")
+    if ps < MIN_PHYSICS_STEP:
+        raise err("timing.physics_step", f"expected at least {MIN_PHYSICS_STEP:g} s, got {ps:g} s")
     if ps > cp:
         raise err("timing.physics_step", f"{ps} s is longer than the control period {cp} s")
     ratio = cp / ps
@@ -285,7 +310,7 @@ def _task(t: dict, scene: dict, err) -> Task:
         if deg in t:
             v = t[deg]
             if isinstance(v, list):
-                kw[name] = tuple(np.radians(_numbers(v, f"task.{deg}", err)))
+                kw[name] = tuple(float(x) for x in np.radians(_numbers(v, f"task.{deg}", err)))
             else:
                 kw[name] = math.radians(_number(v, f"task.{deg}", err))
     # the layout comes from the scene unless the task says otherwise (the scene is where blocks are;
@@ -334,6 +359,8 @@ def _task(t: dict, scene: dict, err) -> Task:
             kw[k] = v
         else:
             kw[k] = _number(v, key, err)
+    if "q0" in kw:
+        _check_q0(kw["q0"], "task.q0_deg" if "q0_deg" in t else "task.q0", err)
     try:
         return Task(**kw)
     except InputError as e:
@@ -342,6 +369,16 @@ def _task(t: dict, scene: dict, err) -> Task:
         raise err("task", str(e)) from e
     except PlannerError as e:
         raise err("task", str(e)) from e
+
+
+def _check_q0(q0, key, err) -> None:
+    """The home pose: six angles inside the arm's limits; the message names the joint and its limits."""
+    if len(q0) != len(DEFAULT_ARM.q_min):
+        raise err(key, f"expected {len(DEFAULT_ARM.q_min)} joint angles, got {len(q0)}")
+    for j, (q, lo, hi) in enumerate(zip(q0, DEFAULT_ARM.q_min, DEFAULT_ARM.q_max), start=1):
+        if not lo <= q <= hi:
+            raise err(key, f"joint {j} at {math.degrees(q):.1f} deg is outside its limits "
+                           f"[{math.degrees(lo):.1f}, {math.degrees(hi):.1f}] deg")
 
 
 def _scene_layout(scene: dict) -> dict:

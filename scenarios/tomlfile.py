@@ -47,11 +47,20 @@ class TomlFile:
     def __init__(self, path: Path, error_cls=ScenarioFileError):
         self.path = path
         try:
-            self.text = path.read_text(encoding="utf-8")
+            raw = path.read_bytes()
         except OSError as e:
             raise error_cls(path, "", f"cannot read: {e.strerror}") from e
+        if raw.startswith(b"\xef\xbb\xbf"):
+            raise error_cls(path, "", "the file starts with a UTF-8 byte order mark (BOM), which TOML does "
+                                      "not allow: save it as UTF-8 without BOM", 1)
+        try:
+            self.text = raw.decode("utf-8")
         except UnicodeDecodeError as e:
-            raise error_cls(path, "", f"not UTF-8 text: {e}") from e
+            line = raw[:e.start].count(b"\n") + 1
+            raise error_cls(path, "", f"not UTF-8 text: byte {raw[e.start]:#04x} at offset {e.start}", line) from e
+        if not self.text.strip():
+            raise error_cls(path, "", "the file is empty: nothing to read (an empty scenario would run the "
+                                      "defaults without saying so)")
         try:
             self.data = tomllib.loads(self.text)
         except tomllib.TOMLDecodeError as e:

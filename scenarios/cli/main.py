@@ -1,8 +1,12 @@
 """``rig``: the command line of the digital-twin test rig.
 
 Exit codes: 0 when everything asked for holds, 1 when an expectation, a
-gate check or a tolerance fails (or a run stops on a robot fault), 2 for bad
-input (a malformed scenario or log, an impossible plan, a bad argument).
+gate check or a tolerance fails, a plan breaks a limit, or a run stops on a
+robot fault, 2 for bad input (a malformed scenario or log, an impossible plan,
+a bad argument) and for what the operating system refuses (a permission, a
+full disk, a missing display), 3 for a bug of the rig (an unexpected
+exception: its traceback is printed). Every error but a bug is one ``rig:``
+line; ``--debug`` adds the traceback.
 """
 from __future__ import annotations
 
@@ -10,7 +14,7 @@ import argparse
 import sys
 
 from . import gate, logs, run, sweep
-from .common import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_OK
+from .common import EXIT_BAD_INPUT, EXIT_BUG, EXIT_FAIL, EXIT_OK
 
 DESCRIPTION = """\
 PyBullet digital twin and test rig for the six-joint suction-cup desk arm.
@@ -19,7 +23,9 @@ The same planner and state machine drive the twin, an ideal kinematic robot
 and the real arm over a serial link. Scenarios (TOML) say what to run and what
 must hold; `rig list` shows the shipped ones.
 
-exit codes: 0 all expectations hold, 1 something failed, 2 bad input.
+exit codes: 0 all expectations hold, 1 something failed (an expectation, a
+limit, a robot fault), 2 bad input or an error of the system (permissions, disk
+full, no display), 3 a bug of the rig (the traceback is printed).
 """
 
 EPILOG = """\
@@ -49,6 +55,8 @@ def _bad_input_types():
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rig", description=DESCRIPTION, epilog=EPILOG,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--debug", action="store_true",
+                    help="print the traceback of an error too (a bug's traceback is always printed)")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
     for module in (run, gate, logs, sweep, _emulate()):  # the order of `rig --help`
         if module is not None:
@@ -73,14 +81,20 @@ def main(argv=None) -> int:
         ap.print_help()
         return EXIT_BAD_INPUT
     bad, fault = _bad_input_types()
+    from planner import LimitError
+
+    debug = bool(getattr(args, "debug", False))
     try:
         return int(args.func(args) or 0)
     except fault as e:
-        print(f"rig: robot fault: {e}", file=sys.stderr)
-        return EXIT_FAIL
+        return _report(f"robot fault: {e}", EXIT_FAIL, debug)
+    except LimitError as e:  # a plan that breaks a limit fails, as in `rig plan` and `rig check`
+        return _report(f"limit broken: {e}", EXIT_FAIL, debug)
     except bad as e:
-        print(f"rig: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _report(f"error: {e}", EXIT_BAD_INPUT, debug)
+    except OSError as e:  # what the system refuses: a permission, a full disk, a folder in the way
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        return _report(f"error: {where}{e.strerror or e}", EXIT_BAD_INPUT, debug)
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
         return 130
@@ -89,6 +103,23 @@ def main(argv=None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
+    except Exception:  # noqa: BLE001 - anything else is a bug of the rig: say so, with the traceback
+        import traceback
+
+        traceback.print_exc()
+        print("rig: internal error (a bug of the rig, please report it with the traceback above)",
+              file=sys.stderr)
+        return EXIT_BUG
+
+
+def _report(line: str, code: int, debug: bool) -> int:
+    """Print one ``rig:`` line for an error of the user or the system (its traceback with ``--debug``)."""
+    if debug:
+        import traceback
+
+        traceback.print_exc()
+    print(f"rig: {line}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -67,8 +67,8 @@ class ColumnMap:
         if not path.exists():
             raise LogImportError(f"mapping {path}: no such file")
 
-        def error(file, _key, message):  # what TomlFile raises when it cannot read or parse the file
-            return LogImportError(f"mapping {file}: {message}")
+        def error(file, _key, message, line=None):  # what TomlFile raises when it cannot read or parse the file
+            return LogImportError(f"mapping {file}" + (f":{line}" if line else "") + f": {message}")
 
         data = TomlFile(path, error_cls=error).data
         unknown = set(data) - MAP_KEYS
@@ -84,6 +84,14 @@ class ColumnMap:
                                f"{[*TIME_UNITS, 'datetime']}")
         if self.units is not None and self.units not in ("deg", "rad"):
             raise LogImportError(f"{where}: units {self.units!r}; expected 'deg' or 'rad'")
+        for key in ("time", "suction", "state"):
+            v = getattr(self, key)
+            if v is not None and not isinstance(v, str):
+                raise LogImportError(f"{where}: {key}: expected a column name (a string), got {v!r}")
+        d = self.delimiter
+        if d is not None and (not isinstance(d, str) or len(d) != 1 or d in "\"\r\n"):
+            raise LogImportError(f"{where}: delimiter: expected one character such as \",\" \";\" or "
+                                 f"\"\\t\", got {d!r}")
         for key in ("joints", "commanded", "velocities"):
             cols = getattr(self, key)
             if cols is not None and (not isinstance(cols, list) or not all(isinstance(c, str) for c in cols)):
@@ -230,9 +238,9 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
     path = Path(path)
     mapping = mapping or ColumnMap()
     mapping.validate()
-    where = str(path)
+    where = _Where(path)
     report = ImportReport(source=path, mapping={})
-    raw = _read_table(path, mapping.delimiter, drop_truncated, report)
+    raw = _read_table(path, mapping.delimiter, drop_truncated, report, where)
     m = guess_mapping(list(raw.columns), mapping, report, where)
     report.mapping = {k: getattr(m, k) for k in sorted(MAP_KEYS) if getattr(m, k) is not None}
     t = _time_seconds(raw, m, report, where)
@@ -247,22 +255,49 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
     return df, report
 
 
-def _row(i: int) -> str:
-    """Data row ``i`` (0-based) and its line in the file (the header is line 1)."""
-    return f"row {i} (line {i + 2})"
+class _Where(str):
+    """The file's name as errors print it, which also knows the file line of each data row
+    (blank lines and quoted line breaks included): ``where.row(i)``."""
+
+    lines: list = []
+
+    def row(self, i: int) -> str:
+        """Data row ``i`` (0-based) and its line in the file (the header is line 1 without blank lines)."""
+        line = self.lines[i] if 0 <= i < len(self.lines) else i + 2
+        return f"row {i} (line {line})"
 
 
-def _read_table(path: Path, delimiter: str | None, drop_truncated: bool, report: ImportReport):
-    """The file as a DataFrame of its raw columns (names stripped), a truncated last row dropped on request."""
+def _data_lines(text: str, delimiter: str) -> list:
+    """The file line (1-based) where each data row ends, skipping blank lines as pandas does."""
+    out, header = [], False
+    reader = csv.reader(io.StringIO(text), delimiter=delimiter)
+    try:
+        for fields in reader:
+            if not fields or all(not f.strip() for f in fields) and len(fields) <= 1:
+                continue
+            if header:
+                out.append(reader.line_num)
+            header = True
+    except csv.Error:  # pandas reports the same file as unreadable, with its own words
+        pass
+    return out
+
+
+def _read_table(path: Path, delimiter: str | None, drop_truncated: bool, report: ImportReport, where: _Where):
+    """The file as a DataFrame of its raw columns (names stripped), a truncated last row dropped on request;
+    ``where.lines`` is set to the file line of each data row."""
     import pandas as pd
 
-    where = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError as e:
         raise LogImportError(f"{where}: no such file") from e
+    except IsADirectoryError as e:
+        raise LogImportError(f"{where}: is a folder, not a CSV file") from e
     except UnicodeDecodeError as e:
         raise LogImportError(f"{where}: not UTF-8 text: {e}") from e
+    if not text.strip():
+        raise LogImportError(f"{where}: the file is empty (no header row)")
     delim = delimiter
     if delim is None:
         try:
@@ -274,16 +309,21 @@ def _read_table(path: Path, delimiter: str | None, drop_truncated: bool, report:
     truncated = _truncated_last_row(text, delim)
     try:
         raw = pd.read_csv(io.StringIO(text), sep=delim, skipinitialspace=True)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError) as e:
-        raise LogImportError(f"{where}: not a readable CSV: {e}") from e
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, csv.Error, ValueError) as e:
+        raise LogImportError(f"{where}: not a readable CSV (delimiter {delim!r}): {e}") from e
     raw.columns = [str(c).strip() for c in raw.columns]
+    where.lines = _data_lines(text, delim)
     n_file_rows = len(raw)
+    if n_file_rows == 0:
+        raise LogImportError(f"{where}: the file has a header but no data rows")
     if truncated:
         if not drop_truncated:
-            raise LogImportError(f"{where}: row {n_file_rows - 1} (line {n_file_rows + 1}) is truncated (fewer "
+            raise LogImportError(f"{where}: {where.row(n_file_rows - 1)} is truncated (fewer "
                                "fields than the header); pass --drop-truncated to drop it")
         raw = raw.iloc[:-1].reset_index(drop=True)
-        report.repairs.append(f"dropped the truncated last row (line {n_file_rows + 1})")
+        report.repairs.append(f"dropped the truncated last row ({where.row(n_file_rows - 1)})")
+        if len(raw) == 0:
+            raise LogImportError(f"{where}: no data rows left after dropping the truncated one")
     return raw
 
 
@@ -301,10 +341,10 @@ def _time_seconds(raw, m: ColumnMap, report: ImportReport, where: str) -> np.nda
         bad = ts.isna().to_numpy()
         if bad.any():
             i = int(np.argmax(bad))
-            raise LogImportError(f"{where}: {_row(i)}, column {m.time!r}: {tcol.iloc[i]!r} is not a timestamp")
+            raise LogImportError(f"{where}: {where.row(i)}, column {m.time!r}: {tcol.iloc[i]!r} is not a timestamp")
         return (ts - ts.iloc[0]).dt.total_seconds().to_numpy(float)
     tn = pd.to_numeric(tcol, errors="coerce").to_numpy(float)
-    _finite_or_fail(tn, m.time, where, _row)
+    _finite_or_fail(tn, m.time, where, where.row)
     return (tn - tn[0]) * TIME_UNITS[unit]
 
 
@@ -315,7 +355,7 @@ def _numeric_columns(raw, m: ColumnMap, where: str) -> dict:
     values = {}
     for c in list(m.joints) + list(m.commanded or []) + list(m.velocities or []):
         v = pd.to_numeric(raw[c], errors="coerce").to_numpy(float)
-        _finite_or_fail(v, c, where, _row, raw[c])
+        _finite_or_fail(v, c, where, where.row, raw[c])
         values[c] = v
     return values
 
@@ -340,9 +380,9 @@ def _time_order(t, m: ColumnMap, sort: bool, drop_duplicates: bool, report: Impo
     if order_bad.size:
         i = int(order_bad[0]) + 1
         if not sort:
-            raise LogImportError(f"{where}: {_row(i)}, column {m.time!r}: time {t[i]:.6f} s is before the previous "
+            raise LogImportError(f"{where}: {where.row(i)}, column {m.time!r}: time {t[i]:.6f} s is before the previous "
                                f"row's {t[i - 1]:.6f} s (rows out of order); pass --sort to sort by time")
-        report.repairs.append(f"sorted {order_bad.size} out-of-order row(s) by time (first at {_row(i)})")
+        report.repairs.append(f"sorted {order_bad.size} out-of-order row(s) by time (first at {where.row(i)})")
     perm = np.argsort(t, kind="stable")
     t = t[perm]
     dup = np.flatnonzero(np.diff(t) == 0) + 1
@@ -350,10 +390,10 @@ def _time_order(t, m: ColumnMap, sort: bool, drop_duplicates: bool, report: Impo
     if dup.size:
         i = int(perm[dup[0]])
         if not drop_duplicates:
-            raise LogImportError(f"{where}: {_row(i)}, column {m.time!r}: duplicate timestamp {t[dup[0]]:.6f} s; "
+            raise LogImportError(f"{where}: {where.row(i)}, column {m.time!r}: duplicate timestamp {t[dup[0]]:.6f} s; "
                                "pass --drop-duplicates to keep the first row of each timestamp")
         keep[dup] = False
-        report.repairs.append(f"dropped {dup.size} row(s) with a duplicate timestamp (first at {_row(i)})")
+        report.repairs.append(f"dropped {dup.size} row(s) with a duplicate timestamp (first at {where.row(i)})")
     return perm[keep], t[keep]
 
 
@@ -363,7 +403,7 @@ def _check_joint_limits(q, idx, m: ColumnMap, arm, where: str) -> None:
     if over.any():
         r, j = np.argwhere(over)[0]
         i = int(idx[r])
-        raise LogImportError(f"{where}: {_row(i)}, column {m.joints[j]!r}: joint{j + 1} = "
+        raise LogImportError(f"{where}: {where.row(i)}, column {m.joints[j]!r}: joint{j + 1} = "
                            f"{np.degrees(q[r, j]):.2f} deg is beyond its limit [{np.degrees(arm.q_min[j]):.0f}, "
                            f"{np.degrees(arm.q_max[j]):.0f}] deg (wrong units? use --deg or --rad)")
 
@@ -388,7 +428,7 @@ def _log_frame(raw, m: ColumnMap, t, q, idx, values: dict, scale: float, arm, re
             out[f"qd_{j + 1}"] = qd[:, j]
         report.assumptions.append("joint velocities by central differences of the measured angles")
     if m.suction:
-        out["suction"] = _suction_values(raw[m.suction], where, m.suction, _row)[idx]
+        out["suction"] = _suction_values(raw[m.suction], where, m.suction, where.row)[idx]
     if m.state:
         out["segment"] = raw[m.state].astype(str).to_numpy()[idx]
     cup = matrix_to_pose(fk(q, arm))
@@ -434,7 +474,8 @@ def _finite_or_fail(v, col, where, line, raw=None):
     bad = ~np.isfinite(v)
     if bad.any():
         i = int(np.argmax(bad))
-        shown = f" ({raw.iloc[i]!r})" if raw is not None else ""
+        x = raw.iloc[i] if raw is not None else None
+        shown = "" if raw is None else f" ({x.item() if hasattr(x, 'item') else x!r})"
         raise LogImportError(f"{where}: {line(i)}, column {col!r}: not a finite number{shown}")
 
 
