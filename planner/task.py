@@ -319,7 +319,9 @@ def _ik(task: Task, name: str, block: int, xyz, q_prev, arm: ArmModel, yaw=None)
     try:
         return solve_near(task.pose(xyz, yaw), q_prev, arm)
     except IKError as e:
-        raise PlanError(f"block {block}: waypoint {name!r} at {tuple(np.round(xyz, 4))} m: {e}") from e
+        err = PlanError(f"block {block}: waypoint {name!r} at ({', '.join(f'{float(x):.4f}' for x in xyz)}) m: {e}")
+        err.block, err.waypoint = block, name  # the facts, for a caller that points at its own copy of the task
+        raise err from e
 
 
 def build_plan(task: Task | None = None, arm: ArmModel = DEFAULT_ARM, *, check: bool = True,

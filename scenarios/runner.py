@@ -5,7 +5,6 @@ tests, sweeps and replays use the very same path.
 """
 from __future__ import annotations
 
-import json
 import math
 import platform
 import re
@@ -19,11 +18,13 @@ import numpy as np
 import planner
 from planner import DEFAULT_ARM, KinematicRobot, PlanError, RobotFault, build_plan, run_plan
 
+from . import rundir
 from .errors import ScenarioError
+from .files import atomic_write_json
 from .logs.format import read_log
 from .logs.record import record
 from .metrics import ExpectationResult, aggregate, check_expectations, evaluate, known_metrics, log_metrics
-from .schema import BACKENDS, Expectation, Scenario
+from .schema import BACKENDS, Expectation, Scenario, scenario_plan
 
 @dataclass
 class RunOutcome:
@@ -85,8 +86,8 @@ def make_robot(scn: Scenario, kind: str, *, port: str | None = None, gui: bool =
 
 
 def default_run_dir(scn: Scenario, backend: str) -> Path:
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{scn.name}-{backend}-{stamp}"
+    """``runs/<name>-<backend>-<UTC time>``, always under ``runs/`` whatever the scenario's name holds."""
+    return rundir.default_run_dir(scn.name, backend)
 
 
 def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None = None,
@@ -103,10 +104,17 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     kind = backend or scn.backend["kind"]
     t_wall = time.monotonic()
     check_expectations(scn)
-    plan = build_plan(scn.task, DEFAULT_ARM, control_period=scn.control_period)
+    plan = scenario_plan(scn)
     samples = plan.sample(scn.control_period)
     run_dir = Path(out) if out is not None else default_run_dir(scn, kind)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    with rundir.claim(run_dir):  # one run per folder; an earlier run's files are gone before this one writes
+        return _execute(scn, kind, plan, samples, run_dir, robot=robot, port=port, gui=gui, progress=progress,
+                        plots=plots, t_wall=t_wall)
+
+
+def _execute(scn: Scenario, kind: str, plan, samples, run_dir: Path, *, robot, port, gui, progress, plots,
+             t_wall) -> RunOutcome:
+    """The run itself, in a claimed run folder: connect, record, evaluate, plot, summarise."""
     log_path = run_dir / "log.csv"
     robot = robot if robot is not None else make_robot(scn, kind, port=port, gui=gui or scn.backend["gui"])
     meta = {"scenario": {"name": scn.name, "path": str(scn.path), "chain": [str(p) for p in scn.chain],
@@ -132,7 +140,7 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
         files["joints_plot"] = Path(plot_run(log, run_dir / "joints.png", expectations=results, samples=samples))
         files["cup_path_plot"] = Path(plot_cup_path(log, run_dir / "cup_path.png", planned=samples))
     outcome.wall_time = time.monotonic() - t_wall
-    (run_dir / "summary.json").write_text(json.dumps(outcome.to_dict(), indent=2, default=_jsonable))
+    atomic_write_json(run_dir / "summary.json", outcome.to_dict(), default=_jsonable)
     files["summary"] = run_dir / "summary.json"
     return outcome
 

@@ -482,3 +482,43 @@ def _from_twin(scn: Scenario, section: str, e, source: str) -> ScenarioFileError
         if line:
             return ScenarioFileError(f, key, msg, line)
     return ScenarioFileError(scn.path, key, msg, line_of(scn.path.read_text(encoding="utf-8"), section))
+
+
+#: the task key that places each waypoint, for an error about the waypoint
+WAYPOINT_KEYS = {"q0": "q0", "start": "picks", "lift": "lift_height", "A": "slot_a", "B": "slot_b",
+                 "lay": "lay_height", "end": "place_xy"}
+
+
+def scenario_plan(scn: Scenario, *, check: bool = True):
+    """The plan of a scenario's task, its errors pointing at the scenario's file, key and line.
+
+    A waypoint the arm cannot reach is reported at the task key that puts it
+    there (``task.lift_height`` for the lift point); a segment shorter than
+    one control period (an arrow barely longer than its vertical leg) is
+    refused naming the segment. A plan that breaks a limit raises
+    :class:`planner.LimitError` as :func:`planner.build_plan` does.
+    """
+    from planner import PlanError, build_plan
+    from planner.limits import raise_if_violated
+
+    def err(key, message):
+        for f in reversed(scn.chain):
+            line = line_of(f.read_text(encoding="utf-8"), key)
+            if line:
+                return ScenarioFileError(f, key, message, line)
+        return ScenarioFileError(scn.path, key, message)
+
+    try:
+        plan = build_plan(scn.task, DEFAULT_ARM, control_period=scn.control_period, check=False)
+    except PlanError as e:
+        wp = getattr(e, "waypoint", None)
+        raise err(f"task.{WAYPOINT_KEYS[wp]}" if wp in WAYPOINT_KEYS else "task", str(e)) from e
+    cp = scn.control_period
+    for seg in plan.segments:
+        if seg.duration < cp:
+            raise err("task.durations", f"block {seg.block}: segment {seg.name!r} lasts {seg.duration:.4g} s, "
+                                        f"less than one control period ({cp:g} s): lengthen its arrow or "
+                                        "shorten leg_time")
+    if check:
+        raise_if_violated(plan.check(cp), f"the plan of {scn.path}")
+    return plan

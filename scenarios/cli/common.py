@@ -45,3 +45,16 @@ def load_scenario(name):
     from ..schema import load_scenario as load
 
     return load(name)
+
+
+def incomplete_note(command: str, log, accept: bool) -> str | None:
+    """Print a note when ``log`` is not a whole run; the reason when that must fail the command
+    (not ``accept``), else None."""
+    from ..logs.format import incomplete_reason
+
+    why = incomplete_reason(log)
+    if why is None:
+        return None
+    print(f"{command}: {log.path} is an incomplete log: {why}" +
+          (" (accepted: --accept-incomplete)" if accept else "; --accept-incomplete to accept it"))
+    return None if accept else f"{log.path} is an incomplete log"

@@ -3,24 +3,26 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import EXIT_FAIL, EXIT_OK, ParagraphFormatter, is_log, load_scenario
+from .common import EXIT_FAIL, EXIT_OK, ParagraphFormatter, incomplete_note, is_log, load_scenario
 
 _FMT = ParagraphFormatter
 
 
 def cmd_check(args) -> int:
-    from planner import build_plan
-
     from ..gate import check_log, check_plan
     from ..logs.format import read_log
+    from ..schema import scenario_plan
 
+    incomplete = None
     if is_log(args.target):
-        report = check_log(read_log(args.target), measured="gate" if args.gate_measured else "report")
+        log = read_log(args.target)
+        incomplete = incomplete_note("rig check", log, args.accept_incomplete)
+        report = check_log(log, measured="gate" if args.gate_measured else "report")
         what = f"log {args.target}"
     else:
         scn = load_scenario(args.target)
         # check=False: the gate itself reports limit violations, with the rest, instead of refusing
-        plan = build_plan(scn.task, control_period=scn.control_period, check=False)
+        plan = scenario_plan(scn, check=False)
         report = check_plan(plan, control_period=scn.control_period)
         report.name = f"smoothness[{scn.name}]"
         what = f"the plan of scenario {scn.name} (not simulated)"
@@ -28,6 +30,9 @@ def cmd_check(args) -> int:
     print(report.text(verbose=args.verbose))
     if args.junit:
         print(f"JUnit report: {report.to_junit(args.junit)}")
+    if incomplete:
+        print(f"rig check: FAILED: {incomplete}")
+        return EXIT_FAIL
     return EXIT_OK if report.passed else EXIT_FAIL
 
 
@@ -45,4 +50,6 @@ def register(sub) -> None:
     p.add_argument("--junit", type=Path, metavar="FILE", help="also write a JUnit XML report for CI systems")
     p.add_argument("--gate-measured", action="store_true", help="let measured-data findings fail the gate")
     p.add_argument("--verbose", action="store_true", help="list every finding, not only failures")
+    p.add_argument("--accept-incomplete", action="store_true",
+                   help="check a log that is not a whole run (a fault, a killed run) without failing for it")
     p.set_defaults(func=cmd_check)

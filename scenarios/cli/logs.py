@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .common import EXIT_FAIL, EXIT_OK, ParagraphFormatter, tolerances
+from .common import EXIT_FAIL, EXIT_OK, ParagraphFormatter, incomplete_note, tolerances
 
 _FMT = ParagraphFormatter
 
@@ -16,6 +16,7 @@ def cmd_compare(args) -> int:
     from ..logs.plots import plot_compare
 
     a, b = read_log(args.a), read_log(args.b)
+    incomplete = [w for w in (incomplete_note("rig compare", x, args.accept_incomplete) for x in (a, b)) if w]
     res = compare_logs(a, b, max_latency=args.max_latency, tolerances=tolerances(args.tolerance),
                        kind=args.kind)
     out = Path(args.out) if args.out else b.path.parent
@@ -24,6 +25,9 @@ def cmd_compare(args) -> int:
     plot = plot_compare(a, b, res, out / "compare.png")
     print(res.table())
     print(f"\nwritten: {out / 'compare.json'}, {plot}")
+    if incomplete:
+        print(f"rig compare: FAILED: {'; '.join(incomplete)}")
+        return EXIT_FAIL
     return EXIT_OK if res.passed else EXIT_FAIL
 
 
@@ -146,6 +150,8 @@ def add_compare(sub) -> None:
     p.add_argument("--max-latency", type=float, default=0.5, metavar="S", help="latency search window (s)")
     p.add_argument("--kind", choices=["q", "q_cmd"], default="q", help="compare measured (q) or commanded joints")
     p.add_argument("--out", type=Path, help="folder for compare.json and compare.png")
+    p.add_argument("--accept-incomplete", action="store_true",
+                   help="compare logs that are not whole runs (a fault, a killed run) without failing for it")
     p.set_defaults(func=cmd_compare)
 
 

@@ -16,10 +16,13 @@ def cmd_plan(args) -> int:
 
     if args.scenario in (None, "default"):
         task, label, dt = default_task(), "the default task (the seed's fixed plan)", 0.01
+        plan = build_plan(task, control_period=dt, check=False)
     else:
+        from ..schema import scenario_plan
+
         scn = load_scenario(args.scenario)
         task, label, dt = scn.task, f"scenario {scn.name} ({scn.path})", scn.control_period
-    plan = build_plan(task, control_period=dt, check=False)
+        plan = scenario_plan(scn, check=False)
     violations = plan.check(dt)
     rows = plan.summary(dt)
     out = sys.stdout

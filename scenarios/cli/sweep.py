@@ -59,9 +59,23 @@ def _positive_float(text: str) -> float:
 
 
 def cmd_sweep(args) -> int:
+    from ..progress import Progress
     from ..sweep import default_out, load_sweep, run_sweep, summary_text
 
-    sweep = load_sweep(args.sweep, backend=args.backend)
+    bar = None
+
+    def progress(done, total):  # building every run's scenario takes a while for a big sweep: say so
+        nonlocal bar
+        if bar is None and total >= 500 and not args.quiet:
+            bar = Progress(total, "checking runs", scale=1, unit="runs")
+        if bar is not None:
+            bar.update(done)
+
+    try:
+        sweep = load_sweep(args.sweep, backend=args.backend, confirmed=args.yes or args.dry_run, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
     if args.dry_run:
         print(f"sweep {sweep.name}: {len(sweep.runs)} runs of {sweep.base} ({sweep.base_path}) on {sweep.backend}")
         for a in sweep.axes:
@@ -104,5 +118,7 @@ def register(sub) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the heatmap and the metric plot")
     p.add_argument("--dry-run", action="store_true", help="check the sweep file and list the axes; run nothing")
     p.add_argument("--json", action="store_true", help="with --dry-run: print every run's parameters as JSON")
+    p.add_argument("--yes", action="store_true",
+                   help="go ahead with a sweep of more than 10000 runs (without it such a sweep is refused)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)

@@ -72,7 +72,9 @@ class LogWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.meta_path = meta_path_for(self.path)
-        self.metadata = {"log_format": LOG_FORMAT_VERSION, "units": UNITS, **(metadata or {})}
+        # ``complete`` is always there: false until close() says otherwise, so a run killed at any
+        # point leaves metadata that says its log is incomplete
+        self.metadata = {"log_format": LOG_FORMAT_VERSION, "units": UNITS, **(metadata or {}), "complete": False}
         self.flush_interval = float(flush_interval)
         self.parquet = parquet
         self._file = open(self.path, "w", newline="")
@@ -130,24 +132,44 @@ class LogWriter:
         """Write what is buffered, whole rows in one write, and push it to disk."""
         self._drain()
         text = self._buf.getvalue()
-        if text:
-            self._file.write(text)
-            self._buf.seek(0)
-            self._buf.truncate()
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        try:
+            if text:
+                self._file.write(text)
+                self._buf.seek(0)
+                self._buf.truncate()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        except OSError as e:  # a full disk, a lost mount: say which file
+            raise OSError(e.errno, e.strerror, str(self.path)) from e
         self._last_flush = time.monotonic()
 
     def close(self, **final_metadata) -> None:
-        """Flush, close and write the final metadata (and the Parquet copy if asked and possible)."""
+        """Flush, close, write the Parquet copy (if asked and possible) and the final metadata, last.
+
+        The metadata is written last and atomically, so ``complete: true`` is
+        never seen beside a log that is not whole. Where the flush fails (a
+        full disk) the metadata still says ``complete: false`` with the
+        error, and the error is raised.
+        """
         if self._file.closed:
             return
-        self.flush()
+        complete = final_metadata.pop("complete", True)
+        try:
+            self.flush()
+        except OSError as e:
+            try:
+                self._file.close()
+            except OSError:
+                pass  # the same error again, from the file's own buffer
+            self.write_metadata(rows=self.rows, complete=False, error=f"{type(e).__name__}: {e}")
+            raise
         self._file.close()
-        self.write_metadata(rows=self.rows, complete=final_metadata.pop("complete", True), **final_metadata)
+        final = {"rows": self.rows, **final_metadata, "complete": bool(complete)}
         if self.parquet and self.rows and parquet_available():
             log = read_log(self.path)
+            log.meta.update(final)  # the copy carries the final metadata
             write_parquet(log, self.path.with_suffix(".parquet"))
+        self.write_metadata(**final)
 
     def __enter__(self):
         return self
@@ -234,9 +256,12 @@ def resolve_log_path(path) -> Path:
     """A log file, or a run folder holding ``log.parquet`` / ``log.csv``."""
     p = Path(path)
     if p.is_dir():
-        for name in ("log.parquet", "log.csv"):
-            if (p / name).exists():
-                return p / name
+        csv_, pq = p / "log.csv", p / "log.parquet"
+        if pq.exists() and csv_.exists() and csv_.stat().st_mtime > pq.stat().st_mtime:
+            return csv_  # the Parquet copy is of an earlier run: the CSV is the log
+        for found in (pq, csv_):
+            if found.exists():
+                return found
         raise LogError(f"{p}: folder holds no log.csv or log.parquet")
     if not p.exists():
         raise LogError(f"{p}: no such log file")
@@ -286,6 +311,27 @@ def read_log(path, *, validate: bool = True) -> Log:
     if validate:
         validate_log(log)
     return log
+
+
+def incomplete_reason(log: Log) -> str | None:
+    """Why ``log`` is not the whole run (None when it is, or when nothing says: a log without metadata).
+
+    A rig log's metadata says ``complete`` from its first row on and true
+    only once the run ended normally; a run stopped by a fault, killed, or
+    short of disk leaves it false (or, from an older rig, missing).
+    """
+    meta = log.meta
+    if meta.get("partial_last_row_dropped"):
+        return "its last row was cut off mid-write (the run was killed)"
+    if not meta or "log_format" not in meta:
+        return None
+    if "complete" not in meta:
+        return "its metadata has no 'complete' key (the run was killed before it ended)"
+    if meta["complete"] is not True:
+        fault = (meta.get("fault") or {}).get("message") if isinstance(meta.get("fault"), dict) else None
+        why = f"the run stopped on a fault: {fault}" if fault else meta.get("error") or "the run did not end"
+        return f"its metadata says complete: false ({why}; {meta.get('rows', '?')} rows)"
+    return None
 
 
 def validate_log(log: Log) -> None:

@@ -42,7 +42,8 @@ def _set(d: dict, path: tuple, value) -> None:
     d[path[-1]] = copy.deepcopy(value)
 
 
-def _expand(sweep: Sweep, f: _File) -> list[SweepRun]:
+def _expand(sweep: Sweep, f: _File, progress=None) -> list[SweepRun]:
+    """Every run of the sweep, its scenario built and checked; ``progress(done, total)`` as they are."""
     grid = [a for a in sweep.axes if a.section == "grid"]
     rnd = [a for a in sweep.axes if a.section == "random"]
     draws = {a.key: _draw(a, sweep.seed, sweep.n_random) for a in rnd}
@@ -56,6 +57,8 @@ def _expand(sweep: Sweep, f: _File) -> list[SweepRun]:
                 params[a.key] = draws[a.key][d]
             params = {a.key: params[a.key] for a in sweep.axes}  # file order
             runs.append(_build_run(sweep, f, len(runs), params, cache))
+            if progress is not None:
+                progress(len(runs), len(combos) * max(sweep.n_random, 1))
     ids = {}
     for r in runs:
         if r.run_id in ids:

@@ -13,6 +13,11 @@ from .expand import _expand
 from .spec import (AXIS_SECTIONS, DISTS, FAULT_KEY, FAULTS, GRID_RANGE_KEYS, REPORT_KEYS, SWEEP_BACKENDS, SWEEP_KEYS,
                    Axis, Sweep, SweepFileError, _File, sweep_library, sweep_library_dir)
 
+#: Sizes a sweep may ask for, checked before anything is expanded: values on one grid axis, runs in
+#: all (refused above), and runs that need the user's yes (``rig sweep --yes``).
+MAX_AXIS_VALUES = 100_000
+MAX_SWEEP_RUNS = 100_000
+CONFIRM_RUNS = 10_000
 _KEY = re.compile(r"^(?P<path>[A-Za-z_][\w-]*(?:\.[A-Za-z_][\w-]*)*)(?:\[(?P<idx>[^\]]*)\])?$")
 _JOINT = re.compile(r"^joint(\d+)$")
 
@@ -127,6 +132,8 @@ def _grid_values(f: _File, key: str, spec) -> tuple:
             n = spec["num"]
             if isinstance(n, bool) or not isinstance(n, int) or n < 1:
                 raise f.error("grid", key, f"num: expected a whole number >= 1, got {n!r}")
+            if n > MAX_AXIS_VALUES:
+                raise f.error("grid", key, f"num: {n} values; at most {MAX_AXIS_VALUES} on one axis")
             vals = np.linspace(a, b, n)
         else:
             s = spec["step"]
@@ -134,9 +141,10 @@ def _grid_values(f: _File, key: str, spec) -> tuple:
                 raise f.error("grid", key, f"step: expected a positive number, got {s!r}")
             if b < a:
                 raise f.error("grid", key, f"stop {b} is below start {a}; a range counts upwards")
+            count = (b - a) / s + 1
+            if not count <= MAX_AXIS_VALUES:
+                raise f.error("grid", key, f"step: {count:.4g} values; at most {MAX_AXIS_VALUES} on one axis")
             n = int(math.floor((b - a) / s + 1e-9)) + 1
-            if n > 100_000:
-                raise f.error("grid", key, f"{n} values; that is too many for one axis")
             vals = a + s * np.arange(n)
         return tuple(float(round(v, 12)) for v in vals)
     raise f.error("grid", key, f"expected a list of values or a range {{start, stop, step}}, got {spec!r}")
@@ -186,11 +194,14 @@ def _dist(f: _File, key: str, spec) -> dict:
     return out
 
 
-def load_sweep(path, *, backend: str | None = None) -> Sweep:
+def load_sweep(path, *, backend: str | None = None, confirmed: bool = True, progress=None) -> Sweep:
     """Read and validate a sweep file, expand every run and build each run's scenario once.
 
     ``backend`` overrides the file's. Raises :class:`SweepFileError` naming
     the sweep file, the line and the key of anything wrong, before any run.
+    The number of runs is bounded before anything is expanded: more than
+    :data:`MAX_SWEEP_RUNS` is refused, more than :data:`CONFIRM_RUNS` needs
+    ``confirmed``. ``progress(done, total)`` is called as runs are built.
     """
     from ..schema import parse_expectations
 
@@ -213,9 +224,25 @@ def load_sweep(path, *, backend: str | None = None) -> Sweep:
 
     sweep = Sweep(path=path.resolve(), **head, axes=axes, n_random=n_random, expect=expect, report=report,
                   text=f.text)
-    sweep.runs = _expand(sweep, f)
+    _check_count(f, axes, n_random, confirmed)
+    sweep.runs = _expand(sweep, f, progress)
     _check_metrics(sweep, f)
     return sweep
+
+
+def count_runs(axes: list[Axis], n_random: int) -> int:
+    """How many runs the axes make: the grid's product times the random draws."""
+    return math.prod(len(a.values) for a in axes if a.section == "grid") * max(n_random, 1)
+
+
+def _check_count(f: _File, axes: list[Axis], n_random: int, confirmed: bool) -> None:
+    n = count_runs(axes, n_random)
+    key = ("grid", axes[0].key) if axes[0].section == "grid" else ("random", "n")
+    if n > MAX_SWEEP_RUNS:
+        raise f.error(*key, f"the sweep makes {n} runs; at most {MAX_SWEEP_RUNS}: split it or use fewer values")
+    if n > CONFIRM_RUNS and not confirmed:
+        raise f.error(*key, f"the sweep makes {n} runs, more than {CONFIRM_RUNS}: pass --yes to go ahead "
+                            "(--dry-run shows the axes)")
 
 
 def _find_file(path: Path) -> Path:
@@ -282,6 +309,8 @@ def _axes(f: _File, data: dict) -> tuple[list[Axis], int]:
             raise f.error("random", "n", "missing: how many random draws (n = 20)")
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise f.error("random", "n", f"expected a whole number of draws >= 1, got {n!r}")
+        if n > MAX_SWEEP_RUNS:
+            raise f.error("random", "n", f"{n} draws; at most {MAX_SWEEP_RUNS}")
         if not rnd:
             raise f.error("random", "n", "draws of nothing: add a random axis, e.g. "
                                          "\"scene.block_mass\" = {dist = \"uniform\", low = 0.04, high = 0.1}")

@@ -1,0 +1,291 @@
+"""Issue 14's repros: every hostile input gets one ``rig:`` line and exit 1 or 2, never a traceback;
+sizes are bounded before anything is allocated; a run folder belongs to one run.
+
+Each test runs ``scenarios.cli.main.main()`` in this process (the command a
+user types, without a subprocess) unless it needs two processes or a kill.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from helpers import ROOT
+from scenarios.cli.main import main
+
+SEED = 'extends = "seed_fixed"\n'
+
+
+def rig_main(capsys, *args):
+    """``(exit code, stdout, stderr)`` of ``rig ARGS`` run in this process."""
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def scenario(tmp_path, body: str, name="s.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(SEED + body, encoding="utf-8")
+    return p
+
+
+def assert_one_line(err: str, *words):
+    assert "Traceback" not in err, err
+    lines = [ln for ln in err.splitlines() if ln.startswith("rig:")]
+    assert len(lines) == 1, err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+# ----------------------------------------------------------------------------- bugs 1-4: sizes and types
+@pytest.mark.parametrize("body, words", [
+    ("[task.durations]\nline = 1e-9\n", ["task.durations.line", "0.02", "s.toml:3"]),         # bug 1
+    ("[task]\nleg_time = 1e-9\n", ["task.leg_time", "0.02", "s.toml:3"]),                   # bug 1
+    ("[task.durations]\nto_q0 = 1e9\n", ["task.durations.to_q0", "600"]),                   # bug 2
+    ("[task]\nline_samples = 100000000000\n", ["task.line_samples", "100000"]),             # bug 3
+    ("[scene]\nblocks = \"two\"\n", ["scene.blocks", "'two'", "s.toml:3"]),                # bug 4
+    ("[timing]\ncontrol_period = 100.0\n", ["timing.control_period", "0.1"]),
+    ("[timing]\ncontrol_period = 0.001\nphysics_step = 0.00001\n", ["timing.physics_step", "0.0001"]),
+])
+def test_hostile_sizes_and_types_are_bad_input_naming_key_and_bound(tmp_path, capsys, body, words):
+    code, _, err = rig_main(capsys, "plan", scenario(tmp_path, body))
+    assert code == 2
+    assert_one_line(err, *words)
+
+
+def test_a_plan_of_too_many_ticks_is_refused_before_it_is_sampled(tmp_path, capsys):
+    body = "[timing]\ncontrol_period = 0.001\nphysics_step = 0.001\n[task.durations]\n" + \
+        "".join(f"{k} = 500\n" for k in ("to_start", "grip", "to_a", "line", "to_end", "release", "to_q0"))
+    code, _, err = rig_main(capsys, "plan", scenario(tmp_path, body))
+    assert code == 2
+    assert_one_line(err, "task.durations", "2000000 ticks")
+
+
+def test_a_segment_shorter_than_a_tick_is_refused_naming_it(tmp_path, capsys):
+    # to_a 1.005 s with its 1 s vertical leg leaves 5 ms for the rest of the arrow: less than a 10 ms tick
+    code, _, err = rig_main(capsys, "plan", scenario(tmp_path, "[task.durations]\nto_a = 1.005\n"))
+    assert code == 2
+    assert_one_line(err, "segment", "lift->A", "control period")
+
+
+def test_plan_messages_carry_no_numpy_reprs(tmp_path, capsys):
+    code, _, err = rig_main(capsys, "plan", scenario(tmp_path, "[task]\nq0_deg = [400, 0, 0, 0, 0, 0]\n"))
+    assert code == 2
+    line = assert_one_line(err, "task.q0_deg", "joint 1", "400.0 deg", "s.toml:3")
+    assert "np.float64" not in line
+    code, _, err = rig_main(capsys, "plan", scenario(tmp_path, "[task]\nlift_height = 10.0\n"))
+    assert code == 2
+    line = assert_one_line(err, "s.toml", "task.lift_height", "out of reach")
+    assert "np.float64" not in line
+
+
+# ----------------------------------------------------------------------------- scenario files
+def test_extends_of_a_missing_parent_names_the_file_and_line(tmp_path, capsys):
+    p = tmp_path / "child.toml"
+    p.write_text('name = "c"\nextends = "no_such_parent.toml"\n', encoding="utf-8")
+    code, _, err = rig_main(capsys, "plan", p)
+    assert code == 2
+    assert_one_line(err, "child.toml:2", "extends", "no_such_parent.toml")
+
+
+def test_an_empty_scenario_file_is_bad_input_not_the_default_task(tmp_path, capsys):
+    p = tmp_path / "empty.toml"
+    p.write_bytes(b"")
+    code, _, err = rig_main(capsys, "run", p, "--backend", "kinematic", "--out", tmp_path / "r")
+    assert code == 2
+    assert_one_line(err, "empty.toml", "empty")
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_byte_order_mark_is_named(tmp_path, capsys):
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + SEED.encode())
+    code, _, err = rig_main(capsys, "plan", p)
+    assert code == 2
+    assert_one_line(err, "bom.toml:1", "byte order mark")
+
+
+# ----------------------------------------------------------------------------- one meaning of a broken limit
+def test_a_broken_limit_exits_1_in_plan_check_and_run(tmp_path, capsys):
+    p = scenario(tmp_path, "[task.durations]\nline = 0.3\n")
+    assert rig_main(capsys, "plan", p)[0] == 1
+    assert rig_main(capsys, "check", p)[0] == 1
+    code, _, err = rig_main(capsys, "run", p, "--backend", "kinematic", "--out", tmp_path / "r", "--quiet")
+    assert code == 1
+    assert_one_line(err, "limit broken")
+
+
+# ----------------------------------------------------------------------------- import (bugs 5-7)
+def test_import_of_a_csv_with_a_header_and_no_rows(tmp_path, capsys):  # bug 5
+    f = tmp_path / "h.csv"
+    f.write_text("t,q1,q2,q3,q4,q5,q6\n")
+    code, _, err = rig_main(capsys, "import", f)
+    assert code == 2
+    assert_one_line(err, "h.csv", "no data rows")
+
+
+def test_import_names_the_file_line_past_blank_lines(tmp_path, capsys):  # bug 6
+    lines = ["t,q1,q2,q3,q4,q5,q6"] + [f"{i * 0.01:.2f},0,0,0,0,0,0" for i in range(105)]
+    lines.insert(10, "")
+    lines.insert(20, "")
+    lines[102] = lines[102].replace(",0,0,0,0,0,0", ",nan,0,0,0,0,0")  # file line 103
+    f = tmp_path / "n.csv"
+    f.write_text("\n".join(lines) + "\n")
+    code, _, err = rig_main(capsys, "import", f, "--out", tmp_path / "o")
+    assert code == 2
+    assert_one_line(err, "row 99 (line 103)", "'q1'")
+
+
+@pytest.mark.parametrize("value", ["5", '";;"', '""'])
+def test_import_delimiter_of_the_wrong_type_or_length(tmp_path, capsys, value):  # bug 7
+    m = tmp_path / "m.toml"
+    m.write_text(f"delimiter = {value}\n")
+    f = tmp_path / "x.csv"
+    f.write_text("t,q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0,0\n")
+    code, _, err = rig_main(capsys, "import", f, "--map", m)
+    assert code == 2
+    assert_one_line(err, "m.toml", "delimiter", "one character")
+
+
+# ----------------------------------------------------------------------------- the run folder (bugs 9-13)
+def test_out_naming_a_file_is_bad_input(tmp_path, capsys):  # bug 11
+    f = tmp_path / "afile"
+    f.write_text("mine")
+    code, _, err = rig_main(capsys, "run", "--backend", "kinematic", "--out", f, "--quiet")
+    assert code == 2
+    assert_one_line(err, "afile", "not a folder")
+    assert f.read_text() == "mine"
+
+
+def test_what_the_system_refuses_is_one_line_naming_the_path(tmp_path, capsys):  # bug 12 (a path it refuses)
+    code, _, err = rig_main(capsys, "run", "--backend", "kinematic", "--out", "/proc/rig-no-such/x", "--quiet")
+    assert code == 2
+    assert_one_line(err, "/proc/rig-no-such")
+    f = tmp_path / "x.csv"
+    f.write_text("t,q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0,0\n0.01,0,0,0,0,0,0\n")
+    code, _, err = rig_main(capsys, "import", f, "--rad", "--out", "/proc/rig-no-such/log.csv")
+    assert code == 2
+    assert_one_line(err, "/proc/rig-no-such")
+
+
+def test_a_full_disk_is_one_line_and_the_metadata_says_incomplete(tmp_path, capsys):  # bug 12 (disk full)
+    d = tmp_path / "full"
+    d.mkdir()
+    (d / "log.csv").symlink_to("/dev/full")  # every write to the log fails with ENOSPC
+    code, _, err = rig_main(capsys, "run", "--backend", "kinematic", "--out", d, "--quiet", "--no-plots")
+    assert code == 2
+    assert_one_line(err, "log.csv", "No space left on device")
+    meta = json.loads((d / "log.meta.json").read_text())
+    assert meta["complete"] is False and "No space left" in meta["error"]
+
+
+@pytest.mark.parametrize("name", ["../../escaped/evil", "/tmp/rig-abs-evil"])
+def test_a_run_name_never_leaves_runs(tmp_path, capsys, monkeypatch, name):  # bug 13
+    monkeypatch.chdir(tmp_path)
+    p = tmp_path / "a" / "b" / "evil.toml"
+    p.parent.mkdir(parents=True)
+    p.write_text(SEED + f'name = "{name}"\n[task]\npicks = [[0.40, 0.12]]\n')
+    code, _, _ = rig_main(capsys, "run", p, "--backend", "kinematic", "--quiet", "--no-plots")
+    assert code == 0
+    runs = tmp_path / "runs"
+    made = [q for q in runs.iterdir()]
+    assert len(made) == 1 and (made[0] / "log.csv").exists()
+    assert not (tmp_path / "escaped").exists() and not Path("/tmp/rig-abs-evil-kinematic").exists()
+    assert not list(Path("/tmp").glob("rig-abs-evil*"))
+
+
+def _rig_cmd(*args):
+    return [sys.executable, "-c", "import sys; from scenarios.cli.main import main; sys.exit(main())", *map(str, args)]
+
+
+def _env():
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+
+
+def _wait_for(run_dir: Path, pid: int, timeout=120):
+    """Until process ``pid`` holds ``run_dir`` and its log has grown past its first rows."""
+    from scenarios.rundir import LOCK_NAME
+
+    def started():
+        try:
+            holder = (run_dir / LOCK_NAME).read_text()
+            meta = json.loads((run_dir / "log.meta.json").read_text())
+            return f"pid {pid} " in holder and meta["complete"] is False and \
+                (run_dir / "log.csv").stat().st_size > 20000
+        except (OSError, ValueError, KeyError):
+            return False
+
+    t0 = time.monotonic()
+    while not started():
+        assert time.monotonic() - t0 < timeout, f"{run_dir}: the run of pid {pid} never started"
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_a_second_run_into_a_held_folder_fails_at_once_naming_the_holder(tmp_path, capsys):  # bug 9
+    d = tmp_path / "D"
+    first = subprocess.Popen(_rig_cmd("run", "--backend", "kinematic", "--out", d, "--quiet", "--no-plots"),
+                             env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for(d, first.pid)
+        code, _, err = rig_main(capsys, "run", "--backend", "kinematic", "--out", d, "--quiet", "--no-plots")
+        assert code == 2
+        assert_one_line(err, str(d), "another run", f"pid {first.pid}")
+    finally:
+        assert first.wait(timeout=300) == 0, first.stderr.read()
+    meta = json.loads((d / "log.meta.json").read_text())
+    assert meta["complete"] is True and meta["rows"] == 3701  # one run's rows, not two runs' interleaved
+
+
+@pytest.mark.slow
+def test_a_killed_run_never_leaves_an_earlier_runs_files_to_be_checked(tmp_path, capsys):  # bug 10
+    d = tmp_path / "D"
+    assert rig_main(capsys, "run", "--backend", "kinematic", "--out", d, "--quiet")[0] == 0
+    assert (d / "log.parquet").exists() and (d / "joints.png").exists()
+    second = subprocess.Popen(_rig_cmd("run", "--backend", "kinematic", "--out", d, "--quiet", "--no-plots"),
+                              env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_for(d, second.pid)
+    second.send_signal(signal.SIGKILL)
+    second.wait()
+    assert not (d / "log.parquet").exists() and not (d / "joints.png").exists()
+    meta = json.loads((d / "log.meta.json").read_text())
+    assert meta["complete"] is False  # present from the first row on
+    code, out, _ = rig_main(capsys, "check", d)
+    assert code == 1
+    assert "incomplete log" in out
+    code, out, _ = rig_main(capsys, "check", d, "--accept-incomplete")
+    assert "accepted" in out
+    code, out, _ = rig_main(capsys, "compare", d, d, "--out", tmp_path / "cmp")
+    assert code == 1 and "incomplete log" in out
+
+
+# ----------------------------------------------------------------------------- a bug is a bug: exit 3
+def test_an_unexpected_exception_prints_its_traceback_and_exits_3(capsys, monkeypatch):
+    import scenarios.cli.run as run_cmd
+
+    def broken(args):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(run_cmd, "cmd_list", broken)
+    code, _, err = rig_main(capsys, "list")
+    # cmd_list was bound at registration: patch the parser's default instead
+    if code == 0:
+        from scenarios.cli import main as m
+
+        ap = m.build_parser()
+        monkeypatch.setattr(m, "build_parser", lambda: ap)
+        ap._subparsers._group_actions[0].choices["list"].set_defaults(func=broken)
+        code, _, err = rig_main(capsys, "list")
+    assert code == 3
+    assert "Traceback" in err and "ZeroDivisionError: a bug" in err and "bug of the rig" in err
+
+
+def test_debug_adds_the_traceback_to_an_error(tmp_path, capsys):
+    p = scenario(tmp_path, "[task]\nline_samples = 100000000000\n")
+    code, _, err = rig_main(capsys, "--debug", "plan", p)
+    assert code == 2 and "Traceback" in err and err.strip().splitlines()[-1].startswith("rig: error:")
