@@ -38,6 +38,11 @@ OVERHEAD = HEADER_SIZE + 2  # + CRC
 MAX_FRAME = OVERHEAD + MAX_PAYLOAD
 MAX_FIRMWARE_ID = 32
 URAD = 1e-6
+#: The serial link's own metrics of a run (:meth:`hardware.serial_robot.SerialRobot.metrics`), so that a
+#: scenario can bound them (``[expect] feedback_misses <= 5``): ticks whose FEEDBACK did not come in
+#: time, the most in a row, sequence numbers missing from the firmware's frames, frames that failed
+#: their CRC or length, FEEDBACK frames that answered an older setpoint.
+LINK_METRICS = ("feedback_misses", "max_consecutive_misses", "link_gaps", "crc_errors", "late_frames")
 
 # Message types. Host -> firmware below 0x40, firmware -> host from 0x80.
 HELLO = 0x01
@@ -173,7 +178,10 @@ class FrameParser:
     length discards only the first sync byte, so a good frame that starts
     inside the bad one is still found. While the frame at the head of the
     buffer is incomplete, a complete valid frame further on proves the head
-    was noise and is delivered at once (no waiting for a bogus length).
+    was noise and is delivered at once (no waiting for a bogus length),
+    unless that frame lies inside the head's payload and the head has a
+    known message type: then it may be bytes of the head's payload that look
+    like a frame, and the head is waited for (its CRC then decides).
 
     Counters: ``frames`` (good frames), ``crc_errors``, ``length_errors``,
     ``bytes_skipped`` (garbage and discarded candidates), ``gaps`` (missing
@@ -253,9 +261,13 @@ class FrameParser:
                 del buf[:1]
                 continue
             # head candidate incomplete: is there a complete valid frame further on?
+            head_end = OVERHEAD + (buf[5] | (buf[6] << 8)) if len(buf) >= HEADER_SIZE else len(buf)
+            head_typed = len(buf) >= HEADER_SIZE and buf[3] in TYPE_NAMES
             j = buf.find(SYNC, 1)
             while j >= 0:
                 later = self._check(j)
+                if isinstance(later, Frame) and head_typed and j + later.size <= head_end:
+                    later = None  # inside a plausible head's payload: not proof that the head is noise
                 if isinstance(later, Frame):
                     self.bytes_skipped += j
                     del buf[:j]

@@ -132,6 +132,17 @@ class SerialRobot(Robot):
                 "bytes_in": self.bytes_in, "bytes_skipped": p.bytes_skipped, "overruns": self.overruns,
                 "max_consecutive_misses": self.max_consecutive_misses}
 
+    @classmethod
+    def metric_names(cls, n_blocks: int) -> frozenset:
+        return frozenset(P.LINK_METRICS)
+
+    def metrics(self) -> dict:
+        """The link's health over the run (:data:`hardware.protocol.LINK_METRICS`), for ``[expect]``."""
+        p = self._parser
+        return {"feedback_misses": float(self.timeouts), "max_consecutive_misses": float(self.max_consecutive_misses),
+                "link_gaps": float(p.gaps), "crc_errors": float(p.crc_errors + p.length_errors),
+                "late_frames": float(self.late_frames)}
+
     # ------------------------------------------------------------------ port
     @property
     def connected(self) -> bool:
@@ -217,9 +228,10 @@ class SerialRobot(Robot):
             if bits & P.FAULT_WATCHDOG:
                 raise self._fault("watchdog", f"{where} reports the firmware watchdog fault ({names}): it saw no "
                                   f"SETPOINT for {self.hello.watchdog_ms} ms and holds position with the suction "
-                                  "as it was; clear it before the next run (clear_faults=True)")
-            raise self._fault("fault_bits", f"{where} reports firmware fault bits 0x{bits:04X} ({names}); "
-                              "the firmware holds position, clear the cause and then the fault")
+                                  f"as it was; check the arm, then clear it: rig clear-faults --port {self.url}")
+            raise self._fault("fault_bits", f"{where} reports firmware fault bits 0x{bits:04X} ({names}); the "
+                              "firmware holds position: clear the cause, then the fault (rig clear-faults --port "
+                              f"{self.url})")
 
     def _dispatch(self, msg):
         """Apply one message from the firmware during a run."""
@@ -323,15 +335,15 @@ class SerialRobot(Robot):
             names = ", ".join(P.fault_names(fb.faults))
             if not self.clear_faults:
                 raise self._fault("fault_latched", f"the firmware has latched fault(s) {names} and refuses a new "
-                                  "run until they are cleared: check the arm, then connect with "
-                                  "clear_faults=True (rig run ... --clear-faults)")
+                                  f"run until they are cleared: check the arm, then run rig clear-faults --port "
+                                  f"{self.url} (or connect with clear_faults=True)")
             self._request(P.Empty(P.CLEAR_FAULT), "CLEAR_FAULT", self._is_ack(P.CLEAR_FAULT), self.handshake_timeout)
             fb = self._request(P.Empty(P.GET_FEEDBACK), "GET_FEEDBACK", lambda r, s: isinstance(r, P.FeedbackMsg),
                                self.handshake_timeout, retries=1)
         ack = self._request(P.Empty(P.ENABLE), "ENABLE", self._is_ack(P.ENABLE), self.handshake_timeout)
         if ack.status == P.ST_FAULT_LATCHED:
-            raise self._fault("fault_latched", "the firmware refused ENABLE: a fault is latched; connect with "
-                              "clear_faults=True after checking the arm")
+            raise self._fault("fault_latched", f"the firmware refused ENABLE: a fault is latched; check the arm, "
+                              f"then run rig clear-faults --port {self.url} (or connect with clear_faults=True)")
         if ack.status != P.ST_OK:
             raise self._fault("refused", f"the firmware refused ENABLE: {ack.status_name}")
         self._fb = fb
@@ -406,6 +418,29 @@ class SerialRobot(Robot):
         return self._fault("feedback_timeout", f"{what}: the firmware is alive ({frames} frames, e.g. "
                            f"heartbeats) but its FEEDBACK frames are lost ({gaps} sequence numbers missing, "
                            f"{crc} CRC errors)")
+
+    def latched_faults(self) -> tuple:
+        """Open the port and ask the firmware (HELLO, GET_FEEDBACK) which faults it has latched, without
+        enabling torque; the port stays open for :meth:`clear_fault`. The names, () when none."""
+        if self._ser is None:
+            self._reset_counters()
+            self._rx = queue.Queue()
+            self._ser = self._open()
+            stop = threading.Event()
+            self._reader_stop = stop
+            self._reader = threading.Thread(target=self._reader_loop, args=(self._ser, stop),
+                                            name=f"serial reader {self.url}", daemon=True)
+            self._reader.start()
+            try:
+                self.hello = self._request(P.Hello(N_JOINTS, self.watchdog_ms), "HELLO",
+                                           lambda r, s: isinstance(r, P.HelloReply), self.handshake_timeout,
+                                           retries=2)
+            except BaseException:
+                self.close()
+                raise
+        fb = self._request(P.Empty(P.GET_FEEDBACK), "GET_FEEDBACK", lambda r, s: isinstance(r, P.FeedbackMsg),
+                           self.handshake_timeout, retries=1)
+        return P.fault_names(fb.faults)
 
     def clear_fault(self) -> None:
         """Send CLEAR_FAULT (after checking the arm) without a full reconnect."""

@@ -116,7 +116,9 @@ def backend_metric_names(n_blocks: int) -> set:
     from planner import KinematicRobot
     from twin.metric_names import metric_names as twin_metric_names
 
-    return set(KinematicRobot.metric_names(n_blocks)) | set(twin_metric_names(n_blocks))
+    from hardware.protocol import LINK_METRICS  # the serial link's own (SerialRobot.metric_names)
+
+    return set(KinematicRobot.metric_names(n_blocks)) | set(twin_metric_names(n_blocks)) | set(LINK_METRICS)
 
 
 def known_metrics(n_blocks: int) -> set:

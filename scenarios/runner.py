@@ -130,8 +130,9 @@ def _execute(scn: Scenario, kind: str, plan, samples, run_dir: Path, *, robot, p
     log = read_log(log_path)
     metrics.update(log_metrics(log))
     metrics = aggregate(metrics)
+    # after a fault nothing is judged: the run did not do what the expectations are about
     results = evaluate(scn.expect, metrics, kind) if fault is None else \
-        [ExpectationResult(e, metrics.get(e.metric), False) for e in scn.expect]
+        [ExpectationResult(e, None, None) for e in scn.expect]
     outcome = RunOutcome(scenario=scn.name, backend=kind, run_dir=run_dir, log_path=log_path, metrics=metrics,
                          expectations=results, fault=fault, files=files)
     if plots:

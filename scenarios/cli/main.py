@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import gate, logs, run, sweep
+from . import faults, gate, logs, run, sweep
 from .common import EXIT_BAD_INPUT, EXIT_BUG, EXIT_FAIL, EXIT_OK
 
 DESCRIPTION = """\
@@ -37,6 +37,7 @@ examples:
   rig compare runs/a runs/b --tolerance cup_rms_mm=2
   rig sweep joint_torque_sag --workers 2  where weak motors start to fail
   rig emulate --ideal                     a firmware emulator on a pty
+  rig clear-faults --port /dev/ttyUSB0    clear a latched watchdog trip, after checking the arm
 """
 
 
@@ -58,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--debug", action="store_true",
                     help="print the traceback of an error too (a bug's traceback is always printed)")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-    for module in (run, gate, logs, sweep, _emulate()):  # the order of `rig --help`
+    for module in (run, gate, logs, sweep, _emulate(), faults):  # the order of `rig --help`
         if module is not None:
             module.register(sub)
     return ap

@@ -98,6 +98,9 @@ def print_outcome(o, out=sys.stdout) -> None:
     if o.expectations:
         w = max(len(str(e.expectation)) for e in o.expectations)
         for e in o.expectations:
+            if o.fault:
+                out.write(f"  [n/e]  {str(e.expectation):<{w}}   not evaluated: the run stopped on the fault\n")
+                continue
             if e.skipped:
                 out.write(f"  [skip] {str(e.expectation):<{w}}   not measured by the {o.backend} backend\n")
                 continue
@@ -112,7 +115,24 @@ def print_outcome(o, out=sys.stdout) -> None:
     if shown:
         out.write("  metrics: " + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
                                             for k, v in shown) + "\n")
+    link = link_summary(o.metrics)
+    if link:
+        out.write(f"  {link}\n")
     out.write(f"  files: {', '.join(str(p.name) for p in o.files.values())}\n")
+
+
+def link_summary(metrics: dict) -> str | None:
+    """One line on the serial link's health (misses, gaps, CRC errors, late frames); None for other backends."""
+    if "feedback_misses" not in metrics:
+        return None
+    n = {k: int(metrics.get(k) or 0) for k in ("feedback_misses", "max_consecutive_misses", "link_gaps",
+                                                "crc_errors", "late_frames")}
+    text = (f"link: {n['feedback_misses']} feedback misses (at most {n['max_consecutive_misses']} in a row), "
+            f"{n['link_gaps']} sequence gaps, {n['crc_errors']} CRC/length errors, {n['late_frames']} late frames")
+    if n["feedback_misses"] or n["link_gaps"]:
+        text += ("; frames were lost: is another program reading the port? "
+                 "([expect] feedback_misses <= N bounds them)")
+    return text
 
 
 def cmd_run(args) -> int:

@@ -68,7 +68,7 @@ class LogWriter:
     """
 
     def __init__(self, path, metadata: dict | None = None, *, flush_interval: float = 1.0,
-                 parquet: bool = True):
+                 parquet: bool = True, live=None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.meta_path = meta_path_for(self.path)
@@ -88,6 +88,9 @@ class LogWriter:
         #: set when the run stopped early (a robot fault): the log is then not complete
         self.incomplete = False
         self.rows = 0
+        #: ``live()`` -> dict of metadata that changes during the run (a link's counters): merged in at
+        #: every flush and at the end, so a run killed at any point leaves counters at most a second old
+        self.live = live
         self.write_metadata()
 
     def write_metadata(self, **updates) -> None:
@@ -142,6 +145,8 @@ class LogWriter:
         except OSError as e:  # a full disk, a lost mount: say which file
             raise OSError(e.errno, e.strerror, str(self.path)) from e
         self._last_flush = time.monotonic()
+        if self.live is not None and self.rows:
+            self.write_metadata(rows=self.rows, **self.live())
 
     def close(self, **final_metadata) -> None:
         """Flush, close, write the Parquet copy (if asked and possible) and the final metadata, last.
@@ -164,7 +169,8 @@ class LogWriter:
             self.write_metadata(rows=self.rows, complete=False, error=f"{type(e).__name__}: {e}")
             raise
         self._file.close()
-        final = {"rows": self.rows, **final_metadata, "complete": bool(complete)}
+        final = {"rows": self.rows, **(self.live() if self.live is not None else {}), **final_metadata,
+                 "complete": bool(complete)}
         if self.parquet and self.rows and parquet_available():
             log = read_log(self.path)
             log.meta.update(final)  # the copy carries the final metadata

@@ -36,7 +36,8 @@ def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: 
     bar = Progress(len(samples), label, scale=samples.control_period, enabled=progress)
     fault = None
     files = {}
-    with LogWriter(log_path, meta) as writer, robot:
+    with LogWriter(log_path, meta, live=lambda: {"backend": {"kind": robot.name, **robot.metadata()}}) as writer, \
+            robot:
         writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
         try:
             run_plan(samples, robot, writer, progress=bar)

@@ -22,7 +22,7 @@ def test_help_lists_every_subcommand():
 def test_each_command_module_registers_its_commands_in_the_help_order():
     import argparse
 
-    from scenarios.cli import common, gate, logs, run, sweep
+    from scenarios.cli import common, faults, gate, logs, run, sweep
     from scenarios.cli.main import build_parser
 
     def names(register):
@@ -34,10 +34,11 @@ def test_each_command_module_registers_its_commands_in_the_help_order():
     assert names(gate.register) == ["check"]
     assert names(logs.register) == ["compare", "plot", "import", "replay", "calibrate"]
     assert names(sweep.register) == ["sweep"]
+    assert names(faults.register) == ["clear-faults"]
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     assert list(sub.choices) == ["plan", "list", "run", "check", "compare", "plot", "import", "replay", "calibrate",
-                                 "sweep", "emulate"]
-    assert (common.EXIT_OK, common.EXIT_FAIL, common.EXIT_BAD_INPUT) == (0, 1, 2)
+                                 "sweep", "emulate", "clear-faults"]
+    assert (common.EXIT_OK, common.EXIT_FAIL, common.EXIT_BAD_INPUT, common.EXIT_BUG) == (0, 1, 2, 3)
 
 
 def test_no_command_prints_help_and_exits_2():
