@@ -107,16 +107,16 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     plan = scenario_plan(scn)
     samples = plan.sample(scn.control_period)
     run_dir = Path(out) if out is not None else default_run_dir(scn, kind)
+    robot = robot if robot is not None else make_robot(scn, kind, port=port, gui=gui or scn.backend["gui"])
     with rundir.claim(run_dir):  # one run per folder; an earlier run's files are gone before this one writes
-        return _execute(scn, kind, plan, samples, run_dir, robot=robot, port=port, gui=gui, progress=progress,
-                        plots=plots, t_wall=t_wall)
+        return _execute(scn, kind, plan, samples, run_dir, robot=robot, progress=progress, plots=plots,
+                        t_wall=t_wall)
 
 
-def _execute(scn: Scenario, kind: str, plan, samples, run_dir: Path, *, robot, port, gui, progress, plots,
+def _execute(scn: Scenario, kind: str, plan, samples, run_dir: Path, *, robot, progress, plots,
              t_wall) -> RunOutcome:
     """The run itself, in a claimed run folder: connect, record, evaluate, plot, summarise."""
     log_path = run_dir / "log.csv"
-    robot = robot if robot is not None else make_robot(scn, kind, port=port, gui=gui or scn.backend["gui"])
     meta = {"scenario": {"name": scn.name, "path": str(scn.path), "chain": [str(p) for p in scn.chain],
                          "resolved": scn.data},
             "backend": {"kind": kind}, "versions": versions(),

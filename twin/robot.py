@@ -55,6 +55,28 @@ DRAG_SLIP = 1e-3
 QD_BLOWUP = 200.0
 
 
+def display_problem(env=None) -> str | None:
+    """Why an X display cannot be reached (None when it can, or where there is no X: macOS, Windows).
+
+    Checked before PyBullet's GUI starts, because PyBullet ends the whole
+    process when it cannot connect. A local display ``:N`` needs its socket
+    ``/tmp/.X11-unix/XN``; a remote ``host:N`` is left to PyBullet.
+    """
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return None
+    env = os.environ if env is None else env
+    disp = env.get("DISPLAY", "")
+    if not disp:
+        return "DISPLAY is not set"
+    host, _, rest = disp.rpartition(":")
+    num = rest.split(".")[0]
+    if host in ("", "unix") and num.isdigit() and not os.path.exists(f"/tmp/.X11-unix/X{num}"):
+        return f"DISPLAY={disp} but there is no X server socket /tmp/.X11-unix/X{num}"
+    return None
+
+
 class TwinRobot(Robot):
     """The arm, scene and suction cup in PyBullet, driven like the real arm.
 
@@ -95,6 +117,11 @@ class TwinRobot(Robot):
         except InputError as e:
             raise ConfigError(f"TwinRobot(q0): {e}") from e
         self.gui = bool(gui)
+        if self.gui:
+            problem = display_problem()
+            if problem:  # PyBullet's GUI would end the whole process ("cannot connect to X server")
+                raise ConfigError(f"TwinRobot(gui=True): the PyBullet GUI needs a display: {problem}; run "
+                                  "headless (without --gui) or under a virtual display (xvfb-run)", key="gui")
         self.check_rates = bool(check_rates)
         self.rate_tolerance = float(rate_tolerance)
         self.cid = None

@@ -289,3 +289,15 @@ def test_debug_adds_the_traceback_to_an_error(tmp_path, capsys):
     p = scenario(tmp_path, "[task]\nline_samples = 100000000000\n")
     code, _, err = rig_main(capsys, "--debug", "plan", p)
     assert code == 2 and "Traceback" in err and err.strip().splitlines()[-1].startswith("rig: error:")
+
+
+# ----------------------------------------------------------------------------- --gui without a display
+@pytest.mark.parametrize("display, words", [("", "DISPLAY is not set"), (":77", "/tmp/.X11-unix/X77")])
+def test_gui_without_a_display_is_one_line_not_a_process_exit(tmp_path, capsys, monkeypatch, display, words):
+    if Path("/tmp/.X11-unix/X77").exists():
+        pytest.skip("this machine has an X server on :77")
+    monkeypatch.setenv("DISPLAY", display)
+    code, _, err = rig_main(capsys, "run", "--gui", "--out", tmp_path / "g", "--quiet")
+    assert code == 2  # this process is still here to say so
+    assert_one_line(err, "needs a display", words, "--gui")
+    assert not (tmp_path / "g").exists()
