@@ -5,7 +5,6 @@ tests, sweeps and replays use the very same path.
 """
 from __future__ import annotations
 
-import json
 import platform
 import time
 from dataclasses import dataclass, field
@@ -15,13 +14,15 @@ from pathlib import Path
 import numpy as np
 
 import planner
-from planner import DEFAULT_ARM, KinematicRobot, PlanError, build_plan
+from planner import DEFAULT_ARM, KinematicRobot, PlanError
 
+from . import rundir
 from .errors import ScenarioError
+from .files import atomic_write_json
 from .logs.format import EVENTS_FILE, read_log, write_events
 from .logs.record import record
 from .metrics import ExpectationResult, aggregate, check_expectations, evaluate, known_metrics, log_metrics
-from .schema import BACKENDS, Scenario
+from .schema import BACKENDS, Scenario, scenario_plan
 
 @dataclass
 class RunOutcome:
@@ -83,8 +84,8 @@ def make_robot(scn: Scenario, kind: str, *, port: str | None = None, gui: bool =
 
 
 def default_run_dir(scn: Scenario, backend: str) -> Path:
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{scn.name}-{backend}-{stamp}"
+    """``runs/<name>-<backend>-<UTC time>``, always under ``runs/`` whatever the scenario's name holds."""
+    return rundir.default_run_dir(scn.name, backend)
 
 
 def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None = None,
@@ -101,12 +102,19 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     kind = backend or scn.backend["kind"]
     t_wall = time.monotonic()
     check_expectations(scn)
-    plan = build_plan(scn.task, DEFAULT_ARM, control_period=scn.control_period)
+    plan = scenario_plan(scn)
     samples = plan.sample(scn.control_period)
     run_dir = Path(out) if out is not None else default_run_dir(scn, kind)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    log_path = run_dir / "log.csv"
     robot = robot if robot is not None else make_robot(scn, kind, port=port, gui=gui or scn.backend["gui"])
+    with rundir.claim(run_dir):  # one run per folder; an earlier run's files are gone before this one writes
+        return _execute(scn, kind, plan, samples, run_dir, robot=robot, progress=progress, plots=plots,
+                        t_wall=t_wall)
+
+
+def _execute(scn: Scenario, kind: str, plan, samples, run_dir: Path, *, robot, progress, plots,
+             t_wall) -> RunOutcome:
+    """The run itself, in a claimed run folder: connect, record, evaluate, plot, summarise."""
+    log_path = run_dir / "log.csv"
     meta = {"scenario": {"name": scn.name, "path": str(scn.path), "chain": [str(p) for p in scn.chain],
                          "resolved": scn.data},
             "backend": {"kind": kind}, "versions": versions(),
@@ -122,8 +130,9 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     log = read_log(log_path)
     metrics.update(log_metrics(log))
     metrics = aggregate(metrics)
+    # after a fault nothing is judged: the run did not do what the expectations are about
     results = evaluate(scn.expect, metrics, kind) if fault is None else \
-        [ExpectationResult(e, metrics.get(e.metric), False) for e in scn.expect]
+        [ExpectationResult(e, None, None) for e in scn.expect]
     outcome = RunOutcome(scenario=scn.name, backend=kind, run_dir=run_dir, log_path=log_path, metrics=metrics,
                          expectations=results, fault=fault, files=files)
     if plots:
@@ -133,7 +142,7 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
                                              events=events))
         files["cup_path_plot"] = Path(plot_cup_path(log, run_dir / "cup_path.png", planned=samples))
     outcome.wall_time = time.monotonic() - t_wall
-    (run_dir / "summary.json").write_text(json.dumps(outcome.to_dict(), indent=2, default=_jsonable))
+    atomic_write_json(run_dir / "summary.json", outcome.to_dict(), default=_jsonable)
     files["summary"] = run_dir / "summary.json"
     return outcome
 
