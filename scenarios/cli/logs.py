@@ -57,8 +57,14 @@ def cmd_import(args) -> int:
                        ("state", args.state_col)):
         if value is not None:
             setattr(mapping, key, value)
-    df, report = import_log(args.file, mapping, drop_truncated=args.drop_truncated, sort=args.sort,
-                            drop_duplicates=args.drop_duplicates)
+    if Path(args.file).suffix == ".mcap":
+        from ..logs.mcap_import import import_mcap
+
+        df, report = import_mcap(args.file, topic=args.topic, joint_names=_cols(args.joints), sort=args.sort,
+                                 drop_duplicates=args.drop_duplicates)
+    else:
+        df, report = import_log(args.file, mapping, drop_truncated=args.drop_truncated, sort=args.sort,
+                                drop_duplicates=args.drop_duplicates)
     out = Path(args.out) if args.out else Path(args.file).with_suffix("").with_name(
         Path(args.file).stem + "_rig") / "log.csv"
     if out.suffix != ".csv":
@@ -169,7 +175,10 @@ def add_import(sub) -> None:
                            "--sort, --drop-duplicates and --drop-truncated repair three of them. Gaps are kept "
                            "and reported.\n\nmapping file (TOML): time, time_unit (s|ms|us|ns|datetime), units "
                            "(deg|rad), joints = [six names], commanded, velocities, suction, state, delimiter"))
-    p.add_argument("file", help="the hardware log (CSV)")
+    p.add_argument("file", help="the hardware log (CSV), or an MCAP file with a sensor_msgs/JointState topic")
+    p.add_argument("--topic", default="/joint_states",
+                   help="MCAP: the sensor_msgs/JointState topic (default: %(default)s); --joints then names the "
+                        "six joints in the messages (default joint1..joint6)")
     p.add_argument("--map", type=Path, help="mapping file (TOML)")
     p.add_argument("--time-col", help="time column")
     p.add_argument("--time-unit", choices=["s", "ms", "us", "ns", "datetime"])

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import gate, logs, run, sweep
+from . import export, gate, logs, run, sweep
 from .common import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_OK
 
 DESCRIPTION = """\
@@ -49,11 +49,40 @@ def _bad_input_types():
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rig", description=DESCRIPTION, epilog=EPILOG,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=f"rig {_version()}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-    for module in (run, gate, logs, sweep, _emulate()):  # the order of `rig --help`
+    for module in (run, gate, logs, export, sweep, _emulate()):  # the order of `rig --help`
         if module is not None:
             module.register(sub)
+    p = sub.add_parser("completion", help="print a shell completion script (bash, zsh, tcsh)",
+                       description="Print the completion script generated from this parser (shtab). bash: "
+                                   "rig completion bash > ~/.local/share/bash-completion/completions/rig; "
+                                   "zsh: rig completion zsh > ~/.zfunc/_rig (with ~/.zfunc on fpath).")
+    p.add_argument("shell", choices=["bash", "zsh", "tcsh"])
+    p.set_defaults(func=lambda args: _completion(ap, args.shell))
     return ap
+
+
+def _version() -> str:
+    """The rig's version: the installed distribution's, else the source tree's (``planner.__version__``)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("arm-twin-rig")
+    except metadata.PackageNotFoundError:
+        from planner import __version__
+
+        return __version__
+
+
+def _completion(parser, shell: str) -> int:
+    try:
+        import shtab
+    except ImportError:
+        print("rig: error: shell completion needs shtab: pip install 'arm-twin-rig[cli]'", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(shtab.complete(parser, shell=shell, root_prefix="rig"))
+    return EXIT_OK
 
 
 def _emulate():

@@ -230,9 +230,16 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
     path = Path(path)
     mapping = mapping or ColumnMap()
     mapping.validate()
-    where = str(path)
     report = ImportReport(source=path, mapping={})
     raw = _read_table(path, mapping.delimiter, drop_truncated, report)
+    return import_table(raw, mapping, report, str(path), sort=sort, drop_duplicates=drop_duplicates, arm=arm,
+                        gap_factor=gap_factor)
+
+
+def import_table(raw, mapping: ColumnMap, report: ImportReport, where: str, *, sort: bool = False,
+                 drop_duplicates: bool = False, arm=DEFAULT_ARM, gap_factor: float = 3.0):
+    """The checks and conversion of :func:`import_log` on a table already read (``raw``, a DataFrame of
+    the foreign columns); other readers (``rig import FILE.mcap``) share them. Returns ``(df, report)``."""
     m = guess_mapping(list(raw.columns), mapping, report, where)
     report.mapping = {k: getattr(m, k) for k in sorted(MAP_KEYS) if getattr(m, k) is not None}
     t = _time_seconds(raw, m, report, where)
