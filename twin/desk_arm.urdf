@@ -7,18 +7,30 @@
   </link>
   <link name="link1">
     <inertial><origin xyz="0.0 0.0 0.115" rpy="0 0 0"/><mass value="0.6"/><inertia ixx="0.022885" ixy="0.0" ixz="0.0" iyy="0.022885" iyz="0.0" izz="0.02048"/></inertial>
-    <visual><origin xyz="0.0 0.0 0.115" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><capsule radius="0.04" length="0.15000000000000002"/></geometry><material name="link1_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
-    <collision><origin xyz="0.0 0.0 0.115" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><capsule radius="0.04" length="0.15000000000000002"/></geometry></collision>
+    <visual><origin xyz="0.0 0.0 0.115" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><cylinder radius="0.04" length="0.15000000000000002"/></geometry><material name="link1_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
+    <collision><origin xyz="0.0 0.0 0.115" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><cylinder radius="0.04" length="0.15000000000000002"/></geometry></collision>
+    <visual><origin xyz="0.0 0.0 0.039999999999999994" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.04"/></geometry><material name="link1_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
+    <collision><origin xyz="0.0 0.0 0.039999999999999994" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.04"/></geometry></collision>
+    <visual><origin xyz="0.0 0.0 0.19" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.04"/></geometry><material name="link1_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
+    <collision><origin xyz="0.0 0.0 0.19" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.04"/></geometry></collision>
   </link>
   <link name="link2">
     <inertial><origin xyz="0.0925 0.0 0.0" rpy="0 0 0"/><mass value="0.55"/><inertia ixx="0.0202475" ixy="0.0" ixz="0.0" iyy="0.021692395833333333" iyz="0.0" izz="0.021692395833333333"/></inertial>
-    <visual><origin xyz="0.0925 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/><geometry><capsule radius="0.03" length="0.125"/></geometry><material name="link2_color"><color rgba="0.9 0.9 0.92 1"/></material></visual>
-    <collision><origin xyz="0.0925 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/><geometry><capsule radius="0.03" length="0.125"/></geometry></collision>
+    <visual><origin xyz="0.0925 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/><geometry><cylinder radius="0.03" length="0.125"/></geometry><material name="link2_color"><color rgba="0.9 0.9 0.92 1"/></material></visual>
+    <collision><origin xyz="0.0925 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/><geometry><cylinder radius="0.03" length="0.125"/></geometry></collision>
+    <visual><origin xyz="0.03 0.0 0.0" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.03"/></geometry><material name="link2_color"><color rgba="0.9 0.9 0.92 1"/></material></visual>
+    <collision><origin xyz="0.03 0.0 0.0" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.03"/></geometry></collision>
+    <visual><origin xyz="0.155 0.0 0.0" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.03"/></geometry><material name="link2_color"><color rgba="0.9 0.9 0.92 1"/></material></visual>
+    <collision><origin xyz="0.155 0.0 0.0" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.03"/></geometry></collision>
   </link>
   <link name="link3">
     <inertial><origin xyz="0.085 0.0 0.0" rpy="0 0 0"/><mass value="0.35"/><inertia ixx="0.012109375" ixy="0.0" ixz="0.0" iyy="0.012897604166666667" iyz="0.0" izz="0.012897604166666667"/></inertial>
-    <visual><origin xyz="0.085 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/><geometry><capsule radius="0.025" length="0.12000000000000001"/></geometry><material name="link3_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
-    <collision><origin xyz="0.085 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/><geometry><capsule radius="0.025" length="0.12000000000000001"/></geometry></collision>
+    <visual><origin xyz="0.085 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/><geometry><cylinder radius="0.025" length="0.12000000000000001"/></geometry><material name="link3_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
+    <collision><origin xyz="0.085 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/><geometry><cylinder radius="0.025" length="0.12000000000000001"/></geometry></collision>
+    <visual><origin xyz="0.025 0.0 0.0" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.025"/></geometry><material name="link3_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
+    <collision><origin xyz="0.025 0.0 0.0" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.025"/></geometry></collision>
+    <visual><origin xyz="0.14500000000000002 0.0 0.0" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.025"/></geometry><material name="link3_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
+    <collision><origin xyz="0.14500000000000002 0.0 0.0" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.025"/></geometry></collision>
   </link>
   <link name="link4">
     <inertial><origin xyz="0.0 0.0 0.0115" rpy="0 0 0"/><mass value="0.12"/><inertia ixx="0.00301981" ixy="0.0" ixz="0.0" iyy="0.00301981" iyz="0.0" izz="0.00302904"/></inertial>
@@ -27,13 +39,21 @@
   </link>
   <link name="link5">
     <inertial><origin xyz="0.0 0.0 0.0385" rpy="0 0 0"/><mass value="0.12"/><inertia ixx="0.00307381" ixy="0.0" ixz="0.0" iyy="0.00307381" iyz="0.0" izz="0.00302904"/></inertial>
-    <visual><origin xyz="0.0 0.0 0.0385" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><capsule radius="0.022" length="0.033"/></geometry><material name="link5_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
-    <collision><origin xyz="0.0 0.0 0.0385" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><capsule radius="0.022" length="0.033"/></geometry></collision>
+    <visual><origin xyz="0.0 0.0 0.0385" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><cylinder radius="0.022" length="0.033"/></geometry><material name="link5_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
+    <collision><origin xyz="0.0 0.0 0.0385" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><cylinder radius="0.022" length="0.033"/></geometry></collision>
+    <visual><origin xyz="0.0 0.0 0.022" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.022"/></geometry><material name="link5_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
+    <collision><origin xyz="0.0 0.0 0.022" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.022"/></geometry></collision>
+    <visual><origin xyz="0.0 0.0 0.055" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.022"/></geometry><material name="link5_color"><color rgba="0.85 0.45 0.1 1"/></material></visual>
+    <collision><origin xyz="0.0 0.0 0.055" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.022"/></geometry></collision>
   </link>
   <link name="link6">
     <inertial><origin xyz="0.0 0.0 0.04275" rpy="0 0 0"/><mass value="0.08"/><inertia ixx="0.0020538550000000003" ixy="0.0" ixz="0.0" iyy="0.0020538550000000003" iyz="0.0" izz="0.00201024"/></inertial>
-    <visual><origin xyz="0.0 0.0 0.035250000000000004" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><capsule radius="0.016" length="0.038500000000000006"/></geometry><material name="link6_color"><color rgba="0.9 0.9 0.92 1"/></material></visual>
-    <collision><origin xyz="0.0 0.0 0.035250000000000004" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><capsule radius="0.016" length="0.038500000000000006"/></geometry></collision>
+    <visual><origin xyz="0.0 0.0 0.035250000000000004" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><cylinder radius="0.016" length="0.038500000000000006"/></geometry><material name="link6_color"><color rgba="0.9 0.9 0.92 1"/></material></visual>
+    <collision><origin xyz="0.0 0.0 0.035250000000000004" rpy="-0.0 -0.0 -1.5707963267948966"/><geometry><cylinder radius="0.016" length="0.038500000000000006"/></geometry></collision>
+    <visual><origin xyz="0.0 0.0 0.016" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.016"/></geometry><material name="link6_color"><color rgba="0.9 0.9 0.92 1"/></material></visual>
+    <collision><origin xyz="0.0 0.0 0.016" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.016"/></geometry></collision>
+    <visual><origin xyz="0.0 0.0 0.05450000000000001" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.016"/></geometry><material name="link6_color"><color rgba="0.9 0.9 0.92 1"/></material></visual>
+    <collision><origin xyz="0.0 0.0 0.05450000000000001" rpy="0.0 -0.0 0.0"/><geometry><sphere radius="0.016"/></geometry></collision>
   </link>
   <link name="cup">
     <inertial><origin xyz="0.0 0.0 0.0" rpy="0 0 0"/><mass value="0.02"/><inertia ixx="1.095e-06" ixy="0.0" ixz="0.0" iyy="1.095e-06" iyz="0.0" izz="1.44e-06"/></inertial>

@@ -11,7 +11,8 @@ so joint ``i``'s origin in ``L_{i-1}`` is ``Tz(d_{i-1}) Tx(a_{i-1}) Rx(alpha_{i-
 (identity for the DH part of joint 1), its axis is z, and the fixed joint
 ``suction_point`` puts link ``cup`` at ``F_6`` (the suction point, z out of
 the cup). In ``L_i`` the body of link ``i`` runs from the origin to
-``(a_i, 0, d_i)``: a capsule of the profile's radius along that segment, with
+``(a_i, 0, d_i)``: a capsule of the profile's radius along that segment (written as
+a cylinder with a sphere on each end, since URDF has no capsule), with
 the inertia of a solid cylinder of that mass, length and radius, plus the
 joint's armature (the reflected rotor inertia) added isotropically so the
 tensor stays physical while the joint axis sees exactly ``armature`` more.
@@ -127,21 +128,34 @@ _COLORS = ["0.25 0.25 0.28 1", "0.85 0.45 0.1 1", "0.9 0.9 0.92 1", "0.85 0.45 0
 
 
 def _geom(shape) -> str:
-    if shape["type"] == "capsule":
-        return f'<capsule radius="{_f(shape["radius"])}" length="{_f(shape["length"])}"/>'
     if shape["type"] == "cylinder":
         return f'<cylinder radius="{_f(shape["radius"])}" length="{_f(shape["length"])}"/>'
     return f'<sphere radius="{_f(shape["radius"])}"/>'
 
 
+def _primitives(shape) -> list[dict]:
+    """The URDF primitives of a shape: a capsule (which URDF 1.0 lacks and ROS tools reject) becomes the
+    same solid as a cylinder and a sphere on each end; a cylinder or a sphere stays itself."""
+    if shape["type"] != "capsule":
+        return [shape]
+    axis = shape["R"][:, 2] * (shape["length"] / 2.0)
+    cap = {"type": "sphere", "radius": shape["radius"], "R": np.eye(3)}
+    return [{**shape, "type": "cylinder"}, {**cap, "center": shape["center"] - axis},
+            {**cap, "center": shape["center"] + axis}]
+
+
 def _shape_xml(shape, color, name) -> str:
-    T = np.eye(4)
-    T[:3, :3] = shape["R"]
-    T[:3, 3] = shape["center"]
-    o = _origin(T)
-    g = _geom(shape)
-    return (f'    <visual>{o}<geometry>{g}</geometry><material name="{name}_color"><color rgba="{color}"/></material></visual>\n'
-            f'    <collision>{o}<geometry>{g}</geometry></collision>\n')
+    out = []
+    for prim in _primitives(shape):
+        T = np.eye(4)
+        T[:3, :3] = prim["R"]
+        T[:3, 3] = prim["center"]
+        o = _origin(T)
+        g = _geom(prim)
+        material = f'<material name="{name}_color"><color rgba="{color}"/></material>'
+        out.append(f'    <visual>{o}<geometry>{g}</geometry>{material}</visual>\n'
+                   f'    <collision>{o}<geometry>{g}</geometry></collision>\n')
+    return "".join(out)
 
 
 def _inertial_xml(mass, com, I) -> str:

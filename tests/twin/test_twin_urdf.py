@@ -84,3 +84,36 @@ def test_shipped_urdf_is_the_generated_one():
 
     assert shipped_urdf() == arm_urdf(DEFAULT_ARM, load_profile("nominal")), \
         "twin/desk_arm.urdf is stale: regenerate with python -m twin.urdf > twin/desk_arm.urdf"
+
+
+def test_a_third_party_parser_accepts_the_urdf_and_its_fk_is_the_planners(tmp_path):
+    """yourdfpy (strict schema validation) and urdf_parser_py (the ROS one) read the shipped URDF: only URDF 1.0
+    primitives, an inertial on every link, the arm model's limits; yourdfpy's FK is the planner's to 1e-6 m."""
+    yourdfpy = pytest.importorskip("yourdfpy")
+    urdf_parser = pytest.importorskip("urdf_parser_py.urdf")
+    from twin.urdf import shipped_urdf
+
+    path = tmp_path / "desk_arm.urdf"
+    path.write_text(shipped_urdf())
+    robot = yourdfpy.URDF.load(str(path), load_meshes=False)
+    assert robot.validate(), "yourdfpy rejects the URDF"
+    assert robot.actuated_joint_names == [f"joint{j}" for j in range(1, 7)]
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for q in rng.uniform(DEFAULT_ARM.q_min, DEFAULT_ARM.q_max, size=(100, 6)):
+        robot.update_cfg(q)
+        worst = max(worst, float(np.max(np.abs(robot.get_transform("cup", "base") - fk(q)))))
+    assert worst < 1e-6, f"yourdfpy's FK of the suction point is off the planner's by {worst:.3g}"
+
+    ros = urdf_parser.URDF.from_xml_string(shipped_urdf())
+    prof = load_profile("nominal")
+    for link in ros.links:
+        assert link.inertial is not None and link.inertial.mass > 0, link.name
+        for element in link.visuals + link.collisions:
+            assert type(element.geometry).__name__ in ("Cylinder", "Sphere", "Box", "Mesh"), (link.name, element)
+    joints = {j.name: j for j in ros.joints}
+    for i in range(6):
+        lim = joints[f"joint{i + 1}"].limit
+        assert (lim.lower, lim.upper) == (DEFAULT_ARM.q_min[i], DEFAULT_ARM.q_max[i])
+        assert lim.velocity == DEFAULT_ARM.v_max[i] and lim.effort == prof.servo.tau_max[i]
+    assert "capsule" not in shipped_urdf()
