@@ -62,6 +62,15 @@ def cmd_sweep(args) -> int:
     from ..sweep import default_out, load_sweep, run_sweep, summary_text
 
     sweep = load_sweep(args.sweep, backend=args.backend)
+    if args.dry_run and args.json:  # JSON only on stdout, so that `| jq` works
+        print(json.dumps({"sweep": sweep.name, "base": sweep.base, "base_path": str(sweep.base_path),
+                          "backend": sweep.backend, "out": str(args.out or default_out(sweep)),
+                          "axes": [{"section": a.section, "key": a.key, "target": a.target,
+                                    **({"values": list(a.values)} if a.section == "grid" else
+                                       {"draws": sweep.n_random, "dist": a.dist})} for a in sweep.axes],
+                          "runs": [{"run": r.index, "run_id": r.run_id, "seed": r.seed, "params": r.params}
+                                   for r in sweep.runs]}, indent=1, default=str))
+        return EXIT_OK
     if args.dry_run:
         print(f"sweep {sweep.name}: {len(sweep.runs)} runs of {sweep.base} ({sweep.base_path}) on {sweep.backend}")
         for a in sweep.axes:
@@ -69,9 +78,6 @@ def cmd_sweep(args) -> int:
                     if a.section == "grid" else f"{sweep.n_random} draws of {a.dist}")
             print(f"  [{a.section}] {a.key}" + (f" (= {a.target})" if a.target != a.key else "") + f": {what}")
         print(f"every run's scenario is valid; output would go to {args.out or default_out(sweep)}")
-        if args.json:
-            print(json.dumps([{"run": r.index, "run_id": r.run_id, "seed": r.seed, "params": r.params}
-                              for r in sweep.runs], indent=1))
         return EXIT_OK
     res = run_sweep(sweep, out=args.out, workers=args.workers, dask=args.dask, progress=not args.quiet,
                     plots=not args.no_plots, retry_failed=args.retry_failed, timeout=args.timeout, logs=args.logs)
@@ -103,6 +109,7 @@ def register(sub) -> None:
                    help="which run logs to keep (default all; the metrics are in the table either way)")
     p.add_argument("--no-plots", action="store_true", help="skip the heatmap and the metric plot")
     p.add_argument("--dry-run", action="store_true", help="check the sweep file and list the axes; run nothing")
-    p.add_argument("--json", action="store_true", help="with --dry-run: print every run's parameters as JSON")
+    p.add_argument("--json", action="store_true", help="with --dry-run: print the sweep, its axes and every run's parameters as JSON "
+                                                        "(and nothing else)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)

@@ -156,9 +156,13 @@ def test_cli_bad_input_exits_2_and_dry_run_lists_axes(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bad.toml:" in err and "grid.scene.block_mas" in err
     good = sweep_file(tmp_path, '[grid]\n"profile.joint2.tau_max" = [2.0, 3.0]\n', name="good")
-    assert main(["sweep", str(good), "--dry-run", "--json"]) == 0
+    assert main(["sweep", str(good), "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "2 runs" in out and "profile.servo.tau_max[2]" in out
+    assert main(["sweep", str(good), "--dry-run", "--json"]) == 0
+    dry = json.loads(capsys.readouterr().out)  # JSON only: the whole of stdout parses
+    assert len(dry["runs"]) == 2 and dry["axes"][0]["target"] == "profile.servo.tau_max[2]"
+    assert [r["params"]["profile.joint2.tau_max"] for r in dry["runs"]] == [2.0, 3.0]
     with pytest.raises(SystemExit) as ei:
         main(["sweep", str(good), "--workers", "0"])
     assert ei.value.code == 2
