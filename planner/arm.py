@@ -1,4 +1,4 @@
-"""The arm model: DH table and joint limits, as given in ``shared/arm.md``.
+"""The arm model: DH table and joint limits, as given in ``docs/arm.md``.
 
 Everything else (FK/IK, the limit checker, the twin's URDF, the tests) derives
 its numbers from :data:`DEFAULT_ARM`; nothing copies them.
@@ -68,7 +68,7 @@ def _deg(*values) -> np.ndarray:
     return np.radians(np.array(values, dtype=float))
 
 
-#: The desktop arm of the seed report (``shared/arm.md``).
+#: The desktop arm of the seed report (``docs/arm.md``).
 DEFAULT_ARM = ArmModel(
     a=[0.0, 0.185, 0.170, 0.0, 0.0, 0.0],
     alpha=[-np.pi / 2, 0.0, 0.0, np.pi / 2, np.pi / 2, 0.0],

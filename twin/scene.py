@@ -1,7 +1,7 @@
 """The scene: table, pick platform, blocks, slot channel and target pad, as numbers.
 
 :class:`SceneDescription` holds every number of the lab's layout
-(``shared/arm.md``) with those as defaults; :func:`scene_from_dict` /
+(``docs/arm.md``) with those as defaults; :func:`scene_from_dict` /
 :func:`load_scene` read the same fields from a mapping or a TOML file and
 name the file and key of anything wrong. This module is pure (no PyBullet):
 a scenario is loaded and checked without the simulator.

@@ -10,7 +10,7 @@
   pick platform, the target pad and the planned path.
 
 The scene numbers come from :class:`twin.scene.SceneDescription`, the one
-place the lab layout of ``shared/arm.md`` lives.
+place the lab layout of ``docs/arm.md`` lives.
 """
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def resolve_scene(scene=None):
     """The :class:`twin.scene.SceneDescription` to draw: the lab layout, a dict of its fields, or a scene.
 
     The layout's numbers live in one place, the twin's scene description
-    (``shared/arm.md`` defaults), so a plot always shows what the twin built.
+    (``docs/arm.md`` defaults), so a plot always shows what the twin built.
     """
     from twin.errors import ConfigError
     from twin.scene import SceneDescription, scene_from_dict

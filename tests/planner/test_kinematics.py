@@ -5,7 +5,7 @@ from helpers import random_q
 from planner import DEFAULT_ARM, InputError, fk, fk_frames, jacobian, matrix_to_pose, pose_to_matrix
 from planner.kinematics import euler_xyz_to_matrix
 
-# The check values of shared/arm.md, q in degrees.
+# The check values of docs/arm.md, q in degrees.
 CHECKS = [
     ([0, 0, 0, 0, 0, 0], [[0, 0, 1, 0.0855], [1, 0, 0, 0.023], [0, 1, 0, 0.662], [0, 0, 0, 1]]),
     ([30, 20, 40, -30, -90, 10], [[0.8138, 0.2962, 0.5, 0.24689], [0.46985, 0.17101, -0.86603, 0.07037],
