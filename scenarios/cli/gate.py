@@ -19,6 +19,9 @@ def cmd_check(args) -> int:
         what = f"log {args.target}"
     else:
         scn = load_scenario(args.target)
+        from ..metrics import check_expectations
+
+        check_expectations(scn)  # an [expect] name no backend measures is bad input here too, as in rig run
         # check=False: the gate itself reports limit violations, with the rest, instead of refusing
         plan = build_plan(scn.task, control_period=scn.control_period, check=False)
         report = check_plan(plan, control_period=scn.control_period)

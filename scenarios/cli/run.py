@@ -119,7 +119,43 @@ def cmd_run(args) -> int:
     outcome = run_scenario(scn, backend=args.backend, port=args.port, out=args.out, gui=args.gui,
                            progress=not args.quiet, plots=not args.no_plots)
     print_outcome(outcome)
+    if args.junit:
+        print(f"JUnit report: {write_junit(outcome, args.junit)}")
     return EXIT_OK if outcome.passed else EXIT_FAIL
+
+
+def write_junit(o, path) -> Path:
+    """JUnit XML of a run: one test case per expectation (a failure, or skipped where the backend does not
+    measure the metric), and a ``robot fault`` case that errors when the run stopped on a fault."""
+    import xml.etree.ElementTree as ET
+
+    from ..files import atomic_write
+
+    suite = ET.Element("testsuite", name=f"rig run {o.scenario} on {o.backend}", time=f"{o.wall_time:.3f}")
+    counts = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
+    for e in o.expectations:
+        case = ET.SubElement(suite, "testcase", classname=f"rig.{o.scenario}.{o.backend}", name=str(e.expectation),
+                             time="0")
+        counts["tests"] += 1
+        if e.skipped:
+            ET.SubElement(case, "skipped", message=f"{e.name} is not measured by the {o.backend} backend")
+            counts["skipped"] += 1
+        elif not e.passed:
+            ET.SubElement(case, "failure", type="expectation",
+                          message=f"{e.expectation}: actual {e.actual!r}" + (f" ({o.fault})" if o.fault else ""))
+            counts["failures"] += 1
+        ET.SubElement(case, "system-out").text = f"actual {e.actual!r}"
+    case = ET.SubElement(suite, "testcase", classname=f"rig.{o.scenario}.{o.backend}", name="robot fault", time="0")
+    counts["tests"] += 1
+    if o.fault:
+        ET.SubElement(case, "error", type="robot fault", message=str(o.fault))
+        counts["errors"] += 1
+    suite.attrib.update({k: str(v) for k, v in counts.items()})
+    root = ET.Element("testsuites", name="rig run", **{k: str(v) for k, v in counts.items()})
+    root.append(suite)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return atomic_write(path, ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n")
 
 
 # ----------------------------------------------------------------------------- registration
@@ -155,4 +191,6 @@ def register(sub) -> None:
     p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots and snapshot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--junit", type=Path, metavar="FILE",
+                   help="also write the expectations as JUnit XML test cases, for a CI test report")
     p.set_defaults(func=cmd_run)

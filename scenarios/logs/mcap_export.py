@@ -81,12 +81,24 @@ def export_mcap(log: Log, out, *, urdf: str | None = None) -> Path:
     attach (default: the shipped ``twin/desk_arm.urdf``)."""
     from twin.urdf import shipped_urdf
 
-    from .compare import _events
+    from ..files import atomic_write
 
     Writer = _writer_module()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     urdf = shipped_urdf() if urdf is None else urdf
+
+    def write(tmp):
+        with open(tmp, "wb") as f, Writer(f) as w:
+            _write_messages(w, log, urdf)
+
+    return atomic_write(out, None, write=write)
+
+
+def _write_messages(w, log: Log, urdf: str) -> None:
+    """Every record of :func:`export_mcap` through the ROS 2 writer ``w`` (one pass over the log's ticks)."""
+    from .compare import _events
+
     df, t = log.df, log.t
     ns = [int(round(x * 1e9)) for x in t]
     q = log.joints("q")
@@ -97,37 +109,33 @@ def export_mcap(log: Log, out, *, urdf: str | None = None) -> Path:
     link_quats = quaternion_xyzw(links[..., :3, :3])
     blocks = {k: block_positions(df, k) for k in block_numbers(df.columns)}
     bools = {name: df[name].to_numpy(float) for name in ("suction", "suction_cmd") if name in df.columns}
-    tmp = out.with_name(out.name + ".part")
-    with open(tmp, "wb") as f, Writer(f) as w:
-        schema = {name: w.register_msgdef(name, text) for name, text in DEFINITIONS.items()}
-        js, tf, bl, st = (schema["sensor_msgs/msg/JointState"], schema["tf2_msgs/msg/TFMessage"],
-                          schema["std_msgs/msg/Bool"], schema["std_msgs/msg/String"])
-        w.add_metadata("rig", {"meta": json.dumps(log.meta, default=str), "source": str(log.path)})
-        w.add_attachment(create_time=0, log_time=ns[0], name=URDF_ATTACHMENT, media_type="application/xml",
-                         data=urdf.encode("utf-8"))
-        w.write_message(TOPICS["urdf"], st, {"data": urdf}, log_time=ns[0])
-        w.write_message(TOPICS["tf_static"], tf, {"transforms": [_transform(stamp(t[0]), WORLD, "base", np.eye(4))]},
-                        log_time=ns[0])
-        for i in range(len(t)):
-            s = stamp(t[i])
-            w.write_message(TOPICS["joints"], js, _joint_state(s, q[i], None if qd is None else qd[i]),
+    schema = {name: w.register_msgdef(name, text) for name, text in DEFINITIONS.items()}
+    js, tf, bl, st = (schema["sensor_msgs/msg/JointState"], schema["tf2_msgs/msg/TFMessage"],
+                      schema["std_msgs/msg/Bool"], schema["std_msgs/msg/String"])
+    w.add_metadata("rig", {"meta": json.dumps(log.meta, default=str), "source": str(log.path)})
+    w.add_attachment(create_time=0, log_time=ns[0], name=URDF_ATTACHMENT, media_type="application/xml",
+                     data=urdf.encode("utf-8"))
+    w.write_message(TOPICS["urdf"], st, {"data": urdf}, log_time=ns[0])
+    w.write_message(TOPICS["tf_static"], tf, {"transforms": [_transform(stamp(t[0]), WORLD, "base", np.eye(4))]},
+                    log_time=ns[0])
+    for i in range(len(t)):
+        s = stamp(t[i])
+        w.write_message(TOPICS["joints"], js, _joint_state(s, q[i], None if qd is None else qd[i]),
+                        log_time=ns[i], sequence=i)
+        if cmd is not None:
+            w.write_message(TOPICS["commands"], js, _joint_state(s, cmd[i], None if qd_cmd is None else qd_cmd[i]),
                             log_time=ns[i], sequence=i)
-            if cmd is not None:
-                w.write_message(TOPICS["commands"], js, _joint_state(s, cmd[i], None if qd_cmd is None else qd_cmd[i]),
-                                log_time=ns[i], sequence=i)
-            tfs = [_transform(s, a, b, links[i, e], link_quats[i, e]) for e, (a, b) in enumerate(LINK_EDGES)]
-            for k, pos in blocks.items():
-                T = np.eye(4)
-                T[:3, 3] = pos[i]
-                tfs.append(_transform(s, WORLD, f"block{k}", T))
-            w.write_message(TOPICS["tf"], tf, {"transforms": tfs}, log_time=ns[i], sequence=i)
-            for name, v in bools.items():
-                if np.isfinite(v[i]):
-                    w.write_message(TOPICS[name], bl, {"data": bool(v[i] > 0.5)}, log_time=ns[i], sequence=i)
-        for i, label in segment_labels(log):
-            w.write_message(TOPICS["segment"], st, {"data": label}, log_time=ns[i])
-        for kind, label, te in _events(log):
-            w.write_message(TOPICS["events"], st, {"data": f"{kind}: {label}"}, log_time=int(round(te * 1e9)))
-    tmp.replace(out)
-    return out
+        tfs = [_transform(s, a, b, links[i, e], link_quats[i, e]) for e, (a, b) in enumerate(LINK_EDGES)]
+        for k, pos in blocks.items():
+            T = np.eye(4)
+            T[:3, 3] = pos[i]
+            tfs.append(_transform(s, WORLD, f"block{k}", T))
+        w.write_message(TOPICS["tf"], tf, {"transforms": tfs}, log_time=ns[i], sequence=i)
+        for name, v in bools.items():
+            if np.isfinite(v[i]):
+                w.write_message(TOPICS[name], bl, {"data": bool(v[i] > 0.5)}, log_time=ns[i], sequence=i)
+    for i, label in segment_labels(log):
+        w.write_message(TOPICS["segment"], st, {"data": label}, log_time=ns[i])
+    for kind, label, te in _events(log):
+        w.write_message(TOPICS["events"], st, {"data": f"{kind}: {label}"}, log_time=int(round(te * 1e9)))
 

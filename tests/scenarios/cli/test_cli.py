@@ -36,7 +36,7 @@ def test_each_command_module_registers_its_commands_in_the_help_order():
     assert names(sweep.register) == ["sweep"]
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     assert list(sub.choices) == ["plan", "list", "run", "check", "compare", "plot", "import", "replay", "calibrate",
-                                 "sweep", "emulate"]
+                                 "export", "sweep", "emulate", "completion"]
     assert (common.EXIT_OK, common.EXIT_FAIL, common.EXIT_BAD_INPUT) == (0, 1, 2)
 
 
@@ -206,7 +206,6 @@ def test_malformed_log_exits_2_naming_row_and_column(tmp_path, two_runs):
 
 
 def test_the_example_ci_workflow_gate_passes_on_the_fixed_scenarios(tmp_path):
-    import pathlib
     import re
 
     wf = (ROOT / ".github" / "workflows" / "rig-gate.yml").read_text()
@@ -215,3 +214,38 @@ def test_the_example_ci_workflow_gate_passes_on_the_fixed_scenarios(tmp_path):
     for name in names:
         r = rig("check", name, "--junit", tmp_path / f"{name}.xml")
         assert r.returncode == 0, r.stdout
+
+
+def test_the_example_workflow_is_valid_gates_every_scenario_and_publishes_junit(tmp_path):
+    """GitHub's workflow schema accepts it; its gate step, run with a `rig` that fails one scenario, still
+    checks every scenario and then fails; JUnit is published always; pip is cached."""
+    import os
+    import shutil
+    import stat
+
+    import yaml
+
+    exe = shutil.which("check-jsonschema")
+    if exe is None:
+        pytest.skip("check-jsonschema is not installed (pip install '.[test]')")
+    path = ROOT / ".github" / "workflows" / "rig-gate.yml"
+    r = subprocess.run([exe, "--builtin-schema", "vendor.github-workflows", str(path)], capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    steps = yaml.safe_load(path.read_text())["jobs"]["gate"]["steps"]
+    setup = next(s for s in steps if s.get("uses", "").startswith("actions/setup-python"))
+    assert setup["with"]["cache"] == "pip"
+    report = next(s for s in steps if "junit" in s.get("uses", ""))
+    assert report["if"] == "always()" and "gate/" in report["with"]["report_paths"]
+    run_step = next(s for s in steps if "rig run" in s.get("run", ""))
+    assert "--junit gate/" in run_step["run"] and run_step["if"] == "always()"
+    gate = next(s for s in steps if "rig check" in s.get("run", ""))
+    fake = tmp_path / "bin" / "rig"
+    fake.parent.mkdir()
+    fake.write_text(f'#!/bin/sh\necho "$@" >> {tmp_path}/calls\n[ "$2" != lift_sag_fixed ]\n')
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    env = {**os.environ, "PATH": f"{fake.parent}{os.pathsep}{os.environ['PATH']}"}
+    done = subprocess.run(["bash", "-e", "-c", gate["run"]], cwd=tmp_path, env=env, capture_output=True, text=True)
+    calls = (tmp_path / "calls").read_text().split("\n")
+    assert done.returncode == 1, "one scenario failed: the gate step must fail"
+    assert len([c for c in calls if c.startswith("check ")]) == 5, "every scenario is gated after a failure"

@@ -1,0 +1,32 @@
+"""What CI reads: `rig run --junit` writes the expectations as test cases; `rig check` refuses unknown
+[expect] names the way `rig run` does."""
+import xml.etree.ElementTree as ET
+
+from helpers import rig
+
+
+def test_run_junit_has_a_case_per_expectation_failed_skipped_and_passed(tmp_path):
+    scn = tmp_path / "s.toml"
+    scn.write_text('extends = "rest_to_rest_line_fixed"\nname = "junit_demo"\n[expect]\n'
+                   'line_speed_ratio_min = "> 0.5"\nduration_s = "< 1"\nwall_contact_ticks = "== 0"\n')
+    r = rig("run", scn, "--backend", "kinematic", "--out", tmp_path / "run", "--no-plots", "--quiet",
+            "--junit", tmp_path / "junit.xml")
+    assert r.returncode == 1, r.stdout + r.stderr  # duration_s < 1 fails
+    root = ET.parse(tmp_path / "junit.xml").getroot()
+    cases = {c.get("name"): c for c in root.iter("testcase")}
+    assert cases["line_speed_ratio_min > 0.5"].find("failure") is None
+    assert cases["line_speed_ratio_min > 0.5"].find("skipped") is None
+    assert "actual" in cases["duration_s < 1"].find("failure").get("message")
+    assert "not measured by the kinematic backend" in cases["wall_contact_ticks == 0"].find("skipped").get("message")
+    assert cases["robot fault"].find("error") is None
+    suite = root.find("testsuite")
+    assert (suite.get("tests"), suite.get("failures"), suite.get("skipped"), suite.get("errors")) == ("4", "1", "1", "0")
+
+
+def test_check_refuses_an_expect_name_no_backend_measures(tmp_path):
+    scn = tmp_path / "typo.toml"
+    scn.write_text('extends = "seed_fixed"\nname = "typo"\n[expect]\nsag_mm_steady_mx = "<= 2"\n')
+    r = rig("check", scn)
+    assert r.returncode == 2 and "sag_mm_steady_mx" in r.stderr and "sag_mm_steady_max" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert rig("check", "seed_fixed").returncode == 0
