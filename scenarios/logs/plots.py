@@ -24,7 +24,8 @@ from ..errors import ScenarioError
 from .figures import pyplot as _plt, save_figure as _save
 
 LINE_SEGMENT = "A=>B"
-_JOINT_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
+#: Okabe-Ito colours (told apart with colour-blindness too), without red or vermillion: red is _FAIL's alone
+_JOINT_COLORS = ["#0072B2", "#E69F00", "#009E73", "#56B4E9", "#CC79A7", "#8C564B"]
 _SHADE = "#f2c14e"
 _FAIL = "#d1001f"
 
