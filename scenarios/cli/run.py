@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ScenarioError
 from .common import EXIT_FAIL, EXIT_OK, ParagraphFormatter, load_scenario
 
 
@@ -116,12 +117,55 @@ def cmd_run(args) -> int:
     from ..runner import run_scenario
 
     scn = load_scenario(args.scenario or "seed_fixed")
-    outcome = run_scenario(scn, backend=args.backend, port=args.port, out=args.out, gui=args.gui,
-                           progress=not args.quiet, plots=not args.no_plots)
+    robot, backend = None, args.backend
+    if args.backend == "vendor" or args.sdk:
+        robot, backend = vendor_robot(args, scn), "vendor"
+    outcome = run_scenario(scn, backend=backend, port=args.port, out=args.out, gui=args.gui,
+                           progress=not args.quiet, plots=not args.no_plots, robot=robot)
     print_outcome(outcome)
     if args.junit:
         print(f"JUnit report: {write_junit(outcome, args.junit)}")
     return EXIT_OK if outcome.passed else EXIT_FAIL
+
+
+class SdkError(ScenarioError):
+    """``--sdk MODULE:FACTORY`` cannot build the vendor SDK object: ``spec`` as given and ``reason``."""
+
+    def __init__(self, spec: str, reason: str):
+        self.spec, self.reason = spec, reason
+        super().__init__(f"--sdk {spec!r}: {reason}")
+
+
+def vendor_robot(args, scn):
+    """``--backend vendor --sdk MODULE:FACTORY``: ``FACTORY()`` from ``MODULE`` (imported from the current
+    folder too) is the lab's SDK object (``syncFeedback()``, ``move()``), wrapped in
+    :class:`hardware.vendor.VendorRobot`."""
+    import importlib
+    import os
+
+    from hardware.vendor import VendorRobot
+
+    spec = args.sdk
+    if not spec:
+        raise SdkError("", "--backend vendor needs --sdk MODULE:FACTORY (a callable returning the SDK object)")
+    module_name, sep, factory_name = spec.partition(":")
+    if not sep or not module_name or not factory_name:
+        raise SdkError(spec, "expected MODULE:FACTORY, e.g. lab_sdk:connect")
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as e:
+        raise SdkError(spec, f"cannot import module {module_name!r} ({type(e).__name__}: {e})") from e
+    factory = getattr(module, factory_name, None)
+    if not callable(factory):
+        raise SdkError(spec, f"module {module_name!r} has no callable {factory_name!r}")
+    try:
+        sdk = factory()
+    except Exception as e:  # the lab's code: any failure is the user's setup, reported without a traceback
+        raise SdkError(spec, f"{factory_name}() raised {type(e).__name__}: {e}") from e
+    return VendorRobot(sdk, control_period=scn.control_period, units=args.sdk_units, move_style=args.sdk_move,
+                       pace=not args.sdk_no_pace)
 
 
 def write_junit(o, path) -> Path:
@@ -183,9 +227,17 @@ def register(sub) -> None:
                                    "a robot fault, 2 for bad input.")
     p.add_argument("scenario", nargs="?", default=None,
                    help="scenario file or library name (default: seed_fixed)")
-    p.add_argument("--backend", choices=["twin", "kinematic", "serial"],
+    p.add_argument("--backend", choices=["twin", "kinematic", "serial", "vendor"],
                    help="override the scenario's backend (twin: PyBullet; kinematic: ideal robot; "
-                        "serial: the arm or an emulator over --port)")
+                        "serial: the arm or an emulator over --port; vendor: the lab's SDK object, --sdk)")
+    p.add_argument("--sdk", metavar="MODULE:FACTORY",
+                   help="--backend vendor: FACTORY() in MODULE returns the SDK object (syncFeedback(), move())")
+    p.add_argument("--sdk-units", choices=["deg", "rad"], default="deg",
+                   help="angles the SDK speaks (default: %(default)s, as the lab's)")
+    p.add_argument("--sdk-move", choices=["segment", "segment_timed", "target"], default="segment",
+                   help="move(q_from, q_to) | move(q_from, q_to, duration_s) | move(q_to) (default: %(default)s)")
+    p.add_argument("--sdk-no-pace", action="store_true",
+                   help="do not pace ticks to the control period (the SDK paces itself, or is a simulation)")
     p.add_argument("--port", help="pyserial URL for --backend serial: /dev/ttyUSB0, a pty path, socket://h:p")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<backend>-<UTC time>)")
     p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
