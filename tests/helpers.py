@@ -96,6 +96,22 @@ def foreign_csv(path, profile, task=ONE_BLOCK, seed=3, commands=True):
     return path
 
 
+def short_kinematic_log(folder, every: int = 10):
+    """:data:`ONE_BLOCK` on the kinematic robot, every ``every``-th tick kept (each segment and suction edge
+    is still there), with a block moving along a line (``block1_x/y/z``), written as the project's log."""
+    from planner import KinematicRobot
+    from scenarios.logs.format import LogWriter, read_log
+
+    with LogWriter(folder / "full.csv", {"scenario": {"name": "one block"}}, parquet=False) as w, \
+            KinematicRobot() as robot:
+        run_plan(build_plan(ONE_BLOCK), robot, w)
+    df = read_log(folder / "full.csv").df.iloc[::every].reset_index(drop=True)
+    df["block1_x"] = np.linspace(0.2, 0.25, len(df))
+    df["block1_y"] = np.linspace(-0.1, 0.1, len(df))
+    df["block1_z"] = 0.025
+    return write_log_frame(df, folder / "log.csv", {"scenario": {"name": "one block"}}, parquet=False)
+
+
 def imported(folder, profile, **kw):
     """:func:`foreign_csv` in ``folder``, imported with :data:`MAP` and written as the project's log."""
     mapping = MAP if kw.get("commands", True) else ColumnMap(**{**MAP.__dict__, "commanded": None})

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import export, gate, logs, run, sweep
+from . import export, gate, logs, run, sweep, view
 from .common import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_OK
 
 DESCRIPTION = """\
@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--version", action="version", version=f"rig {_version()}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-    for module in (run, gate, logs, export, sweep, _emulate()):  # the order of `rig --help`
+    for module in (run, gate, logs, export, view, sweep, _emulate()):  # the order of `rig --help`
         if module is not None:
             module.register(sub)
     p = sub.add_parser("completion", help="print a shell completion script (bash, zsh, tcsh)",

@@ -36,7 +36,7 @@ def test_each_command_module_registers_its_commands_in_the_help_order():
     assert names(sweep.register) == ["sweep"]
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     assert list(sub.choices) == ["plan", "list", "run", "check", "compare", "plot", "import", "replay", "calibrate",
-                                 "export", "sweep", "emulate", "completion"]
+                                 "export", "view", "sweep", "emulate", "completion"]
     assert (common.EXIT_OK, common.EXIT_FAIL, common.EXIT_BAD_INPUT) == (0, 1, 2)
 
 

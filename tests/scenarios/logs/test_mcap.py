@@ -12,10 +12,10 @@ from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 from mcap_ros2.writer import Writer as Ros2Writer  # noqa: E402
 
-from helpers import ONE_BLOCK  # noqa: E402
-from planner import DEFAULT_ARM, KinematicRobot, build_plan, fk, run_plan  # noqa: E402
+from helpers import short_kinematic_log  # noqa: E402
+from planner import DEFAULT_ARM, fk  # noqa: E402
 from scenarios.logs.compare import _events  # noqa: E402
-from scenarios.logs.format import LogWriter, read_log, write_log_frame  # noqa: E402
+from scenarios.logs.format import read_log, write_log_frame  # noqa: E402
 from scenarios.logs.importer import LogImportError  # noqa: E402
 from scenarios.logs.mcap_export import export_mcap, segment_labels  # noqa: E402
 from scenarios.logs.mcap_import import import_mcap  # noqa: E402
@@ -24,16 +24,7 @@ from twin.urdf import shipped_urdf  # noqa: E402
 
 @pytest.fixture(scope="module")
 def short_log(tmp_path_factory):
-    """A one-block kinematic run, every 10th tick (all segments and suction edges), with a moving block."""
-    folder = tmp_path_factory.mktemp("run")
-    with LogWriter(folder / "full.csv", {"scenario": {"name": "one block"}}, parquet=False) as w, \
-            KinematicRobot() as robot:
-        run_plan(build_plan(ONE_BLOCK), robot, w)
-    df = read_log(folder / "full.csv").df.iloc[::10].reset_index(drop=True)
-    df["block1_x"] = np.linspace(0.2, 0.25, len(df))
-    df["block1_y"] = np.linspace(-0.1, 0.1, len(df))
-    df["block1_z"] = 0.025
-    return write_log_frame(df, folder / "log.csv", {"scenario": {"name": "one block"}}, parquet=False)
+    return short_kinematic_log(tmp_path_factory.mktemp("run"))
 
 
 class _Msg:
