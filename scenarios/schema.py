@@ -39,7 +39,7 @@ from twin.profile import merge_tables
 from .errors import ScenarioFileError
 from .tomlfile import TomlFile, line_of
 
-TOP_KEYS = {"name", "description", "extends", "profile", "scene", "task", "timing", "backend", "expect"}
+TOP_KEYS = {"name", "description", "extends", "profile", "scene", "task", "timing", "backend", "expect", "reproduces"}
 BACKENDS = ("twin", "kinematic", "serial")
 BACKEND_KEYS = {"kind", "port", "gui", "baud", "timeout"}
 TIMING_KEYS = {"control_period", "physics_step"}
@@ -169,6 +169,8 @@ def _resolve(path: Path, chain: tuple = ()) -> tuple[dict, list, dict]:
         for whole in ("profile", "expect"):
             if whole in rd.data:
                 data[whole] = copy.deepcopy(rd.data[whole])
+        if "reproduces" not in rd.data:  # a fix of a failure does not reproduce it
+            data.pop("reproduces", None)
     for keypath in _keypaths(rd.data):
         owners[keypath] = rd
     return data, files, owners
@@ -209,6 +211,8 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise err("description", f"expected a string, got {desc!r}")
+    if "reproduces" in data and not (isinstance(data["reproduces"], str) and data["reproduces"]):
+        raise err("reproduces", f"expected the failure reproduced, as a non-empty string, got {data['reproduces']!r}")
     for sec in ("scene", "task", "timing", "backend", "expect"):
         if sec in data and not isinstance(data[sec], dict):
             raise err(sec, f"expected a table [{sec}], got {data[sec]!r}")

@@ -88,8 +88,17 @@ def cmd_list(args) -> int:
 
 
 # ----------------------------------------------------------------------------- run
-def print_outcome(o, out=sys.stdout) -> None:
-    out.write(f"\n{o.scenario} on {o.backend}: {'PASSED' if o.passed else 'FAILED'}  "
+def verdict(o, reproduces: str | None = None) -> str:
+    """PASSED / FAILED; for a scenario that ``reproduces`` a failure, REPRODUCED when its [expect] (what the
+    failure looks like) holds, NOT REPRODUCED when it does not: a failure is never reported as passed."""
+    if reproduces:
+        return f"REPRODUCED ({reproduces})" if o.passed else f"NOT REPRODUCED ({reproduces})"
+    return "PASSED" if o.passed else "FAILED"
+
+
+def print_outcome(o, out=None, reproduces: str | None = None) -> None:
+    out = out or sys.stdout
+    out.write(f"\n{o.scenario} on {o.backend}: {verdict(o, reproduces)}  "
               f"(wall {o.wall_time:.1f} s, run folder {o.run_dir})\n")
     if o.fault:
         out.write(f"  run stopped on a robot fault: {o.fault}\n")
@@ -122,7 +131,7 @@ def cmd_run(args) -> int:
         robot, backend = vendor_robot(args, scn), "vendor"
     outcome = run_scenario(scn, backend=backend, port=args.port, out=args.out, gui=args.gui,
                            progress=not args.quiet, plots=not args.no_plots, robot=robot)
-    print_outcome(outcome)
+    print_outcome(outcome, reproduces=scn.data.get("reproduces"))
     if args.junit:
         print(f"JUnit report: {write_junit(outcome, args.junit)}")
     return EXIT_OK if outcome.passed else EXIT_FAIL
