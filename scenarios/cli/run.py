@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ScenarioError
 from .common import EXIT_FAIL, EXIT_OK, ParagraphFormatter, load_scenario
 
 
@@ -90,8 +91,17 @@ def cmd_list(args) -> int:
 
 
 # ----------------------------------------------------------------------------- run
-def print_outcome(o, out=sys.stdout) -> None:
-    out.write(f"\n{o.scenario} on {o.backend}: {'PASSED' if o.passed else 'FAILED'}  "
+def verdict(o, reproduces: str | None = None) -> str:
+    """PASSED / FAILED; for a scenario that ``reproduces`` a failure, REPRODUCED when its [expect] (what the
+    failure looks like) holds, NOT REPRODUCED when it does not: a failure is never reported as passed."""
+    if reproduces:
+        return f"REPRODUCED ({reproduces})" if o.passed else f"NOT REPRODUCED ({reproduces})"
+    return "PASSED" if o.passed else "FAILED"
+
+
+def print_outcome(o, out=None, reproduces: str | None = None) -> None:
+    out = out or sys.stdout
+    out.write(f"\n{o.scenario} on {o.backend}: {verdict(o, reproduces)}  "
               f"(wall {o.wall_time:.1f} s, run folder {o.run_dir})\n")
     if o.fault:
         out.write(f"  run stopped on a robot fault: {o.fault}\n")
@@ -139,10 +149,89 @@ def cmd_run(args) -> int:
     from ..runner import run_scenario
 
     scn = load_scenario(args.scenario or "seed_fixed")
-    outcome = run_scenario(scn, backend=args.backend, port=args.port, out=args.out, gui=args.gui,
-                           progress=not args.quiet, plots=not args.no_plots)
-    print_outcome(outcome)
+    robot, backend = None, args.backend
+    if args.backend == "vendor" or args.sdk:
+        robot, backend = vendor_robot(args, scn), "vendor"
+    outcome = run_scenario(scn, backend=backend, port=args.port, out=args.out, gui=args.gui,
+                           progress=not args.quiet, plots=not args.no_plots, robot=robot)
+    print_outcome(outcome, reproduces=scn.data.get("reproduces"))
+    if args.junit:
+        print(f"JUnit report: {write_junit(outcome, args.junit)}")
     return EXIT_OK if outcome.passed else EXIT_FAIL
+
+
+class SdkError(ScenarioError):
+    """``--sdk MODULE:FACTORY`` cannot build the vendor SDK object: ``spec`` as given and ``reason``."""
+
+    def __init__(self, spec: str, reason: str):
+        self.spec, self.reason = spec, reason
+        super().__init__(f"--sdk {spec!r}: {reason}")
+
+
+def vendor_robot(args, scn):
+    """``--backend vendor --sdk MODULE:FACTORY``: ``FACTORY()`` from ``MODULE`` (imported from the current
+    folder too) is the lab's SDK object (``syncFeedback()``, ``move()``), wrapped in
+    :class:`hardware.vendor.VendorRobot`."""
+    import importlib
+    import os
+
+    from hardware.vendor import VendorRobot
+
+    spec = args.sdk
+    if not spec:
+        raise SdkError("", "--backend vendor needs --sdk MODULE:FACTORY (a callable returning the SDK object)")
+    module_name, sep, factory_name = spec.partition(":")
+    if not sep or not module_name or not factory_name:
+        raise SdkError(spec, "expected MODULE:FACTORY, e.g. lab_sdk:connect")
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as e:
+        raise SdkError(spec, f"cannot import module {module_name!r} ({type(e).__name__}: {e})") from e
+    factory = getattr(module, factory_name, None)
+    if not callable(factory):
+        raise SdkError(spec, f"module {module_name!r} has no callable {factory_name!r}")
+    try:
+        sdk = factory()
+    except Exception as e:  # the lab's code: any failure is the user's setup, reported without a traceback
+        raise SdkError(spec, f"{factory_name}() raised {type(e).__name__}: {e}") from e
+    return VendorRobot(sdk, control_period=scn.control_period, units=args.sdk_units, move_style=args.sdk_move,
+                       pace=not args.sdk_no_pace)
+
+
+def write_junit(o, path) -> Path:
+    """JUnit XML of a run: one test case per expectation (a failure, or skipped where the backend does not
+    measure the metric), and a ``robot fault`` case that errors when the run stopped on a fault."""
+    import xml.etree.ElementTree as ET
+
+    from ..files import atomic_write
+
+    suite = ET.Element("testsuite", name=f"rig run {o.scenario} on {o.backend}", time=f"{o.wall_time:.3f}")
+    counts = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
+    for e in o.expectations:
+        case = ET.SubElement(suite, "testcase", classname=f"rig.{o.scenario}.{o.backend}", name=str(e.expectation),
+                             time="0")
+        counts["tests"] += 1
+        if e.skipped:
+            ET.SubElement(case, "skipped", message=f"{e.name} is not measured by the {o.backend} backend")
+            counts["skipped"] += 1
+        elif not e.passed:
+            ET.SubElement(case, "failure", type="expectation",
+                          message=f"{e.expectation}: actual {e.actual!r}" + (f" ({o.fault})" if o.fault else ""))
+            counts["failures"] += 1
+        ET.SubElement(case, "system-out").text = f"actual {e.actual!r}"
+    case = ET.SubElement(suite, "testcase", classname=f"rig.{o.scenario}.{o.backend}", name="robot fault", time="0")
+    counts["tests"] += 1
+    if o.fault:
+        ET.SubElement(case, "error", type="robot fault", message=str(o.fault))
+        counts["errors"] += 1
+    suite.attrib.update({k: str(v) for k, v in counts.items()})
+    root = ET.Element("testsuites", name="rig run", **{k: str(v) for k, v in counts.items()})
+    root.append(suite)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return atomic_write(path, ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n")
 
 
 # ----------------------------------------------------------------------------- registration
@@ -170,12 +259,22 @@ def register(sub) -> None:
                                    "a robot fault, 2 for bad input.")
     p.add_argument("scenario", nargs="?", default=None,
                    help="scenario file or library name (default: seed_fixed)")
-    p.add_argument("--backend", choices=["twin", "kinematic", "serial"],
+    p.add_argument("--backend", choices=["twin", "kinematic", "serial", "vendor"],
                    help="override the scenario's backend (twin: PyBullet; kinematic: ideal robot; "
-                        "serial: the arm or an emulator over --port)")
+                        "serial: the arm or an emulator over --port; vendor: the lab's SDK object, --sdk)")
+    p.add_argument("--sdk", metavar="MODULE:FACTORY",
+                   help="--backend vendor: FACTORY() in MODULE returns the SDK object (syncFeedback(), move())")
+    p.add_argument("--sdk-units", choices=["deg", "rad"], default="deg",
+                   help="angles the SDK speaks (default: %(default)s, as the lab's)")
+    p.add_argument("--sdk-move", choices=["segment", "segment_timed", "target"], default="segment",
+                   help="move(q_from, q_to) | move(q_from, q_to, duration_s) | move(q_to) (default: %(default)s)")
+    p.add_argument("--sdk-no-pace", action="store_true",
+                   help="do not pace ticks to the control period (the SDK paces itself, or is a simulation)")
     p.add_argument("--port", help="pyserial URL for --backend serial: /dev/ttyUSB0, a pty path, socket://h:p")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<backend>-<UTC time>)")
     p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots and snapshot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--junit", type=Path, metavar="FILE",
+                   help="also write the expectations as JUnit XML test cases, for a CI test report")
     p.set_defaults(func=cmd_run)

@@ -264,6 +264,17 @@ def import_log(path, mapping: ColumnMap | None = None, *, drop_truncated: bool =
     where = _Where(path)
     report = ImportReport(source=path, mapping={})
     raw = _read_table(path, mapping.delimiter, drop_truncated, report, where)
+    return import_table(raw, mapping, report, where, sort=sort, drop_duplicates=drop_duplicates, arm=arm,
+                        gap_factor=gap_factor)
+
+
+def import_table(raw, mapping: ColumnMap, report: ImportReport, where, *, sort: bool = False,
+                 drop_duplicates: bool = False, arm=DEFAULT_ARM, gap_factor: float = 3.0):
+    """The checks and conversion of :func:`import_log` on a table already read (``raw``, a DataFrame of
+    the foreign columns); other readers (``rig import FILE.mcap``) share them. ``where`` names the source
+    in errors (a :class:`_Where` also knows each row's file line). Returns ``(df, report)``."""
+    if not isinstance(where, _Where):
+        where = _Where(where)
     m = guess_mapping(list(raw.columns), mapping, report, where)
     report.mapping = {k: getattr(m, k) for k in sorted(MAP_KEYS) if getattr(m, k) is not None}
     t = _time_seconds(raw, m, report, where)
@@ -283,10 +294,12 @@ class _Where(str):
     """The file's name as errors print it, which also knows the file line of each data row
     (blank lines and quoted line breaks included): ``where.row(i)``."""
 
-    lines: list = []
+    lines: list | None = None  # None: not a text file (an MCAP topic), rows have no lines
 
     def row(self, i: int) -> str:
         """Data row ``i`` (0-based) and its line in the file (the header is line 1 without blank lines)."""
+        if self.lines is None:
+            return f"row {i}"
         line = self.lines[i] if 0 <= i < len(self.lines) else i + 2
         return f"row {i} (line {line})"
 

@@ -10,7 +10,7 @@
   pick platform, the target pad and the planned path.
 
 The scene numbers come from :class:`twin.scene.SceneDescription`, the one
-place the lab layout of ``shared/arm.md`` lives.
+place the lab layout of ``docs/arm.md`` lives.
 """
 from __future__ import annotations
 
@@ -24,7 +24,8 @@ from ..errors import ScenarioError
 from .figures import pyplot as _plt, save_figure as _save
 
 LINE_SEGMENT = "A=>B"
-_JOINT_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
+#: Okabe-Ito colours (told apart with colour-blindness too), without red or vermillion: red is _FAIL's alone
+_JOINT_COLORS = ["#0072B2", "#E69F00", "#009E73", "#56B4E9", "#CC79A7", "#8C564B"]
 _SHADE = "#f2c14e"
 _FAIL = "#d1001f"
 
@@ -37,7 +38,7 @@ def resolve_scene(scene=None):
     """The :class:`twin.scene.SceneDescription` to draw: the lab layout, a dict of its fields, or a scene.
 
     The layout's numbers live in one place, the twin's scene description
-    (``shared/arm.md`` defaults), so a plot always shows what the twin built.
+    (``docs/arm.md`` defaults), so a plot always shows what the twin built.
     """
     from twin.errors import ConfigError
     from twin.scene import SceneDescription, scene_from_dict
