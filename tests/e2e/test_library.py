@@ -6,7 +6,6 @@ physics step (1 ms against 0.5 ms) moving no library metric by 0.5 mm or more.
 """
 import math
 
-import numpy as np
 import pytest
 
 from planner import KinematicRobot

@@ -1,4 +1,5 @@
 """End to end through the real ``rig`` command, in a subprocess."""
+import subprocess
 import json
 import xml.etree.ElementTree as ET
 
