@@ -109,7 +109,7 @@ def test_low_hanging_block_drags_without_lift(lift):
     print(f"\ncup offset 5 mm low, lift={lift}: drag {m['drag_mm_block1']:.1f} mm, "
           f"{m['support_contact_carried_ticks_block1']:.0f} ticks of block-table contact while carried")
     if lift:
-        assert m["drag_mm_block1"] < 2.0  # what is left is the compliant arm's lift-off slip (~1.5 mm)
+        assert m["drag_mm_block1"] < 2.0  # what is left is the arm's recoil at lift-off and touch-down (~1.7 mm)
     else:
         assert m["drag_mm_block1"] >= 10.0
         seg = "start->A"
