@@ -142,7 +142,7 @@ def register(sub) -> None:
     p = sub.add_parser("run", help="run a scenario on a backend and record a log", formatter_class=fmt,
                        description="Build the plan and check its limits, run the state machine on the backend "
                                    "while recording the log, evaluate the [expect] section, and write the run "
-                                   "folder (log.csv, log.meta.json, summary.json, plots, snapshot).\n\n"
+                                   "folder (log.csv, log.meta.json, events.csv, summary.json, plots, snapshot).\n\n"
                                    "Exit 0 when every expectation holds, 1 when one fails or the run stops on "
                                    "a robot fault, 2 for bad input.")
     p.add_argument("scenario", nargs="?", default=None,
