@@ -6,11 +6,13 @@ physics step (1 ms against 0.5 ms) moving no library metric by 0.5 mm or more.
 """
 import math
 
+import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
 from planner import KinematicRobot
-from scenarios.logs.format import EVENTS_FILE, read_events
+from scenarios.logs.format import EVENTS_FILE, read_events, read_log
+from scenarios.logs.plots import plot_run
 from scenarios.runner import run_scenario
 from scenarios.schema import library, load_scenario
 
@@ -84,7 +86,10 @@ def test_events_are_written_to_the_run_folder_with_their_segment_and_read_back(t
     assert events[0]["message"] == "grip, with a comma"
     # the event at 3.0 s comes from the tick whose command is the plan's sample at 2.99 s: lift->start
     assert [e["segment"] for e in events][:4] == ["q0->lift", "q0->lift", "lift->start", "start->lift"]
-    assert out.files["joints_plot"].exists()
+    # the joint plot draws them on its time axis: the same plot without events differs
+    plain = mpimg.imread(plot_run(read_log(tmp_path), tmp_path / "plain.png"))
+    marked = mpimg.imread(plot_run(read_log(tmp_path), tmp_path / "marked.png", events=events))
+    assert plain.shape == marked.shape and np.abs(plain - marked).sum() > 100
 
 
 def test_a_backend_without_events_writes_the_header_alone(tmp_path):
