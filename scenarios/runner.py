@@ -149,7 +149,7 @@ def label_events(events, samples) -> list[dict]:
     names, n, dt = samples.segment_names, len(samples.t), samples.control_period
     out = []
     for e in events:
-        k = min(max(int(round(float(e["time"]) / dt)) - 1, 0), n - 1)
+        k = min(max(round(float(e["time"]) / dt) - 1, 0), n - 1)
         out.append({**e, "segment": names[int(samples.segment[k])]})
     return out
 

@@ -7,6 +7,7 @@ point. Each knob is swept over five values; the runs are cached per module.
 """
 import dataclasses
 import functools
+import itertools
 import math
 
 import numpy as np
@@ -31,7 +32,7 @@ def cut(samples, until):
                                block=samples.block[:n])
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run(kp_scale=1.0, mass=0.06, z_offset=0.0, lift=True, until=LIFT_END, profile="nominal"):
     prof = load_profile(profile)
     kp = list(prof.servo.kp)
@@ -48,7 +49,7 @@ def run(kp_scale=1.0, mass=0.06, z_offset=0.0, lift=True, until=LIFT_END, profil
 
 
 def nondecreasing(values):
-    return all(b >= a for a, b in zip(values, values[1:]))
+    return all(b >= a for a, b in itertools.pairwise(values))
 
 
 def test_nominal_arm_reports_its_real_carried_sag_and_passes():
@@ -82,7 +83,7 @@ def test_carried_sag_never_less_for_a_weaker_joint_a_heavier_block_a_lower_grip(
     sags = [run(**{knob: v})["sag_carried_mm_max"] for v in values]
     print(f"\ncarried sag over {knob} {values}: {np.round(sags, 3).tolist()} mm")
     assert nondecreasing(sags)
-    assert all(b > a for a, b in zip(sags, sags[1:])), f"every step of {knob} must move the carried sag"
+    assert all(b > a for a, b in itertools.pairwise(sags)), f"every step of {knob} must move the carried sag"
 
 
 def test_carried_sag_follows_the_z_offset_mm_for_mm():
