@@ -28,6 +28,7 @@ from .bodies import build_scene
 from .bullet import p
 from .errors import ConfigError, TwinFault
 from .fastfk import FastFK
+from .gui import connect_gui
 from .metric_names import BLOCK_METRICS, RUN_METRICS, SUMMED_BLOCK_METRICS, metric_names  # noqa: F401
 from .profile import ArmProfile, load_profile
 from .scene import SceneDescription
@@ -108,7 +109,7 @@ class TwinRobot(Robot):
         """Start PyBullet and load the scene; does nothing when connected (``close()`` first to start afresh)."""
         if self.cid is not None:
             return
-        cid = p.connect(p.GUI if self.gui else p.DIRECT)
+        cid = connect_gui(p, self.scene) if self.gui else p.connect(p.DIRECT)
         if cid < 0:
             raise TwinFault("twin: could not start PyBullet" + (" GUI (is there a display?)" if self.gui else ""),
                             kind="connect")
