@@ -96,6 +96,17 @@ def foreign_csv(path, profile, task=ONE_BLOCK, seed=3, commands=True):
     return path
 
 
+def transform_matrix(translation, quaternion) -> np.ndarray:
+    """The 4x4 transform of a translation and a unit quaternion ``(x, y, z, w)`` (as ROS and Rerun give them)."""
+    x, y, z, w = quaternion
+    T = np.eye(4)
+    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    T[:3, 3] = translation
+    return T
+
+
 def short_kinematic_log(folder, every: int = 10):
     """:data:`ONE_BLOCK` on the kinematic robot, every ``every``-th tick kept (each segment and suction edge
     is still there), with a block moving along a line (``block1_x/y/z``), written as the project's log."""

@@ -12,7 +12,7 @@ from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 from mcap_ros2.writer import Writer as Ros2Writer  # noqa: E402
 
-from helpers import short_kinematic_log  # noqa: E402
+from helpers import short_kinematic_log, transform_matrix  # noqa: E402
 from planner import DEFAULT_ARM, fk  # noqa: E402
 from scenarios.logs.compare import _events  # noqa: E402
 from scenarios.logs.format import read_log, write_log_frame  # noqa: E402
@@ -43,13 +43,9 @@ def _by_topic(path):
 
 
 def _matrix(tr):
-    x, y, z, w = tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w
-    T = np.eye(4)
-    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
-    T[:3, 3] = tr.translation.x, tr.translation.y, tr.translation.z
-    return T
+    """A geometry_msgs/Transform as a 4x4 matrix."""
+    return transform_matrix((tr.translation.x, tr.translation.y, tr.translation.z),
+                            (tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w))
 
 
 def test_export_reads_back_value_for_value(short_log, tmp_path):

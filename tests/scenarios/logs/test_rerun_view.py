@@ -7,7 +7,7 @@ pytest.importorskip("rerun")
 
 from rerun.chunk import RrdReader  # noqa: E402
 
-from helpers import rig, short_kinematic_log  # noqa: E402
+from helpers import rig, short_kinematic_log, transform_matrix  # noqa: E402
 from planner import fk  # noqa: E402
 from scenarios.logs.rerun_view import link_paths, recording  # noqa: E402
 
@@ -30,16 +30,6 @@ def _columns(path):
     return out
 
 
-def _matrix(translation, quaternion):
-    x, y, z, w = quaternion
-    T = np.eye(4)
-    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
-    T[:3, 3] = translation
-    return T
-
-
 @pytest.fixture(scope="module")
 def log(tmp_path_factory):
     return short_kinematic_log(tmp_path_factory.mktemp("run"))
@@ -56,7 +46,7 @@ def test_saved_recording_reads_back_with_the_arms_transforms(log, tmp_path):
     for i in range(0, n, 7):
         T = np.eye(4)
         for c in chain:
-            T = T @ _matrix(c["Transform3D:translation"][i][0], c["Transform3D:quaternion"][i][0])
+            T = T @ transform_matrix(c["Transform3D:translation"][i][0], c["Transform3D:quaternion"][i][0])
         assert np.allclose(T[:3, 3], cup[i][:3, 3], atol=1e-6), f"tick {i}: cup position"
         assert np.allclose(T[:3, :3], cup[i][:3, :3], atol=1e-6), f"tick {i}: cup orientation"
     block = np.array([v[0] for v in cols["/world/block1"]["Transform3D:translation"]])
