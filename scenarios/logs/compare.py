@@ -322,7 +322,7 @@ def _blocks(log: Log):
     return np.zeros(len(log.df), int)
 
 
-def _events(log: Log):
+def log_events(log: Log):
     """``(kind, label, time)`` in log order: suction edges and segment changes."""
     t = log.t
     out = []
@@ -417,7 +417,7 @@ def compare_logs(a: Log, b: Log, *, max_latency: float = 0.5, tolerances: dict |
         joint_max_time=[float(t[k]) for k in kmax],
         cup_rms_mm=float(np.sqrt(np.mean(cerr ** 2))), cup_max_mm=float(cerr[kc]), cup_max_time=float(t[kc]),
         cup_source={"a": sa, "b": sb}, segments=_segment_table(labels, err, cerr, dt),
-        events=_match_events(_events(a), _events(b), latency), tolerances=tol, failures=[],
+        events=_match_events(log_events(a), log_events(b), latency), tolerances=tol, failures=[],
         warnings=warnings, t=t, qa=qa, qb=qb, cup_a=cup_a, cup_b=cup_b, labels=labels)
     _apply_tolerances(res, tol)
     return res

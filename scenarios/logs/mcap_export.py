@@ -97,7 +97,7 @@ def export_mcap(log: Log, out, *, urdf: str | None = None) -> Path:
 
 def _write_messages(w, log: Log, urdf: str) -> None:
     """Every record of :func:`export_mcap` through the ROS 2 writer ``w`` (one pass over the log's ticks)."""
-    from .compare import _events
+    from .compare import log_events
 
     df, t = log.df, log.t
     ns = [int(round(x * 1e9)) for x in t]
@@ -136,6 +136,6 @@ def _write_messages(w, log: Log, urdf: str) -> None:
                 w.write_message(TOPICS[name], bl, {"data": bool(v[i] > 0.5)}, log_time=ns[i], sequence=i)
     for i, label in segment_labels(log):
         w.write_message(TOPICS["segment"], st, {"data": label}, log_time=ns[i])
-    for kind, label, te in _events(log):
+    for kind, label, te in log_events(log):
         w.write_message(TOPICS["events"], st, {"data": f"{kind}: {label}"}, log_time=int(round(te * 1e9)))
 

@@ -101,7 +101,7 @@ def _block_size(log: Log) -> float:
 
 def _log_plots(rr, rec, log: Log) -> None:
     """Joint angles (deg), suction, and the events and segment labels as text at their times."""
-    from .compare import _events
+    from .compare import log_events
     from .mcap_export import segment_labels
 
     t = log.t
@@ -119,6 +119,6 @@ def _log_plots(rr, rec, log: Log) -> None:
     for i, label in segment_labels(log):
         rec.set_time("t", duration=float(t[i]))
         rec.log("segment", rr.TextLog(label))
-    for kind, label, te in _events(log):
+    for kind, label, te in log_events(log):
         rec.set_time("t", duration=float(te))
         rec.log("events", rr.TextLog(f"{kind}: {label}"))
