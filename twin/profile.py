@@ -15,7 +15,7 @@ Sections and keys (see ``docs/twin.md`` for the meaning of every one)::
     name, description, extends
     [servo]    model ("motor" or "pd_clip"), kp (N m/rad), kd (N m s/rad), tau_max (N m),
                tau_ref (N m), supply (fraction of the rated voltage), no_load_speed (rad/s),
-               coulomb (N m), viscous (N m s/rad), deadband_deg, armature (kg m^2)
+               coulomb (N m), viscous (N m s/rad), deadband_deg, armature (kg m^2), backlash_deg
     [links]    mass (kg, links 1-6), radius (m, links 1-6), base_mass,
                base_radius, cup_mass, cup_radius, cup_length, inertia
                (optional 6 x [ixx, iyy, izz] kg m^2, replaces the cylinder estimate)
@@ -108,6 +108,7 @@ class ServoParams:
     viscous: tuple = (0.0,) * N
     deadband_deg: tuple = (0.0,) * N
     armature: tuple = (0.0,) * N
+    backlash_deg: tuple = (0.0,) * N
 
     @property
     def stiffness(self) -> tuple:
@@ -121,7 +122,8 @@ class ServoParams:
               "tau_max": dict(minimum=0.0, strict=True), "tau_ref": dict(minimum=0.0, strict=True),
               "supply": dict(minimum=0.0, strict=True), "no_load_speed": dict(minimum=0.0, strict=True),
               "coulomb": dict(minimum=0.0),
-              "viscous": dict(minimum=0.0), "deadband_deg": dict(minimum=0.0), "armature": dict(minimum=0.0)}
+              "viscous": dict(minimum=0.0), "deadband_deg": dict(minimum=0.0), "armature": dict(minimum=0.0),
+              "backlash_deg": dict(minimum=0.0)}
 
 
 @dataclass(frozen=True)
@@ -201,10 +203,13 @@ class ArmProfile:
                 "deadband": np.radians(np.array(s.deadband_deg)), "armature": np.array(s.armature)}
 
     def servo_model(self) -> dict:
-        """The keyword arguments of :func:`twin.servo.compile_servo` (and ``servo_reference``), SI units."""
+        """The keyword arguments of :func:`twin.servo.compile_servo` (and ``servo_reference``), SI units,
+        but for ``physics_step``, which is the twin's."""
         s = self.servo
         out = {k: list(getattr(s, k)) for k in ("kp", "kd", "tau_max", "coulomb", "viscous")}
         out["deadband"] = np.radians(np.array(s.deadband_deg)).tolist()
+        out["backlash"] = np.radians(np.array(s.backlash_deg)).tolist()
+        out["armature"] = list(s.armature)
         out["model"] = s.model
         for k in ("tau_ref", "supply", "no_load_speed"):
             v = getattr(s, k)
@@ -284,7 +289,14 @@ def _section(src: str, sec: str, data) -> object:
         for k, v in data.items():
             integer = k in ("latency_ticks", "seed")
             vals[k] = _number(src, key(k), v, minimum=0.0, integer=integer)
-    return cls(**vals)
+    out = cls(**vals)
+    if sec == "servo":
+        for j, (b, J) in enumerate(zip(out.backlash_deg, out.armature)):
+            if b > 0 and not J > 0:
+                raise ConfigError(f"key 'servo.backlash_deg': joint{j + 1} has {b} deg of backlash but no motor "
+                                  f"inertia to cross it with; expected servo.armature > 0 for joint{j + 1}",
+                                  source=src, key="servo.backlash_deg")
+    return out
 
 
 def profile_from_dict(data: dict, source: str = "<dict>", *, _chain=()) -> ArmProfile:

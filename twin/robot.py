@@ -155,7 +155,7 @@ class TwinRobot(Robot):
         prof = self.profile
         sm = prof.servo_model()
         self._tm = sm["tau_max"]
-        self._servo = compile_servo(**sm)
+        self._servo = compile_servo(**sm, physics_step=self.physics_step)
         self._nosat = [0] * N_JOINTS
         self.t = 0.0
         self.ticks = 0

@@ -9,8 +9,9 @@ parameter and its unit). Per joint and physics step, with ``e`` the error
         u   = clip(tau_max (supply d - qd / no_load_speed), -supply tau_max, +supply tau_max)
     model = "pd_clip": an ideal torque source
         u   = clip(kp e - kd qd, -tau_max, +tau_max)
-    then, for both,
-        tau = u - viscous qd - coulomb qd / max(|qd|, QD_EPS)        # plus joint friction
+    then, for both, through the gears (``backlash`` > 0: see :func:`gear_step`) to the link,
+        tau = x - viscous qd - coulomb qd / max(|qd|, QD_EPS)        # plus joint friction
+    with ``x = u`` while the gears are engaged.
 
 In the motor model ``kp / tau_ref`` is the duty per radian of error (a
 property of the servo's electronics) and ``tau_max`` the motor's stall torque
@@ -57,13 +58,56 @@ def motor_constants(kp, kd, tau_max, tau_ref=None, supply=None, no_load_speed=No
     return out
 
 
+def gear_step(u, g, w, h, dt_over_j, j_over_dt, dt):
+    """One physics step of a gear train with backlash: ``(x, g, w)``, the torque on the link and the new gap.
+
+    ``g`` is the motor's angle less the link's (rad, within ``+-h``, ``h`` half the play) and ``w`` its
+    rate. While the motor pushes against a flank (``g = +h`` and ``u >= 0``, or ``g = -h`` and
+    ``u <= 0``) its torque ``u`` reaches the link. Otherwise the motor crosses the gap on its own
+    inertia ``J`` (the profile's ``armature``) and the link gets nothing, until the motor hits the
+    other flank: then its momentum ``J w`` reaches the link in that one step (``x = J w / dt``). The
+    link keeps the motor's inertia in its own while the gears are apart (PyBullet's armature), an
+    approximation that errs towards a heavier, slower shake.
+    """
+    if (g >= h and u >= 0.0) or (g <= -h and u <= 0.0):
+        return u, g, 0.0
+    w = w + u * dt_over_j
+    g = g + w * dt
+    if g >= h:
+        return w * j_over_dt, h, 0.0
+    if g <= -h:
+        return w * j_over_dt, -h, 0.0
+    return 0.0, g, w
+
+
+def _gear_constants(backlash, armature, physics_step) -> list:
+    """Per joint ``None`` (no play) or ``(h, dt / J, J / dt, dt)`` for :func:`gear_step`."""
+    if backlash is None:
+        return [None] * 6
+    out = []
+    for b, J in zip(backlash, armature if armature is not None else [0.0] * len(backlash)):
+        if b > 0:
+            if not (J > 0 and physics_step and physics_step > 0):
+                raise ValueError("backlash needs the motor's inertia (armature > 0) and the physics step")
+            out.append((float(b) / 2.0, float(physics_step) / float(J), float(J) / float(physics_step),
+                        float(physics_step)))
+        else:
+            out.append(None)
+    return out
+
+
 def _deadband(e, db):
     return np.where(e > db, e - db, np.where(e < -db, e + db, 0.0))
 
 
 def servo_reference(q, qd, q_cmd, kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
-                    tau_ref=None, supply=None, no_load_speed=None):
-    """``(tau, u, saturated)`` for arrays of shape ``(6,)`` (see the module docstring)."""
+                    tau_ref=None, supply=None, no_load_speed=None, backlash=None, armature=None,
+                    physics_step=None, gear=None):
+    """``(tau, u, saturated, gear)`` for arrays of shape ``(6,)`` (see the module docstring).
+
+    ``backlash`` (rad, total play per joint), ``armature`` (kg m^2) and ``physics_step`` (s) make the
+    gears; ``gear`` is their state before the step, six ``(g, w)`` (default all ``(0, 0)``), and the
+    returned ``gear`` the state after it."""
     q, qd, q_cmd = (np.asarray(x, dtype=float) for x in (q, qd, q_cmd))
     e = _deadband(q_cmd - q, np.asarray(deadband, dtype=float))
     if model == "pd_clip":
@@ -80,8 +124,15 @@ def servo_reference(q, qd, q_cmd, kp, kd, tau_max, coulomb, viscous, deadband, *
         sat = (np.abs(raw) > 1.0) | (np.abs(ur) > c["S"])
     else:
         raise ValueError(f"servo_reference(model): expected one of {list(MODELS)}, got {model!r}")
-    tau = u - np.asarray(viscous) * qd - np.asarray(coulomb) * qd / np.maximum(np.abs(qd), QD_EPS)
-    return tau, u, sat
+    gc = _gear_constants(backlash, armature, physics_step)
+    gear = [(0.0, 0.0)] * 6 if gear is None else list(gear)
+    x = u.copy()
+    for j, c in enumerate(gc):
+        if c is not None:
+            x[j], g, w = gear_step(float(u[j]), gear[j][0], gear[j][1], *c)
+            gear[j] = (g, w)
+    tau = x - np.asarray(viscous) * qd - np.asarray(coulomb) * qd / np.maximum(np.abs(qd), QD_EPS)
+    return tau, u, sat, gear
 
 
 def _clip_lines(j: int, var: str, lo: str, hi: str) -> list:
@@ -94,8 +145,9 @@ def _clip_lines(j: int, var: str, lo: str, hi: str) -> list:
             f"            sat |= {1 << j}"]
 
 
-def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband, mc) -> list:
-    """The unrolled source of joint ``j``'s servo for one physics step (``mc``: :func:`motor_constants`)."""
+def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband, mc, gc) -> list:
+    """The unrolled source of joint ``j``'s servo for one physics step (``mc``: :func:`motor_constants`,
+    ``gc``: :func:`_gear_constants`)."""
     f = repr
     lines = []
     e = f"(c{j} - q{j})"
@@ -115,6 +167,25 @@ def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband
         lines.append(f"        u{j} = {S} * d{j} - {B} * v{j}")
         lines += _clip_lines(j, f"u{j}", f"-{S}", S)
     t = f"u{j}"
+    if gc[j] is not None:
+        h, a, b, dt = (f(x) for x in gc[j])
+        lines += [f"        if (g{j} >= {h} and u{j} >= 0.0) or (g{j} <= -{h} and u{j} <= 0.0):",
+                  f"            x{j} = u{j}",
+                  f"            w{j} = 0.0",
+                  "        else:",
+                  f"            w{j} = w{j} + u{j} * {a}",
+                  f"            g{j} = g{j} + w{j} * {dt}",
+                  f"            if g{j} >= {h}:",
+                  f"                x{j} = w{j} * {b}",
+                  f"                g{j} = {h}",
+                  f"                w{j} = 0.0",
+                  f"            elif g{j} <= -{h}:",
+                  f"                x{j} = w{j} * {b}",
+                  f"                g{j} = -{h}",
+                  f"                w{j} = 0.0",
+                  "            else:",
+                  f"                x{j} = 0.0"]
+        t = f"x{j}"
     if viscous[j] > 0:
         t += f" - {f(float(viscous[j]))} * v{j}"
     if coulomb[j] > 0:
@@ -125,7 +196,7 @@ def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband
 
 
 def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor", tau_ref=None, supply=None,
-                  no_load_speed=None):
+                  no_load_speed=None, backlash=None, armature=None, physics_step=None):
     """A function ``run(n, st, qc, get, setm, step, arm, idx, mode, cid) -> (st, u, satmask)``.
 
     ``st``: the last ``getJointStates`` result; ``qc``: six commanded angles.
@@ -133,25 +204,31 @@ def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
     docstring), applies them with ``setm`` (``setJointMotorControlArray`` in
     ``mode``), steps and reads the joints again. ``u`` is the servo output of
     the last step, ``satmask`` has bit ``j`` set if joint ``j`` saturated on
-    any step.
+    any step. With backlash the gears' state lives in ``run.gear`` (six ``(g, w)``, as
+    :func:`servo_reference` takes it), carried from one call to the next.
     """
     if model not in MODELS:
         raise ValueError(f"compile_servo(model): expected one of {list(MODELS)}, got {model!r}")
     mc = motor_constants(kp, kd, tau_max, tau_ref, supply, no_load_speed) if model == "motor" else None
+    gc = _gear_constants(backlash, armature, physics_step)
+    geared = [j for j in range(6) if gc[j] is not None]
     lines = ["def run(n, st, qc, get, setm, step, arm, idx, mode, cid):",
              "    c0, c1, c2, c3, c4, c5 = qc",
-             "    sat = 0",
-             "    for _ in range(n):",
-             "        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _), (q3, v3, _, _), (q4, v4, _, _), (q5, v5, _, _) = st"]
+             "    sat = 0"]
+    lines += [f"    g{j}, w{j} = gear[{j}]" for j in geared]
+    lines += ["    for _ in range(n):",
+              "        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _), (q3, v3, _, _), (q4, v4, _, _), (q5, v5, _, _) = st"]
     for j in range(6):
-        lines += _joint_lines(j, model, kp, kd, tau_max, coulomb, viscous, deadband, mc)
+        lines += _joint_lines(j, model, kp, kd, tau_max, coulomb, viscous, deadband, mc, gc)
     lines += ["        setm(arm, idx, mode, forces=[t0, t1, t2, t3, t4, t5], physicsClientId=cid)",
               "        step(physicsClientId=cid)",
-              "        st = get(arm, idx, physicsClientId=cid)",
-              "    return st, [u0, u1, u2, u3, u4, u5], sat"]
+              "        st = get(arm, idx, physicsClientId=cid)"]
+    lines += [f"    gear[{j}] = (g{j}, w{j})" for j in geared]
+    lines += ["    return st, [u0, u1, u2, u3, u4, u5], sat"]
     src = "\n".join(lines) + "\n"
-    ns: dict = {}
+    ns: dict = {"gear": [(0.0, 0.0)] * 6}
     exec(compile(src, "<twin.servo>", "exec"), ns)  # noqa: S102 - our own generated, numbers-only source
     run = ns["run"]
     run.source = src
+    run.gear = ns["gear"]
     return run

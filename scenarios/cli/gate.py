@@ -15,7 +15,7 @@ def cmd_check(args) -> int:
     from ..logs.format import read_log
 
     if is_log(args.target):
-        report = check_log(read_log(args.target), measured="gate" if args.gate_measured else "report")
+        report = check_log(read_log(args.target), measured="gate" if args.gate_measured else args.measured)
         what = f"log {args.target}"
     else:
         scn = load_scenario(args.target)
@@ -36,13 +36,19 @@ def register(sub) -> None:
     p = sub.add_parser("check", help="CI gate: limits, jerk, joins, stalls, SPARC of a plan or a log",
                        formatter_class=_FMT, description=(
                            "Given a scenario, check its plan without simulating (fast). Given a log (a file or a "
-                           "run folder), check what was commanded (gating) and what was measured (reported; "
-                           "--gate-measured to gate it too).\n\nChecks: position, velocity and acceleration "
+                           "run folder), check what was commanded (gating) and what was measured (its stall and "
+                           "oscillation gate, the rest is reported; --gate-measured to gate it all).\n\nChecks: "
+                           "position, velocity and acceleration "
                            "limits (100 deg/s, 500 deg/s^2, by differences), jerk peak and RMS per segment, "
-                           "velocity continuity at every segment join, stalls at A and B, SPARC per movement. "
+                           "velocity continuity at every segment join, stalls and oscillation at A and B, SPARC "
+                           "per movement. "
                            "See docs/smoothness.md. Exit 1 on any failure."))
     p.add_argument("target", metavar="LOG_OR_SCENARIO")
     p.add_argument("--junit", type=Path, metavar="FILE", help="also write a JUnit XML report for CI systems")
-    p.add_argument("--gate-measured", action="store_true", help="let measured-data findings fail the gate")
+    p.add_argument("--gate-measured", action="store_true", help="let every measured-data finding fail the gate "
+                   "(the same as --measured gate)")
+    p.add_argument("--measured", choices=["motion", "gate", "report", "skip"], default="motion",
+                   help="which measured findings of a log gate: motion (default: stall and oscillation), gate (all), "
+                        "report (none), skip (measured data not checked)")
     p.add_argument("--verbose", action="store_true", help="list every finding, not only failures")
     p.set_defaults(func=cmd_check)

@@ -35,6 +35,12 @@ class GateBounds:
     - ``stall_cup_speed_mm_s``: slowest suction-point speed allowed at a join
       that must not stop (10 mm/s, a tenth of the slot line's 100 mm/s);
       ``stall_window_s``: half-width of the window around the join (0.1 s);
+    - ``oscillation_turns_max``: how often a joint may turn back within
+      ``oscillation_window_s`` (0.3 s) of a join that must not stop (1: a
+      planned turn; turning back and forth is shaking), a turn being a swing of its velocity
+      across ``+-oscillation_speed_deg_s`` (2 deg/s, a fiftieth of the
+      velocity limit); ``oscillation_smoothing_s``: Gaussian sigma for the
+      measured positions it reads (0.02 s: keeps a shake of a few Hz);
     - ``sparc_min``: lowest SPARC of a movement (-3.0; smooth point-to-point
       moves score about -1.4, the default plan's via-point moves -2.7);
       ``sparc_fc_hz`` (10 Hz) and ``sparc_amp_th`` (0.05): the SPARC
@@ -52,6 +58,10 @@ class GateBounds:
     join_velocity_jump_deg_s: float = 2.0
     stall_cup_speed_mm_s: float = 10.0
     stall_window_s: float = 0.1
+    oscillation_turns_max: int = 1
+    oscillation_window_s: float = 0.3
+    oscillation_speed_deg_s: float = 2.0
+    oscillation_smoothing_s: float = 0.02
     sparc_min: float = -3.0
     sparc_fc_hz: float = 10.0
     sparc_amp_th: float = 0.05
@@ -68,7 +78,9 @@ class GateBounds:
         if self.jerk_rms_deg_s3 is None:
             object.__setattr__(self, "jerk_rms_deg_s3", a_max / 0.5)
         for name in ("jerk_peak_deg_s3", "jerk_rms_deg_s3", "join_velocity_jump_deg_s", "stall_cup_speed_mm_s",
-                     "stall_window_s", "sparc_fc_hz", "sparc_amp_th", "measured_smoothing_s"):
+                     "stall_window_s", "sparc_fc_hz", "sparc_amp_th", "measured_smoothing_s",
+                     "oscillation_turns_max", "oscillation_window_s", "oscillation_speed_deg_s",
+                     "oscillation_smoothing_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise GateError(f"GateBounds.{name}: expected a number >= 0, got {v!r}")
@@ -92,7 +104,8 @@ class GateBounds:
                 "acceleration_limit_deg_s2": np.degrees(self.arm.a_max).tolist(),
                 **{k: getattr(self, k) for k in (
                     "jerk_peak_deg_s3", "jerk_rms_deg_s3", "join_velocity_jump_deg_s", "stall_cup_speed_mm_s",
-                    "stall_window_s", "sparc_min", "sparc_fc_hz", "sparc_amp_th", "ldlj_min",
+                    "stall_window_s", "oscillation_turns_max", "oscillation_window_s", "oscillation_speed_deg_s",
+                    "oscillation_smoothing_s", "sparc_min", "sparc_fc_hz", "sparc_amp_th", "ldlj_min",
                     "measured_smoothing_s")},
                 "dwell_segments": list(self.dwell_segments),
                 "no_stop_joins": [list(x) for x in self.no_stop_joins],

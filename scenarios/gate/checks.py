@@ -27,6 +27,12 @@ Checks (bounds in :class:`GateBounds`; details and references in
     (whatever segment leads into ``A=>B``) and B (whatever leaves it), and
     inside ``A=>B``. Joins into and out of the dwells ``grip``/``release``,
     the lift and lay points and the ends of the plan may stop.
+``oscillation``
+    In a window around every join that must not stop, and inside ``A=>B``:
+    how often a joint turns back (its velocity swings from above
+    ``+oscillation_speed_deg_s`` to below ``-oscillation_speed_deg_s`` or back),
+    worst joint. One turn is allowed (a planned one); back and forth is the
+    arm shaking (the seed's "stop and shake", failure 3.1).
 ``sparc`` (gating) and ``ldlj`` (reported)
     Smoothness of each movement (a run of non-dwell segments between stops):
     SPARC, the spectral arc length of the speed profile (Balasubramanian,
@@ -38,11 +44,15 @@ Checks (bounds in :class:`GateBounds`; details and references in
 Measured data: positions are smoothed with a Gaussian kernel of
 ``GateBounds.measured_smoothing_s`` (50 ms by default) before differencing,
 because three differences of a noisy encoder reading are noise. The
-commanded data gate; the measured findings are in the report and the JUnit
-file, and gate too only with ``check_log(..., measured="gate")``.
+commanded data gate; of the measured findings the stall and the oscillation
+gate too (``check_log(..., measured="motion")``, the default: what the arm did
+at A and B), the others are reported (``measured="gate"``: all gate). The
+oscillation check reads the measured positions smoothed with the lighter
+``GateBounds.oscillation_smoothing_s`` (20 ms), which keeps a shake of a few Hz.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -53,14 +63,16 @@ from planner.limits import check_limits, differenced
 
 from .bounds import DWELL_SEGMENTS, NO_STOP_JOINS, NO_STOP_SEGMENTS, GateBounds  # noqa: F401
 from .errors import GateError
-from .measures import differenced_jerk, ldlj, smooth, sparc
+from .measures import differenced_jerk, ldlj, smooth, sparc, turn_backs
 from .report import Finding, GateReport
 
 _LINE_ENDS = {"A=>B": ("A", "B")}
 
 CHECKS = ("position_limit", "velocity_limit", "acceleration_limit", "jerk_peak", "jerk_rms",
-          "velocity_continuity", "stall", "sparc", "ldlj")
-MEASURED_MODES = ("report", "gate", "skip")
+          "velocity_continuity", "stall", "oscillation", "sparc", "ldlj")
+MEASURED_MODES = ("motion", "report", "gate", "skip")
+#: The measured checks that gate in ``measured="motion"``: whether the arm stopped or shook where it must not.
+MOTION_CHECKS = ("stall", "oscillation")
 
 
 def _runs(labels, block):
@@ -78,8 +90,9 @@ class _Series:
     """The validated input of :func:`check_samples` and what several checks share.
 
     ``runs``: contiguous runs of (block, label), see :func:`_runs`;
-    ``cup_speed``: suction-point speed (mm/s) per sample; ``source`` and
-    ``gating`` label every finding.
+    ``cup_speed``: suction-point speed (mm/s) per sample; ``motion_q``: the
+    positions the oscillation check reads; ``source`` and ``gating`` label
+    every finding.
     """
 
     t: np.ndarray
@@ -93,12 +106,14 @@ class _Series:
     gating: bool
     runs: list
     cup_speed: np.ndarray
+    motion_q: np.ndarray
 
     def finding(self, **kw) -> Finding:
         return Finding(source=self.source, gating=self.gating, **kw)
 
 
-def _series(t, q, segment_labels, dt, bounds: GateBounds, block, source: str, gating: bool, cup) -> _Series:
+def _series(t, q, segment_labels, dt, bounds: GateBounds, block, source: str, gating: bool, cup,
+            motion_q=None) -> _Series:
     """Check the shapes and values of :func:`check_samples`' arguments; raise :class:`GateError` naming the bad one."""
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -122,26 +137,32 @@ def _series(t, q, segment_labels, dt, bounds: GateBounds, block, source: str, ga
         raise GateError(f"check_samples(dt): control period must be > 0 s, got {dt}")
     cup = fk(q, bounds.arm)[:, :3, 3] if cup is None else np.asarray(cup, dtype=float)
     cup_speed = np.linalg.norm(np.gradient(cup, dt, axis=0), axis=1) * 1000.0
+    motion_q = q if motion_q is None else np.asarray(motion_q, dtype=float)
+    if motion_q.shape != q.shape:
+        raise GateError(f"check_samples(motion_q): expected shape {q.shape}, got {motion_q.shape}")
     return _Series(t=t, q=q, labels=labels, block=blk, dt=dt, cup=cup, bounds=bounds, source=source,
-                   gating=gating, runs=_runs(labels, blk), cup_speed=cup_speed)
+                   gating=gating, runs=_runs(labels, blk), cup_speed=cup_speed, motion_q=motion_q)
 
 
 def check_samples(t, q, segment_labels, dt: float | None = None, arm: ArmModel = DEFAULT_ARM, *,
                   bounds: GateBounds | None = None, block=None, source: str = "plan",
-                  gating: bool = True, cup=None) -> GateReport:
+                  gating: bool = True, cup=None, motion_q=None) -> GateReport:
     """Run every check on joint positions ``q`` ``(K, 6)`` (rad) at times ``t`` ``(K,)`` (s).
 
     ``segment_labels``: ``(K,)`` segment name per sample; ``block``: ``(K,)``
     block numbers (1-based; default all 1); ``dt``: the control period (s;
     default the median step of ``t``); ``arm``: used when ``bounds`` is not
     given; ``cup``: ``(K, 3)`` suction-point positions (m; default FK of
-    ``q``); ``source`` and ``gating`` label the findings.
+    ``q``); ``motion_q``: ``(K, 6)`` positions for the oscillation check
+    (default ``q``; :func:`check_log` gives the lightly smoothed measured
+    joints); ``source`` and ``gating`` label the findings.
 
     Findings come per segment (limits, then jerk), then per join (velocity
-    continuity), then the stalls, then per movement (SPARC, then LDLJ).
+    continuity), then the stalls, the oscillations, then per movement (SPARC,
+    then LDLJ).
     """
     bounds = bounds if bounds is not None else GateBounds(arm=arm)
-    s = _series(t, q, segment_labels, dt, bounds, block, source, gating, cup)
+    s = _series(t, q, segment_labels, dt, bounds, block, source, gating, cup, motion_q)
     F = []
     violations = _limit_violations_by_run(s)
     v, a = differenced(s.q, s.dt)
@@ -152,6 +173,7 @@ def check_samples(t, q, segment_labels, dt: float | None = None, arm: ArmModel =
         F += _jerk_findings(s, run, jerk)
     F += _continuity_findings(s)
     F += _stall_findings(s)
+    F += _oscillation_findings(s)
     for mv in _movements(s):
         F += _sparc_findings(s, mv)
         F += _ldlj_findings(s, mv)
@@ -255,12 +277,10 @@ def _no_stop_point(bounds: GateBounds, la: str, lb: str) -> str | None:
     return None
 
 
-def _stall_findings(s: _Series) -> list:
-    """Suction-point speed in a window around every join that must not stop, and inside every no-stop
-    segment longer than two windows: its slowest sample, one finding each."""
-    w = s.bounds.stall_window_s
+def _no_stop_windows(s: _Series, w: float) -> list:
+    """``(name, block, mask, what)``: a window of half-width ``w`` around every join that must not stop,
+    and the inside of every no-stop segment longer than two windows (``w`` from each end)."""
     t = s.t
-    joint_speed = np.degrees(np.abs(np.gradient(s.q, s.dt, axis=0))).max(axis=1)
     windows = []
     for (la, ba, _, _), (lb, bb, k, _) in zip(s.runs[:-1], s.runs[1:]):
         point = _no_stop_point(s.bounds, la, lb)
@@ -272,9 +292,17 @@ def _stall_findings(s: _Series) -> list:
             m = np.zeros(t.size, bool)
             m[i0:i1 + 1] = (t[i0:i1 + 1] > t[i0] + w) & (t[i0:i1 + 1] < t[i1] - w)
             windows.append((lab, b, m, f"the arm must not stop inside {lab}"))
+    return windows
+
+
+def _stall_findings(s: _Series) -> list:
+    """Suction-point speed in every no-stop window (:func:`_no_stop_windows`): its slowest sample, one
+    finding each."""
+    t = s.t
+    joint_speed = np.degrees(np.abs(np.gradient(s.q, s.dt, axis=0))).max(axis=1)
     out = []
     bound = s.bounds.stall_cup_speed_mm_s
-    for name, block_no, m, what in windows:
+    for name, block_no, m, what in _no_stop_windows(s, s.bounds.stall_window_s):
         idx = np.flatnonzero(m)
         if idx.size == 0:
             continue
@@ -283,6 +311,28 @@ def _stall_findings(s: _Series) -> list:
         out.append(s.finding(check="stall", segment=name, block=block_no, joint=None, time=float(t[i]), value=val,
                              bound=bound, passed=val >= bound,
                              detail=f"{what}; fastest joint {joint_speed[i]:.2f} deg/s there"))
+    return out
+
+
+def _oscillation_findings(s: _Series) -> list:
+    """How often each joint turns back in every no-stop window (``oscillation_window_s``), worst joint:
+    one finding per window."""
+    b = s.bounds
+    v = np.degrees(np.gradient(s.motion_q, s.dt, axis=0))
+    out = []
+    for name, block_no, m, what in _no_stop_windows(s, b.oscillation_window_s):
+        idx = np.flatnonzero(m)
+        if idx.size < 3:
+            continue
+        n = turn_backs(v[idx], b.oscillation_speed_deg_s)
+        j = int(np.argmax(n))
+        swing = float(np.abs(v[idx, j]).max())
+        out.append(s.finding(check="oscillation", segment=name, block=block_no, joint=j + 1, time=float(s.t[idx[0]]),
+                             value=float(n[j]), bound=float(b.oscillation_turns_max),
+                             passed=n[j] <= b.oscillation_turns_max,
+                             detail=f"joint{j + 1} turns back {n[j]} times (swings beyond +-"
+                                    f"{b.oscillation_speed_deg_s:g} deg/s, up to {swing:.1f} deg/s) within "
+                                    f"{b.oscillation_window_s:g} s; {what}"))
     return out
 
 
@@ -354,12 +404,13 @@ def check_plan(plan, bounds: GateBounds | None = None, control_period: float = 0
     return rep
 
 
-def check_log(log, bounds: GateBounds | None = None, *, measured: str = "report") -> GateReport:
+def check_log(log, bounds: GateBounds | None = None, *, measured: str = "motion") -> GateReport:
     """Check a run log: commanded ``q_cmd`` (gating) and measured ``q`` (smoothed first).
 
-    ``measured``: ``"report"`` (default: measured findings are in the
-    report and the JUnit file but do not fail the gate), ``"gate"`` (they
-    do), ``"skip"`` (not checked). A log without ``q_cmd`` columns is
+    ``measured``: ``"motion"`` (default: the measured stall and oscillation
+    findings gate, the others are in the report and the JUnit file but do not
+    fail the gate), ``"report"`` (no measured finding gates), ``"gate"``
+    (all do), ``"skip"`` (not checked). A log without ``q_cmd`` columns is
     checked on ``q`` alone, and then ``q`` gates.
     """
     if measured not in MEASURED_MODES:
@@ -397,10 +448,17 @@ def check_log(log, bounds: GateBounds | None = None, *, measured: str = "report"
     else:
         notes.append("no q_cmd columns: the measured q gates")
     if measured != "skip" or not has_cmd:
-        qs = smooth(log.joints("q"), dt, bounds.measured_smoothing_s)
+        qm = log.joints("q")
+        qs = smooth(qm, dt, bounds.measured_smoothing_s)
         gating = measured == "gate" or not has_cmd
-        findings += check_samples(t, qs, labels, dt, bounds=bounds, block=block, source="measured",
-                                  gating=gating).findings
+        found = check_samples(t, qs, labels, dt, bounds=bounds, block=block, source="measured", gating=gating,
+                              motion_q=smooth(qm, dt, bounds.oscillation_smoothing_s)).findings
+        if measured == "motion" and not gating:
+            found = [dataclasses.replace(f, gating=True) if f.check in MOTION_CHECKS else f for f in found]
+        findings += found
+        which = ("gate" if gating else "stall and oscillation gate, the others are reported only"
+                 if measured == "motion" else "are reported only")
         notes.append(f"measured q smoothed with a {bounds.measured_smoothing_s * 1000:.0f} ms Gaussian before "
-                     f"differencing; measured findings {'gate' if gating else 'are reported only'}")
+                     f"differencing ({bounds.oscillation_smoothing_s * 1000:.0f} ms for the oscillation check); "
+                     f"measured findings {which}")
     return GateReport(findings=findings, bounds=bounds, name="smoothness", notes=notes)

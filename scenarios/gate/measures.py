@@ -1,5 +1,5 @@
-"""The pure measures of the smoothness gate: SPARC, LDLJ, jerk by differences, and the smoothing of
-measured positions. Numbers in, numbers out; the checks in :mod:`.checks` compare them with bounds."""
+"""The pure measures of the smoothness gate: SPARC, LDLJ, jerk by differences, turn-backs, and the
+smoothing of measured positions. Numbers in, numbers out; the checks in :mod:`.checks` compare them with bounds."""
 from __future__ import annotations
 
 import math
@@ -93,3 +93,15 @@ def smooth(q, dt: float, sigma_s: float) -> np.ndarray:
     after = 2 * q[-1] - q[-2:-r - 2:-1]
     padded = np.vstack([before, q, after])
     return np.column_stack([np.convolve(padded[:, i], k, mode="valid") for i in range(q.shape[1])])
+
+
+def turn_backs(v, threshold: float) -> np.ndarray:
+    """Per column of ``v`` ``(K, n)``: how often it swings from above ``+threshold`` to below
+    ``-threshold`` or back (a hysteresis, so noise around 0 does not count)."""
+    v = np.asarray(v, dtype=float)
+    out = np.zeros(v.shape[1], int)
+    for j in range(v.shape[1]):
+        side = np.where(v[:, j] > threshold, 1, np.where(v[:, j] < -threshold, -1, 0))
+        side = side[side != 0]
+        out[j] = int(np.count_nonzero(side[1:] != side[:-1]))
+    return out

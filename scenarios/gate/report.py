@@ -9,6 +9,7 @@ from .bounds import GateBounds
 
 _UNITS = {"position_limit": "deg", "velocity_limit": "deg/s", "acceleration_limit": "deg/s^2",
           "jerk_peak": "deg/s^3", "jerk_rms": "deg/s^3", "velocity_continuity": "deg/s", "stall": "mm/s",
+          "oscillation": "turns",
           "sparc": "", "ldlj": ""}
 #: checks whose value must stay at or above the bound (the others at or below)
 _LOWER_BOUND = {"stall", "sparc", "ldlj"}

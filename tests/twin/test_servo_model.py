@@ -50,21 +50,26 @@ def test_compiled_servo_is_the_reference_formula_on_recorded_states(model):
     states, cmds = recorded_states()
     params = load_profile("nominal").with_overrides({"servo": {
         "model": model, "deadband_deg": [0, 0.3, 0, 0.5, 0, 0], "supply": [1, 0.8, 0.6, 1, 1, 0.9],
-        "tau_max": [25, 3.0, 1.0, 3, 3, 1.5], "tau_ref": [25, 40, 20, 3, 3, 1.5]}}).servo_model()
+        "tau_max": [25, 3.0, 1.0, 3, 3, 1.5], "tau_ref": [25, 40, 20, 3, 3, 1.5],
+        "backlash_deg": [0.5, 0, 0.3, 0, 0.2, 0]}}).servo_model()
+    params["physics_step"] = 1e-3
     run = compile_servo(**params)
-    seen_sat = 0
+    gear, seen_sat, gaps = [(0.0, 0.0)] * 6, 0, set()
     offset = np.radians([4.0, -4.0, 4.0, -4.0, 4.0, -4.0])  # errors beyond the proportional band
     for st, qc in [(st, qc + d) for st, qc in zip(states, cmds) for d in (0.0, offset)]:
         applied = []
         _, u, sat = run(1, st, list(qc), lambda *a, **k: st, lambda *a, forces, **k: applied.append(forces),
                         lambda **k: None, 0, list(range(6)), 1, 0)
         q, qd = np.array([s[0] for s in st]), np.array([s[1] for s in st])
-        tau_ref, u_ref, sat_ref = servo_reference(q, qd, qc, **params)
+        tau_ref, u_ref, sat_ref, gear = servo_reference(q, qd, qc, **params, gear=gear)
         assert applied[0] == tau_ref.tolist()  # the same arithmetic, bit for bit
         assert u == u_ref.tolist()
         assert [(sat >> j) & 1 for j in range(6)] == sat_ref.astype(int).tolist()
+        assert run.gear == gear  # the gears' state carried alike
         seen_sat |= sat
+        gaps |= {j for j in (0, 2, 4) if abs(gear[j][0]) < params["backlash"][j] / 2}
     assert seen_sat, "the recorded states should drive some joint into saturation"
+    assert gaps == {0, 2, 4}, "every geared joint should cross its gap"
 
 
 def test_motor_torque_speed_curve_and_current_limit():
@@ -72,11 +77,11 @@ def test_motor_torque_speed_curve_and_current_limit():
               deadband=[0.0] * 6, tau_ref=[2.0] * 6, supply=[1.0] * 6, no_load_speed=[5.0] * 6)
     big = np.full(6, 1.0)  # an error that saturates the duty
     for qd, expect in ((0.0, 2.0), (2.5, 1.0), (5.0, 0.0), (6.0, -0.4)):
-        _, u, sat = servo_reference(np.zeros(6), np.full(6, qd), big, **kw)
+        _, u, sat, _ = servo_reference(np.zeros(6), np.full(6, qd), big, **kw)
         assert u == pytest.approx([expect] * 6) and sat.all()
-    _, u, _ = servo_reference(np.zeros(6), np.full(6, -3.0), big, **kw)  # braking against the motion
+    _, u, _, _ = servo_reference(np.zeros(6), np.full(6, -3.0), big, **kw)  # braking against the motion
     assert u == pytest.approx([2.0] * 6)  # the current limit: the stall torque
-    _, u, _ = servo_reference(np.zeros(6), np.zeros(6), big, **{**kw, "supply": [0.5] * 6})
+    _, u, _, _ = servo_reference(np.zeros(6), np.zeros(6), big, **{**kw, "supply": [0.5] * 6})
     assert u == pytest.approx([1.0] * 6)  # half the supply, half the stall torque
 
 

@@ -64,7 +64,7 @@ def test_stall_when_gravity_torque_exceeds_tau_max():
     with TwinRobot(prof, q0=Q_B) as tw:
         fb = hold(tw, Q_B, 2.0)
         m = tw.metrics()
-        assert fb.extra["sat2"] == 1.0 and abs(fb.extra["tau2"]) == pytest.approx(1.2)
+        assert fb.extra["sat2"] == 1.0 and abs(fb.extra["tau2"]) == pytest.approx(1.2, abs=0.01)  # less its back-EMF
         assert m["saturated_s_joint2"] > 1.0 and m["stall_events"] >= 1
         assert any(e["kind"] == "stall" and "joint2" in e["message"] for e in tw.events)
         assert fb.extra["sag_mm"] > 30.0
@@ -142,7 +142,7 @@ def test_compiled_servo_matches_the_reference_formula():
         st = tuple((q[j], qd[j], (0.0,) * 6, 0.0) for j in range(6))
         _, u, sat = run(1, st, list(qc), lambda *a, **k: st, lambda *a, forces, **k: applied.append(forces),
                         lambda **k: None, 0, list(range(6)), 1, 0)
-        tau_ref, u_ref, sat_ref = servo_reference(q, qd, qc, **params)
+        tau_ref, u_ref, sat_ref, _ = servo_reference(q, qd, qc, **params)
         assert np.allclose(applied[0], tau_ref, rtol=1e-12, atol=1e-12)
         assert np.allclose(u, u_ref, rtol=1e-12, atol=1e-12)
         assert [(sat >> j) & 1 for j in range(6)] == sat_ref.astype(int).tolist()

@@ -165,7 +165,11 @@ def test_log_checks_commanded_and_measured(kin_log, tmp_path, rng):
     df[Q] = kin_log.df[Q].to_numpy() + np.radians(0.5) * rng.standard_normal((len(df), 6))
     df.to_csv(tmp_path / "bad.csv", index=False)
     bad = read_log(tmp_path / "bad.csv")
-    rep = check_log(bad)
+    # (0.5 deg of noise swings the differenced velocity by ~7 deg/s: the oscillation check, which gates by
+    # default, cannot tell it from a shake, and says so; with measured="report" nothing measured gates)
+    motion = check_log(bad)
+    assert {(f.check, f.source) for f in motion.failures} == {("oscillation", "measured")}
+    rep = check_log(bad, measured="report")
     assert rep.passed and rep.warnings
     assert "not gating" in rep.text()
     gated = check_log(bad, measured="gate")
@@ -180,8 +184,11 @@ def test_rest_to_rest_log_fails_on_commanded(tmp_path, rest_plan):
         run_plan(rest_plan, robot, w)
     rep = check_log(read_log(path))
     assert not rep.passed
-    assert {(f.check, f.source) for f in rep.failures} == {("stall", "commanded")}
+    # an ideal-tracking arm stops where it is told to (the measured stall gates by default) but does not shake
+    assert {(f.check, f.source) for f in rep.failures} == {("stall", "commanded"), ("stall", "measured")}
     assert len(rep.select(check="stall", source="measured", passed=False)) == 6
+    assert all(f.gating for f in rep.select(check="stall", source="measured"))
+    assert not check_log(read_log(path), measured="report").select(source="measured", passed=False)[0].gating
 
 
 def test_log_without_commands_gates_on_measured(kin_log):
