@@ -63,7 +63,7 @@
   <joint name="joint1" type="revolute">
     <parent link="base"/><child link="link1"/>
     <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/><axis xyz="0 0 1"/>
-    <limit lower="-3.490658503988659" upper="3.490658503988659" effort="5.0" velocity="1.7453292519943295"/><dynamics damping="0" friction="0"/>
+    <limit lower="-3.490658503988659" upper="3.490658503988659" effort="25.0" velocity="1.7453292519943295"/><dynamics damping="0" friction="0"/>
   </joint>
   <joint name="joint2" type="revolute">
     <parent link="link1"/><child link="link2"/>
