@@ -194,3 +194,39 @@ def test_plan_samples_are_unchanged_bit_for_bit(variant):
     change, digest = PLAN_DIGESTS[variant]
     q = build_plan(default_task().replace(**change), check=False).sample(DT).q
     assert hashlib.sha256(np.ascontiguousarray(q).tobytes()).hexdigest() == digest
+
+
+# ----------------------------------------------------------------------------- size bounds (issue 14)
+@pytest.mark.parametrize("change, key", [
+    ({"durations": {"line": 1e-9}}, "durations.line"),
+    ({"durations": {"to_q0": 1e9}}, "durations.to_q0"),
+    ({"leg_time": 1e-9}, "leg_time"),
+    ({"leg_time": 601.0}, "leg_time"),
+    ({"line_samples": 100_000_000_000}, "line_samples"),
+    ({"line_samples": 1}, "line_samples"),
+    ({"picks": ((0.4, 0.12),) * 21}, "picks"),
+])
+def test_task_sizes_are_bounded_before_anything_is_allocated(change, key):
+    from planner import InputError, default_task
+
+    with pytest.raises(InputError) as e:
+        default_task().replace(**change)
+    assert e.value.key == key
+
+
+def test_the_bounds_themselves_are_allowed():
+    from planner import default_task
+    from planner.task import MAX_BLOCKS, MAX_DURATION_S, MAX_LINE_SAMPLES, MIN_DURATION_S
+
+    t = default_task().replace(durations={"grip": MIN_DURATION_S, "to_q0": MAX_DURATION_S},
+                               line_samples=MAX_LINE_SAMPLES, picks=((0.4, 0.12),) * MAX_BLOCKS)
+    assert t.durations["grip"] == MIN_DURATION_S and t.line_samples == MAX_LINE_SAMPLES
+
+
+def test_a_waypoint_out_of_reach_carries_its_name_and_block_as_fields():
+    from planner import PlanError, build_plan, default_task
+
+    with pytest.raises(PlanError) as e:
+        build_plan(default_task().replace(lift_height=10.0))
+    assert (e.value.waypoint, e.value.block) == ("lift", 1)
+    assert "np.float64" not in str(e.value) and "10.1500" in str(e.value)

@@ -149,3 +149,32 @@ def test_missing_file_and_unknown_mapping_key(tmp_path):
     mp.write_text('tyme = "t"\n')
     with pytest.raises(LogImportError, match="unknown key"):
         ColumnMap.from_file(mp)
+
+
+# ----------------------------------------------------------------------------- hostile files (issue 14)
+def test_an_empty_file_a_bom_and_a_folder_are_named(tmp_path):
+    import pytest as _pytest
+
+    from scenarios.logs.importer import LogImportError, import_log
+
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    with _pytest.raises(LogImportError, match="empty.csv: the file is empty"):
+        import_log(empty)
+    with _pytest.raises(LogImportError, match="is a folder"):
+        import_log(tmp_path)
+    bom = tmp_path / "bom.csv"
+    bom.write_text("\ufefft,q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0,0\n0.01,0,0,0,0,0,0\n", encoding="utf-8")
+    df, report = import_log(bom)  # a BOM is not part of the first column's name
+    assert report.mapping["time"] == "t" and len(df) == 2
+
+
+def test_a_truncated_last_row_is_named_by_its_file_line(tmp_path):
+    import pytest as _pytest
+
+    from scenarios.logs.importer import LogImportError, import_log
+
+    f = tmp_path / "cut.csv"
+    f.write_text("t,q1,q2,q3,q4,q5,q6\n\n0,0,0,0,0,0,0\n\n0.01,0,0")
+    with _pytest.raises(LogImportError, match=r"row 1 \(line 5\) is truncated"):
+        import_log(f)
