@@ -179,9 +179,10 @@ class FrameParser:
     inside the bad one is still found. While the frame at the head of the
     buffer is incomplete, a complete valid frame further on proves the head
     was noise and is delivered at once (no waiting for a bogus length),
-    unless that frame lies inside the head's payload and the head has a
-    known message type: then it may be bytes of the head's payload that look
-    like a frame, and the head is waited for (its CRC then decides).
+    unless that frame lies inside the head's payload and the head's header is
+    plausible (:func:`plausible_header`): then it may be bytes of the head's
+    payload that look like a frame, and the head is waited for (its CRC then
+    decides; until enough bytes come, the frames inside wait with it).
 
     Counters: ``frames`` (good frames), ``crc_errors``, ``length_errors``,
     ``bytes_skipped`` (garbage and discarded candidates), ``gaps`` (missing
@@ -262,7 +263,7 @@ class FrameParser:
                 continue
             # head candidate incomplete: is there a complete valid frame further on?
             head_end = OVERHEAD + (buf[5] | (buf[6] << 8)) if len(buf) >= HEADER_SIZE else len(buf)
-            head_typed = len(buf) >= HEADER_SIZE and buf[3] in TYPE_NAMES
+            head_typed = len(buf) >= HEADER_SIZE and plausible_header(buf[2], buf[3], buf[5] | (buf[6] << 8))
             j = buf.find(SYNC, 1)
             while j >= 0:
                 later = self._check(j)
@@ -404,6 +405,25 @@ def encode_message(msg, seq: int) -> bytes:
     return encode_frame(t, seq & 0xFF, payload)
 
 
+#: payload lengths each message type's layout allows: (test of the length, what is expected)
+PAYLOAD_LENGTHS = {
+    SETPOINT: (lambda n: n >= 5 and (n - 1) % 4 == 0, "4*n_joints + 1"),
+    FEEDBACK: (lambda n: n >= 16 and (n - 8) % 8 == 0, "8*n_joints + 8"),
+    HELLO: (lambda n: n == 3, "3"),
+    HELLO_REPLY: (lambda n: n >= 9, "at least 9"),
+    HEARTBEAT: (lambda n: n == 7, "7"),
+    ACK: (lambda n: n == 3, "3"),
+    **{t: (lambda n: n == 0, "0") for t in EMPTY_TYPES},
+}
+
+
+def plausible_header(version: int, msg_type: int, length: int) -> bool:
+    """Whether a header could start a real frame: this protocol's version, a known type, a length its
+    layout allows (see :data:`PAYLOAD_LENGTHS`)."""
+    rule = PAYLOAD_LENGTHS.get(msg_type)
+    return version == PROTOCOL_VERSION and rule is not None and rule[0](length)
+
+
 def _need(frame: Frame, size_ok: bool, expected: str):
     if not size_ok:
         raise CodecError(f"{frame.name}: payload is {len(frame.payload)} bytes, expected {expected}")
@@ -415,22 +435,22 @@ def decode_message(frame: Frame):
     if frame.version != PROTOCOL_VERSION:
         raise CodecError(f"{frame.name}: protocol version {frame.version}, this host speaks {PROTOCOL_VERSION}")
     if t == SETPOINT:
-        _need(frame, len(p) >= 5 and (len(p) - 1) % 4 == 0, "4*n_joints + 1")
+        _need(frame, PAYLOAD_LENGTHS[t][0](len(p)), PAYLOAD_LENGTHS[t][1])
         n = (len(p) - 1) // 4
         vals = struct.unpack(f"<{n}iB", p)
         return Setpoint(tuple(v / 1e6 for v in vals[:n]), bool(vals[n] & SP_SUCTION))
     if t == FEEDBACK:
-        _need(frame, len(p) >= 16 and (len(p) - 8) % 8 == 0, "8*n_joints + 8")
+        _need(frame, PAYLOAD_LENGTHS[t][0](len(p)), PAYLOAD_LENGTHS[t][1])
         n = (len(p) - 8) // 8
         vals = struct.unpack(f"<IB{n}i{n}iBH", p)
         return FeedbackMsg(vals[0], vals[1], tuple(v / 1e6 for v in vals[2:2 + n]),
                            tuple(v / 1e6 for v in vals[2 + n:2 + 2 * n]), vals[-2], vals[-1])
     if t == HELLO:
-        _need(frame, len(p) == 3, "3")
+        _need(frame, PAYLOAD_LENGTHS[t][0](len(p)), PAYLOAD_LENGTHS[t][1])
         n, wd = struct.unpack("<BH", p)
         return Hello(n, wd)
     if t == HELLO_REPLY:
-        _need(frame, len(p) >= 9, "at least 9")
+        _need(frame, PAYLOAD_LENGTHS[t][0](len(p)), PAYLOAD_LENGTHS[t][1])
         version, n, wd, boot = struct.unpack_from("<BBHI", p)
         _need(frame, len(p) >= 9 + 8 * n, f"at least {9 + 8 * n} for {n} joints")
         lim = struct.unpack_from(f"<{2 * n}i", p, 8)
@@ -440,13 +460,13 @@ def decode_message(frame: Frame):
         return HelloReply(version, n, wd, boot, tuple(v / 1e6 for v in lim[0::2]),
                           tuple(v / 1e6 for v in lim[1::2]), fid)
     if t == HEARTBEAT:
-        _need(frame, len(p) == 7, "7")
+        _need(frame, PAYLOAD_LENGTHS[t][0](len(p)), PAYLOAD_LENGTHS[t][1])
         return Heartbeat(*struct.unpack("<IHB", p))
     if t == ACK:
-        _need(frame, len(p) == 3, "3")
+        _need(frame, PAYLOAD_LENGTHS[t][0](len(p)), PAYLOAD_LENGTHS[t][1])
         return Ack(*struct.unpack("<BBB", p))
     if t in EMPTY_TYPES:
-        _need(frame, len(p) == 0, "0")
+        _need(frame, PAYLOAD_LENGTHS[t][0](len(p)), PAYLOAD_LENGTHS[t][1])
         return Empty(t)
     raise CodecError(f"unknown message type 0x{t:02X} (seq {frame.seq}, {len(p)}-byte payload)")
 

@@ -96,22 +96,31 @@ class SerialLink(RuleBasedStateMachine):
             time.sleep(0.05)
         return list(self.servo.received)
 
-    @invariant()
-    def no_setpoint_lost_duplicated_or_reordered(self):
-        if not hasattr(self, "emu"):
-            return
-        got = self._settled()
+    def _check_applied(self, got):
         assert len(got) <= len(self.sent), f"{len(got)} setpoints applied, {len(self.sent)} sent: duplicates"
         for k, ((q, s), (q_sent, s_sent)) in enumerate(zip(got, self.sent)):
             assert s == s_sent and np.allclose(q, q_sent, atol=2e-6), f"setpoint {k} is not the one sent"
-        if self.fault is None:
-            assert len(got) == len(self.sent), f"{len(self.sent) - len(got)} setpoints lost without a fault"
+
+    @invariant()
+    def no_setpoint_duplicated_or_reordered(self):
+        if hasattr(self, "emu"):
+            self._check_applied(list(self.servo.received))
 
     def teardown(self):
         if not hasattr(self, "emu"):
             return
         try:
+            # noise may have left a plausible header whose frame never came: the bytes that follow it
+            # (here, padding) complete it, its CRC fails and the setpoints it held are read
+            os.write(self.emu._slave, b"\x00" * 260)
             applied = self._settled()
+            self._check_applied(applied)
+            lost = len(self.sent) - len(applied)
+            if self.fatal is not None and self.fatal[0] == "stall_after":
+                # a silent firmware reads nothing: at most the host's miss budget of setpoints goes unread
+                assert lost <= self.robot.miss_budget + 1, f"{lost} setpoints sent to a silent firmware"
+            elif self.fault is None or self.fault.kind != "fault_bits":  # a latched firmware applies none
+                assert lost == 0, f"{lost} setpoints lost ({self.fault or 'no fault'})"
             self.robot.close()  # STOP: hold, suction as it is
             if self.fault is not None and applied:
                 time.sleep(0.05)
