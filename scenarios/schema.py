@@ -484,9 +484,12 @@ def _from_twin(scn: Scenario, section: str, e, source: str) -> ScenarioFileError
     return ScenarioFileError(scn.path, key, msg, line_of(scn.path.read_text(encoding="utf-8"), section))
 
 
-#: the task key that places each waypoint, for an error about the waypoint
-WAYPOINT_KEYS = {"q0": "q0", "start": "picks", "lift": "lift_height", "A": "slot_a", "B": "slot_b",
-                 "lay": "lay_height", "end": "place_xy"}
+#: the keys that place each waypoint, for an error about the waypoint: the task's, then the scene's
+#: (the task's layout defaults to the scene's)
+WAYPOINT_KEYS = {"q0": ("task.q0", "task.q0_deg"), "start": ("task.picks", "scene.blocks"),
+                 "lift": ("task.lift_height",), "A": ("task.slot_a", "scene.slot_a"),
+                 "B": ("task.slot_b", "scene.slot_b"), "lay": ("task.lay_height",),
+                 "end": ("task.place_xy", "scene.pad_center")}
 
 
 def scenario_plan(scn: Scenario, *, check: bool = True):
@@ -501,24 +504,36 @@ def scenario_plan(scn: Scenario, *, check: bool = True):
     from planner import PlanError, build_plan
     from planner.limits import raise_if_violated
 
-    def err(key, message):
-        for f in reversed(scn.chain):
-            line = line_of(f.read_text(encoding="utf-8"), key)
-            if line:
-                return ScenarioFileError(f, key, message, line)
-        return ScenarioFileError(scn.path, key, message)
+    def err(keys, message):
+        """The error at the first of ``keys`` a file of the chain sets (the child's first)."""
+        for key in keys:
+            for f in reversed(scn.chain):
+                line = line_of(f.read_text(encoding="utf-8"), key)
+                if line and _sets(f, key):
+                    return ScenarioFileError(f, key, message, line)
+        return ScenarioFileError(scn.path, keys[0], message)
 
     try:
         plan = build_plan(scn.task, DEFAULT_ARM, control_period=scn.control_period, check=False)
     except PlanError as e:
-        wp = getattr(e, "waypoint", None)
-        raise err(f"task.{WAYPOINT_KEYS[wp]}" if wp in WAYPOINT_KEYS else "task", str(e)) from e
+        raise err(WAYPOINT_KEYS.get(getattr(e, "waypoint", None), ("task",)), str(e)) from e
     cp = scn.control_period
     for seg in plan.segments:
         if seg.duration < cp:
-            raise err("task.durations", f"block {seg.block}: segment {seg.name!r} lasts {seg.duration:.4g} s, "
+            raise err((*(f"task.durations.{k}" for k in DURATION_KEYS), "task.leg_time", "task.durations"),
+                      f"block {seg.block}: segment {seg.name!r} lasts {seg.duration:.4g} s, "
                                         f"less than one control period ({cp:g} s): lengthen its arrow or "
                                         "shorten leg_time")
     if check:
         raise_if_violated(plan.check(cp), f"the plan of {scn.path}")
     return plan
+
+
+def _sets(path: Path, keypath: str) -> bool:
+    """Whether the TOML file at ``path`` sets ``keypath`` (``a.b``) itself."""
+    node = TomlFile(path).data
+    for k in keypath.split("."):
+        if not isinstance(node, dict) or k not in node:
+            return False
+        node = node[k]
+    return True

@@ -70,7 +70,7 @@ def test_a_segment_shorter_than_a_tick_is_refused_naming_it(tmp_path, capsys):
     # to_a 1.005 s with its 1 s vertical leg leaves 5 ms for the rest of the arrow: less than a 10 ms tick
     code, _, err = rig_main(capsys, "plan", scenario(tmp_path, "[task.durations]\nto_a = 1.005\n"))
     assert code == 2
-    assert_one_line(err, "segment", "lift->A", "control period")
+    assert_one_line(err, "s.toml:3", "task.durations.to_a", "segment", "lift->A", "control period")
 
 
 def test_plan_messages_carry_no_numpy_reprs(tmp_path, capsys):
@@ -80,8 +80,12 @@ def test_plan_messages_carry_no_numpy_reprs(tmp_path, capsys):
     assert "np.float64" not in line
     code, _, err = rig_main(capsys, "plan", scenario(tmp_path, "[task]\nlift_height = 10.0\n"))
     assert code == 2
-    line = assert_one_line(err, "s.toml", "task.lift_height", "out of reach")
+    line = assert_one_line(err, "s.toml:3", "task.lift_height", "out of reach")
     assert "np.float64" not in line
+    # an unreachable pick where the scene puts the block: the scene's line
+    code, _, err = rig_main(capsys, "plan", scenario(tmp_path, "[scene]\nblocks = [[2.0, 0.0], [0.4, -0.12]]\n"))
+    assert code == 2
+    assert_one_line(err, "s.toml:3", "scene.blocks", "waypoint 'start'", "out of reach")
 
 
 # ----------------------------------------------------------------------------- scenario files
