@@ -45,7 +45,8 @@ def register(sub) -> None:
                            "--gate-measured to gate it too).\n\nChecks: position, velocity and acceleration "
                            "limits (100 deg/s, 500 deg/s^2, by differences), jerk peak and RMS per segment, "
                            "velocity continuity at every segment join, stalls at A and B, SPARC per movement. "
-                           "See docs/smoothness.md. Exit 1 on any failure."))
+                           "See docs/smoothness.md. Exit 1 on any failure, and on a log that is not a whole run "
+                           "(its metadata says complete: false) unless --accept-incomplete."))
     p.add_argument("target", metavar="LOG_OR_SCENARIO")
     p.add_argument("--junit", type=Path, metavar="FILE", help="also write a JUnit XML report for CI systems")
     p.add_argument("--gate-measured", action="store_true", help="let measured-data findings fail the gate")

@@ -166,8 +166,12 @@ def register(sub) -> None:
                        description="Build the plan and check its limits, run the state machine on the backend "
                                    "while recording the log, evaluate the [expect] section, and write the run "
                                    "folder (log.csv, log.meta.json, summary.json, plots, snapshot).\n\n"
-                                   "Exit 0 when every expectation holds, 1 when one fails or the run stops on "
-                                   "a robot fault, 2 for bad input.")
+                                   "A run folder holds one run: a second run into a folder in use fails at "
+                                   "once, naming the holder, and what an earlier run left there is removed "
+                                   "first.\n\n"
+                                   "Exit 0 when every expectation holds, 1 when one fails, the plan breaks a "
+                                   "limit or the run stops on a robot fault (its expectations are then not "
+                                   "evaluated), 2 for bad input or what the system refuses.")
     p.add_argument("scenario", nargs="?", default=None,
                    help="scenario file or library name (default: seed_fixed)")
     p.add_argument("--backend", choices=["twin", "kinematic", "serial"],

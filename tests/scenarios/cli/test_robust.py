@@ -270,21 +270,24 @@ def test_a_killed_run_never_leaves_an_earlier_runs_files_to_be_checked(tmp_path,
 
 # ----------------------------------------------------------------------------- a bug is a bug: exit 3
 def test_an_unexpected_exception_prints_its_traceback_and_exits_3(capsys, monkeypatch):
-    import scenarios.cli.run as run_cmd
+    import argparse
+    import importlib
+
+    cli_main = importlib.import_module("scenarios.cli.main")  # the module (the package exports its main())
 
     def broken(args):
         raise ZeroDivisionError("a bug")
 
-    monkeypatch.setattr(run_cmd, "cmd_list", broken)
-    code, _, err = rig_main(capsys, "list")
-    # cmd_list was bound at registration: patch the parser's default instead
-    if code == 0:
-        from scenarios.cli import main as m
+    real = cli_main.build_parser
 
-        ap = m.build_parser()
-        monkeypatch.setattr(m, "build_parser", lambda: ap)
-        ap._subparsers._group_actions[0].choices["list"].set_defaults(func=broken)
-        code, _, err = rig_main(capsys, "list")
+    def parser_with_a_bug():  # `rig list` made to raise what no code of the rig raises on purpose
+        ap = real()
+        sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+        sub.choices["list"].set_defaults(func=broken)
+        return ap
+
+    monkeypatch.setattr(cli_main, "build_parser", parser_with_a_bug)
+    code, _, err = rig_main(capsys, "list")
     assert code == 3
     assert "Traceback" in err and "ZeroDivisionError: a bug" in err and "bug of the rig" in err
 
