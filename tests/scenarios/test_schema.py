@@ -107,7 +107,7 @@ def test_degrees_variants(tmp_path):
     ('profile = "feeble"\n', "profile", 1, "feeble"),
     ('[profile]\nextends = "nominal"\n[profile.servo]\nkp = -5\n', "profile.servo.kp", 4, "must be > 0"),
     # found by the planner's Task and the twin's description, whose errors say which field
-    ('[task]\nlift_height = 0.05\nline_samples = 1\n', "task.line_samples", 3, "need at least 2, got 1"),
+    ('[task]\nlift_height = 0.05\nline_samples = 1\n', "task.line_samples", 3, "expected between 2 and 100000, got 1"),
     ('[scene]\npad_top = 0.2\ngoals = [[0, 0, 0.2]]\n', "scene.goals", 3, "1 goals for 2 blocks"),
     ('[profile.links]\ninertia = [[1, 1]]\n', "profile.links.inertia", 2, "expected 6 rows"),
 ])
