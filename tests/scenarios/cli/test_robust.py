@@ -70,7 +70,7 @@ def test_a_segment_shorter_than_a_tick_is_refused_naming_it(tmp_path, capsys):
     # to_a 1.005 s with its 1 s vertical leg leaves 5 ms for the rest of the arrow: less than a 10 ms tick
     code, _, err = rig_main(capsys, "plan", scenario(tmp_path, "[task.durations]\nto_a = 1.005\n"))
     assert code == 2
-    assert_one_line(err, "segment", "lift->A", "control period")
+    assert_one_line(err, "s.toml:3", "task.durations.to_a", "segment", "lift->A", "control period")
 
 
 def test_plan_messages_carry_no_numpy_reprs(tmp_path, capsys):
@@ -80,8 +80,12 @@ def test_plan_messages_carry_no_numpy_reprs(tmp_path, capsys):
     assert "np.float64" not in line
     code, _, err = rig_main(capsys, "plan", scenario(tmp_path, "[task]\nlift_height = 10.0\n"))
     assert code == 2
-    line = assert_one_line(err, "s.toml", "task.lift_height", "out of reach")
+    line = assert_one_line(err, "s.toml:3", "task.lift_height", "out of reach")
     assert "np.float64" not in line
+    # an unreachable pick where the scene puts the block: the scene's line
+    code, _, err = rig_main(capsys, "plan", scenario(tmp_path, "[scene]\nblocks = [[2.0, 0.0], [0.4, -0.12]]\n"))
+    assert code == 2
+    assert_one_line(err, "s.toml:3", "scene.blocks", "waypoint 'start'", "out of reach")
 
 
 # ----------------------------------------------------------------------------- scenario files
@@ -266,21 +270,24 @@ def test_a_killed_run_never_leaves_an_earlier_runs_files_to_be_checked(tmp_path,
 
 # ----------------------------------------------------------------------------- a bug is a bug: exit 3
 def test_an_unexpected_exception_prints_its_traceback_and_exits_3(capsys, monkeypatch):
-    import scenarios.cli.run as run_cmd
+    import argparse
+    import importlib
+
+    cli_main = importlib.import_module("scenarios.cli.main")  # the module (the package exports its main())
 
     def broken(args):
         raise ZeroDivisionError("a bug")
 
-    monkeypatch.setattr(run_cmd, "cmd_list", broken)
-    code, _, err = rig_main(capsys, "list")
-    # cmd_list was bound at registration: patch the parser's default instead
-    if code == 0:
-        from scenarios.cli import main as m
+    real = cli_main.build_parser
 
-        ap = m.build_parser()
-        monkeypatch.setattr(m, "build_parser", lambda: ap)
-        ap._subparsers._group_actions[0].choices["list"].set_defaults(func=broken)
-        code, _, err = rig_main(capsys, "list")
+    def parser_with_a_bug():  # `rig list` made to raise what no code of the rig raises on purpose
+        ap = real()
+        sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+        sub.choices["list"].set_defaults(func=broken)
+        return ap
+
+    monkeypatch.setattr(cli_main, "build_parser", parser_with_a_bug)
+    code, _, err = rig_main(capsys, "list")
     assert code == 3
     assert "Traceback" in err and "ZeroDivisionError: a bug" in err and "bug of the rig" in err
 
