@@ -157,7 +157,7 @@ class SerialRobot(Robot):
             ser = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05, write_timeout=1.0,
                                         exclusive=self.exclusive)
         except serial.SerialException as e:
-            if getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK) or "exclusively lock" in str(e):
+            if getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):  # pyserial keeps flock's errno
                 raise self._fault("port_busy", "the port is in use by another process (exclusive lock held); "
                                   "stop the other rig run or client of this port first") from e
             raise self._fault("port_unavailable", f"cannot open the port: {e}") from e

@@ -9,7 +9,6 @@ import pytest
 
 from hardware import protocol as P
 from hardware.backends import IdealServo
-from hardware.emulator import Emulator
 from hardware.errors import HardwareFault
 from hardware.serial_robot import SerialRobot
 from planner import RobotFault
@@ -25,22 +24,6 @@ picks = [[0.40, 0.12]]
 [backend]
 kind = "serial"
 """
-
-
-@pytest.fixture
-def emulators():
-    made = []
-
-    def make(backend=None, **kw):
-        emu = Emulator(backend or IdealServo(tau=0.01), **kw)
-        emu.start()
-        made.append(emu)
-        return emu
-
-    yield make
-    for emu in made:
-        emu.close()
-        assert emu.error is None, emu.error
 
 
 # ----------------------------------------------------------------------------- the parser
@@ -72,7 +55,7 @@ def _scenario(tmp_path, extra=""):
 
 @pytest.mark.slow
 def test_misses_are_summarised_and_bounded_by_an_expectation(tmp_path, emulators):
-    emu = emulators(faults={"drop_every": 25})
+    emu = emulators(IdealServo(tau=0.01), faults={"drop_every": 25})
     scn = _scenario(tmp_path, "[expect]\nfeedback_misses = \"<= 0\"\nlink_gaps = \"<= 1000\"\n")
     robot = SerialRobot(emu.port, pace=False, watchdog_ms=5000)
     o = run_scenario(scn, backend="serial", robot=robot, out=tmp_path / "r", plots=False, progress=False)
@@ -90,10 +73,11 @@ def test_misses_are_summarised_and_bounded_by_an_expectation(tmp_path, emulators
 
 
 def test_a_clean_link_passes_the_bound_and_says_so(tmp_path, emulators):
-    emu = emulators()
+    emu = emulators(IdealServo(tau=0.01))
     scn = _scenario(tmp_path, "[expect]\nfeedback_misses = \"<= 0\"\n")
-    o = run_scenario(scn, backend="serial", robot=SerialRobot(emu.port, pace=False, watchdog_ms=5000), out=tmp_path / "r",
-                     plots=False, progress=False)
+    # a generous feedback timeout: on a loaded machine a late feedback would count as a miss of the host's, not the link's
+    robot = SerialRobot(emu.port, pace=False, watchdog_ms=5000, feedback_timeout=1.0)
+    o = run_scenario(scn, backend="serial", robot=robot, out=tmp_path / "r", plots=False, progress=False)
     assert o.passed, o.expectations
     out = io.StringIO()
     print_outcome(o, out)
@@ -113,7 +97,7 @@ class _Interrupted(SerialRobot):
 
 
 def test_an_interrupted_run_leaves_the_counters_of_its_end(tmp_path, emulators):
-    emu = emulators()
+    emu = emulators(IdealServo(tau=0.01))
     scn = _scenario(tmp_path)
     with pytest.raises(KeyboardInterrupt):
         run_scenario(scn, backend="serial", robot=_Interrupted(emu.port, pace=False, watchdog_ms=5000), out=tmp_path / "r",
@@ -124,10 +108,11 @@ def test_an_interrupted_run_leaves_the_counters_of_its_end(tmp_path, emulators):
 
 
 def test_after_a_fault_expectations_are_not_evaluated(tmp_path, emulators):
-    emu = emulators(faults={"fault_bits_after": 500})  # carrying the block
+    emu = emulators(IdealServo(tau=0.01), faults={"fault_bits_after": 500})  # carrying the block
     scn = _scenario(tmp_path, "[expect]\nsmooth = true\nfeedback_misses = \"<= 0\"\n")
-    o = run_scenario(scn, backend="serial", robot=SerialRobot(emu.port, pace=False, watchdog_ms=5000), out=tmp_path / "r",
-                     plots=False, progress=False)
+    # a generous feedback timeout: on a loaded machine a late feedback would count as a miss of the host's, not the link's
+    robot = SerialRobot(emu.port, pace=False, watchdog_ms=5000, feedback_timeout=1.0)
+    o = run_scenario(scn, backend="serial", robot=robot, out=tmp_path / "r", plots=False, progress=False)
     assert o.fault and "servo_error" in o.fault and not o.passed
     assert all(e.passed is None and e.actual is None for e in o.expectations)
     out = io.StringIO()
@@ -149,7 +134,7 @@ def _trip_watchdog(emu):
 
 
 def test_clear_faults_asks_then_clears_and_the_next_run_connects(emulators, capsys):
-    emu = emulators(faults={"watchdog_trip_after": 20})
+    emu = emulators(IdealServo(tau=0.01), faults={"watchdog_trip_after": 20})
     _trip_watchdog(emu)
     with pytest.raises(HardwareFault, match="rig clear-faults --port") as refused:
         SerialRobot(emu.port).connect()

@@ -11,7 +11,7 @@ import pytest
 
 from hardware import protocol as P
 from hardware.backends import IdealServo
-from hardware.emulator import Emulator, FaultConfig
+from hardware.emulator import FaultConfig
 from hardware.errors import ConfigError, HardwareFault
 from hardware.serial_robot import SerialRobot
 from planner import InputError, KinematicRobot, RobotFault, build_plan, check_robots_match, run_plan
@@ -31,24 +31,6 @@ def no_leaked_threads():
             return
         time.sleep(0.02)
     pytest.fail(f"threads left running: {[t.name for t in left]}")
-
-
-@pytest.fixture
-def emulators():
-    """Factory of started emulators; all closed (threads joined, ptys closed) in teardown."""
-    made = []
-
-    def make(backend=None, **kw):
-        emu = Emulator(backend, **kw)
-        emu.start()
-        made.append(emu)
-        return emu
-
-    yield make
-    for emu in made:
-        emu.close()
-        assert not emu.alive
-        assert emu.error is None, emu.error
 
 
 @pytest.fixture(scope="module")
