@@ -14,7 +14,7 @@ from mcap_ros2.writer import Writer as Ros2Writer  # noqa: E402
 
 from helpers import short_kinematic_log, transform_matrix  # noqa: E402
 from planner import DEFAULT_ARM, fk  # noqa: E402
-from scenarios.logs.compare import _events  # noqa: E402
+from scenarios.logs.compare import log_events  # noqa: E402
 from scenarios.logs.format import read_log, write_log_frame  # noqa: E402
 from scenarios.logs.importer import LogImportError  # noqa: E402
 from scenarios.logs.mcap_export import export_mcap, segment_labels  # noqa: E402
@@ -83,7 +83,7 @@ def test_export_reads_back_value_for_value(short_log, tmp_path):
     assert [(round(m.log_time_ns * 1e-9, 9), m.ros_msg.data) for m in msgs["/segment"]] == \
         [(round(t[i], 9), lab) for i, lab in labels]
     assert len(labels) > 5 and labels[0][1].startswith("block 1: ")
-    events = sorted((round(te, 9), f"{k}: {lab}") for k, lab, te in _events(short_log))
+    events = sorted((round(te, 9), f"{k}: {lab}") for k, lab, te in log_events(short_log))
     assert sorted((round(m.log_time_ns * 1e-9, 9), m.ros_msg.data) for m in msgs["/events"]) == events
     assert any(e.startswith("suction_on") for _, e in events) and any(e.startswith("suction_off") for _, e in events)
     assert msgs["/robot_description"][0].ros_msg.data == shipped_urdf()
