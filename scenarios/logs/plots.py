@@ -121,29 +121,9 @@ def plot_run(log, path, expectations=None, samples=None, *, title: str | None = 
     if log is None and samples is None:
         raise PlotError("plot_run: give a log, samples, or both")
     plt = _plt()
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
     fig, (ax_q, ax_v) = plt.subplots(2, 1, figsize=(13, 8.5), sharex=True)
     if log is not None:
-        t = log.t
-        labels = _log_labels(log)
-        q = np.degrees(log.joints("q"))
-        qd = np.degrees(log.joints("qd")) if log.has(*[f"qd_{j}" for j in range(1, 7)]) else \
-            np.degrees(np.gradient(log.joints("q"), t, axis=0))
-        has_cmd = log.has(*[f"q_cmd_{j}" for j in range(1, 7)])
-        for j in range(N_JOINTS):
-            c = _JOINT_COLORS[j]
-            ax_q.plot(t, q[:, j], color=c, lw=1.4)
-            ax_v.plot(t, qd[:, j], color=c, lw=1.2)
-        if has_cmd:
-            qc = np.degrees(log.joints("q_cmd"))
-            qdc = np.degrees(log.joints("qd_cmd")) if log.has(*[f"qd_cmd_{j}" for j in range(1, 7)]) else \
-                np.degrees(np.gradient(log.joints("q_cmd"), t, axis=0))
-            for j in range(N_JOINTS):
-                c = _JOINT_COLORS[j]
-                ax_q.plot(t, qc[:, j], color=c, lw=1.1, ls="--", alpha=0.9)
-                ax_v.plot(t, qdc[:, j], color=c, lw=1.0, ls="--", alpha=0.9)
+        t, labels, has_cmd = _draw_log_joints(ax_q, ax_v, log)
     else:
         t, labels, has_cmd = samples.t, samples.labels, False
     if samples is not None:
@@ -155,44 +135,16 @@ def plot_run(log, path, expectations=None, samples=None, *, title: str | None = 
     _shade(ax_q, spans)
     _shade(ax_v, spans, label=False)
     _events(ax_q, ax_v, events or [])
-
-    notes = []
-    for e in expectations or []:
-        name, passed, when, msg = _exp_fields(e)
-        if passed:
-            continue
-        text = name + (f": {msg}" if msg else "")
-        if when is not None and np.isfinite(float(when)):
-            for ax in (ax_q, ax_v):
-                ax.axvline(float(when), color=_FAIL, lw=1.8, ls="-")
-            ax_q.annotate(f"FAIL {name}", xy=(float(when), 1.0), xycoords=("data", "axes fraction"),
-                          xytext=(3, -12), textcoords="offset points", color=_FAIL, fontsize=9,
-                          fontweight="bold", rotation=0)
-            ax_v.plot([float(when)], [0.0], marker="v", color=_FAIL, ms=10, zorder=5)
-        else:
-            notes.append(text)
-
+    notes = _mark_failures(ax_q, ax_v, expectations or [])
     ax_q.set_ylabel("joint angle (deg)")
     ax_v.set_ylabel("joint velocity (deg/s)")
     ax_v.set_xlabel("time (s)")
     for ax in (ax_q, ax_v):
         ax.grid(True, alpha=0.3)
         ax.set_xlim(float(t[0]), float(t[-1]))
-    handles = [Line2D([], [], color=_JOINT_COLORS[j], lw=2, label=f"joint {j + 1}") for j in range(N_JOINTS)]
-    if log is not None:
-        handles.append(Line2D([], [], color="k", lw=1.4, label="measured"))
-    if has_cmd:
-        handles.append(Line2D([], [], color="k", lw=1.1, ls="--", label="commanded"))
-    if samples is not None:
-        handles.append(Line2D([], [], color="k", lw=1.0, ls=":", label="planned"))
-    if spans:
-        handles.append(Patch(color=_SHADE, alpha=0.3, label="A=>B line"))
-    for kind in dict.fromkeys(e["kind"] for e in events or []):
-        handles.append(Line2D([], [], color=_EVENT_COLORS.get(kind, "#7f7f7f"), lw=0.9, ls="-.",
-                              label=f"event: {kind}"))
     nfail = sum(1 for e in expectations or [] if not _exp_fields(e)[1])
-    if expectations:
-        handles.append(Line2D([], [], color=_FAIL, lw=1.8, label=f"expectation failed ({nfail})"))
+    handles = _run_legend(log is not None, has_cmd, samples is not None, bool(spans), events or [],
+                          nfail if expectations else None)
     ax_q.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=9, frameon=False)
     name = title or (f"run {Path(str(log.path)).parent.name}/{Path(str(log.path)).name}" if log is not None
                      else "planned motion")
@@ -204,6 +156,69 @@ def plot_run(log, path, expectations=None, samples=None, *, title: str | None = 
         fig.text(0.5, 0.935, "FAILED: " + "; ".join(notes)[:200], color=_FAIL, fontsize=10, ha="center")
     fig.tight_layout(rect=(0, 0, 1, 0.93 if notes else 0.96))
     return _save(fig, path)
+
+
+def _draw_log_joints(ax_q, ax_v, log):
+    """A log's measured (solid) and commanded (dashed) joints on the angle and velocity axes;
+    ``(t, labels, has_commands)``."""
+    t = log.t
+    q = np.degrees(log.joints("q"))
+    qd = np.degrees(log.joints("qd")) if log.has(*[f"qd_{j}" for j in range(1, 7)]) else \
+        np.degrees(np.gradient(log.joints("q"), t, axis=0))
+    for j in range(N_JOINTS):
+        ax_q.plot(t, q[:, j], color=_JOINT_COLORS[j], lw=1.4)
+        ax_v.plot(t, qd[:, j], color=_JOINT_COLORS[j], lw=1.2)
+    has_cmd = log.has(*[f"q_cmd_{j}" for j in range(1, 7)])
+    if has_cmd:
+        qc = np.degrees(log.joints("q_cmd"))
+        qdc = np.degrees(log.joints("qd_cmd")) if log.has(*[f"qd_cmd_{j}" for j in range(1, 7)]) else \
+            np.degrees(np.gradient(log.joints("q_cmd"), t, axis=0))
+        for j in range(N_JOINTS):
+            ax_q.plot(t, qc[:, j], color=_JOINT_COLORS[j], lw=1.1, ls="--", alpha=0.9)
+            ax_v.plot(t, qdc[:, j], color=_JOINT_COLORS[j], lw=1.0, ls="--", alpha=0.9)
+    return t, _log_labels(log), has_cmd
+
+
+def _mark_failures(ax_q, ax_v, expectations) -> list:
+    """A red line and label at the time of each failed expectation that has one; the others' texts."""
+    notes = []
+    for e in expectations:
+        name, passed, when, msg = _exp_fields(e)
+        if passed:
+            continue
+        if when is not None and np.isfinite(float(when)):
+            for ax in (ax_q, ax_v):
+                ax.axvline(float(when), color=_FAIL, lw=1.8, ls="-")
+            ax_q.annotate(f"FAIL {name}", xy=(float(when), 1.0), xycoords=("data", "axes fraction"),
+                          xytext=(3, -12), textcoords="offset points", color=_FAIL, fontsize=9,
+                          fontweight="bold", rotation=0)
+            ax_v.plot([float(when)], [0.0], marker="v", color=_FAIL, ms=10, zorder=5)
+        else:
+            notes.append(name + (f": {msg}" if msg else ""))
+    return notes
+
+
+def _run_legend(measured: bool, commanded: bool, planned: bool, line: bool, events, nfail) -> list:
+    """The joint plot's legend: joints, line styles, the A=>B shading, event kinds and failures
+    (``nfail`` None: no expectations)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [Line2D([], [], color=_JOINT_COLORS[j], lw=2, label=f"joint {j + 1}") for j in range(N_JOINTS)]
+    if measured:
+        handles.append(Line2D([], [], color="k", lw=1.4, label="measured"))
+    if commanded:
+        handles.append(Line2D([], [], color="k", lw=1.1, ls="--", label="commanded"))
+    if planned:
+        handles.append(Line2D([], [], color="k", lw=1.0, ls=":", label="planned"))
+    if line:
+        handles.append(Patch(color=_SHADE, alpha=0.3, label="A=>B line"))
+    for kind in dict.fromkeys(e["kind"] for e in events):
+        handles.append(Line2D([], [], color=_EVENT_COLORS.get(kind, "#7f7f7f"), lw=0.9, ls="-.",
+                              label=f"event: {kind}"))
+    if nfail is not None:
+        handles.append(Line2D([], [], color=_FAIL, lw=1.8, label=f"expectation failed ({nfail})"))
+    return handles
 
 
 def plot_compare(a, b, result, path, *, title: str | None = None) -> Path:
@@ -315,9 +330,6 @@ def plot_cup_path(log, path, scene=None, planned=None, *, title: str | None = No
     if log is None and planned is None:
         raise PlotError("plot_cup_path: give a log, a planned path, or both")
     plt = _plt()
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
     meas = cmd = labels = None
     if log is not None:
         meas = log.df[["cup_x", "cup_y", "cup_z"]].to_numpy(float) if log.has("cup_x", "cup_y", "cup_z") \
@@ -333,77 +345,99 @@ def plot_cup_path(log, path, scene=None, planned=None, *, title: str | None = No
     views = [(axes[0], 0, 1, "from above (x-y)", "x (m)", "y (m)"),
              (axes[1], 0, 2, "from the side (x-z)", "x (m)", "z (m)"),
              (axes[2], 1, 2, "along the slot (y-z)", "y (m)", "z (m)")]
-    bs = sc.block_size / 2
-    wall_kw = dict(facecolor="#7f7f7f", edgecolor="#404040", alpha=0.55, hatch="//")
     for ax, i, k, name, xl, yl in views:
-        # scene: platform, blocks, pad, walls
-        px, py = sc.platform_center
-        pw, ph = sc.platform_size
-        qx, qy = sc.pad_center
-        qw, qh = sc.pad_size
-        if (i, k) == (0, 1):
-            _rect(ax, px - pw / 2, px + pw / 2, py - ph / 2, py + ph / 2, facecolor="#d9d9d9", edgecolor="#999999")
-            _rect(ax, qx - qw / 2, qx + qw / 2, qy - qh / 2, qy + qh / 2, facecolor="#b7e4c7", edgecolor="#40916c")
-            for bx, by in sc.blocks:
-                _rect(ax, bx - bs, bx + bs, by - bs, by + bs, facecolor="#e9c46a", edgecolor="#8a6d1d")
-            from matplotlib.patches import Polygon
-
-            for poly in _walls(sc):
-                ax.add_patch(Polygon(poly, closed=True, **wall_kw))
-        else:
-            lo = {0: (px - pw / 2, px + pw / 2), 1: (py - ph / 2, py + ph / 2)}[i]
-            _rect(ax, lo[0], lo[1], 0.0, sc.platform_top, facecolor="#d9d9d9", edgecolor="#999999")
-            lo = {0: (qx - qw / 2, qx + qw / 2), 1: (qy - qh / 2, qy + qh / 2)}[i]
-            _rect(ax, lo[0], lo[1], 0.0, sc.pad_top, facecolor="#b7e4c7", edgecolor="#40916c")
-            for blk in sc.blocks:
-                c = blk[i]
-                _rect(ax, c - bs, c + bs, sc.platform_top, sc.platform_top + sc.block_size,
-                      facecolor="#e9c46a", edgecolor="#8a6d1d")
-            for poly in _walls(sc):
-                h = poly[:, i]
-                _rect(ax, h.min(), h.max(), 0.0, sc.slot_wall_top, **wall_kw)
-            ax.axhline(0.0, color="#555555", lw=1.0)
-        # paths
-        if plan is not None:
-            ax.plot(plan[:, i], plan[:, k], color="#2a9d8f", lw=1.4, ls=":", zorder=3)
-        if cmd is not None:
-            ax.plot(cmd[:, i], cmd[:, k], color="#555555", lw=1.0, ls="--", zorder=3)
-        if meas is not None:
-            ax.plot(meas[:, i], meas[:, k], color="#1d4e89", lw=1.4, zorder=4)
-            if labels is not None:
-                m = np.array([x == LINE_SEGMENT for x in labels])
-                seg = np.where(m, 1.0, np.nan)
-                ax.plot(meas[:, i] * seg, meas[:, k] * seg, color="#e76f51", lw=2.6, zorder=5)
-        A, B = np.asarray(sc.slot_a, float), np.asarray(sc.slot_b, float)
-        ax.plot([A[i]], [A[k]], "o", color="k", ms=6, zorder=6)
-        ax.plot([B[i]], [B[k]], "s", color="k", ms=6, zorder=6)
-        if abs(A[i] - B[i]) + abs(A[k] - B[k]) < 1e-3:
-            ax.annotate("A, B", (A[i], A[k]), xytext=(-8, 8), textcoords="offset points", fontsize=11,
-                        fontweight="bold", ha="right")
-        else:
-            for p_, name_ in ((A, "A"), (B, "B")):
-                ax.annotate(name_, (p_[i], p_[k]), xytext=(5, 6), textcoords="offset points", fontsize=11,
-                            fontweight="bold")
+        _draw_scene(ax, sc, i, k)
+        _draw_paths(ax, i, k, plan, cmd, meas, labels)
+        _mark_slot_ends(ax, sc, i, k)
         ax.set_title(name)
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
-    handles = []
-    if meas is not None:
-        handles += [Line2D([], [], color="#1d4e89", lw=1.4, label="measured cup path"),
-                    Line2D([], [], color="#e76f51", lw=2.6, label="measured, A=>B line")]
-    if cmd is not None:
-        handles.append(Line2D([], [], color="#555555", lw=1.0, ls="--", label="commanded"))
-    if plan is not None:
-        handles.append(Line2D([], [], color="#2a9d8f", lw=1.4, ls=":", label="planned"))
-    handles += [Patch(facecolor="#7f7f7f", edgecolor="#404040", alpha=0.55, hatch="//", label="slot walls"),
-                Patch(facecolor="#e9c46a", edgecolor="#8a6d1d",
-                      label=f"blocks at the start ({sc.block_size * 100:.0f} cm)"),
-                Patch(facecolor="#d9d9d9", edgecolor="#999999", label="pick platform"),
-                Patch(facecolor="#b7e4c7", edgecolor="#40916c", label="target pad")]
+    handles = _cup_legend(sc, meas is not None, cmd is not None, plan is not None)
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 8), fontsize=9, frameon=False)
     name = title or (f"{Path(str(log.path)).name}" if log is not None else "planned path")
     fig.suptitle(f"{name}: suction-point path", fontsize=13)
     fig.tight_layout(rect=(0, 0.07, 1, 0.95))
     return _save(fig, path)
+
+
+_WALL_STYLE = dict(facecolor="#7f7f7f", edgecolor="#404040", alpha=0.55, hatch="//")
+
+
+def _draw_scene(ax, sc, i: int, k: int) -> None:
+    """The platform, blocks, pad and slot walls in the view of axes ``i`` (horizontal) and ``k``."""
+    from matplotlib.patches import Polygon
+
+    bs = sc.block_size / 2
+    px, py = sc.platform_center
+    pw, ph = sc.platform_size
+    qx, qy = sc.pad_center
+    qw, qh = sc.pad_size
+    if (i, k) == (0, 1):
+        _rect(ax, px - pw / 2, px + pw / 2, py - ph / 2, py + ph / 2, facecolor="#d9d9d9", edgecolor="#999999")
+        _rect(ax, qx - qw / 2, qx + qw / 2, qy - qh / 2, qy + qh / 2, facecolor="#b7e4c7", edgecolor="#40916c")
+        for bx, by in sc.blocks:
+            _rect(ax, bx - bs, bx + bs, by - bs, by + bs, facecolor="#e9c46a", edgecolor="#8a6d1d")
+        for poly in _walls(sc):
+            ax.add_patch(Polygon(poly, closed=True, **_WALL_STYLE))
+        return
+    lo = {0: (px - pw / 2, px + pw / 2), 1: (py - ph / 2, py + ph / 2)}[i]
+    _rect(ax, lo[0], lo[1], 0.0, sc.platform_top, facecolor="#d9d9d9", edgecolor="#999999")
+    lo = {0: (qx - qw / 2, qx + qw / 2), 1: (qy - qh / 2, qy + qh / 2)}[i]
+    _rect(ax, lo[0], lo[1], 0.0, sc.pad_top, facecolor="#b7e4c7", edgecolor="#40916c")
+    for blk in sc.blocks:
+        c = blk[i]
+        _rect(ax, c - bs, c + bs, sc.platform_top, sc.platform_top + sc.block_size,
+              facecolor="#e9c46a", edgecolor="#8a6d1d")
+    for poly in _walls(sc):
+        h = poly[:, i]
+        _rect(ax, h.min(), h.max(), 0.0, sc.slot_wall_top, **_WALL_STYLE)
+    ax.axhline(0.0, color="#555555", lw=1.0)
+
+
+def _draw_paths(ax, i: int, k: int, plan, cmd, meas, labels) -> None:
+    """Planned (dotted), commanded (dashed) and measured cup paths, the measured A=>B line in orange."""
+    if plan is not None:
+        ax.plot(plan[:, i], plan[:, k], color="#2a9d8f", lw=1.4, ls=":", zorder=3)
+    if cmd is not None:
+        ax.plot(cmd[:, i], cmd[:, k], color="#555555", lw=1.0, ls="--", zorder=3)
+    if meas is not None:
+        ax.plot(meas[:, i], meas[:, k], color="#1d4e89", lw=1.4, zorder=4)
+        if labels is not None:
+            seg = np.where(np.array([x == LINE_SEGMENT for x in labels]), 1.0, np.nan)
+            ax.plot(meas[:, i] * seg, meas[:, k] * seg, color="#e76f51", lw=2.6, zorder=5)
+
+
+def _mark_slot_ends(ax, sc, i: int, k: int) -> None:
+    """The slot's ends A (circle) and B (square), named."""
+    A, B = np.asarray(sc.slot_a, float), np.asarray(sc.slot_b, float)
+    ax.plot([A[i]], [A[k]], "o", color="k", ms=6, zorder=6)
+    ax.plot([B[i]], [B[k]], "s", color="k", ms=6, zorder=6)
+    if abs(A[i] - B[i]) + abs(A[k] - B[k]) < 1e-3:
+        ax.annotate("A, B", (A[i], A[k]), xytext=(-8, 8), textcoords="offset points", fontsize=11,
+                    fontweight="bold", ha="right")
+        return
+    for p_, name_ in ((A, "A"), (B, "B")):
+        ax.annotate(name_, (p_[i], p_[k]), xytext=(5, 6), textcoords="offset points", fontsize=11,
+                    fontweight="bold")
+
+
+def _cup_legend(sc, measured: bool, commanded: bool, planned: bool) -> list:
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = []
+    if measured:
+        handles += [Line2D([], [], color="#1d4e89", lw=1.4, label="measured cup path"),
+                    Line2D([], [], color="#e76f51", lw=2.6, label="measured, A=>B line")]
+    if commanded:
+        handles.append(Line2D([], [], color="#555555", lw=1.0, ls="--", label="commanded"))
+    if planned:
+        handles.append(Line2D([], [], color="#2a9d8f", lw=1.4, ls=":", label="planned"))
+    handles += [Patch(**_WALL_STYLE, label="slot walls"),
+                Patch(facecolor="#e9c46a", edgecolor="#8a6d1d",
+                      label=f"blocks at the start ({sc.block_size * 100:.0f} cm)"),
+                Patch(facecolor="#d9d9d9", edgecolor="#999999", label="pick platform"),
+                Patch(facecolor="#b7e4c7", edgecolor="#40916c", label="target pad")]
+    return handles
