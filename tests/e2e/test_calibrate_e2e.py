@@ -91,7 +91,7 @@ def test_torque_limits_the_log_never_reaches_are_flagged_and_left_alone(tmp_path
     res = calibrate(log, "tau_max4,tau_max5,tau_max6", profile="nominal", progress=False, max_replays=20)
     assert res.identifiable == [False, False, False]
     assert list(res.fitted) == list(load_profile("nominal").servo.tau_max[3:])  # nothing to move them
-    assert "does not pin it down" in res.table()
+    assert res.table().count("NO (not reached: at least") == 3 and res.reported == [None] * 3  # no value
     assert sum("never reached" in n for n in res.notes) == 3
 
 
