@@ -2,9 +2,12 @@
 
 The parameters (``--params``):
 
-- ``kpJ``, ``kdJ``, ``tau_maxJ``, ``coulombJ``, ``viscousJ``: one joint's
-  servo stiffness (N m/rad), damping, torque limit (N m) and friction;
-  without ``J`` (``kp``) every joint at once, each its own parameter;
+- ``kpJ``, ``kdJ``, ``tau_maxJ``, ``coulombJ``, ``viscousJ``,
+  ``deadband_degJ``: one joint's servo fields of the profile (stiffness
+  N m/rad, damping, torque limit N m, friction, deadband); without ``J``
+  (``kp``) every joint at once, each its own parameter;
+- ``massL``: link L's mass (kg); ``payload``: the carried block's mass (kg,
+  the scene's ``block_mass``);
 - ``offset_x``, ``offset_y``, ``offset_z``: the suction-cup grip offset (mm,
   cup frame, +z = the block hangs low);
 - ``latency``: feedback latency (s), estimated by cross-correlating the
@@ -15,6 +18,9 @@ The fit, on the twin's suction point against the log's (from the measured
 joints), every tick, with the joint angles themselves at a small weight
 (``JOINT_LEVER``):
 
+0. the grid stage (:mod:`.calibrate_search`): each positive smooth
+   parameter scanned on a log-spaced grid, a tenth to ten times its start,
+   so the local fit starts in the truth's basin;
 1. the smooth parameters (stiffness, damping, friction, offsets) by
    :func:`scipy.optimize.least_squares` (trust-region reflective, bounds),
    torque limits as the profile gives them. scipy is a dependency for this:
@@ -49,6 +55,13 @@ Identifiability: a parameter is flagged (the log does not pin it down) when
 
 The tests are against the residual variance, so what the log pins down is
 judged against its own noise: encoder noise in the log raises the bar.
+They run only when the fitted twin explains the log
+(:mod:`.calibrate_verdict`: its suction-point RMS within a few times the
+log's noise floor); otherwise no parameter is identifiable, no error bar is
+given, and the fields most likely missing are named.
+
+``max_replays`` and ``time_limit`` cap the whole job: every stage keeps
+what it found when the budget cannot pay for its next batch.
 
 The modules: :mod:`.calibrate_params` (the parameter names and their
 ranges), :mod:`.calibrate_fit` (the replays, the residual, least squares,
