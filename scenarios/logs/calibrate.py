@@ -159,8 +159,8 @@ class CalibrationResult:
                                                                    self.reported)],
                 "latency_s": self.latency_s, "latency_ticks": self.latency_ticks,
                 "cup_rms_before_mm": self.cup_rms_before_mm, "cup_rms_after_mm": self.cup_rms_after_mm,
-                "noise_floor_mm": self.noise_floor_mm, "explained": self.explained,
-                "missing": [{"name": n, "share": s} for n, s in self.missing],
+                "noise_floor_mm": float(self.noise_floor_mm), "explained": bool(self.explained),
+                "missing": [{"name": n, "share": float(s)} for n, s in self.missing],
                 "joint_rms_before_deg": self.joint_rms_before_deg, "joint_rms_after_deg": self.joint_rms_after_deg,
                 "replays": self.replays, "wall_time_s": self.wall_time, "notes": self.notes}
 

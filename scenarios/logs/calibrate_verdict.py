@@ -69,7 +69,7 @@ def noise_floor(q: np.ndarray, control_period: float) -> tuple[float, np.ndarray
 def explained(cup_rms_mm: float, floor_mm: float, ratio: float = EXPLAINED_WITHIN,
               resolution_mm: float = RESOLUTION_MM) -> bool:
     """Whether a fitted suction-point RMS is within ``ratio`` of the floor (no lower than ``resolution_mm``)."""
-    return cup_rms_mm <= ratio * max(floor_mm, resolution_mm)
+    return bool(cup_rms_mm <= ratio * max(floor_mm, resolution_mm))
 
 
 def missing_candidates(F: _Fit, values: np.ndarray, f0: np.ndarray, n_joints: int = 2, top: int = 3) -> list:
