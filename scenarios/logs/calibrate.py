@@ -302,7 +302,7 @@ def _result(F: _Fit, plist: list, res, dt: float, prof: dict, notes: list, t0: f
             row = (latency_ticks * dt, 0.0, True, "from the velocities' cross-correlation", latency_ticks * dt)
         else:
             f, sd, ok, why = next(it)
-            row = (f, sd, bool(ok), why, None if why.startswith("not reached") else f)
+            row = (f, sd, bool(ok), why, None if why.startswith(("not reached", "not checked")) else f)
         for k, v in zip(cols, row):
             cols[k].append(v)
     return CalibrationResult(params=plist, start=np.array([p.start for p in plist]), fitted=np.array(cols["fit"]),

@@ -88,7 +88,7 @@ def test_encoder_noise_does_not_hide_what_the_log_pins_down(tmp_path):
 
 def test_torque_limits_the_log_never_reaches_are_flagged_and_left_alone(tmp_path):
     log = imported(tmp_path, "nominal")
-    res = calibrate(log, "tau_max4,tau_max5,tau_max6", profile="nominal", progress=False, max_replays=20)
+    res = calibrate(log, "tau_max4,tau_max5,tau_max6", profile="nominal", progress=False, max_replays=40)
     assert res.identifiable == [False, False, False]
     assert list(res.fitted) == list(load_profile("nominal").servo.tau_max[3:])  # nothing to move them
     assert res.table().count("NO (not reached: at least") == 3 and res.reported == [None] * 3  # no value
