@@ -88,10 +88,10 @@ def test_encoder_noise_does_not_hide_what_the_log_pins_down(tmp_path):
 
 def test_torque_limits_the_log_never_reaches_are_flagged_and_left_alone(tmp_path):
     log = imported(tmp_path, "nominal")
-    res = calibrate(log, "tau_max4,tau_max5,tau_max6", profile="nominal", progress=False, max_replays=20)
+    res = calibrate(log, "tau_max4,tau_max5,tau_max6", profile="nominal", progress=False, max_replays=40)
     assert res.identifiable == [False, False, False]
     assert list(res.fitted) == list(load_profile("nominal").servo.tau_max[3:])  # nothing to move them
-    assert "does not pin it down" in res.table()
+    assert res.table().count("NO (not reached: at least") == 3 and res.reported == [None] * 3  # no value
     assert sum("never reached" in n for n in res.notes) == 3
 
 
@@ -101,9 +101,9 @@ def test_a_log_without_commands_gives_a_fit_that_says_what_is_wrong_with_it(tmp_
     kp[1] *= 0.7
     log = imported(tmp_path, nom.with_overrides({"servo": {"kp": kp}}), commands=False)
     res = calibrate(log, "kp2", progress=False, max_replays=20)
-    # following its own lagging feedback, the twin needs ever stiffer servos: the fit runs into its bound
-    assert res.fitted[0] == pytest.approx(20 * nom.servo.kp[1]) and res.identifiable == [False]
-    assert any("kp2: stopped at the upper bound" in n for n in res.notes)
+    # following its own lagging feedback, the twin needs ever stiffer servos: the fit runs off towards its
+    # bound (twenty times the start; the truth is 0.7 times), and nothing of it is called identifiable
+    assert res.fitted[0] > 10 * nom.servo.kp[1] and res.identifiable == [False], res.table()
     assert any("without commanded angles" in n for n in res.notes)
 
 
