@@ -157,7 +157,8 @@ def test_mcap_import_makes_the_csv_import_checks(short_log, tmp_path):
         import_mcap(_ros2_bag(tmp_path / "b.mcap", t, q), topic="/arm/joint_states")
     bad = q.copy()
     bad[20, 1] = DEFAULT_ARM.q_max[1] + 0.2
-    with pytest.raises(LogImportError, match=r"row 20 .*joint2 = .* beyond its limit"):
+    # a joint past its limit in radians but inside it read as degrees: the CSV import's units check speaks first
+    with pytest.raises(LogImportError, match=r"c\.mcap topic /arm/joint_states: the angles look like degrees, not radians"):
         import_mcap(_ros2_bag(tmp_path / "c.mcap", t, bad), topic="/arm/joint_states", joint_names=NAMES)
     shuffled = t.copy()
     shuffled[[10, 11]] = shuffled[[11, 10]]
