@@ -155,9 +155,6 @@ def test_parameter_names_are_checked():
         calibrate("no/such/log.csv", "kp2", max_replays=0)
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
 def test_cli_calibrate_writes_a_profile_a_scenario_can_use(tmp_path):
     nom = load_profile("nominal")
     kp = list(nom.servo.kp)
@@ -186,9 +183,6 @@ def measured_only_noisy(tmp_path_factory):
     return imported(folder, noisy, commands=False)
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
 def test_replay_of_a_measured_only_noisy_log_compares_and_refuses_only_when_asked(measured_only_noisy, tmp_path):
     log = measured_only_noisy
     r = rig("replay", log.path, "--out", tmp_path / "rp", "--quiet")
@@ -233,9 +227,6 @@ def weak_log(tmp_path_factory):
     return imported(tmp_path_factory.mktemp("weak"), load_profile("weak").with_overrides(NOISE), seconds=SHORT_S)
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
 def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
     weak = load_profile("weak")
     # weak's damping is a third of nominal's too: without kd the truth is not inside the model
