@@ -13,6 +13,12 @@ from twin import load_profile
 pytestmark = pytest.mark.slow
 
 
+#: The end-to-end tests written against the PD servo model, landed together with the motor model and not yet
+#: re-verified on it (one of them failed at the end of that session): the calibration issue's next step.
+NOT_YET_ON_THE_MOTOR_MODEL = pytest.mark.xfail(strict=False, reason="written against the PD servo model; not "
+                                               "yet re-verified on the motor model")
+
+
 def test_replay_against_the_matching_profile_is_within_a_millimetre(tmp_path):
     log = imported(tmp_path, "nominal")
     res = replay(log, profile="nominal", out=tmp_path / "replay", progress=False, plots=True)
@@ -113,9 +119,7 @@ def test_torque_limits_the_log_never_reaches_are_flagged_and_left_alone(tmp_path
     assert sum("never reached" in n for n in res.notes) == 3
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
+@NOT_YET_ON_THE_MOTOR_MODEL
 def test_a_log_without_commands_gives_a_fit_that_says_what_is_wrong_with_it(tmp_path):
     nom = load_profile("nominal")
     kp = list(nom.servo.kp)
@@ -227,9 +231,7 @@ def weak_log(tmp_path_factory):
     return imported(tmp_path_factory.mktemp("weak"), load_profile("weak").with_overrides(NOISE), seconds=SHORT_S)
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
+@NOT_YET_ON_THE_MOTOR_MODEL
 def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
     weak = load_profile("weak")
     # weak's damping is a third of nominal's too: without kd the truth is not inside the model
@@ -240,9 +242,7 @@ def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
     assert res.explained and any(res.identifiable), res.table()  # found, not merely flagged
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
+@NOT_YET_ON_THE_MOTOR_MODEL
 def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):
     """A deadband of 1.5 deg on joints 2 and 3 (a backlash the fit does not include): not explained."""
     nom = load_profile("nominal")
@@ -253,9 +253,7 @@ def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):
     assert res.missing and all(np.isnan(res.std_error)), res.table()
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
+@NOT_YET_ON_THE_MOTOR_MODEL
 def test_b_a_torque_limit_reached_in_the_log_is_found(tmp_path):
     weak = load_profile("weak")
     tau = list(weak.servo.tau_max)
@@ -266,9 +264,7 @@ def test_b_a_torque_limit_reached_in_the_log_is_found(tmp_path):
     assert res.reported[1] is not None and any("tau_max2: reached" in n for n in res.notes), res.table()
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
+@NOT_YET_ON_THE_MOTOR_MODEL
 def test_c_a_heavier_payload_is_fitted(tmp_path):
     from twin.scene import SceneDescription
 
@@ -280,9 +276,7 @@ def test_c_a_heavier_payload_is_fitted(tmp_path):
     assert res.explained, res.table()
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
+@NOT_YET_ON_THE_MOTOR_MODEL
 def test_d_measured_joints_only(tmp_path):
     log = imported(tmp_path, load_profile("weak").with_overrides(NOISE), seconds=SHORT_S, commands=False)
     weak = load_profile("weak")
@@ -290,9 +284,7 @@ def test_d_measured_joints_only(tmp_path):
     _check_against_truth(res, {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2]})
 
 
-@pytest.mark.xfail(strict=False, reason="written against the PD servo model and landed together with the motor "
-                   "model; not yet re-verified on it (one of them failed at the end of that session): the "
-                   "calibration issue's next step")
+@NOT_YET_ON_THE_MOTOR_MODEL
 def test_budgets_are_hard_caps_for_the_whole_job(weak_log, tmp_path):
     out = tmp_path / "fitted.toml"
     r = rig("calibrate", weak_log.path, "--params", "kp2,kp3,tau_max2", "--max-replays", "10", "--out", out)
