@@ -259,11 +259,11 @@ class TwinRobot(Robot):
         if q.shape != (N_JOINTS,) or not ((q >= self._qlo).all() and (q <= self._qhi).all()):
             check_setpoint(self.arm, q)  # raises InputError naming the joint and the limit (NaN fails above too)
         dq = q - self._cmd_arr
-        speed = float(np.abs(dq).max()) / self.control_period
-        self._rest_point(speed)
-        if self.check_rates and (np.abs(dq) > self._dq_max).any():
-            v = np.abs(dq) / self.control_period
-            j = int(np.argmax(np.abs(dq) > self._dq_max))
+        adq = np.abs(dq)  # once per tick: the rest-point probe and the rate check share it
+        self._rest_point(float(adq.max()) / self.control_period)
+        if self.check_rates and (adq > self._dq_max).any():
+            v = adq / self.control_period
+            j = int(np.argmax(adq > self._dq_max))
             raise TwinFault(f"twin: setpoint moves joint{j + 1} at {math.degrees(v[j]):.1f} deg/s, over its "
                             f"limit {math.degrees(self.arm.v_max[j]):.0f} deg/s (from "
                             f"{math.degrees(self._cmd_arr[j]):.2f} to {math.degrees(q[j]):.2f} deg in one "
