@@ -17,9 +17,27 @@ from .errors import ConfigError
 from .scene import SceneDescription
 
 
-def has_display() -> bool:
-    """Whether a GUI window can open: always on macOS and Windows, with DISPLAY or WAYLAND_DISPLAY elsewhere."""
-    return sys.platform in ("darwin", "win32") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+def display_problem(env=None) -> str | None:
+    """Why PyBullet's GUI cannot open a window here (None when it can, and always on macOS and Windows).
+
+    Checked before PyBullet's GUI starts, because PyBullet ends the whole
+    process when it cannot connect. A Wayland session is taken as a display; a
+    local X display ``:N`` needs its socket ``/tmp/.X11-unix/XN``; a remote
+    ``host:N`` is left to PyBullet.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    env = os.environ if env is None else env
+    if env.get("WAYLAND_DISPLAY"):
+        return None
+    disp = env.get("DISPLAY", "")
+    if not disp:
+        return "DISPLAY is not set"
+    host, _, rest = disp.rpartition(":")
+    num = rest.split(".")[0]
+    if host in ("", "unix") and num.isdigit() and not os.path.exists(f"/tmp/.X11-unix/X{num}"):
+        return f"DISPLAY={disp} but there is no X server socket /tmp/.X11-unix/X{num}"
+    return None
 
 
 def camera_for(scene: SceneDescription) -> dict:
@@ -36,9 +54,10 @@ def camera_for(scene: SceneDescription) -> dict:
 
 def connect_gui(p, scene: SceneDescription) -> int:
     """Connect PyBullet (the module ``p``) in GUI mode framed on ``scene``; the client id (< 0 on failure)."""
-    if not has_display():
-        raise ConfigError("gui: PyBullet's GUI needs a display (DISPLAY is not set); run headless without --gui, "
-                          "or look at the run with `rig view LOG`", key="gui")
+    problem = display_problem()
+    if problem:
+        raise ConfigError(f"gui: PyBullet's GUI needs a display: {problem}; run headless (without --gui), under "
+                          "a virtual display (xvfb-run), or look at the run afterwards with `rig view LOG`", key="gui")
     cid = p.connect(p.GUI)
     if cid >= 0:
         for flag in (p.COV_ENABLE_GUI, p.COV_ENABLE_SEGMENTATION_MARK_PREVIEW, p.COV_ENABLE_DEPTH_BUFFER_PREVIEW,

@@ -25,7 +25,7 @@ from .bodies import build_scene
 from .bullet import p
 from .errors import ConfigError, TwinFault
 from .fastfk import FastFK
-from .gui import connect_gui
+from .gui import connect_gui, display_problem
 from .metric_names import BLOCK_METRICS, RUN_METRICS, SUMMED_BLOCK_METRICS, metric_names  # noqa: F401
 from .profile import ArmProfile, load_profile
 from .scene import SceneDescription
@@ -51,28 +51,6 @@ REST_SPEED = math.radians(1.0)
 
 #: Joint speed (rad/s) above which the physics is considered to have blown up.
 QD_BLOWUP = 200.0
-
-
-def display_problem(env=None) -> str | None:
-    """Why an X display cannot be reached (None when it can, or where there is no X: macOS, Windows).
-
-    Checked before PyBullet's GUI starts, because PyBullet ends the whole
-    process when it cannot connect. A local display ``:N`` needs its socket
-    ``/tmp/.X11-unix/XN``; a remote ``host:N`` is left to PyBullet.
-    """
-    import sys
-
-    if not sys.platform.startswith("linux"):
-        return None
-    env = os.environ if env is None else env
-    disp = env.get("DISPLAY", "")
-    if not disp:
-        return "DISPLAY is not set"
-    host, _, rest = disp.rpartition(":")
-    num = rest.split(".")[0]
-    if host in ("", "unix") and num.isdigit() and not os.path.exists(f"/tmp/.X11-unix/X{num}"):
-        return f"DISPLAY={disp} but there is no X server socket /tmp/.X11-unix/X{num}"
-    return None
 
 
 class TwinRobot(Robot):
@@ -117,9 +95,10 @@ class TwinRobot(Robot):
         self.gui = bool(gui)
         if self.gui:
             problem = display_problem()
-            if problem:  # PyBullet's GUI would end the whole process ("cannot connect to X server")
-                raise ConfigError(f"TwinRobot(gui=True): the PyBullet GUI needs a display: {problem}; run "
-                                  "headless (without --gui) or under a virtual display (xvfb-run)", key="gui")
+            if problem:  # refused here, before any work, as well as in connect_gui
+                raise ConfigError(f"TwinRobot(gui=True): PyBullet's GUI needs a display: {problem}; run headless "
+                                  "(without --gui), under a virtual display (xvfb-run), or look at the run "
+                                  "afterwards with `rig view LOG`", key="gui")
         self.check_rates = bool(check_rates)
         self.rate_tolerance = float(rate_tolerance)
         self.cid = None

@@ -231,7 +231,7 @@ def add_replay(sub) -> None:
                            "Measured joints are smoothed first (a centred cubic Savitzky-Golay filter over "
                            "0.15 s: no lag). The lab's joint limits are checked on the replayed trajectory and "
                            "what it breaks is listed, not refused: what the hardware did is a fact. "
-                           "--check-limits refuses such a log (exit 2) as rig run refuses a plan."))
+                           "--check-limits refuses such a log (exit 1) as rig run refuses a plan that breaks a limit."))
     p.add_argument("log", help="log file or run folder (rig import turns a foreign CSV into one)")
     p.add_argument("--profile", default="nominal", help="twin profile: a shipped name or a profile file")
     p.add_argument("--scene", help="scene: a scenario (name or file) whose [scene] to use, or a scene file")
@@ -239,7 +239,7 @@ def add_replay(sub) -> None:
                    help="fail (exit 1) past this, e.g. cup_rms_mm=1; repeatable (keys: rig compare --help)")
     p.add_argument("--out", type=Path, help="folder for the replay (default: <log folder>/replay)")
     p.add_argument("--check-limits", action="store_true",
-                   help="refuse (exit 2) a log whose trajectory breaks the lab's joint limits, before anything moves")
+                   help="refuse (exit 1) a log whose trajectory breaks the lab's joint limits, before anything moves")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_replay)
 

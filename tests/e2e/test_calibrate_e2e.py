@@ -197,7 +197,7 @@ def test_replay_of_a_measured_only_noisy_log_compares_and_refuses_only_when_aske
     assert breaches and f"breaks {len(breaches)} of the lab's joint limit(s)" in r.stdout  # a report, listed
     assert summary["compare"]["cup_rms_mm"] < 2.0  # and the twin did follow the arm
     r = rig("replay", log.path, "--out", tmp_path / "refused", "--quiet", "--check-limits")
-    assert r.returncode == 2 and "refused before anything moves" in r.stderr, r.stdout + r.stderr
+    assert r.returncode == 1 and "refused before anything moves" in r.stderr  # as `rig run` refuses a plan, r.stdout + r.stderr
     assert not (tmp_path / "refused" / "log.csv").exists()
 
 

@@ -4,7 +4,7 @@ import pytest
 
 from twin import SceneDescription
 from twin.errors import ConfigError
-from twin.gui import camera_for, connect_gui
+from twin.gui import camera_for, connect_gui, display_problem
 
 
 def test_no_display_is_a_config_error_not_a_dead_process(monkeypatch):
@@ -13,10 +13,22 @@ def test_no_display_is_a_config_error_not_a_dead_process(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr("sys.platform", "linux")
-    tw = TwinRobot("nominal", gui=True)
+    with pytest.raises(ConfigError, match="needs a display: DISPLAY is not set") as e:
+        TwinRobot("nominal", gui=True)  # refused before PyBullet starts (it would end the process)
+    assert e.value.key == "gui"
     with pytest.raises(ConfigError, match="needs a display") as e:
-        tw.connect()
-    assert e.value.key == "gui" and not tw.connected
+        connect_gui(_RecordingBullet(), SceneDescription())  # and by the GUI connect itself
+    assert e.value.key == "gui"
+
+
+def test_what_counts_as_a_display(monkeypatch, tmp_path):
+    monkeypatch.setattr("sys.platform", "linux")
+    assert display_problem({}) == "DISPLAY is not set"
+    assert display_problem({"WAYLAND_DISPLAY": "wayland-0"}) is None
+    assert "no X server socket /tmp/.X11-unix/X9999" in display_problem({"DISPLAY": ":9999"})
+    assert display_problem({"DISPLAY": "remote.host:0"}) is None  # left to PyBullet
+    monkeypatch.setattr("sys.platform", "darwin")
+    assert display_problem({}) is None
 
 
 def test_the_camera_frames_the_scene_and_backs_off_for_a_bigger_table():
@@ -49,7 +61,7 @@ class _RecordingBullet:
 
 
 def test_with_a_display_the_panes_close_and_the_camera_is_set(monkeypatch):
-    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setenv("DISPLAY", "remote.host:0")  # a display that needs no local X socket
     fake = _RecordingBullet()
     assert connect_gui(fake, SceneDescription()) == 3
     assert fake.calls[0] == ("connect", fake.GUI)
