@@ -1,12 +1,14 @@
-"""A small progress bar on stderr, in robot time.
+"""A progress bar on stderr, in robot time.
 
-On a terminal it redraws one line at most ten times a second; elsewhere (CI
-logs) it prints a line every 10 % so logs stay short. The count never passes
+On a terminal it is a :mod:`tqdm` bar (redrawn at most ten times a second,
+robot seconds per wall second as its rate); elsewhere (a pipe, CI logs) it
+prints a plain line every 10 % so logs stay short, where tqdm would write
+carriage returns. The count never passes
 the total (it is clipped there). Work whose steps are long (a calibration's
 replays) runs inside :meth:`Progress.heartbeat`: a background thread then
 redraws the line every second on a terminal, and elsewhere prints a line
 whenever ``QUIET_S`` seconds passed without one, so the bar is never silent
-for longer. Not a dependency for sixty lines of code.
+for longer.
 """
 from __future__ import annotations
 
@@ -32,11 +34,23 @@ class Progress:
         self.enabled = enabled
         self.tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
         self.t0 = time.monotonic()
-        self._last_draw = 0.0
         self._last_decile = -1
         self._last_line = self.t0
         self.done = 0
         self._lock = threading.Lock()
+        self._tqdm = None
+        if self.tty:
+            import shutil
+
+            from tqdm import tqdm
+
+            size = shutil.get_terminal_size()  # a pty that reports no size (0 x 0) would hide tqdm's bar
+            fmt = ".1f" if unit == "s" else ".0f"
+            self._tqdm = tqdm(total=self.total, desc=label, unit=unit, file=self.stream, mininterval=0.1,
+                              unit_scale=scale if scale != 1.0 else False, ncols=min(size.columns or 80, 120),
+                              nrows=size.lines or 24, leave=True,
+                              bar_format="{desc} {percentage:3.0f}%|{bar}| {n:" + fmt + "}/{total:" + fmt
+                              + "} " + unit + " [wall {elapsed}, {rate_fmt}]")
 
     def __call__(self, done: int, total: int | None = None) -> None:
         self.update(done)
@@ -50,14 +64,8 @@ class Progress:
         if not self.enabled:
             return
         frac = done / self.total
-        if self.tty:
-            now = time.monotonic()
-            if now - self._last_draw < 0.1 and done < self.total:
-                return
-            self._last_draw = now
-            bar = "#" * int(frac * 30)
-            self.stream.write(f"\r{self.label} [{bar:<30}] {self._text(done)}")
-            self.stream.flush()
+        if self._tqdm is not None:
+            self._tqdm.update(done - self._tqdm.n)
         else:
             decile = int(frac * 10)
             if decile > self._last_decile:
@@ -75,9 +83,8 @@ class Progress:
             return
         now = time.monotonic() if now is None else now
         with self._lock:
-            if self.tty:
-                self._last_draw = 0.0
-                self._update(self.done)
+            if self._tqdm is not None:
+                self._tqdm.refresh()  # the wall clock moves on
             elif now - self._last_line >= QUIET_S:
                 self._line(f"{100 * self.done / self.total:3.0f}% {self._text(self.done)}, working")
 
@@ -109,10 +116,12 @@ class Progress:
         """The work ended at ``done``, short of the total (a budget not spent): show it complete there."""
         with self._lock:
             self.total = max(int(done), 1)
-            self._last_draw = 0.0
+            if self._tqdm is not None:
+                self._tqdm.total = self.total
             self._update(self.total)
+            if self._tqdm is not None:
+                self._tqdm.refresh()
 
     def close(self) -> None:
-        if self.enabled and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._tqdm is not None:
+            self._tqdm.close()

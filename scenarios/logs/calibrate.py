@@ -280,6 +280,7 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
         out.std, out.ident = _judge(F, local.values, local.J, local.f0, local.active & ~local.pinned, is_tau,
                                     local.lo, local.hi, notes, out.reasons)
         out.ident = [bool(ok) and bool(a) for ok, a in zip(out.ident, local.active & ~local.pinned)]
+        _leave_unpinned_limits(F, out, start, is_tau, notes)
         return out
     out.missing = missing_candidates(F, local.values, local.f0)
     notes.append(f"the model does not explain this log: the fitted suction-point RMS ({cup_after:.3g} mm) is "
@@ -287,6 +288,40 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
                  "marked identifiable and no error bar is given")
     out.reasons = [r or "the model does not explain this log" for r in out.reasons]
     return out
+
+
+def _leave_unpinned_limits(F: _Fit, out, start, is_tau, notes: list) -> None:
+    """A torque limit the fit lowered but the probes cannot pin down is not a value.
+
+    The grid and the least squares may settle a limit just under its demand,
+    where the fitted twin touches it; when raising it then changes nothing,
+    the log says only that the limit is at least that. It is reported as not
+    reached, and goes back to the profile's value where that is higher (a
+    replay then gives the fitted twin's motion as written).
+    """
+    from .calibrate_fit import BudgetSpent
+
+    back = []
+    for i in np.flatnonzero(is_tau):
+        why = out.reasons[i]
+        if out.ident[i] or not why.startswith(("the cost barely changes", "not moved by the log")):
+            continue
+        p, v = F.fit[i], float(out.values[i])
+        kept = max(v, float(start[i]))
+        out.reasons[i] = f"not reached: at least {v:.3g} N m (raising it changes nothing the log shows)"
+        out.std[i] = np.nan  # no value, no error bar
+        notes[:] = [n for n in notes if not n.startswith(f"{p.name}: reached")]
+        notes.append(f"{p.name}: never reached as far as the log shows (raising it changes nothing: {why}); it "
+                     f"is at least {v:.3g} N m and is left at {kept:.4g} N m, no value is reported")
+        if kept > v:
+            out.values[i] = kept
+            back.append(i)
+    if back:
+        try:
+            out.after = F.run([out.values])[0][0]
+        except BudgetSpent as spent:
+            notes.append(f"the errors after the fit are for the torque limits as fitted: the {spent.reason} "
+                         "budget was spent before the profile's limits could be replayed")
 
 
 def _result(F: _Fit, plist: list, res, dt: float, prof: dict, notes: list, t0: float) -> CalibrationResult:

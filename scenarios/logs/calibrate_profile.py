@@ -1,7 +1,6 @@
 """The calibration's profile: fitted values written into a twin profile, and that profile written as TOML."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 
@@ -30,26 +29,17 @@ def scene_with(scene, params, values):
     return (scene or SceneDescription()).replace(**changes)
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return repr(float(v)) if isinstance(v, float) else str(v)
-
-
 def write_profile(profile: dict, path, header: str = "") -> Path:
-    """Write a profile dict as TOML that :func:`twin.profile.load_profile` reads back."""
+    """Write a profile dict as TOML that :func:`twin.profile.load_profile` reads back: ``header`` as comment
+    lines, then the profile by :mod:`tomli_w` (a field that is None, "not set", is left out: TOML has no null).
+    """
+    import tomli_w
+
+    def present(d):
+        return {k: present(v) if isinstance(v, dict) else v for k, v in d.items() if v is not None}
+
     path = Path(path)
-    lines = [f"# {ln}" for ln in header.splitlines()]
-    for k in ("name", "description"):
-        if k in profile:
-            lines.append(f"{k} = {_toml_value(profile[k])}")
-    for sec, vals in profile.items():
-        if isinstance(vals, dict):
-            lines += ["", f"[{sec}]"] + [f"{k} = {_toml_value(v)}" for k, v in vals.items()]
+    text = "".join(f"# {ln}\n" for ln in header.splitlines()) + tomli_w.dumps(present(profile))
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text(text)
     return path

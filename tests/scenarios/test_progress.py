@@ -56,3 +56,46 @@ def test_a_heartbeat_line_when_the_work_has_been_quiet():
     with bar.heartbeat(period=0.01):  # the thread starts and stops cleanly
         bar.update(50)
     bar.close()
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_on_a_terminal_it_is_a_tqdm_bar_redrawn_in_place():
+    out = _Terminal()
+    bar = Progress(1000, "run", scale=0.01, stream=out)
+    assert bar._tqdm is not None
+    for k in range(0, 1001, 100):
+        bar.update(k)
+    bar.beat()  # the heartbeat redraws the same line
+    bar.close()
+    text = out.getvalue()
+    assert "\r" in text and text.count("\n") <= 1  # one line, redrawn in place
+    last = text.rstrip("\n").split("\r")[-1]
+    assert last.startswith("run 100%|") and "10.0/10.0 s" in last, last
+
+
+def test_on_a_terminal_a_budget_not_spent_also_finishes_at_what_was_done():
+    out = _Terminal()
+    bar = Progress(150, "calibrate", unit="replays", stream=out)
+    bar.update(108)
+    bar.finish(108)
+    bar.close()
+    last = out.getvalue().rstrip("\n").split("\r")[-1]
+    assert last.startswith("calibrate 100%|") and "108/108 replays" in last, last
+
+
+def test_on_a_real_pseudo_terminal_that_reports_no_size_the_bar_still_shows():
+    import os
+    import pty
+
+    master, slave = pty.openpty()  # a pty's window is 0 x 0 until someone sets it; tqdm would hide its bar
+    with os.fdopen(slave, "w", encoding="utf-8") as stream:
+        bar = Progress(10, "calibrate", unit="replays", stream=stream)
+        bar.update(10)
+        bar.close()
+        text = os.read(master, 65536).decode()
+    os.close(master)
+    assert "calibrate 100%|" in text and "10/10 replays" in text, repr(text)
