@@ -121,6 +121,28 @@ def acceptance_truth(noise_q_deg: float = 0.0):
     return profile, truth
 
 
+def servo_truth(profile, joints=(2, 3)) -> dict:
+    """What a calibration from the nominal start should find for ``profile``'s servos: ``{"kp2": ..., "kd2": ...,
+    "tau_max2": ..., ...}`` for ``joints`` (1-based), in the nominal profile's terms.
+
+    Nominal leaves ``tau_ref`` unset (it follows ``tau_max``), so its ``kp`` and ``kd`` are the servo's stiffness
+    and damping. A profile with its own ``tau_ref`` (``weak``: the nominal electronics driving weaker motors)
+    has the stiffness ``kp supply tau_max / tau_ref``: that is the ``kp`` a fit from nominal finds, and likewise
+    for ``kd``; the stall torque is ``supply tau_max``.
+    """
+    sv = profile.servo
+    ref = sv.tau_ref if sv.tau_ref is not None else sv.tau_max
+    supply = sv.supply if isinstance(sv.supply, (list, tuple)) else [sv.supply] * len(sv.tau_max)
+    out = {}
+    for j in joints:
+        k = j - 1
+        stall = supply[k] * sv.tau_max[k]
+        out[f"kp{j}"] = sv.kp[k] * stall / ref[k]
+        out[f"kd{j}"] = sv.kd[k] * stall / ref[k]
+        out[f"tau_max{j}"] = stall
+    return out
+
+
 def foreign_csv(path, profile, task=ONE_BLOCK, seed=3, commands=True, scene=None):
     """Record ``task`` on the twin with ``profile`` (and ``scene``, the lab layout by default); write it as a
     foreign logger would (see the module)."""

@@ -243,8 +243,8 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
         what = "the profile as given" + (", and without torque limits" if taus.size else "")
         raise CalibrationError(f"calibrate: max_replays {F.max_replays} cannot pay for the first replays "
                                f"({len(first)}: {what})")
-    runs = F.run(first)
-    before, demand = runs[0][0], (runs[1][1] if taus.size else None)
+    runs = F.run(first, unclipped=[1] if taus.size else ())
+    before, demand = runs[0][0], (runs[1][1][0] if taus.size else None)
     if want_latency:
         v_tw = np.gradient(before, dt, axis=0)
         v_hw = np.gradient(q_hw, t_hw, axis=0)

@@ -26,8 +26,9 @@ JOINT_LEVER = 0.02
 
 
 def _replay_q(args):
-    """One replay in a worker: the twin's measured joints at every tick, ``(K, 6)``, and the largest servo
-    output each joint asked for, ``(6,)`` (N m). Top level so it pickles."""
+    """One replay in a worker: the twin's measured joints at every tick, ``(K, 6)``, and per joint ``(2, 6)``
+    the largest servo output (N m) and the share of ticks its servo saturated (its duty, or its torque in
+    ``pd_clip``, clipped). Top level so it pickles."""
     profile_dict, scene, samples, physics_step = args
     from twin import TwinRobot
     from twin.profile import profile_from_dict
@@ -42,9 +43,44 @@ def _replay_q(args):
         qs.append(tick.feedback.q)
         taus.append([tick.feedback.extra[k] for k in keys])
 
+    sats, skeys = [], [f"sat{j}" for j in range(1, N_JOINTS + 1)]
+
+    def on_tick_sat(tick):
+        on_tick(tick)
+        sats.append([tick.feedback.extra[k] for k in skeys])
+
     with robot:
-        run_plan(samples, robot, on_tick, check_limits=False)
-    return np.asarray(qs), np.abs(np.asarray(taus)).max(axis=0)
+        run_plan(samples, robot, on_tick_sat, check_limits=False)
+    return np.asarray(qs), np.stack([np.abs(np.asarray(taus)).max(axis=0), np.asarray(sats).mean(axis=0)])
+
+
+def lift_limits(start: dict, lifted: dict, params) -> dict:
+    """``lifted`` (a profile dict whose torque-limit parameters were raised from ``start``'s) with every
+    other property of those servos kept as in ``start``: the motion a joint asks for with no limit.
+
+    In the motor model ``tau_max`` is also the motor's torque per unit of duty
+    and its back-EMF slope (``tau_max / no_load_speed``): raised alone, it
+    would stiffen the servo (where ``tau_ref`` is set) and brake every move.
+    ``tau_ref`` and ``no_load_speed`` are scaled with it, so only the clip
+    moves (in ``pd_clip`` they do nothing).
+    """
+    out = {**lifted, "servo": dict(lifted["servo"])}
+    sv0, sv = start["servo"], out["servo"]
+    ref = list(sv0.get("tau_ref") or sv0["tau_max"])
+    nls = sv0.get("no_load_speed")
+    nls = None if nls is None else list(nls) if isinstance(nls, (list, tuple)) else [nls] * N_JOINTS
+    for p in params:
+        if p.key != "tau_max":
+            continue
+        j = p.index
+        factor = sv["tau_max"][j] / sv0["tau_max"][j]
+        ref[j] *= factor
+        if nls is not None:
+            nls[j] *= factor
+    sv["tau_ref"] = ref
+    if nls is not None:
+        sv["no_load_speed"] = nls
+    return out
 
 
 class BudgetSpent(Exception):
@@ -99,9 +135,11 @@ class _Fit:
             return time.monotonic() + rounds * max(self.round_times[-3:]) <= self.deadline
         return self.deadline is None or time.monotonic() < self.deadline
 
-    def run(self, value_sets, params=None) -> list:
-        """Replay the log once per value set (in parallel): ``[(q, servo_max), ...]``; :class:`BudgetSpent`
-        if the budget cannot pay for them. ``params``: what the values are of (the fitted ones by default)."""
+    def run(self, value_sets, params=None, unclipped=()) -> list:
+        """Replay the log once per value set (in parallel): ``[(q, peaks), ...]`` (see :func:`_replay_q`);
+        :class:`BudgetSpent` if the budget cannot pay for them. ``params``: what the values are of (the fitted
+        ones by default). ``unclipped``: the positions of value sets whose torque limits are lifted and
+        nothing else changed (:func:`lift_limits`)."""
         params = self.fit if params is None else params
         if not self.affordable(len(value_sets)):
             over = self.replays + len(value_sets) > self.max_replays - self.reserve
@@ -109,6 +147,9 @@ class _Fit:
         t0 = time.monotonic()
         jobs = [(profile_with(self.base, params, v, self.latency_ticks), scene_with(self.scene, params, v),
                  self.samples, self.physics_step) for v in value_sets]
+        start = profile_with(self.base, [], [])
+        for k in unclipped:
+            jobs[k] = (lift_limits(start, jobs[k][0], params), *jobs[k][1:])
         if self.pool is not None and len(jobs) > 1:
             res = list(self.pool.map(_replay_q, jobs))
         else:
@@ -182,29 +223,35 @@ class _Fit:
 
 
 def _tau_grid(F: _Fit, values, taus, top) -> list:
-    """The best grid level (a fraction of ``top``, the demand) of each torque limit ``taus``, the rest at ``values``.
+    """The best grid point of the torque limits ``taus`` (the rest at ``values``): each limit's value.
 
-    Up to two limits: every combination of levels. More: one limit at a time,
-    the others at their demand (where a limit is as good as none).
+    The levels are fractions of ``top`` (the demand), and the limits as
+    ``values`` has them (the profile's) are a grid point too: in the motor
+    model a limit above the demand still sets the motor's back-EMF, so the
+    demand is no "as good as none". Up to two limits: every combination of
+    levels. More: one limit at a time, the others as ``values`` has them.
     """
     levels = (1.0, *TAU_FRACTIONS)
+    here = tuple(float(values[i]) for i in taus)
     if taus.size <= 2:
-        combos = list(itertools.product(range(len(levels)), repeat=taus.size))
+        grid = [tuple(top[i] * levels[k] for i, k in zip(taus, combo))
+                for combo in itertools.product(range(len(levels)), repeat=taus.size)]
     else:
-        combos = [(0,) * taus.size] + [tuple(k if a == b else 0 for b in range(taus.size))
-                                       for a in range(taus.size) for k in range(1, len(levels))]
+        grid = [tuple(top[i] * lv if a == b else here[b] for b, i in enumerate(taus))
+                for a in range(taus.size) for lv in levels]
+    points = [here] + grid
     trials = []
-    for combo in combos:
+    for pt in points:
         tr = values.copy()
-        tr[taus] = [top[i] * levels[k] for i, k in zip(taus, combo)]
+        tr[taus] = pt
         trials.append(tr)
     costs = np.array(F.costs(trials))
     if taus.size <= 2:
-        return [levels[k] for k in combos[int(np.argmin(costs))]]
+        return list(points[int(np.argmin(costs))])
     pick = []
     for a in range(taus.size):
-        r = min((r for r, c in enumerate(combos) if c[a]), key=lambda r: costs[r])
-        pick.append(levels[combos[r][a]] if costs[r] < costs[0] else 1.0)
+        r = min((r for r, pt in enumerate(points) if r and pt[a] != here[a]), key=lambda r: costs[r])
+        pick.append(points[r][a] if costs[r] < costs[0] else here[a])
     return pick
 
 
@@ -250,6 +297,12 @@ def _fit_values(F: _Fit, start, f_start, demand, is_tau) -> SimpleNamespace:
                     out.J[:, i] = 0.0
     if out.f0 is None:  # nothing could be afforded past the start
         out.values, out.f0, out.J = start.copy(), f_start, np.zeros((f_start.size, n))
+    elif float(out.f0 @ out.f0) > float(f_start @ f_start):  # a fit is never worse than where it began
+        out.notes.append("the local fit ended worse than where it started (the grid stage's best): that start "
+                         "is kept, and nothing is marked identifiable")
+        out.values, out.f0, out.J = start.copy(), f_start, np.zeros((f_start.size, n))
+        out.active[:] = False
+        out.reasons = ["the fit found nothing better than its start"] * n
     x = F.pack(out.values)
     # a value stopped by a bound is not an estimate: the log wants something outside the range searched
     for i in np.flatnonzero(out.active):
@@ -277,23 +330,27 @@ def _fit_limits(F: _Fit, out: SimpleNamespace, demand, taus, left) -> None:
     top = np.zeros(n)
     top[taus] = [max(demand[fit[i].index], 1e-3 * fit[i].start) for i in taus]
     pick = _tau_grid(F, out.values, taus, top)
-    # every limit goes into the joint fit from its grid point, even one the grid found at its demand:
-    # at the demand the fit's difference is taken from below, where a limit the log does reach shows
-    for i, level in zip(taus, pick):
-        out.values[i] = top[i] * level
-        out.lo[i] = math.log(TAU_LOWEST * top[i] / fit[i].start)
-        out.hi[i] = math.log(TAU_HIGHEST * top[i] / fit[i].start)
+    # every limit goes into the joint fit from its grid point, even one the grid found at its demand: at
+    # the demand the fit's difference is taken from below, where a limit the log does reach shows. The
+    # range reaches down to a fraction of the demand and up to the profile's value (or just past the demand)
+    for i, v in zip(taus, pick):
+        out.values[i] = v
+        out.lo[i] = math.log(min(TAU_LOWEST * top[i], v) / fit[i].start)
+        out.hi[i] = math.log(max(TAU_HIGHEST * top[i], fit[i].start, v) / fit[i].start)
     out.values, sol = F.lsq(out.values, np.ones(n, dtype=bool), max(2 * (n + 1), left()), out.lo, out.hi)
     out.J, out.f0 = sol.jac.copy(), sol.fun
     # a limit the fitted twin never runs into was not reached: the log says nothing against the profile.
     # (The servo output is clipped to the limit, so a joint that saturated shows exactly its limit.)
-    (q_end, servo_max), = F.run([out.values])
+    (q_end, (servo_max, saturated)), = F.run([out.values])
     out.f0 = F.resid(q_end)
+    moved = False
     for i in taus:
         asked = float(servo_max[fit[i].index])
-        if asked < out.values[i] * (1 - 1e-6):
+        if saturated[fit[i].index] == 0:
             out.active[i] = False
-            out.values[i] = max(fit[i].start, top[i], asked)  # still out of reach: the motion is the same
+            back = max(fit[i].start, top[i], asked)  # still out of reach of the clip
+            moved |= back != out.values[i]
+            out.values[i] = back
             out.reasons[i] = f"not reached: at least {asked:.3g} N m"
             out.notes.append(f"{fit[i].name}: never reached in the log (the fitted twin asks its joint for at "
                              f"most {asked:.3g} N m); the limit is at least that, no value is reported")
@@ -301,3 +358,6 @@ def _fit_limits(F: _Fit, out: SimpleNamespace, demand, taus, left) -> None:
             out.notes.append(f"{fit[i].name}: reached (without a limit its joint would ask for up to "
                              f"{top[i]:.3g} N m)")
     out.J[:, ~out.active] = 0.0  # a limit never reached carries no information
+    if moved:  # the motor's back-EMF follows its limit: the motion as the profile will be written
+        (q_end, _), = F.run([out.values])
+        out.f0 = F.resid(q_end)

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from helpers import acceptance_truth, imported
+from helpers import acceptance_truth, imported, servo_truth
 from scenarios.logs.calibrate import CalibrationError, calibrate, parse_params
 from scenarios.logs.replay import replay
 from helpers import rig
@@ -233,11 +233,9 @@ def weak_log(tmp_path_factory):
 
 @NOT_YET_ON_THE_MOTOR_MODEL
 def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
-    weak = load_profile("weak")
-    # weak's damping is a third of nominal's too: without kd the truth is not inside the model
+    # weak's damping is a tenth of nominal's too (it follows the motor): without kd the truth is not in the model
     res = calibrate(weak_log, "kp2,kp3,kd2,kd3,tau_max2,tau_max3", progress=False, max_replays=120)
-    truth = {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2], "kd2": weak.servo.kd[1], "kd3": weak.servo.kd[2],
-             "tau_max2": weak.servo.tau_max[1], "tau_max3": weak.servo.tau_max[2]}
+    truth = servo_truth(load_profile("weak"))  # in nominal's terms: kp2 115 (nominal 1150), kd2 2.3, tau_max2 4
     _check_against_truth(res, truth)
     assert res.explained and any(res.identifiable), res.table()  # found, not merely flagged
 
@@ -260,7 +258,8 @@ def test_b_a_torque_limit_reached_in_the_log_is_found(tmp_path):
     tau[1] = 3.3  # just above what holding the arm up takes: reached on the fast first move
     log = imported(tmp_path, weak.with_overrides({"servo": {"tau_max": tau}, **NOISE}), seconds=SHORT_S)
     res = calibrate(log, "kp2,tau_max2", progress=False, max_replays=60)
-    _check_against_truth(res, {"kp2": weak.servo.kp[1], "tau_max2": 3.3})
+    truth = servo_truth(weak.with_overrides({"servo": {"tau_max": tau}}))  # kp2 94.9: stiffness follows the motor
+    _check_against_truth(res, {"kp2": truth["kp2"], "tau_max2": 3.3})
     assert res.reported[1] is not None and any("tau_max2: reached" in n for n in res.notes), res.table()
 
 
@@ -279,9 +278,9 @@ def test_c_a_heavier_payload_is_fitted(tmp_path):
 @NOT_YET_ON_THE_MOTOR_MODEL
 def test_d_measured_joints_only(tmp_path):
     log = imported(tmp_path, load_profile("weak").with_overrides(NOISE), seconds=SHORT_S, commands=False)
-    weak = load_profile("weak")
+    truth = servo_truth(load_profile("weak"))
     res = calibrate(log, "kp2,kp3", progress=False, max_replays=40)
-    _check_against_truth(res, {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2]})
+    _check_against_truth(res, {"kp2": truth["kp2"], "kp3": truth["kp3"]})
 
 
 @NOT_YET_ON_THE_MOTOR_MODEL

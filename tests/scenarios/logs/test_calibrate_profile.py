@@ -1,6 +1,8 @@
 """The fitted profile as written by rig calibrate: TOML (tomli-w) that the twin reads back value for value."""
 import math
 
+from pytest import approx as pytest_approx
+
 from scenarios.logs.calibrate_params import parse_params
 from scenarios.logs.calibrate_profile import profile_with, write_profile
 from twin import load_profile
@@ -27,3 +29,30 @@ def test_a_field_that_is_not_set_is_left_out_not_written_as_a_string(tmp_path):
     assert "tau_ref" not in path.read_text() and "None" not in path.read_text()
     back = load_profile(path).to_dict()
     assert back["servo"]["kp"] == d["servo"]["kp"] and not math.isnan(back["servo"]["kp"][0])
+
+
+def _constants(d):
+    from twin.servo import motor_constants
+
+    sv = d["servo"]
+    return motor_constants(sv["kp"], sv["kd"], sv["tau_max"], sv.get("tau_ref"), None, sv.get("no_load_speed"))
+
+
+def test_lifting_the_limits_moves_only_the_clip_of_the_motor_model():
+    """The demand replay: tau_max raised tenfold on joints 2 and 3, stiffness, damping and back-EMF kept."""
+    from scenarios.logs.calibrate_fit import lift_limits
+
+    for name in ("nominal", "weak"):  # tau_ref unset (it follows tau_max), and set
+        base = load_profile(name)
+        params = parse_params("tau_max2,tau_max3,kp2", base, None)
+        start = profile_with(base, [], [])
+        raised = profile_with(base, params, [10 * base.servo.tau_max[1], 10 * base.servo.tau_max[2], base.servo.kp[1]])
+        a, b = _constants(start), _constants(lift_limits(start, raised, params))
+        for j in range(6):
+            # the duty per radian times the torque per duty (the stiffness), the damping and the back-EMF slope
+            assert b["gp"][j] * b["S"][j] == pytest_approx(a["gp"][j] * a["S"][j])
+            assert b["gd"][j] * b["S"][j] == pytest_approx(a["gd"][j] * a["S"][j])
+            assert b["B"][j] == pytest_approx(a["B"][j]), (name, j)
+        assert b["S"][1] == pytest_approx(10 * a["S"][1]) and b["S"][0] == a["S"][0]
+        # raised alone (without lift_limits) the motor model would brake every move ten times harder
+        assert _constants(raised)["B"][1] == pytest_approx(10 * a["B"][1])
