@@ -202,7 +202,11 @@ def vendor_robot(args, scn):
 
 def write_junit(o, path) -> Path:
     """JUnit XML of a run: one test case per expectation (a failure, or skipped where the backend does not
-    measure the metric), and a ``robot fault`` case that errors when the run stopped on a fault."""
+    measure the metric), and a ``robot fault`` case that errors when the run stopped on a fault. Where the
+    scenario expects ``smooth`` to hold, the gate's findings on the run's log follow as their own suites (one
+    case per check and segment, as ``rig check --junit`` writes them), so CI shows which check failed where.
+    A failure scenario that expects the gate to fail (``smooth = false``) gets no such suites: its failed
+    checks are what it reproduces, and its ``smooth is false`` case already says whether they happened."""
     import xml.etree.ElementTree as ET
 
     from ..files import atomic_write
@@ -227,8 +231,17 @@ def write_junit(o, path) -> Path:
         ET.SubElement(case, "error", type="robot fault", message=str(o.fault))
         counts["errors"] += 1
     suite.attrib.update({k: str(v) for k, v in counts.items()})
+    suites = [suite]
+    if any(e.name == "smooth" and e.expectation.holds(True) for e in o.expectations) and Path(o.log_path).exists():
+        from ..gate import check_log
+        from ..logs.format import read_log
+
+        suites += check_log(read_log(o.log_path)).junit_suites(prefix=f"rig.{o.scenario}.{o.backend}.gate")
+        for s in suites[1:]:
+            for k in counts:
+                counts[k] += int(s.get(k))
     root = ET.Element("testsuites", name="rig run", **{k: str(v) for k, v in counts.items()})
-    root.append(suite)
+    root.extend(suites)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     return atomic_write(path, ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n")
@@ -280,5 +293,7 @@ def register(sub) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots and snapshot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--junit", type=Path, metavar="FILE",
-                   help="also write the expectations as JUnit XML test cases, for a CI test report")
+                   help="also write the expectations as JUnit XML test cases, for a CI test report; where the "
+                        "scenario expects smooth = true, the gate's checks on the run's log too, one case "
+                        "per check and segment")
     p.set_defaults(func=cmd_run)

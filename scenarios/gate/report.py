@@ -140,47 +140,53 @@ class GateReport:
             lines += [("  ok   " if f.passed else "  FAIL ") + f.message() for f in self.findings]
         return "\n".join(lines)
 
-    def to_junit(self, path) -> Path:
-        """Write JUnit XML: one testsuite per source, one testcase per check x segment.
+    def junit_suites(self, prefix: str | None = None) -> list:
+        """The findings as JUnit ``<testsuite>`` elements: one per source, one testcase per check x segment.
 
         A failed gating finding is a ``<failure>``; a failed non-gating one
         (measured data by default) a ``<skipped>`` with the message, so CI
-        shows it without failing the build.
+        shows it without failing the build. ``prefix`` names the suites
+        (the report's name by default).
         """
         import xml.etree.ElementTree as ET
 
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        prefix = self.name if prefix is None else prefix
         cases: dict = {}
         for f in self.findings:
-            key = (f.source, f.check, f.block, f.segment)
-            cases.setdefault(key, []).append(f)
-        root = ET.Element("testsuites", name=self.name)
+            cases.setdefault((f.source, f.check, f.block, f.segment), []).append(f)
         suites: dict = {}
-        totals = {"tests": 0, "failures": 0, "skipped": 0}
         for (source, check, block, segment), fs in cases.items():
             suite = suites.get(source)
             if suite is None:
-                suite = suites[source] = ET.SubElement(root, "testsuite", name=f"{self.name}.{source}")
+                suite = suites[source] = ET.Element("testsuite", name=f"{prefix}.{source}")
                 suite.attrib.update(tests="0", failures="0", errors="0", skipped="0")
             name = f"block {block}: {segment}" if block else segment
-            case = ET.SubElement(suite, "testcase", classname=f"{self.name}.{source}.{check}", name=name,
-                                 time="0")
+            case = ET.SubElement(suite, "testcase", classname=f"{prefix}.{source}.{check}", name=name, time="0")
             bad = [f for f in fs if not f.passed]
             suite.set("tests", str(int(suite.get("tests")) + 1))
-            totals["tests"] += 1
             if bad and any(f.gating for f in bad):
                 el = ET.SubElement(case, "failure", type=check, message=bad[0].message())
                 el.text = "\n".join(f.message() for f in bad)
                 suite.set("failures", str(int(suite.get("failures")) + 1))
-                totals["failures"] += 1
             elif bad:
                 ET.SubElement(case, "skipped", message="not gating: " + "; ".join(f.message() for f in bad))
                 suite.set("skipped", str(int(suite.get("skipped")) + 1))
-                totals["skipped"] += 1
             else:
-                out = ET.SubElement(case, "system-out")
-                out.text = "\n".join(f.message() for f in fs)
+                ET.SubElement(case, "system-out").text = "\n".join(f.message() for f in fs)
+        return list(suites.values())
+
+    def to_junit(self, path) -> Path:
+        """Write JUnit XML: one testsuite per source, one testcase per check x segment (:meth:`junit_suites`)."""
+        import xml.etree.ElementTree as ET
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        root = ET.Element("testsuites", name=self.name)
+        totals = {"tests": 0, "failures": 0, "skipped": 0}
+        for suite in self.junit_suites():
+            root.append(suite)
+            for k in totals:
+                totals[k] += int(suite.get(k))
         root.attrib.update({k: str(v) for k, v in totals.items()}, errors="0")
         ET.indent(root)
         ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)

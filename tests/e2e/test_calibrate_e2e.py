@@ -13,12 +13,6 @@ from twin import load_profile
 pytestmark = pytest.mark.slow
 
 
-#: The end-to-end tests written against the PD servo model, landed together with the motor model and not yet
-#: re-verified on it (one of them failed at the end of that session): the calibration issue's next step.
-NOT_YET_ON_THE_MOTOR_MODEL = pytest.mark.xfail(strict=False, reason="written against the PD servo model; not "
-                                               "yet re-verified on the motor model")
-
-
 def test_replay_against_the_matching_profile_is_within_a_millimetre(tmp_path):
     log = imported(tmp_path, "nominal")
     res = replay(log, profile="nominal", out=tmp_path / "replay", progress=False, plots=True)
@@ -99,7 +93,6 @@ def test_six_parameters_end_to_end_recovered_or_flagged(tmp_path):
                                                                          after.compare.cup_rms_mm)
 
 
-@pytest.mark.xfail(run=False, reason="regression found at the end of the session that merged the motor servo model and the new calibration pipeline: the fit no longer recovers the acceptance arm with encoder noise from the nominal start (measured: a value 36 % off, reported not explained); finding it again is the calibration issue's next step")
 def test_encoder_noise_does_not_hide_what_the_log_pins_down(tmp_path):
     profile, truth = acceptance_truth(noise_q_deg=0.02)  # about a 14-bit encoder's step
     res = calibrate(imported(tmp_path, profile), "kp2,kp3,tau_max2,tau_max3,offset_z,latency", progress=False)
@@ -119,7 +112,6 @@ def test_torque_limits_the_log_never_reaches_are_flagged_and_left_alone(tmp_path
     assert sum("never reached" in n for n in res.notes) == 3
 
 
-@NOT_YET_ON_THE_MOTOR_MODEL
 def test_a_log_without_commands_gives_a_fit_that_says_what_is_wrong_with_it(tmp_path):
     nom = load_profile("nominal")
     kp = list(nom.servo.kp)
@@ -132,7 +124,6 @@ def test_a_log_without_commands_gives_a_fit_that_says_what_is_wrong_with_it(tmp_
     assert any("without commanded angles" in n for n in res.notes)
 
 
-@pytest.mark.xfail(run=False, reason="regression found at the end of the session that merged the motor servo model and the new calibration pipeline: the fit no longer recovers coulomb3 = 0.2 N m from the nominal start (measured: 57 % off); finding it again is the calibration issue's next step")
 def test_friction_is_fitted_and_damping_split_two_ways_is_flagged(tmp_path):
     nom = load_profile("nominal")
     kd, coulomb, viscous = list(nom.servo.kd), list(nom.servo.coulomb), list(nom.servo.viscous)
@@ -231,7 +222,6 @@ def weak_log(tmp_path_factory):
     return imported(tmp_path_factory.mktemp("weak"), load_profile("weak").with_overrides(NOISE), seconds=SHORT_S)
 
 
-@NOT_YET_ON_THE_MOTOR_MODEL
 def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
     # weak's damping is a tenth of nominal's too (it follows the motor): without kd the truth is not in the model
     res = calibrate(weak_log, "kp2,kp3,kd2,kd3,tau_max2,tau_max3", progress=False, max_replays=120)
@@ -240,7 +230,6 @@ def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
     assert res.explained and any(res.identifiable), res.table()  # found, not merely flagged
 
 
-@NOT_YET_ON_THE_MOTOR_MODEL
 def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):
     """A deadband of 1.5 deg on joints 2 and 3 (a backlash the fit does not include): not explained."""
     nom = load_profile("nominal")
@@ -251,7 +240,6 @@ def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):
     assert res.missing and all(np.isnan(res.std_error)), res.table()
 
 
-@NOT_YET_ON_THE_MOTOR_MODEL
 def test_b_a_torque_limit_reached_in_the_log_is_found(tmp_path):
     weak = load_profile("weak")
     tau = list(weak.servo.tau_max)
@@ -263,7 +251,6 @@ def test_b_a_torque_limit_reached_in_the_log_is_found(tmp_path):
     assert res.reported[1] is not None and any("tau_max2: reached" in n for n in res.notes), res.table()
 
 
-@NOT_YET_ON_THE_MOTOR_MODEL
 def test_c_a_heavier_payload_is_fitted(tmp_path):
     from twin.scene import SceneDescription
 
@@ -275,7 +262,6 @@ def test_c_a_heavier_payload_is_fitted(tmp_path):
     assert res.explained, res.table()
 
 
-@NOT_YET_ON_THE_MOTOR_MODEL
 def test_d_measured_joints_only(tmp_path):
     log = imported(tmp_path, load_profile("weak").with_overrides(NOISE), seconds=SHORT_S, commands=False)
     truth = servo_truth(load_profile("weak"))
@@ -283,7 +269,6 @@ def test_d_measured_joints_only(tmp_path):
     _check_against_truth(res, {"kp2": truth["kp2"], "kp3": truth["kp3"]})
 
 
-@NOT_YET_ON_THE_MOTOR_MODEL
 def test_budgets_are_hard_caps_for_the_whole_job(weak_log, tmp_path):
     out = tmp_path / "fitted.toml"
     r = rig("calibrate", weak_log.path, "--params", "kp2,kp3,tau_max2", "--max-replays", "10", "--out", out)

@@ -30,3 +30,26 @@ def test_check_refuses_an_expect_name_no_backend_measures(tmp_path):
     assert r.returncode == 2 and "sag_mm_steady_mx" in r.stderr and "sag_mm_steady_max" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
     assert rig("check", "seed_fixed").returncode == 0
+
+
+def test_run_junit_carries_the_gate_s_findings_where_the_scenario_expects_smooth(tmp_path):
+    """The stop at A and B, expected smooth: the gate's failing checks are test cases naming the segment."""
+    scn = tmp_path / "s.toml"
+    scn.write_text('extends = "rest_to_rest_line"\nname = "expects_smooth"\n'
+                   '[expect]\nsmooth = true\n')
+    r = rig("run", scn, "--backend", "kinematic", "--out", tmp_path / "run", "--no-plots", "--quiet",
+            "--junit", tmp_path / "junit.xml")
+    assert r.returncode == 1, r.stdout + r.stderr
+    root = ET.parse(tmp_path / "junit.xml").getroot()
+    suites = {s.get("name"): s for s in root.iter("testsuite")}
+    gate = suites["rig.expects_smooth.kinematic.gate.commanded"]
+    failed = [c for c in gate.iter("testcase") if c.find("failure") is not None]
+    assert failed and all(c.get("classname").endswith(".stall") for c in failed)
+    assert any(c.get("name") == "block 1: A=>B" for c in failed)
+    assert int(root.get("failures")) == sum(int(s.get("failures")) for s in suites.values()) > 1
+    # the same plan as a failure scenario (smooth = false): its reproduced failure is not a CI failure
+    r = rig("run", "rest_to_rest_line", "--backend", "kinematic", "--out", tmp_path / "rr", "--no-plots",
+            "--quiet", "--junit", tmp_path / "rr.xml")
+    assert r.returncode == 0 and "REPRODUCED" in r.stdout, r.stdout + r.stderr
+    rr = ET.parse(tmp_path / "rr.xml").getroot()
+    assert rr.get("failures") == "0" and len(list(rr.iter("testsuite"))) == 1
