@@ -64,8 +64,12 @@ def cmd_import(args) -> int:
     if Path(args.file).suffix == ".mcap":
         from ..logs.mcap_import import import_mcap
 
+        def topic(v):
+            return None if v.lower() == "none" else v
+
         df, report = import_mcap(args.file, topic=args.topic, joint_names=_cols(args.joints), sort=args.sort,
-                                 drop_duplicates=args.drop_duplicates)
+                                 drop_duplicates=args.drop_duplicates,
+                                 commanded_topic=topic(args.commanded_topic), suction_topic=topic(args.suction_topic))
     else:
         df, report = import_log(args.file, mapping, drop_truncated=args.drop_truncated, sort=args.sort,
                                 drop_duplicates=args.drop_duplicates)
@@ -201,6 +205,13 @@ def add_import(sub) -> None:
     p.add_argument("--topic", default="/joint_states",
                    help="MCAP: the sensor_msgs/JointState topic (default: %(default)s); --joints then names the "
                         "six joints in the messages (default joint1..joint6)")
+    p.add_argument("--commanded-topic", default="auto", metavar="TOPIC",
+                   help="MCAP: a sensor_msgs/JointState topic of the commanded joints, same names (default: "
+                        "/joint_commands where the file has it; 'none' to skip): rig replay then drives the "
+                        "twin with the commands")
+    p.add_argument("--suction-topic", default="auto", metavar="TOPIC",
+                   help="MCAP: a std_msgs/Bool topic of the suction state (default: /suction_cmd, else "
+                        "/suction, where the file has one; 'none' to skip)")
     p.add_argument("--map", type=Path, help="mapping file (TOML)")
     p.add_argument("--time-col", help="time column")
     p.add_argument("--time-unit", choices=["s", "ms", "us", "ns", "datetime"])

@@ -181,7 +181,30 @@ def test_rig_export_and_import_on_the_command_line(short_log, tmp_path):
     assert r.returncode == 0, r.stderr
     back = read_log(tmp_path / "back")
     assert np.array_equal(back.joints("q"), short_log.joints("q"))
+    assert np.allclose(back.joints("q_cmd"), short_log.joints("q_cmd"), atol=1e-12)  # /joint_commands too
+    r = rig("import", tmp_path / "run.mcap", "--commanded-topic", "none", "--out", tmp_path / "measured")
+    assert r.returncode == 0 and not read_log(tmp_path / "measured").has("q_cmd_1"), r.stderr
     r = rig("import", tmp_path / "run.mcap", "--topic", "/tf", "--out", tmp_path / "x")
     assert r.returncode == 2 and "topic '/tf' is 'tf2_msgs/msg/TFMessage'" in r.stderr
     assert "Traceback" not in r.stderr
     assert pd.read_csv(tmp_path / "back" / "log.csv")["t"].iloc[0] == 0.0
+
+
+def test_an_exported_run_imports_back_with_its_commands_and_suction(short_log, tmp_path):
+    """rig export --mcap writes /joint_commands and /suction_cmd; the import reads them back onto the measured
+    ticks, so the imported log replays from its commands, as the run's own log does."""
+    path = export_mcap(short_log, tmp_path / "run.mcap")
+    df, report = import_mcap(path)
+    assert report.mapping["commanded"] == "/joint_commands" and report.mapping["suction"] == "/suction_cmd"
+    cols = [f"q_cmd_{j}" for j in range(1, 7)]
+    assert np.allclose(df[cols].to_numpy(float), short_log.df[cols].to_numpy(float), atol=1e-12)
+    want = short_log.df["suction_cmd"].to_numpy(float)
+    assert want.any() and np.array_equal(df["suction"].to_numpy(float), want)  # the import's one suction column
+    # turned off, or named wrong
+    df2, report2 = import_mcap(path, commanded_topic=None, suction_topic=None)
+    assert "q_cmd_1" not in df2.columns and report2.mapping["commanded"] is None
+    with pytest.raises(LogImportError, match=r"no commanded topic '/cmd'"):
+        import_mcap(path, commanded_topic="/cmd")
+    with pytest.raises(LogImportError, match=r"suction topic '/joint_states' is 'sensor_msgs/msg/JointState', "
+                                             r"expected std_msgs/msg/Bool"):
+        import_mcap(path, suction_topic="/joint_states")
