@@ -19,13 +19,16 @@ topic               type                      what, when
 /events             std_msgs/String           suction edges and segment changes, when they
                                               happen ("kind: label")
 /robot_description  std_msgs/String           the URDF, once (Foxglove's 3D panel reads it)
+/blocks             visualization_msgs/       a cube per block, once: in the block's own tf
+                    MarkerArray               frame and frame-locked, so it moves with it
 ==================  ========================  =============================================
 
 The URDF is also attached (``desk_arm.urdf``) and the log's metadata is an
 MCAP metadata record ``rig`` (key ``meta``, JSON). Times are the log's ``t``
 in nanoseconds from 0, in both the message log time and ``header.stamp``.
 Blocks are logged as positions only, so their transforms carry the identity
-rotation.
+rotation. The cubes' edge is the scene's ``block_size`` from the log's
+metadata (a twin run records its scene), else the lab scene's.
 """
 from __future__ import annotations
 
@@ -37,12 +40,14 @@ import numpy as np
 from ..errors import LogError
 from .format import JOINTS, Log
 from .frames import LINK_EDGES, WORLD, block_numbers, block_positions, link_transforms, quaternion_xyzw
-from .ros2_msgs import DEFINITIONS, stamp
+from .ros2_msgs import DEFINITIONS, MARKER_ADD, MARKER_CUBE, stamp
 
 JOINT_NAMES = [f"joint{j}" for j in JOINTS]
 TOPICS = {"joints": "/joint_states", "commands": "/joint_commands", "tf": "/tf", "tf_static": "/tf_static",
           "suction": "/suction", "suction_cmd": "/suction_cmd", "segment": "/segment", "events": "/events",
-          "urdf": "/robot_description"}
+          "urdf": "/robot_description", "blocks": "/blocks"}
+#: the blocks' colours (r, g, b), in turn
+BLOCK_COLOURS = ((0.85, 0.55, 0.20), (0.25, 0.55, 0.85), (0.40, 0.70, 0.35), (0.75, 0.40, 0.70))
 URDF_ATTACHMENT = "desk_arm.urdf"
 
 
@@ -95,6 +100,33 @@ def export_mcap(log: Log, out, *, urdf: str | None = None) -> Path:
     return atomic_write(out, None, write=write)
 
 
+def block_size(log: Log) -> float:
+    """The blocks' edge (m): the scene the log's metadata records, else the lab scene's."""
+    from twin.scene import SceneDescription
+
+    backend = log.meta.get("backend")
+    scene = backend.get("scene") if isinstance(backend, dict) else None
+    size = scene.get("block_size") if isinstance(scene, dict) else None
+    return float(size) if isinstance(size, (int, float)) and size > 0 else SceneDescription.block_size
+
+
+def block_markers(t0: dict, numbers, size: float) -> dict:
+    """A ``visualization_msgs/MarkerArray``: a cube of edge ``size`` at the origin of each block's tf frame,
+    frame-locked and without a lifetime, so one message shows every block for the whole run."""
+    zero = {"sec": 0, "nanosec": 0}
+    markers = []
+    for n, k in enumerate(numbers):
+        r, g, b = BLOCK_COLOURS[n % len(BLOCK_COLOURS)]
+        markers.append({"header": {"stamp": t0, "frame_id": f"block{k}"}, "ns": "blocks", "id": int(k),
+                        "type": MARKER_CUBE, "action": MARKER_ADD,
+                        "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                 "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                        "scale": {"x": size, "y": size, "z": size}, "color": {"r": r, "g": g, "b": b, "a": 1.0},
+                        "lifetime": zero, "frame_locked": True, "points": [], "colors": [], "text": "",
+                        "mesh_resource": "", "mesh_use_embedded_materials": False})
+    return {"markers": markers}
+
+
 def _write_messages(w, log: Log, urdf: str) -> None:
     """Every record of :func:`export_mcap` through the ROS 2 writer ``w`` (one pass over the log's ticks)."""
     from .compare import log_events
@@ -118,6 +150,9 @@ def _write_messages(w, log: Log, urdf: str) -> None:
     w.write_message(TOPICS["urdf"], st, {"data": urdf}, log_time=ns[0])
     w.write_message(TOPICS["tf_static"], tf, {"transforms": [_transform(stamp(t[0]), WORLD, "base", np.eye(4))]},
                     log_time=ns[0])
+    if blocks:
+        w.write_message(TOPICS["blocks"], schema["visualization_msgs/msg/MarkerArray"],
+                        block_markers(stamp(t[0]), sorted(blocks), block_size(log)), log_time=ns[0])
     for i in range(len(t)):
         s = stamp(t[i])
         w.write_message(TOPICS["joints"], js, _joint_state(s, q[i], None if qd is None else qd[i]),

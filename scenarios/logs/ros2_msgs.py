@@ -19,7 +19,20 @@ _DEPS = {
     "geometry_msgs/Transform": "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n",
     "geometry_msgs/TransformStamped": "std_msgs/Header header\nstring child_frame_id\n"
                                       "geometry_msgs/Transform transform\n",
+    "geometry_msgs/Point": "float64 x\nfloat64 y\nfloat64 z\n",
+    "geometry_msgs/Pose": "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n",
+    "std_msgs/ColorRGBA": "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n",
+    "builtin_interfaces/Duration": _TIME,
+    # ROS 2 Humble's Marker (the fields every later release reads too; the type constants are left out)
+    "visualization_msgs/Marker": "std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\n"
+                                 "geometry_msgs/Pose pose\ngeometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\n"
+                                 "builtin_interfaces/Duration lifetime\nbool frame_locked\n"
+                                 "geometry_msgs/Point[] points\nstd_msgs/ColorRGBA[] colors\nstring text\n"
+                                 "string mesh_resource\nbool mesh_use_embedded_materials\n",
 }
+
+#: visualization_msgs/Marker's type and action values the rig uses
+MARKER_CUBE, MARKER_ADD = 1, 0
 
 
 def _with(text: str, *deps: str) -> str:
@@ -34,6 +47,10 @@ DEFINITIONS = {
     "tf2_msgs/msg/TFMessage": _with(
         "geometry_msgs/TransformStamped[] transforms\n", "geometry_msgs/TransformStamped", "std_msgs/Header",
         "builtin_interfaces/Time", "geometry_msgs/Transform", "geometry_msgs/Vector3", "geometry_msgs/Quaternion"),
+    "visualization_msgs/msg/MarkerArray": _with(
+        "visualization_msgs/Marker[] markers\n", "visualization_msgs/Marker", "std_msgs/Header",
+        "builtin_interfaces/Time", "geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion",
+        "geometry_msgs/Vector3", "std_msgs/ColorRGBA", "builtin_interfaces/Duration"),
     "std_msgs/msg/Bool": "bool data\n",
     "std_msgs/msg/String": "string data\n",
 }

@@ -87,6 +87,12 @@ def test_export_reads_back_value_for_value(short_log, tmp_path):
     assert sorted((round(m.log_time_ns * 1e-9, 9), m.ros_msg.data) for m in msgs["/events"]) == events
     assert any(e.startswith("suction_on") for _, e in events) and any(e.startswith("suction_off") for _, e in events)
     assert msgs["/robot_description"][0].ros_msg.data == shipped_urdf()
+    # the blocks as cubes, once, each in its own frame and frame-locked so the viewer moves it with /tf
+    (blocks,) = msgs["/blocks"]
+    cubes = blocks.ros_msg.markers
+    assert [(c.header.frame_id, c.type, c.frame_locked) for c in cubes] == [("block1", 1, True)]
+    assert (cubes[0].scale.x, cubes[0].scale.y, cubes[0].scale.z) == (0.05, 0.05, 0.05)  # the lab scene's block
+    assert cubes[0].color.a == 1.0 and cubes[0].lifetime.sec == 0 and cubes[0].pose.orientation.w == 1.0
     with open(out, "rb") as f:
         reader = make_reader(f)
         att = {a.name: a for a in reader.iter_attachments()}
@@ -188,6 +194,16 @@ def test_rig_export_and_import_on_the_command_line(short_log, tmp_path):
     assert r.returncode == 2 and "topic '/tf' is 'tf2_msgs/msg/TFMessage'" in r.stderr
     assert "Traceback" not in r.stderr
     assert pd.read_csv(tmp_path / "back" / "log.csv")["t"].iloc[0] == 0.0
+
+
+def test_the_cubes_take_the_block_size_the_run_recorded(short_log, tmp_path):
+    from scenarios.logs.mcap_export import block_size
+
+    log = read_log(short_log.path)
+    assert block_size(log) == 0.05
+    log.meta["backend"] = {"scene": {"block_size": 0.03}}
+    (blocks,) = _by_topic(export_mcap(log, tmp_path / "small.mcap"))["/blocks"]
+    assert blocks.ros_msg.markers[0].scale.z == 0.03
 
 
 def test_an_exported_run_imports_back_with_its_commands_and_suction(short_log, tmp_path):
