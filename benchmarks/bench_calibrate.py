@@ -2,7 +2,7 @@
 2 cores).
 
 Makes issue 13's truth (a) on the twin: the shipped ``weak`` profile
-(joints 2 and 3 ten times softer than nominal, damping a third, torque
+(joints 2 and 3 ten times softer than nominal, damping a tenth, torque
 limits that bind), six parameters (kp, kd, tau_max of joints 2 and 3), with
 0.02 deg of encoder noise, through a foreign CSV (``tests/helpers.py``):
 both blocks with every move 1.75x slower but the first one out of q0,
@@ -33,7 +33,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 
-from helpers import ONE_BLOCK, acceptance_truth, imported, sixty_second_task  # noqa: E402
+from helpers import ONE_BLOCK, acceptance_truth, imported, servo_truth, sixty_second_task  # noqa: E402
 from scenarios.logs.calibrate import calibrate  # noqa: E402
 from scenarios.logs.calibrate_fit import _replay_q  # noqa: E402
 from scenarios.logs.replay import log_to_samples, tick_period  # noqa: E402
@@ -89,8 +89,7 @@ def weak_truth():
 
     weak = load_profile("weak")
     profile = weak.with_overrides({"feedback": {"noise_q_deg": 0.02, "seed": 7}})
-    truth = {"kp2": weak.servo.kp[1], "kp3": weak.servo.kp[2], "kd2": weak.servo.kd[1], "kd3": weak.servo.kd[2],
-             "tau_max2": weak.servo.tau_max[1], "tau_max3": weak.servo.tau_max[2]}
+    truth = servo_truth(weak)  # in the nominal start's terms: the stiffness follows weak's motors (kp2 115)
     return profile, truth
 
 

@@ -332,11 +332,12 @@ def _fit_limits(F: _Fit, out: SimpleNamespace, demand, taus, left) -> None:
     pick = _tau_grid(F, out.values, taus, top)
     # every limit goes into the joint fit from its grid point, even one the grid found at its demand: at
     # the demand the fit's difference is taken from below, where a limit the log does reach shows. The
-    # range reaches down to a fraction of the demand and up to the profile's value (or just past the demand)
+    # range reaches from a fraction of the demand to just past it, or up to the grid point where that is the
+    # profile's own value (a limit above the demand that still sets the back-EMF, or one the log never nears)
     for i, v in zip(taus, pick):
         out.values[i] = v
         out.lo[i] = math.log(min(TAU_LOWEST * top[i], v) / fit[i].start)
-        out.hi[i] = math.log(max(TAU_HIGHEST * top[i], fit[i].start, v) / fit[i].start)
+        out.hi[i] = math.log(max(TAU_HIGHEST * top[i], v) / fit[i].start)
     out.values, sol = F.lsq(out.values, np.ones(n, dtype=bool), max(2 * (n + 1), left()), out.lo, out.hi)
     out.J, out.f0 = sol.jac.copy(), sol.fun
     # a limit the fitted twin never runs into was not reached: the log says nothing against the profile.

@@ -37,8 +37,10 @@ from .replay import SMOOTH_ORDER, SMOOTH_WINDOW_S, smooth_measured
 #: without the noise); the issue's acceptance asks for 2x.
 EXPLAINED_WITHIN = 3.0
 #: The smallest noise floor a verdict uses, mm (``rig calibrate --resolution-mm``): a noise-free twin log has
-#: none, and contact jostles leave a few micrometres on any replay.
-RESOLUTION_MM = 0.05
+#: none, and contact jostles leave a few micrometres on any replay (the truth replayed on a jittered foreign
+#: log leaves 0.012 mm). At 0.05 mm a friction fit stuck 7x above its log's floor (0.078 mm, coulomb 57 %
+#: off) passed as explained, and its wrong value as identifiable.
+RESOLUTION_MM = 0.02
 #: Candidate steps for fields that start at zero (friction N m, N m s/rad; deadband deg) or multiplicative
 #: ones (x 1.2) for the others.
 _ZERO_STEP = {"coulomb": 0.05, "viscous": 0.05, "deadband_deg": 0.1}

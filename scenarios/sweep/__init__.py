@@ -23,7 +23,7 @@ A sweep file (TOML) names a base scenario and the axes to vary::
     block_strike_ticks_block2 = "== 0"
 
     [report]                          # optional: what the summary and the plots look at
-    metric = "sag_mm_steady_max"      # colour of the heatmap, y of the line plot
+    metric = "sag_carried_mm_max"     # colour of the heatmap, y of the line plot
     monotonic = ["profile.joint2.tau_max", "profile.servo.tau_max[3]"]   # "-key": passing gets rarer as it grows
     heatmap = ["profile.joint2.tau_max", "profile.servo.tau_max[3]"]     # x, y
     line = "profile.joint2.tau_max"

@@ -68,7 +68,7 @@ def test_the_verdict_holds_a_fit_to_its_log_s_noise_floor():
 
     assert explained(0.3, 0.2) and not explained(0.7, 0.2)  # 3x the floor by default
     assert explained(0.3, 0.2, ratio=2.0) and not explained(0.5, 0.2, ratio=2.0)
-    assert explained(0.1, 0.0) and not explained(8.0, 0.0)  # a noise-free log is held to the resolution
+    assert explained(0.05, 0.0) and not explained(0.08, 0.0)  # a noise-free log is held to the resolution
     assert type(explained(np.float64(0.1), np.float64(0.2))) is bool  # it goes into the JSON report
 
 
