@@ -21,7 +21,8 @@ Sections and keys (see ``docs/twin.md`` for the meaning of every one)::
                (optional 6 x [ixx, iyy, izz] kg m^2, replaces the cylinder estimate)
     [suction]  capture_distance_mm, capture_angle_deg, offset_mm ([x, y, z] in the
                cup frame, +z = block hangs low), tilt_deg, hold_force (N),
-               tear_distance_mm, grip_delay (s), release_delay (s)
+               tear_distance_mm, lateral_play_mm, recentre_s (s), grip_delay (s),
+               release_delay (s)
     [feedback] noise_q_deg, noise_qd_deg_s, latency_ticks, seed
 """
 from __future__ import annotations
@@ -150,6 +151,10 @@ class SuctionParams:
     tilt_deg: float = 0.0
     hold_force: float = 10.0
     tear_distance_mm: float = 6.0
+    #: the bellows' sideways travel (mm): while the gripped block touches a surface the seal follows it this far
+    lateral_play_mm: float = 0.0
+    #: how fast the bellows centre again once the block hangs free (s, time constant)
+    recentre_s: float = 0.05
     grip_delay: float = 0.0
     release_delay: float = 0.0
 
@@ -281,7 +286,7 @@ def _section(src: str, sec: str, data) -> object:
                 if abs(vals[k]) > 45:
                     raise ConfigError(f"key {key(k)!r}: {vals[k]} deg; expected a tilt within +-45 deg",
                                       source=src, key=key(k))
-            elif k in ("hold_force", "tear_distance_mm", "capture_angle_deg"):
+            elif k in ("hold_force", "tear_distance_mm", "capture_angle_deg", "recentre_s"):
                 vals[k] = _number(src, key(k), v, minimum=0.0, strict=True)
             else:
                 vals[k] = _number(src, key(k), v, minimum=0.0)

@@ -323,6 +323,9 @@ class TwinRobot(Robot):
         carried = self.cup.gripped
         for k, b in enumerate(self.bodies.blocks):
             self._probe_block(k, b, carried == k, extra)
+        if carried is not None:  # the bellows follow a block that friction holds (see SuctionCup.follow)
+            sup, _, bb, _, _ = self._flags[carried]
+            self.cup.follow(bool(sup or bb), self._cup_pos, self._cup_R, self.control_period)
         # a block that touches nothing but the cup hangs in free air: how low it hangs is carried sag
         self._rest_cand = (carried, self._hang(carried)) \
             if carried is not None and not any(self._flags[carried]) else None
@@ -338,7 +341,8 @@ class TwinRobot(Robot):
         t = self.t
         cup = self.cup
         if self._cmd_suction or cup.vacuum or cup.commanded:
-            cup.update(t, self._cmd_suction, np.array((cx, cy, cz)), np.array(Rm).reshape(3, 3))
+            self._cup_pos, self._cup_R = np.array((cx, cy, cz)), np.array(Rm).reshape(3, 3)
+            cup.update(t, self._cmd_suction, self._cup_pos, self._cup_R)
         err, sag, tilt = self._cup_error(cx, cy, cz, Rm)
         if self._prev_gripped is not None and cup.gripped is None and self.events[-1]["kind"] == "release":
             self._release_sag[self._prev_gripped] = sag  # where the cup was when it let go

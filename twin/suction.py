@@ -53,6 +53,15 @@ def _quat_of(R: np.ndarray):
     return tuple(q)
 
 
+def _nlerp(R: np.ndarray, a: float) -> np.ndarray:
+    """The rotation ``a`` of the way from the identity to ``R`` (0 <= a <= 1; normalised quaternion blend)."""
+    x, y, z, w = _quat_of(R)
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    q = np.array([a * x, a * y, a * z, a * w + (1.0 - a)])
+    return _mat(q / np.linalg.norm(q))
+
+
 def _seg_dist(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     d = b - a
     n2 = float(d @ d)
@@ -87,6 +96,10 @@ class SuctionCup:
         self.grip_point = None       # the gripped block's seal point, in the block frame (m)
         self.constraint = None
         self._seat = self._target = None
+        self.play = s.lateral_play_mm / 1000.0
+        self._pivot, self._R_child = np.zeros(3), np.eye(3)  # the constraint's frame on the block (the bellows)
+        self._held_at = self._held_R = None  # where and how friction holds the gripped block on a surface (world)
+        self._R_att = np.eye(3)
         self._period_gripped = False
         self._empty_logged = False
         self._torn = set()
@@ -156,6 +169,7 @@ class SuctionCup:
         T_rel[2, 3] -= gap  # the vacuum pulls a block captured from a distance flush to the cup
         T_att = self.T_off @ T_rel
         self._seat, self._target = T_rel[:3, 3].copy(), T_att[:3, 3].copy()
+        self._R_att = T_att[:3, :3].copy()
         # the block's own point that was at the cup point when it was gripped (its seal point):
         # where the carried block is held, to measure how low it hangs (carried sag)
         self.grip_point = -T_rel[:3, :3].T @ T_rel[:3, 3]
@@ -181,6 +195,52 @@ class SuctionCup:
         self.grip_time[k] = t
         self.log(t, "grip", k, f"gripped block{k + 1}, cup {off:.1f} mm off the face centre")
 
+    def follow(self, touching: bool, cup_pos, cup_R, dt: float) -> None:
+        """The bellows, once a tick while a block is gripped.
+
+        A real cup's bellows give: while the gripped block touches a surface
+        (the platform, the table, the pad, another block) friction holds it,
+        and the seal follows it, sideways up to ``lateral_play_mm`` from its
+        seat and in tilt, instead of dragging it along (the arm's elastic
+        recoil as a lift unloads the block is under a millimetre and a few
+        tenths of a degree on ``nominal``). The seal still lifts and presses
+        the block along the cup's height. Past the play the seal pulls and the
+        block slides: drag. Once the block hangs in free air the bellows centre
+        again (time constant ``recentre_s``).
+
+        The fixed constraint is moved, not loosened: its frame on the block is
+        put where the held block is, so it pulls the block to where friction
+        holds it (and not to the rigid seat).
+        """
+        if self.gripped is None or self.play <= 0.0:
+            return
+        b = self.blocks[self.gripped]
+        if touching:
+            pos, orn = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
+            seat = cup_pos + cup_R @ self._target  # where the rigid seal would put the block's centre
+            if self._held_at is None:  # friction holds the block where, and as, this contact began
+                self._held_at, self._held_R = np.asarray(pos, float), _mat(orn)
+            d = self._held_at[:2] - seat[:2]
+            norm = float(np.hypot(*d))
+            if norm > self.play:  # past the play the seal pulls: the block slides, and is held where it got to
+                d = d * (self.play / norm)
+                self._held_at = np.asarray(pos, float)
+            want = np.array([seat[0] + d[0], seat[1] + d[1], seat[2]])
+            R = self._held_R
+            pivot = R.T @ (seat - want)
+            R_child = R.T @ cup_R @ self._R_att
+        else:
+            self._held_at = None
+            a = math.exp(-dt / self.p.recentre_s)
+            pivot = self._pivot * a
+            R_child = _nlerp(self._R_child, a)
+        if float(np.abs(pivot - self._pivot).max()) < 1e-8 and float(np.abs(R_child - self._R_child).max()) < 1e-8:
+            return
+        self._pivot, self._R_child = pivot, R_child
+        p.changeConstraint(self.constraint, jointChildPivot=pivot.tolist(),
+                           jointChildFrameOrientation=_quat_of(R_child), maxForce=self.p.hold_force,
+                           physicsClientId=self.cid)
+
     def _check_tear(self, t, cup_pos, cup_R):
         b = self.blocks[self.gripped]
         pos, _ = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
@@ -202,4 +262,6 @@ class SuctionCup:
             p.setCollisionFilterPair(self.arm, self.blocks[k], link, -1, 1, physicsClientId=self.cid)
         self.constraint = None
         self.gripped = None
+        self._pivot, self._R_child = np.zeros(3), np.eye(3)
+        self._held_at = self._held_R = None
         self.log(t, kind, k, message)

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.slow
 def test_rig_run_on_the_twin_headless(tmp_path):
     r = rig("run", "seed_fixed", "--out", tmp_path, "--quiet")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "seed_fixed on twin: PASSED" in r.stdout and "[pass] drag_mm_max <= 2" in r.stdout
+    assert "seed_fixed on twin: PASSED" in r.stdout and "[pass] drag_mm_max <= 0.5" in r.stdout
     png = (tmp_path / "snapshot.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and png[12:16] == b"IHDR" and len(png) > 5_000
     assert int.from_bytes(png[16:20], "big") == 640 and int.from_bytes(png[20:24], "big") == 480

@@ -109,7 +109,7 @@ def test_low_hanging_block_drags_without_lift(lift):
     print(f"\ncup offset 5 mm low, lift={lift}: drag {m['drag_mm_block1']:.1f} mm, "
           f"{m['support_contact_carried_ticks_block1']:.0f} ticks of block-table contact while carried")
     if lift:
-        assert m["drag_mm_block1"] < 2.0  # what is left is the arm's recoil at lift-off and touch-down (~1.7 mm)
+        assert m["drag_mm_block1"] < 1.0  # the bellows take up the arm's recoil; the block rocks as it leaves and lands
     else:
         assert m["drag_mm_block1"] >= 10.0
         seg = "start->A"
@@ -158,7 +158,7 @@ def test_fixed_plan_nominal_stacks_both_blocks_cleanly(nominal_fixed):
           f"max sag {m['sag_mm_max']:.1f} mm")
     assert m["place_err_mm_block1"] < 5.0 and m["place_err_mm_block2"] < 5.0
     assert abs(m["place_dz_mm_block1"]) < 2.0 and abs(m["place_dz_mm_block2"]) < 2.0
-    assert m["drag_mm_block1"] < 2.0 and m["drag_mm_block2"] < 2.0
+    assert m["drag_mm_block1"] < 0.5 and m["drag_mm_block2"] < 0.5  # the bellows take up the arm's recoil
     assert m["wall_contact_ticks"] == 0 and m["grip_lost"] == 0 and m["block_strike_ticks"] == 0
     assert m["grips"] == 2 and m["suction_misses"] == 0
     assert max(m["knocked_mm_block1"], m["knocked_mm_block2"]) < 2.0

@@ -140,3 +140,35 @@ def test_a_suction_blip_shorter_than_the_grip_delay_does_nothing():
         move(tw, Q_ON, Q_ON, 0.5, True)
         grip = [e for e in tw.events if e["kind"] == "grip"]
         assert len(grip) == 1 and grip[0]["time"] - t_on == pytest.approx(0.3, abs=0.011)
+
+
+def _lift_drag(play_mm: float, offset_z_mm: float = 0.0) -> float:
+    """Drag (mm) of block 1 picked and lifted straight up with a bellows of ``play_mm`` sideways travel."""
+    prof = load_profile("nominal").with_overrides({"suction": {"lateral_play_mm": play_mm,
+                                                               "offset_mm": [0.0, 0.0, offset_z_mm]}})
+    with TwinRobot(prof, q0=Q_ABOVE) as tw:
+        pick(tw)
+        return tw.metrics()["drag_mm_block1"]
+
+
+@pytest.mark.slow
+def test_the_bellows_take_up_the_arm_s_recoil_instead_of_dragging_the_block():
+    """As the lift unloads the block the arm springs back into its gravity deflection (~0.3-0.9 mm sideways on
+    nominal); a rigid seal drags the block that far, a bellows with sideways travel follows it instead.
+    Drag never grows with more travel, and a stiffer (rigid) seal drags more than the nominal bellows."""
+    drags = [_lift_drag(play) for play in (0.0, 0.1, 0.3, 1.0, 2.0)]
+    assert all(a >= b - 1e-3 for a, b in zip(drags, drags[1:])), drags
+    assert drags[0] > 0.3 and drags[-1] < 0.5 * drags[0], drags  # the recoil, taken up
+
+
+@pytest.mark.slow
+def test_past_the_bellows_travel_the_block_slides():
+    """A sideways move with the block still on the platform: the bellows take up their travel, then it drags."""
+    with TwinRobot("nominal", q0=Q_ABOVE) as tw:
+        move(tw, Q_ABOVE, Q_ON, 1.0, False)
+        move(tw, Q_ON, Q_ON, 0.3, True)
+        aside = q_at(0.40, 0.135, 0.1505)  # 15 mm along the platform, not lifted
+        move(tw, Q_ON, aside, 1.0, True)
+        drag = tw.metrics()["drag_mm_block1"]
+    play = load_profile("nominal").suction.lateral_play_mm
+    assert 15.0 - play - 1.0 < drag < 15.0 + 1.0, drag

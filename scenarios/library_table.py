@@ -1,0 +1,141 @@
+"""The README's table of the seed's failures and their fixes, measured on the twin.
+
+``python -m scenarios.library_table`` runs every scenario the table names on
+the twin (headless, no plots), fills each row's numbers from that run's
+metrics and writes the table into ``README.md`` between the lines
+``<!-- library-table -->`` and ``<!-- /library-table -->``. ``--check``
+writes nothing and exits 1 when the README's table is not what the runs
+measure. No figure of the table is typed by hand, and
+``tests/e2e/test_library.py`` renders it from its own library runs and
+compares, so a change to the twin that moves a number fails CI until the
+table is written again.
+
+Each row names a failure scenario and its fix; its text is a template whose
+fields are the runs' metrics (``f``: the failure's, ``x``: the fix's), plus
+``gate``, "passes" or "fails" from the smoothness gate.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+START, END = "<!-- library-table -->", "<!-- /library-table -->"
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+HEADER = ("| seed observation | scenario | twin measures | fix | after the fix |\n"
+          "|---|---|---|---|---|")
+#: (seed observation, failure, what the twin measures, the fix, fixed scenario or None, after the fix)
+ROWS = (
+    ("3.2 ends 1-2 cm low lifting block 2 onto block 1",
+     "lift_sag_no_lay", "weak servos, no `lay` for block 2",
+     "block 2 hangs {f[sag_carried_mm_block2]:.1f} mm low in free air (`sag_carried_mm`), strikes block 1 "
+     "({f[block_strike_ticks_block2]:.0f} ticks) and knocks it {f[knocked_mm_block1]:.0f} mm",
+     "`lay` point, vertical descent", "lift_sag_fixed",
+     "stacked within {x[place_err_mm_max]:.1f} mm, no strike (the weak arm still hangs "
+     "{x[sag_carried_mm_max]:.1f} mm low, and springs back past the bellows' travel as it lifts a block: "
+     "drag {x[drag_mm_block1]:.1f} / {x[drag_mm_block2]:.1f} mm)"),
+    ("3.2 block drags after the pick",
+     "drag_no_lift", "cup grips 5 mm low, no `lift`",
+     "{f[drag_mm]:.0f} mm of drag on the table ({f[drag_mm_block1]:.1f} / {f[drag_mm_block2]:.1f} mm)",
+     "`lift` point, vertical take-off", "drag_fixed",
+     "{x[drag_mm_block1]:.2f} / {x[drag_mm_block2]:.2f} mm: the bellows take up the arm's recoil, no dragging"),
+    ("3.1 stop and shake at A and B",
+     "rest_to_rest_line", "a desktop base servo with gear backlash",
+     "joint speed at A/B {f[line_speed_ratio_min]:.1%} of the line's; the smoothness gate {gate[f]}",
+     "boundary velocities from the line", "rest_to_rest_line_fixed",
+     "{x[line_speed_ratio_min]:.0%} of the line's speed at A/B; the gate {gate[x]}"),
+    ("3.3 loose pick spot",
+     "loose_pick", "block 1 10 mm off its pick spot",
+     "gripped {f[grip_offset_mm_block1]:.1f} mm off centre, placed {f[place_err_mm_block1]:.1f} mm off",
+     "calibrated pick pose", "loose_pick_fixed",
+     "gripped {x[grip_offset_mm_block1]:.1f} mm off centre, placed {x[place_err_mm_block1]:.1f} mm off"),
+    ("the report's final plan",
+     "seed_fixed", "nominal servos",
+     "carried sag {f[sag_carried_mm_max]:.1f} mm, drag {f[drag_mm_block1]:.2f} / {f[drag_mm_block2]:.2f} mm, "
+     "placed {f[place_err_mm_block1]:.2f} / {f[place_err_mm_block2]:.2f} mm off, "
+     "{f[wall_contact_ticks]:.0f} ticks of wall contact", "", None, ""),
+)
+
+
+def scenario_names() -> list:
+    """Every scenario the table names, in table order."""
+    out = []
+    for row in ROWS:
+        out += [n for n in (row[1], row[5]) if n and n not in out]
+    return out
+
+
+def render(metrics: dict) -> str:
+    """The table (markdown) from ``{scenario name: metrics}`` of :func:`scenario_names`' runs."""
+    missing = [n for n in scenario_names() if n not in metrics]
+    if missing:
+        raise KeyError(f"library table: no metrics for {missing}")
+    lines = [HEADER]
+    for seed, bad, why, measures, fix, good, after in ROWS:
+        f = metrics[bad]
+        x = metrics[good] if good else {}
+        gate = {"f": "passes" if f.get("smooth") else "fails", "x": "passes" if x.get("smooth") else "fails"}
+        fix_cell = f"{fix}: `{good}`" if good else ""
+        lines.append(f"| {seed} | `{bad}` ({why}) | {measures.format(f=f, x=x, gate=gate)} | {fix_cell} | "
+                     f"{after.format(f=f, x=x, gate=gate)} |")
+    return "\n".join(lines)
+
+
+def measure(progress=None) -> dict:
+    """Run every scenario of :func:`scenario_names` on the twin; ``{name: metrics}``."""
+    from .runner import run_scenario
+    from .schema import load_scenario
+
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="rig-library-") as tmp:
+        for name in scenario_names():
+            res = run_scenario(load_scenario(name), out=Path(tmp) / name, progress=False, plots=False)
+            if res.fault:
+                raise RuntimeError(f"library table: {name} stopped on a fault: {res.fault}")
+            out[name] = res.metrics
+            if progress:
+                progress(f"{name}: {res.wall_time:.1f} s")
+    return out
+
+
+def replace_table(text: str, table: str, where: str = "README.md") -> str:
+    """``text`` with the part between :data:`START` and :data:`END` replaced by ``table``."""
+    a, b = text.find(START), text.find(END)
+    if a < 0 or b < a:
+        raise ValueError(f"{where}: no {START} ... {END} section to write the table into")
+    return text[: a + len(START)] + "\n" + table + "\n" + text[b:]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m scenarios.library_table",
+                                 description="Run the scenarios of the README's failures-and-fixes table on the "
+                                             "twin and write the table into the README.")
+    ap.add_argument("--readme", type=Path, default=README, help="the file to write (default: %(default)s)")
+    ap.add_argument("--check", action="store_true",
+                    help="write nothing; exit 1 when the file's table is not what the runs measure")
+    args = ap.parse_args(argv)
+    try:
+        text = args.readme.read_text()
+        replace_table(text, "", str(args.readme))  # the markers are there before anything runs
+    except (OSError, ValueError) as e:
+        print(f"library_table: {e}", file=sys.stderr)
+        return 2
+    table = render(measure(progress=lambda s: print(s, file=sys.stderr)))
+    new = replace_table(text, table, str(args.readme))
+    if args.check:
+        if new != text:
+            print(f"library_table: {args.readme}'s table is not what the library measures now; run "
+                  "`python -m scenarios.library_table` to write it", file=sys.stderr)
+            return 1
+        print(f"{args.readme}: the table is what the library measures")
+        return 0
+    if new != text:
+        args.readme.write_text(new)
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
