@@ -152,6 +152,14 @@ def cmd_calibrate(args) -> int:
     (out.with_suffix(".json")).write_text(json.dumps(res.to_dict(), indent=2))
     plot = plot_calibration(res, out.with_suffix(".png"))
     print(f"\nwritten: {out} (use it in a scenario: profile = \"{out}\"), {out.with_suffix('.json')}, {plot}")
+    if args.validate:
+        from ..logs.validate import validate
+
+        print(f"\nvalidation of {out} on logs it was not fitted on:")
+        folder = out.with_name(out.stem + "_validate")
+        results = validate(out, args.validate, scene=_scene_of(args.scene), out=folder,
+                           within=args.explained_within, resolution_mm=args.resolution_mm)
+        return _report_predictions(results, folder)
     return EXIT_OK
 
 
@@ -302,11 +310,83 @@ def add_calibrate(sub) -> None:
                    help="the smallest noise floor the verdict uses: a noise-free log is held to this "
                         "(default: %(default)s mm)")
     p.add_argument("--out", type=Path, help="profile file to write (default: <log folder>/fitted.toml)")
+    p.add_argument("--validate", action="append", metavar="OTHER_LOG",
+                   help="then predict this log (not fitted on) with the written profile, as rig validate does "
+                        "(within --explained-within of its noise floor); repeatable. Exit 1 if one is not "
+                        "predicted")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_calibrate)
 
 
+def cmd_validate(args) -> int:
+    from ..logs.validate import validate
+
+    out = Path(args.out) if args.out else Path(args.logs[0]).parent / "validate"
+    results = validate(args.profile, args.logs, scene=_scene_of(args.scene), out=out,
+                       tolerances=tolerances(args.tolerance), within=args.within, progress=not args.quiet)
+    return _report_predictions(results, out, args.junit)
+
+
+def _report_predictions(results, out: Path, junit=None) -> int:
+    for r in results:
+        print(r.table())
+        print()
+    if junit:
+        print(f"JUnit report: {write_validation_junit(results, junit)}")
+    print(f"written: {out / 'validate.json'}, {out / 'validate.png'}")
+    return EXIT_OK if all(r.passed for r in results) else EXIT_FAIL
+
+
+def write_validation_junit(results, path) -> Path:
+    """JUnit XML of a validation: one test case per log (a failure where it is not predicted)."""
+    import xml.etree.ElementTree as ET
+
+    from ..files import atomic_write
+
+    bad = sum(not r.passed for r in results)
+    suite = ET.Element("testsuite", name="rig validate", tests=str(len(results)), failures=str(bad), errors="0",
+                       skipped="0")
+    for r in results:
+        case = ET.SubElement(suite, "testcase", classname=f"rig.validate.{r.profile}", name=r.log, time="0")
+        if not r.passed:
+            ET.SubElement(case, "failure", type="prediction",
+                          message="; ".join(r.failures + ([f"fault: {r.fault}"] if r.fault else [])))
+        ET.SubElement(case, "system-out").text = r.table()
+    root = ET.Element("testsuites", name="rig validate", tests=str(len(results)), failures=str(bad))
+    root.append(suite)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return atomic_write(path, ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n")
+
+
+def add_validate(sub) -> None:
+    from ..logs.validate import TOLERANCES
+
+    p = sub.add_parser("validate", help="does a profile predict logs it was not fitted on?", formatter_class=_FMT,
+                       description=(
+                           "Replay each log on the twin with the profile and measure the prediction against the "
+                           "log's measured motion (no time alignment: a wrong latency is a prediction error): "
+                           "the suction point's RMS error, per joint and per segment, against the log's own "
+                           "noise floor (the estimate rig calibrate uses), and the joint predicted worst. A "
+                           "twin that predicts the arm leaves about 1x its floor.\n\n"
+                           "Exit 1 if a log is not predicted: over --within times its noise floor, or past a "
+                           "--tolerance (keys: " + ", ".join(TOLERANCES) + "). Writes validate.json, "
+                           "validate.png (the error over time, segments shaded) and each replay."))
+    p.add_argument("profile", help="twin profile: a shipped name or a profile file (rig calibrate writes one)")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="log files or run folders (rig import makes them)")
+    p.add_argument("--within", type=float, metavar="X",
+                   help="fail a log whose suction-point error is over X times its noise floor (e.g. 2)")
+    p.add_argument("--tolerance", action="append", metavar="KEY=VALUE",
+                   help="fail past this, e.g. cup_rms_mm=1; repeatable")
+    p.add_argument("--scene", help="scene: a scenario (name or file) whose [scene] to use, or a scene file")
+    p.add_argument("--out", type=Path, help="folder for the replays and the report (default: <first log's "
+                                            "folder>/validate)")
+    p.add_argument("--junit", type=Path, metavar="FILE", help="also write one JUnit test case per log")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_validate)
+
+
 def register(sub) -> None:
-    """Add compare, plot, import, replay and calibrate to the ``rig`` subparsers."""
-    for add in (add_compare, add_plot, add_import, add_replay, add_calibrate):
+    """Add compare, plot, import, replay, calibrate and validate to the ``rig`` subparsers."""
+    for add in (add_compare, add_plot, add_import, add_replay, add_calibrate, add_validate):
         add(sub)

@@ -288,10 +288,9 @@ def _fit_values(F: _Fit, start, f_start, demand, is_tau) -> SimpleNamespace:
             _fit_limits(F, out, demand, taus, left)
     except BudgetSpent as spent:
         out.notes.append(f"the local fit stopped early: the {spent.reason} budget was spent")
-        for i in taus:  # a limit whose stage did not finish was never checked against the log: no value
-            if not out.reasons[i]:
-                out.active[i] = False
-                out.values[i] = fit[i].start
+        for i in taus:  # a limit whose stage did not finish was never checked against the log: no value is
+            if not out.reasons[i]:  # reported, and it keeps the value the fit's last replay had (the written
+                out.active[i] = False  # profile is the one whose errors the report gives)
                 out.reasons[i] = "not checked: the budget ran out before the torque-limit stage finished"
                 if out.J is not None:
                     out.J[:, i] = 0.0

@@ -13,6 +13,14 @@ a log-spaced grid, one parameter at a time from the best point so far
 2. ``FINE`` multiples around the best of the first pass, once every
    parameter has moved (the others may have moved under it).
 
+Before them, where the fit includes two or more of one joint's ``kp``, ``kd``
+and ``tau_max``, the joint's *motor strength* is scanned: all of them scaled
+together by the ``COARSE`` factors, one batch per joint. In the motor servo
+model that is what a weaker (or stronger) motor in the same servo is: its
+stiffness and damping follow its torque (``docs/twin.md``). One parameter at
+a time cannot find it: a tenth of the stiffness alone, with ten times the
+damping the arm has and a limit it never reaches, fits worse than nominal.
+
 The scans use only replays of the twin with a profile, so they hold for
 whatever servo model the profile describes. A scan the budget cannot pay for
 is skipped (:class:`.calibrate_fit.BudgetSpent`) and the local fit starts
@@ -35,6 +43,19 @@ def scanned(fit) -> np.ndarray:
     return np.array([p.log_scale and p.key != "tau_max" for p in fit], dtype=bool)
 
 
+#: The servo fields a joint's motor strength scales together.
+MOTOR = ("kp", "kd", "tau_max")
+
+
+def motor_groups(fit) -> list:
+    """``[(joint index, [parameter positions]), ...]``: joints with two or more of :data:`MOTOR` in the fit."""
+    groups: dict = {}
+    for i, p in enumerate(fit):
+        if p.section == "servo" and p.key in MOTOR:
+            groups.setdefault(p.index, []).append(i)
+    return [(j, idx) for j, idx in sorted(groups.items()) if len(idx) >= 2]
+
+
 def basin_search(F: _Fit, values: np.ndarray, resid: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
     """``(values, resid, notes)``: the best point of the scans (module docstring) from ``values`` and its
     residual there (``resid``, from a replay already made)."""
@@ -43,25 +64,27 @@ def basin_search(F: _Fit, values: np.ndarray, resid: np.ndarray) -> tuple[np.nda
     cost = float(resid @ resid)
     values = values.copy()
     start = values.copy()
-    for factors in (COARSE, FINE):
-        for i in np.flatnonzero(scanned(fit)):
-            trials = []
-            for f in factors:
-                v = values.copy()
+    scans = [(f"joint {j + 1}'s motor strength", idx, COARSE) for j, idx in motor_groups(fit)]
+    scans += [(fit[i].name, [i], factors) for factors in (COARSE, FINE) for i in np.flatnonzero(scanned(fit))]
+    for what, idx, factors in scans:
+        trials = []
+        for f in factors:
+            v = values.copy()
+            for i in idx:
                 v[i] = float(np.clip(values[i] * f, fit[i].lower, fit[i].upper))
-                if v[i] != values[i]:
-                    trials.append(v)
-            if not trials:
-                continue
-            try:
-                rs = [F.resid(q) for q, _ in F.run(trials)]
-            except BudgetSpent as spent:
-                notes.append(f"the grid stage stopped at {fit[i].name}: the {spent.reason} budget was spent")
-                return values, resid, notes
-            costs = [float(r @ r) for r in rs]
-            k = int(np.argmin(costs))
-            if costs[k] < cost:
-                values, resid, cost = trials[k], rs[k], costs[k]
+            if np.any(v[idx] != values[idx]):
+                trials.append(v)
+        if not trials:
+            continue
+        try:
+            rs = [F.resid(q) for q, _ in F.run(trials)]
+        except BudgetSpent as spent:
+            notes.append(f"the grid stage stopped at {what}: the {spent.reason} budget was spent")
+            return values, resid, notes
+        costs = [float(r @ r) for r in rs]
+        k = int(np.argmin(costs))
+        if costs[k] < cost:
+            values, resid, cost = trials[k], rs[k], costs[k]
     moved = [f"{p.name} {a:.4g} -> {b:.4g}" for p, a, b in zip(fit, start, values) if a != b]
     if moved:
         notes.append("the grid stage moved the start: " + ", ".join(moved))

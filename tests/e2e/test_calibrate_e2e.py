@@ -233,15 +233,16 @@ def weak_log(tmp_path_factory):
     return imported(tmp_path_factory.mktemp("weak"), load_profile("weak").with_overrides(NOISE), seconds=SHORT_S)
 
 
-def test_a_the_weak_profile_from_the_nominal_start_is_found_or_flagged(weak_log):
-    """Stiffness and damping ten times under nominal, limits a tenth. Measured on the motor model: the fit
-    does not find it (kp2 2031 against 115, 3.2 mm left over a 0.22 mm floor) and says so, not explained."""
+def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
+    """Stiffness, damping and limits a tenth of nominal's on joints 2 and 3: the grid stage's motor-strength
+    scan finds it (measured: kp2 115.0, kp3 39.01, kd2 2.301, kd3 0.78; limits 4 and 2 from the scan)."""
     # weak's damping is a tenth of nominal's too (it follows the motor): without kd the truth is not in the model
     res = calibrate(weak_log, "kp2,kp3,kd2,kd3,tau_max2,tau_max3", progress=False, max_replays=60)
     truth = servo_truth(load_profile("weak"))  # in nominal's terms: kp2 115 (nominal 1150), kd2 2.3, tau_max2 4
     _check_against_truth(res, truth)
-    if not res.explained:
-        assert not any(res.identifiable) and res.missing, res.table()
+    assert res.explained, res.table()
+    found = [name for name, v, ok in _rows(res) if ok]
+    assert {"kp2", "kp3", "kd2", "kd3"} <= set(found), res.table()  # found, not merely flagged
 
 
 def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):

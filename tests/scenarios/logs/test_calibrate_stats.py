@@ -106,14 +106,38 @@ def _params(names):
 def test_the_grid_stage_finds_a_stiffness_ten_times_off_and_a_damping_three_times_off():
     from scenarios.logs.calibrate_search import basin_search
 
-    fit = _params("kp2,kd3,tau_max2")
+    fit = _params("kp2,kd3,tau_max4")
     start = np.array([p.start for p in fit])
     truth = start * [0.1, 3.0, 1.0]
     F = _FakeFit(fit, truth, max_replays=100)
     values, resid, notes = basin_search(F, start, F.resid(start))
     assert np.all(np.abs(np.log(values / truth)) < np.log(1.8)), values  # in the basin of the truth
-    assert values[2] == start[2]  # torque limits are not the grid's
+    assert values[2] == start[2]  # a torque limit alone is not the grid's (its own grid is the demand's)
     assert any("moved the start" in n for n in notes)
+
+
+class _WeakMotorFit(_FakeFit):
+    """A valley where a joint's kp, kd and tau_max are all a tenth of the start, and moving any one of them
+    alone is worse than not moving at all (the weak motor of the motor servo model)."""
+
+    def resid(self, v):
+        a, b, c = np.log(v / self.truth)
+        return np.array([3.0 * (a - b), 3.0 * (b - c), 0.1 * (a + b + c)])
+
+
+def test_the_grid_stage_scales_a_joint_s_motor_as_one():
+    from scenarios.logs.calibrate_search import basin_search, motor_groups
+
+    fit = _params("kp2,kd2,tau_max2")
+    assert motor_groups(fit) == [(1, [0, 1, 2])] and motor_groups(_params("kp2,kd3")) == []
+    start = np.array([p.start for p in fit])
+    F = _WeakMotorFit(fit, start * 0.1, max_replays=100)
+    one = start.copy()
+    one[0] *= 0.1
+    assert float(F.resid(one) @ F.resid(one)) > float(F.resid(start) @ F.resid(start))  # one at a time: worse
+    values, resid, notes = basin_search(F, start, F.resid(start))
+    assert np.allclose(values, start * 0.1) and float(resid @ resid) < 1e-20, values
+    assert any("kp2 1150 -> 115" in n and "tau_max2 40 -> 4" in n for n in notes), notes
 
 
 def test_the_grid_stage_stops_inside_its_budget_and_keeps_its_best():

@@ -1,0 +1,88 @@
+"""Held-out validation: a profile is judged on logs it was not fitted on, against each log's noise floor."""
+import json
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from helpers import ONE_BLOCK, acceptance_truth, imported, rig
+from planner import default_task
+from scenarios.logs.calibrate_profile import write_profile
+from scenarios.logs.validate import ValidationError, validate
+from twin import load_profile
+
+pytestmark = pytest.mark.slow
+
+#: Another task than the one-block log: the second block, from its own spot, to the pad.
+OTHER_BLOCK = default_task().replace(picks=(default_task().picks[1],))
+
+
+def _clean(profile):
+    """The profile a twin predicts with: no encoder noise of its own."""
+    return profile.with_overrides({"feedback": {"noise_q_deg": 0.0}})
+
+
+@pytest.fixture(scope="module")
+def arm(tmp_path_factory):
+    """The acceptance arm (stiffness 30 % off both ways, limits reached, a 5 mm cup offset, 20 ms), 0.02 deg of
+    encoder noise: its profile file, and a log of a task other than the one-block one."""
+    folder = tmp_path_factory.mktemp("arm")
+    profile, _ = acceptance_truth(noise_q_deg=0.02)
+    path = write_profile(_clean(profile).to_dict(), folder / "arm.toml")
+    return path, imported(folder, profile, task=OTHER_BLOCK)
+
+
+def test_the_arm_s_own_profile_predicts_another_task_and_nominal_does_not(arm, tmp_path):
+    path, log = arm
+    good, = validate(path, [log], out=tmp_path / "good", within=2.0, plots=True)
+    assert good.passed and good.floor_ratio < 2.0, good.table()
+    assert good.noise_floor_mm > 0.05  # the encoder noise, seen
+    bad, = validate("nominal", [log], out=tmp_path / "bad", within=2.0, plots=False)
+    assert not bad.passed and bad.floor_ratio > 5.0, bad.table()
+    assert "over 2x the log's noise floor" in bad.failures[0] and "predicted worst: joint" in bad.failures[0]
+    report = json.loads((tmp_path / "good" / "validate.json").read_text())
+    assert report["logs"][0]["passed"] and report["within"] == 2.0
+    assert (tmp_path / "good" / "validate.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_profile_wrong_in_one_joint_is_caught_and_the_joint_named(arm, tmp_path):
+    path, log = arm
+    wrong = load_profile(path)
+    kp = list(wrong.servo.kp)
+    kp[2] *= 0.3  # the elbow three times too soft: a fit on a log that barely moved joint 3 could leave that
+    res, = validate(wrong.with_overrides({"servo": {"kp": kp}}), [log], out=tmp_path, within=2.0, plots=False)
+    assert not res.passed and res.worst_joint == 3, res.table()
+    assert "predicted worst: joint3" in res.failures[0]
+
+
+def test_rig_validate_exit_codes_junit_and_bad_input(arm, tmp_path):
+    path, log = arm
+    r = rig("validate", path, log.path, "--within", "2", "--out", tmp_path / "ok", "--quiet",
+            "--junit", tmp_path / "ok.xml")
+    assert r.returncode == 0 and "PREDICTED by" in r.stdout, r.stdout + r.stderr
+    assert ET.parse(tmp_path / "ok.xml").getroot().get("failures") == "0"
+    r = rig("validate", "nominal", log.path, "--within", "2", "--out", tmp_path / "no", "--quiet",
+            "--junit", tmp_path / "no.xml")
+    assert r.returncode == 1 and "NOT PREDICTED by nominal" in r.stdout, r.stdout + r.stderr
+    case = ET.parse(tmp_path / "no.xml").getroot().find("testsuite/testcase")
+    assert "noise floor" in case.find("failure").get("message")
+    r = rig("validate", "nominal", log.path, "--tolerance", "cup_rms=1", "--out", tmp_path / "x")
+    assert r.returncode == 2 and "unknown key; the keys are cup_rms_mm" in r.stderr and "Traceback" not in r.stderr
+    r = rig("validate", "nominal", tmp_path / "no_such.csv", "--out", tmp_path / "y")
+    assert r.returncode == 2 and "no such log" in r.stderr
+    with pytest.raises(ValidationError, match="--within -1"):
+        validate("nominal", [log], out=tmp_path / "z", within=-1)
+
+
+def test_calibrate_validate_fits_one_log_and_predicts_another(arm, tmp_path):
+    """rig calibrate --validate: the stiffness and offset fitted on the one-block log predict the other task."""
+    path, other = arm
+    profile, _ = acceptance_truth(noise_q_deg=0.02)
+    start = load_profile("nominal").with_overrides({"servo": {"tau_max": list(profile.servo.tau_max)},
+                                                    "feedback": {"latency_ticks": 2}})
+    start_file = write_profile(start.to_dict(), tmp_path / "start.toml")
+    fit_log = imported(tmp_path, profile, task=ONE_BLOCK, seconds=12.0)
+    r = rig("calibrate", fit_log.path, "--profile", start_file, "--params", "kp2,kp3,offset_z",
+            "--max-replays", "30", "--out", tmp_path / "fitted.toml", "--quiet", "--validate", other.path)
+    assert "validation of" in r.stdout and "PREDICTED by" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0, r.stdout
+    assert (tmp_path / "fitted_validate" / "validate.json").exists()
