@@ -1,6 +1,6 @@
 """The README's table of the seed's failures and their fixes, measured on the twin.
 
-``python -m scenarios.library_table`` runs every scenario the table names on
+``python -m scenarios.library_table``, from the repository's root, runs every scenario the table names on
 the twin (headless, no plots), fills each row's numbers from that run's
 metrics and writes the table into ``README.md`` between the lines
 ``<!-- library-table -->`` and ``<!-- /library-table -->``. ``--check``
@@ -22,7 +22,8 @@ import tempfile
 from pathlib import Path
 
 START, END = "<!-- library-table -->", "<!-- /library-table -->"
-README = Path(__file__).resolve().parents[1] / "README.md"
+#: The README to write: the one in the current folder (run from the repository's root).
+README = Path("README.md")
 
 HEADER = ("| seed observation | scenario | twin measures | fix | after the fix |\n"
           "|---|---|---|---|---|")

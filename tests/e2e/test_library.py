@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 from planner import KinematicRobot
-from scenarios.logs.format import EVENTS_FILE, read_events, read_log
+from helpers import ROOT
 from scenarios import library_table
+from scenarios.logs.format import EVENTS_FILE, read_events, read_log
 from scenarios.logs.plots import plot_run
 from scenarios.runner import run_scenario
 from scenarios.schema import library, load_scenario
@@ -90,7 +91,7 @@ def test_the_readme_table_is_what_the_library_measures(library_run):
     fails here until `python -m scenarios.library_table` writes the table again."""
     metrics = {name: library_run(name)[0]["metrics"] for name in library_table.scenario_names()}
     table = library_table.render(metrics)
-    text = library_table.README.read_text()
+    text = (ROOT / "README.md").read_text()
     assert library_table.replace_table(text, table) == text, \
         f"README.md's table is not what the library measures; run `python -m scenarios.library_table`:\n{table}"
 

@@ -80,7 +80,7 @@ def test_run_on_the_kinematic_backend_writes_the_run_folder(tmp_path):
     r = rig("run", "seed_fixed", "--backend", "kinematic", "--out", out, "--quiet")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "PASSED" in r.stdout and "[pass] smooth is true" in r.stdout
-    assert "[skip] drag_mm_max <= 2   " in r.stdout and "not measured by the kinematic backend" in r.stdout
+    assert "[skip] drag_mm_max <= 0.5   " in r.stdout and "not measured by the kinematic backend" in r.stdout
     for f in ("log.csv", "log.meta.json", "summary.json", "joints.png", "cup_path.png"):
         assert (out / f).exists(), f
     summary = json.loads((out / "summary.json").read_text())
