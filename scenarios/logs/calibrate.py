@@ -18,9 +18,10 @@ The fit, on the twin's suction point against the log's (from the measured
 joints), every tick, with the joint angles themselves at a small weight
 (``JOINT_LEVER``):
 
-0. the grid stage (:mod:`.calibrate_search`): each positive smooth
-   parameter scanned on a log-spaced grid, a tenth to ten times its start,
-   so the local fit starts in the truth's basin;
+0. the grid stage (:mod:`.calibrate_search`): each joint's motor strength
+   (its ``kp``, ``kd`` and ``tau_max`` in the fit scaled together), then
+   each positive smooth parameter, scanned on a log-spaced grid, a tenth to
+   ten times its start, so the local fit starts in the truth's basin;
 1. the smooth parameters (stiffness, damping, friction, offsets) by
    :func:`scipy.optimize.least_squares` (trust-region reflective, bounds),
    torque limits as the profile gives them. scipy is a dependency for this:
@@ -30,7 +31,9 @@ joints), every tick, with the joint angles themselves at a small weight
    the residual flat, with no gradient to follow, so each limit is tried at
    fractions (``TAU_FRACTIONS``) of the largest torque its joint asks for when
    the twin follows the log with no limit at all (its *demand*, measured in a
-   replay), a joint grid for up to two limits and one scan per limit beyond.
+   replay with only the clip lifted: :func:`.calibrate_fit.lift_limits`), and
+   at the profile's value, a joint grid for up to two limits and one scan per
+   limit beyond.
 3. least squares over everything from the best grid point, each limit kept
    within ``TAU_LOWEST..TAU_HIGHEST`` of its demand. A limit the fitted twin
    never runs into was not reached: it is left as the profile had it.
