@@ -32,12 +32,12 @@ def test_each_command_module_registers_its_commands_in_the_help_order():
 
     assert names(run.register) == ["plan", "list", "run"]
     assert names(gate.register) == ["check"]
-    assert names(logs.register) == ["compare", "plot", "import", "replay", "calibrate"]
+    assert names(logs.register) == ["compare", "plot", "import", "replay", "calibrate", "validate"]
     assert names(sweep.register) == ["sweep"]
     assert names(faults.register) == ["clear-faults"]
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     assert list(sub.choices) == ["plan", "list", "run", "check", "compare", "plot", "import", "replay", "calibrate",
-                                 "export", "view", "sweep", "emulate", "clear-faults", "completion"]
+                                 "validate", "export", "view", "sweep", "emulate", "clear-faults", "completion"]
     assert (common.EXIT_OK, common.EXIT_FAIL, common.EXIT_BAD_INPUT, common.EXIT_BUG) == (0, 1, 2, 3)
 
 
