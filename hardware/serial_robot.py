@@ -184,7 +184,7 @@ class SerialRobot(Robot):
         try:
             self._ser.write(data)
         except (serial.SerialException, OSError) as e:
-            raise self._fault("device_gone", f"writing {what} failed: {e}") from e
+            raise self._fault("device_gone", f"the device went away: writing {what} failed: {e}") from e
         self._tx_seq = (seq + 1) & 0xFF
         self.frames_sent += 1
         self.bytes_out += len(data)
