@@ -43,12 +43,17 @@ STATUS_NAMES = {OK: "ok", OUT_OF_REACH: "out_of_reach", WRIST_SINGULAR: "wrist_s
 #: |sin(theta5)| below this is treated as the wrist singularity.
 SINGULAR_EPS = 1e-9
 
-_ALPHA = np.array([-np.pi / 2, 0.0, 0.0, np.pi / 2, np.pi / 2, 0.0])
+_ALPHA = (-np.pi / 2, 0.0, 0.0, np.pi / 2, np.pi / 2, 0.0)
+
+# Sign of each choice along its axis of the branch arrays below: the first choice is +, the second -.
+_FIRST_SECOND = np.array([[1.0], [-1.0]])
 
 
 def _check_structure(arm: ArmModel) -> None:
-    ok = (np.allclose(arm.alpha, _ALPHA) and arm.a[0] == 0 and np.all(arm.a[3:] == 0)
-          and np.all(arm.d[1:3] == 0) and arm.a[1] > 0 and arm.a[2] > 0)
+    # in plain floats, with np.allclose's tolerances: this runs on every IK call, a single pose's too
+    a, d = arm.a.tolist(), arm.d.tolist()
+    ok = (all(abs(x - y) <= 1e-8 + 1e-5 * abs(y) for x, y in zip(arm.alpha.tolist(), _ALPHA))
+          and a[0] == 0 and not any(a[3:]) and not any(d[1:3]) and a[1] > 0 and a[2] > 0)
     if not ok:
         raise InputError(
             f"closed-form IK: arm {arm.name!r} does not have the UR-like structure it solves "
@@ -56,9 +61,14 @@ def _check_structure(arm: ArmModel) -> None:
         )
 
 
+def _clip1(x: np.ndarray) -> np.ndarray:
+    """``x`` clipped to [-1, 1] (np.clip costs several times as much on small arrays)."""
+    return np.minimum(np.maximum(x, -1.0), 1.0)
+
+
 def _wrap(x: np.ndarray) -> np.ndarray:
     """Wrap angles into (-pi, pi]."""
-    return np.pi - np.mod(np.pi - x, 2 * np.pi)
+    return x - 2 * np.pi * np.ceil((x - np.pi) / (2 * np.pi))  # np.mod is 10x slower on floats
 
 
 def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -81,78 +91,78 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
 
     One algorithm that reads top to bottom (wrist centre, the shoulder, elbow
     and wrist branches in closed form, then the limit check), so it is kept
-    in one function.
+    in one function. Every quantity past step 1 is an ``(N, 8)`` array, one
+    column per branch, and vectors are kept as their x, y, z components: the
+    solver is a few dozen whole-array operations whatever ``N`` is, which is
+    what makes a single pose cheap and a dense line fast.
     """
     _check_structure(arm)
     T, _ = as_transforms(poses, "ik(poses)")
     a2, a3 = arm.a[1], arm.a[2]
     d1, d4, d5, d6 = arm.d[0], arm.d[3], arm.d[4], arm.d[5]
     n = T.shape[0]
-    x6, y6, z6, p6 = T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3]
+    # the target's axes and origin by component, each (N,) and contiguous: the pose index is the last
+    # axis of every array below, so each operation runs over N values and the branch choices
+    # (shoulder, wrist, elbow: the leading axes, 2 each) only repeat it
+    (x6x, y6x, z6x, p6x), (x6y, y6y, z6y, p6y), (x6z, y6z, z6z, p6z) = np.ascontiguousarray(
+        T[:, :3, :].transpose(1, 2, 0))
+    pm = _FIRST_SECOND  # (2, 1): + for a branch's first choice, - for its second
 
-    # 1. base angle, two choices (shoulder axis)
-    p5 = p6 - d6 * z6
-    r = np.hypot(p5[:, 0], p5[:, 1])
+    # 1. wrist centre and the base angle, two choices (shoulder axis): th1 = phi - alpha or phi - pi + alpha
+    p5x, p5y, p5z = p6x - d6 * z6x, p6y - d6 * z6y, p6z - d6 * z6z
+    r = np.sqrt(p5x * p5x + p5y * p5y)
     reach1 = r >= abs(d4) - 1e-12
-    alpha = np.arcsin(np.clip(d4 / np.where(r > 0, r, 1.0), -1.0, 1.0))
-    phi = np.arctan2(p5[:, 1], p5[:, 0])
-    th1 = np.stack([phi - alpha, phi - np.pi + alpha], axis=1)  # (N, 2)
-    z1 = np.stack([-np.sin(th1), np.cos(th1), np.zeros_like(th1)], axis=-1)  # (N, 2, 3)
+    alpha = np.arcsin(_clip1(d4 / np.where(r > 0, r, 1.0)))
+    th1 = np.arctan2(p5y, p5x) - pm * alpha - np.array([[0.0], [np.pi]])  # (2, N)
+    c1, s1 = np.cos(th1), np.sin(th1)  # x1 = (c1, s1, 0), z1 = (-s1, c1, 0)
 
-    # 2./3. wrist angles, two choices of the sign of sin(th5)
-    xz = np.einsum("nk,nsk->ns", x6, z1)
-    yz = np.einsum("nk,nsk->ns", y6, z1)
-    zz = np.einsum("nk,nsk->ns", z6, z1)
-    s5_abs = np.hypot(xz, yz)
-    sign = np.array([1.0, -1.0])
-    s5 = s5_abs[:, :, None] * sign  # (N, 2, 2)
-    th5 = np.arctan2(s5, -zz[:, :, None])
-    singular = s5_abs < SINGULAR_EPS
-    th6 = np.arctan2(-yz[:, :, None] * sign, xz[:, :, None] * sign)
-    ref6 = np.broadcast_to(np.asarray(q6_ref, dtype=float), (n,))[:, None, None] + arm.offset[5]
-    th6 = np.where(singular[:, :, None], ref6, th6)
-    th5 = np.where(singular[:, :, None], np.arctan2(0.0 * s5, -zz[:, :, None]), th5)
-    c5, s5v = np.cos(th5), np.sin(th5)
+    # 2./3. wrist angles, two choices of the sign of sin(th5): (2, 2, N)
+    xz = c1 * x6y - s1 * x6x
+    yz = c1 * y6y - s1 * y6x
+    zz = c1 * z6y - s1 * z6x
+    s5_abs = np.sqrt(xz * xz + yz * yz)
+    singular = s5_abs < SINGULAR_EPS  # (2, N)
+    th5 = np.arctan2(np.where(singular, 0.0, s5_abs)[:, None] * pm, -zz[:, None])
+    th6 = np.arctan2(-yz[:, None] * pm, xz[:, None] * pm)
+    if singular.any():
+        ref6 = np.broadcast_to(np.asarray(q6_ref, dtype=float), (n,)) + arm.offset[5]
+        th6 = np.where(singular[:, None], ref6, th6)
+    c5, s5 = np.cos(th5), np.sin(th5)
     c6, s6 = np.cos(th6), np.sin(th6)
+    c1, s1 = c1[:, None], s1[:, None]
 
-    # 4. planar 2R problem in the arm plane
-    z4 = s6[..., None] * x6[:, None, None, :] + c6[..., None] * y6[:, None, None, :]
-    p4 = p5[:, None, None, :] - d5 * z4  # (N, 2, 2, 3)
-    x1 = np.stack([np.cos(th1), np.sin(th1), np.zeros_like(th1)], axis=-1)  # (N, 2, 3)
-    px = np.einsum("nswk,nsk->nsw", p4, x1)
-    py = -(p4[..., 2] - d1)
-    D = (px**2 + py**2 - a2**2 - a3**2) / (2 * a2 * a3)
-    reach2 = np.abs(D) <= 1 + 1e-12
-    th3_abs = np.arccos(np.clip(D, -1.0, 1.0))
-    th3 = th3_abs[..., None] * np.array([1.0, -1.0])  # (N, 2, 2, 2)
-    th2 = np.arctan2(py, px)[..., None] - np.arctan2(a3 * np.sin(th3), a2 + a3 * np.cos(th3))
+    # 4. planar 2R problem in the arm plane: joint-4 origin p4 = p5 - d5 z4, z4 = s6 x6 + c6 y6
+    p4x = p5x - d5 * (s6 * x6x + c6 * y6x)
+    p4y = p5y - d5 * (s6 * x6y + c6 * y6y)
+    p4z = p5z - d5 * (s6 * x6z + c6 * y6z)
+    px = p4x * c1 + p4y * s1
+    py = d1 - p4z
+    D = (px * px + py * py - a2**2 - a3**2) / (2 * a2 * a3)
+    reach2 = np.abs(D) <= 1 + 1e-12  # (2, 2, N)
+    th3 = np.arccos(_clip1(D))[:, :, None] * pm  # (2, 2, 2, N): the elbow's two signs
+    th2 = np.arctan2(py, px)[:, :, None] - np.arctan2(a3 * np.sin(th3), a2 + a3 * np.cos(th3))
 
-    # 5. th2 + th3 + th4 from x4
-    x4 = (c5[..., None] * (c6[..., None] * x6[:, None, None, :] - s6[..., None] * y6[:, None, None, :])
-          + s5v[..., None] * z6[:, None, None, :])
-    y1 = np.array([0.0, 0.0, -1.0])
-    th234 = np.arctan2(x4 @ y1, np.einsum("nswk,nsk->nsw", x4, x1))
-    th4 = th234[..., None] - th2 - th3
+    # 5. th2 + th3 + th4 from x4 = c5 (c6 x6 - s6 y6) + s5 z6, measured in (x1, y1 = -z0)
+    x4x = c5 * (c6 * x6x - s6 * y6x) + s5 * z6x
+    x4y = c5 * (c6 * x6y - s6 * y6y) + s5 * z6y
+    x4z = c5 * (c6 * x6z - s6 * y6z) + s5 * z6z
+    th4 = np.arctan2(-x4z, x4x * c1 + x4y * s1)[:, :, None] - th2 - th3
 
-    shape = (n, 2, 2, 2)
-    theta = np.stack([
-        np.broadcast_to(th1[:, :, None, None], shape),
-        th2, th3, th4,
-        np.broadcast_to(th5[..., None], shape),
-        np.broadcast_to(th6[..., None], shape),
-    ], axis=-1).reshape(n, N_BRANCHES, N_JOINTS)
-    q = _wrap(theta - arm.offset)
+    # (joint, shoulder, wrist, elbow, pose), offsets off, wrapped, then read as (N, 8, 6)
+    theta = np.empty((N_JOINTS, 2, 2, 2, n))
+    for j, th in enumerate((th1[:, None, None], th2, th3, th4, th5[:, :, None], th6[:, :, None])):
+        np.subtract(th, arm.offset[j], out=theta[j])
+    theta = _wrap(theta)
+    lo, hi = (b.reshape(N_JOINTS, 1, 1, 1, 1) for b in arm.limits_with_tolerance)
+    outside = np.any((theta < lo) | (theta > hi), axis=0)
 
-    status = np.full((n, N_BRANCHES), OK, dtype=np.int8)
-    sing = np.broadcast_to(singular[:, :, None, None], shape).reshape(n, N_BRANCHES)
-    unreach = ~(np.broadcast_to(reach1[:, None, None, None], shape)
-                & np.broadcast_to(reach2[..., None], shape)).reshape(n, N_BRANCHES)
-    limits = ~arm.within_limits(q)
-    status[sing] = WRIST_SINGULAR
-    status[limits] = JOINT_LIMITS
-    status[unreach] = OUT_OF_REACH
-    q[status == OUT_OF_REACH] = np.nan
-    return q, status
+    # the worst reason wins: out of reach, then joint limits, then the singularity
+    reach = reach1 & reach2[:, :, None]
+    status = np.where(reach, np.where(outside, JOINT_LIMITS, np.where(singular[:, None, None], WRIST_SINGULAR, OK)),
+                      OUT_OF_REACH).astype(np.int8).reshape(N_BRANCHES, n)
+    theta = theta.reshape(N_JOINTS, N_BRANCHES, n)
+    theta[:, status == OUT_OF_REACH] = np.nan
+    return theta.transpose(2, 1, 0), status.T
 
 
 def _usable(status: np.ndarray, allow_singular: bool) -> np.ndarray:
@@ -261,9 +271,21 @@ def solve_near(pose, q_prev, arm: ArmModel = DEFAULT_ARM, *, allow_singular: boo
     q_prev = np.asarray(q_prev, dtype=float)
     if q_prev.shape != (N_JOINTS,):
         raise InputError(f"solve_near(q_prev): expected shape (6,), got {q_prev.shape}")
-    cands = solve(pose, arm, allow_singular=allow_singular, q6_ref=float(q_prev[5])).T
-    dist = np.max(np.abs(cands - q_prev), axis=1)
-    return cands[int(np.argmin(dist))]
+    T, single = as_transforms(pose, "solve_near(pose)")
+    if not single:
+        raise InputError(f"solve_near(pose): expects one pose, got {T.shape[0]}; use solve_path for a sequence")
+    q, status = ik_branches(T, arm, float(q_prev[5]))
+    return _nearest(T, q[0], status[0], q_prev, arm, allow_singular)
+
+
+def _nearest(T: np.ndarray, q: np.ndarray, status: np.ndarray, q_prev: np.ndarray, arm: ArmModel,
+             allow_singular: bool) -> np.ndarray:
+    """Of one pose's branches ``q`` ``(8, 6)`` (``T``: that pose, ``(1, 4, 4)``), the usable one closest to ``q_prev``."""
+    ok = q[_usable(status, allow_singular)]
+    if ok.shape[0] == 0:
+        raise explain_failure(matrix_to_pose(T)[0], q, status, arm)
+    cands = joint_alternatives(ok, arm)
+    return cands[int(np.argmin(np.max(np.abs(cands - q_prev), axis=1)))]
 
 
 @dataclass
@@ -299,8 +321,15 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
     if on_unreachable not in ("raise", "hold"):
         raise InputError(f"solve_path(on_unreachable): expected 'raise' or 'hold', got {on_unreachable!r}")
     T, _ = as_transforms(poses, "solve_path(poses)")
-    first = solve_near(T[0], q_prev, arm)
-    q_all, status = ik_branches(T, arm, first[5])
+    q_prev = np.asarray(q_prev, dtype=float)
+    if q_prev.shape != (N_JOINTS,):
+        raise InputError(f"solve_path(q_prev): expected shape (6,), got {q_prev.shape}")
+    # the whole path in one call, the first pose's solution picked from its own row; joint 6 at a
+    # singular sample keeps the path's first value, so when that is not q_prev's solve again with it
+    q_all, status = ik_branches(T, arm, float(q_prev[5]))
+    first = _nearest(T[:1], q_all[0], status[0], q_prev, arm, True)
+    if abs(_wrap(first[5] - q_prev[5])) > 0 and np.any(status[1:] == WRIST_SINGULAR):
+        q_all, status = ik_branches(T, arm, float(first[5]))
     # which branch produced ``first`` (up to a 2 pi shift of a joint)
     diff = np.abs(_wrap(q_all[0] - first))
     branch = int(np.nanargmin(np.where(_usable(status[0], True), diff.max(axis=1), np.inf)))
@@ -310,13 +339,12 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
     if bad.size:
         if on_unreachable == "raise":
             i = int(bad[0])
-            err = explain_failure(matrix_to_pose(T[i:i + 1])[0], q_all[i], status[i], arm, index=i)
-            if np.any(_usable(status[i], True)):
+            pose = matrix_to_pose(T[i:i + 1])[0]
+            if np.any(_usable(status[i], True)):  # (explain_failure is for a pose no branch solves)
                 raise IKError(f"IK path: sample {i} of {len(T)} cannot stay on branch {branch} "
                               f"({STATUS_NAMES[int(status[i, branch])]}); following the path would "
-                              "flip the arm to another branch", reason="branch_flip",
-                              pose=err.pose, index=i)
-            raise err
+                              "flip the arm to another branch", reason="branch_flip", pose=pose, index=i)
+            raise explain_failure(pose, q_all[i], status[i], arm, index=i)
         for i in bad:
             if i == 0:
                 raise IKError("IK path: the first sample has no solution to hold", reason="out_of_reach",

@@ -212,3 +212,23 @@ def test_bad_input_shapes_name_the_argument():
         solve_near([0.15, 0.35, 0.2, *CUP_DOWN], np.zeros(5))
     with pytest.raises(InputError, match=r"\(N, 4, 4\) transforms or \(N, 6\) poses"):
         ik_all(np.zeros((3, 7)))
+
+
+
+def test_path_into_the_wrist_singularity_keeps_joint6_of_its_first_sample():
+    # q5 reaches -90 deg (the singularity) at the last sample with joint 6 still; q_prev's joint 6 is
+    # off by 0.01 rad, so the path's own first value, not q_prev's, is what the singular sample keeps
+    q = np.linspace(np.radians([10, 30, 40, -20, -80, 23]), np.radians([12, 31, 41, -21, -90, 23]), 11)
+    q_prev = q[0] + np.array([0, 0, 0, 0, 0, 0.01])
+    _, status = ik_branches(fk(q[-1]))
+    assert (status == WRIST_SINGULAR).any()
+    path = solve_path(fk(q), q_prev)
+    assert np.abs(path.q - q).max() < 1e-9
+
+
+def test_path_through_the_wrist_singularity_is_refused_as_a_branch_flip():
+    # sin(theta5) changes sign there, so no branch covers the whole path: said, with the sample
+    q = np.linspace(np.radians([10, 30, 40, -20, -80, 23]), np.radians([12, 31, 41, -21, -100, 23]), 21)
+    with pytest.raises(IKError, match="sample 11 of 21 cannot stay on branch") as e:
+        solve_path(fk(q), q[0])
+    assert e.value.reason == "branch_flip" and e.value.index == 11

@@ -173,18 +173,19 @@ def test_arm_limits_come_from_the_model():
 #: sha256 of ``Plan.sample(0.01).q`` rounded to 1e-9 rad (float64 bytes), recorded from build_plan before
 #: it was split into functions (the unrounded bits were checked equal then): a change of the planner
 #: that moves any sample of these six plans by a nanoradian fails here, a libm's last-ulp difference
-#: does not. A deliberate change of the plans updates these digests in the same commit.
+#: does not (nor the sign of a zero: ``+ 0.0`` makes -0.0 0.0, and a last-ulp change of a joint at 0
+#: flips it). A deliberate change of the plans updates these digests in the same commit.
 PLAN_DIGESTS = {
-    "default": ({}, "a113b4fea0c91cb5e90e767ab2f0d33940b375dfd797cff9abdf44f7c243e382"),
+    "default": ({}, "f5bb977b60b339d11e058bc368ad832b916911f85ce793f72097d1ac5ca8631c"),
     "via": (dict(via_path="via", durations={"to_q0": 6.0}),
-            "065b680bf1747442001b85413affbf0762480f7f1166dd232cb38f65e523b938"),
+            "a17dcef480672b630b0872eb3c4e39caf4d4278b3c272f12c648cd2f7f752b98"),
     "seed3": (dict(via_path="seed3", durations={"to_q0": 6.0}),
-              "6175fab88f2b5cd25d630fb6f20ff534961209c7785edd2f4148945b0fd405b7"),
+              "705907bcab83db108d6f07566c6a9548ac53cc42d6cefed37826fcd9ce5d9c4f"),
     "rest": (dict(line_ends="rest"), "a1f0ba0ffc6febbaa05c84fa679d484106742655b82ad474bb7b4beeb6e92b22"),
     "no_lift_lay": (dict(lift=False, lay=False),
-                    "0f01ef3fe0c75ee4440f78aaa89b6df3d86877e23942d356c5a0d817c27d1b82"),
+                    "dc171e4c39ad61d843965fb64de987a4a3b6e97374c37a707617351fa1bc8b34"),
     "per_block": (dict(lay=(True, False), approach=False, retreat=False, boundary_velocity="difference"),
-                  "a23ad40e5e9d1f8216a0997c5a94bb317c1727d51afeeebbc0d2570bf6446cae"),
+                  "a410c4e801cb048486fbecb4d791aa32ba1df744c8b7f67ca6ca69026398350c"),
 }
 
 
@@ -194,7 +195,7 @@ def test_plan_samples_are_unchanged(variant):
 
     change, digest = PLAN_DIGESTS[variant]
     q = build_plan(default_task().replace(**change), check=False).sample(DT).q
-    assert hashlib.sha256(np.ascontiguousarray(np.round(q, 9)).tobytes()).hexdigest() == digest
+    assert hashlib.sha256(np.ascontiguousarray(np.round(q, 9) + 0.0).tobytes()).hexdigest() == digest
 
 
 # ----------------------------------------------------------------------------- size bounds (issue 14)
