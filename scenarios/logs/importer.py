@@ -51,6 +51,58 @@ class UnitsError(LogImportError):
                          f"(column {column!r}); use --{likely} (or units = \"{likely}\" in the mapping)")
 
 
+class ColumnReusedError(LogImportError):
+    """The column map gives one column more than one meaning (the same column for two joints, or as a
+    measured and a commanded angle): ``path``, ``column`` and ``uses`` (each meaning, in words, with the
+    flag or mapping key that gave it), ``times`` (how many uses in all)."""
+
+    def __init__(self, path, column: str, uses: list, times: int):
+        self.path, self.column, self.uses, self.times = path, column, list(uses), times
+        what = "twice" if times == 2 else f"{times} times"
+        super().__init__(f"{path}: column {column!r} is used {what}: as {' and as '.join(uses)}; a column can "
+                         "mean one thing only: give each its own column")
+
+
+class TimeUnitError(LogImportError):
+    """The time unit given does not fit the time column: ``path``, ``column``, ``given`` (the unit),
+    ``suggested`` (the unit the column's values suggest) and ``sample`` (its first value, as written)."""
+
+    def __init__(self, path, column: str, given: str, suggested: str, sample):
+        self.path, self.column, self.given, self.suggested, self.sample = path, column, given, suggested, sample
+        super().__init__(f"{path}: column {column!r} holds numbers (the first is {sample}), not dates: time unit "
+                         f"{given!r} (--time-unit, or time_unit in --map) is for timestamps such as "
+                         f"2026-12-01T10:00:00Z; use --time-unit {suggested} (what its values suggest; the units: "
+                         f"{', '.join(TIME_UNITS)})")
+
+
+#: Each role of a column map: the words for its column (its columns, numbered), and the flag that sets it.
+_ROLES = (("time", "the time", "--time-col"), ("joints", "measured joint", "--joints"),
+          ("commanded", "commanded joint", "--commanded"), ("velocities", "velocity of joint", "--velocities"),
+          ("suction", "the suction", "--suction-col"), ("state", "the state label", "--state-col"))
+
+
+def _each_column_once(m: "ColumnMap", where, guessed=()) -> None:
+    """:class:`ColumnReusedError` for the first column ``m`` uses for more than one thing (``guessed``: the
+    roles the import guessed rather than was given)."""
+    uses: dict = {}  # column -> {role: [joint numbers]}
+    for key, _, _ in _ROLES:
+        v = getattr(m, key)
+        for i, c in enumerate([v] if isinstance(v, str) else v or []):
+            uses.setdefault(c, {}).setdefault(key, []).append(i + 1)
+    for c, roles in uses.items():
+        if sum(len(n) for n in roles.values()) < 2:
+            continue
+        said = []
+        for key, words, flag in _ROLES:
+            if key in roles:
+                n = roles[key]
+                how = "guessed from the column names" if key in guessed else f"{flag}, or {key} in --map"
+                nums = "" if isinstance(getattr(m, key), str) else \
+                    f" {n[0]}" if len(n) == 1 else f"s {', '.join(map(str, n[:-1]))} and {n[-1]}"
+                said.append(f"{words}{nums} ({how})")
+        raise ColumnReusedError(where, c, said, sum(len(n) for n in roles.values()))
+
+
 #: Units from the data: a measured joint faster than this many times the lab's speed limit (99th percentile
 #: of its row-to-row speed) is impossible in that unit.
 IMPOSSIBLE_SPEED = 3.0
@@ -183,6 +235,7 @@ def _match_six(columns, patterns, taken=()):
 def guess_mapping(columns: list, given: ColumnMap, report: ImportReport, where: str) -> ColumnMap:
     """Fill what ``given`` leaves open from common layouts; record each guess in the report."""
     m = ColumnMap(**{k: getattr(given, k) for k in MAP_KEYS})
+    guessed = {k for k in MAP_KEYS if getattr(given, k) is None}
     if m.time is None:
         hits = [c for c in columns if _TIME_NAMES.match(c.strip())]
         if not hits:
@@ -205,8 +258,11 @@ def guess_mapping(columns: list, given: ColumnMap, report: ImportReport, where: 
         if not joints:
             rest = [c for c in columns if c not in taken]
             numeric_like = [c for c in rest if not _SUCTION_NAMES.match(c) and not _STATE_NAMES.match(c)]
+            named, _, _ = _match_six(columns, _JOINT_PATTERNS, {m.time})
             if len(numeric_like) == N_JOINTS:
                 joints = numeric_like
+            elif named and set(named) & taken:  # the joints' columns given another meaning: say which
+                joints = named
             else:
                 what = "no column" if not hits else f"several columns {hits}"
                 raise LogImportError(f"{where}: found {what} for joint {missing} among {columns}; "
@@ -229,6 +285,7 @@ def guess_mapping(columns: list, given: ColumnMap, report: ImportReport, where: 
         if hits:
             m.state = hits[0]
             report.assumptions.append(f"state label column {m.state!r}")
+    _each_column_once(m, where, guessed)
     for key in ("joints", "commanded", "velocities"):
         for c in getattr(m, key) or []:
             if c not in columns:
@@ -379,6 +436,8 @@ def _time_seconds(raw, m: ColumnMap, report: ImportReport, where: str) -> np.nda
         unit = _guess_time_unit(m.time, tcol)
         report.assumptions.append(f"time unit {unit!r}")
     if unit == "datetime":
+        if m.time_unit == "datetime" and pd.to_numeric(tcol, errors="coerce").notna().all():
+            raise TimeUnitError(where, m.time, unit, _guess_time_unit(m.time, tcol), _plain(tcol.iloc[0]))
         ts = pd.to_datetime(tcol, errors="coerce", utc=True)
         bad = ts.isna().to_numpy()
         if bad.any():
@@ -550,6 +609,11 @@ def _guess_time_unit(name: str, col) -> str:
         if dt >= 1.0:
             return "ms"
     return "s"
+
+
+def _plain(x):
+    """A value of a table cell as a person writes it (1.5, not np.float64(1.5))."""
+    return x.item() if hasattr(x, "item") else x
 
 
 def _finite_or_fail(v, col, where, line, raw=None):

@@ -223,3 +223,45 @@ def test_a_header_that_names_a_column_twice_is_refused(tmp_path):
     path.write_text("time,j1,j2,j3,j4,j5,j6\n" + "".join(f"{k * 0.01:.2f},0,1,0,0,0,0\n" for k in range(50)))
     df, _ = import_log(path)
     assert (df["q_2"] == 1).all()
+
+
+def _plain_log(path, header="time,j1,j2,j3,j4,j5,j6"):
+    path.write_text(header + "\n" + "".join(f"{k * 0.01:.2f},{0.01 * k:.2f},0,0,0,0,0\n" for k in range(50)))
+    return path
+
+
+def test_a_column_given_two_meanings_is_refused_naming_it_and_both(tmp_path):
+    """--commanded naming the joints' own columns said "found no column for joint 1"; --joints naming one
+    column six times, or the time column as a joint, was imported (found by a hostile test)."""
+    from scenarios.logs.importer import ColumnReusedError
+
+    path = _plain_log(tmp_path / "arm.csv")
+    six = ["j1", "j2", "j3", "j4", "j5", "j6"]
+    with pytest.raises(ColumnReusedError, match=r"column 'j1' is used twice: as measured joint 1 \(guessed from "
+                                                r"the column names\) and as commanded joint 1 \(--commanded"):
+        import_log(path, ColumnMap(commanded=six))
+    with pytest.raises(ColumnReusedError, match=r"column 'j1' is used twice: as measured joint 1 \(--joints, or "
+                                                r"joints in --map\) and as commanded joint 1 \(--commanded"):
+        import_log(path, ColumnMap(joints=six, commanded=six))
+    with pytest.raises(ColumnReusedError, match=r"column 'j1' is used 6 times: as measured joints 1, 2, 3, 4, 5 "
+                                                r"and 6 \(--joints") as e:
+        import_log(path, ColumnMap(joints=["j1"] * 6))
+    assert (e.value.column, e.value.times) == ("j1", 6)
+    with pytest.raises(ColumnReusedError, match=r"column 'time' is used twice: as the time \(guessed"):
+        import_log(path, ColumnMap(joints=["time", *six[1:]]))
+    df, _ = import_log(path, ColumnMap(joints=six))  # each column once: imported
+    assert len(df) == 50
+
+
+def test_datetime_on_a_numeric_time_column_says_it_holds_numbers_and_which_unit(tmp_path):
+    """It said "duplicate timestamp": pandas read 0.01 as 10 ns after 1970 (found by a hostile test)."""
+    from scenarios.logs.importer import TimeUnitError
+
+    with pytest.raises(TimeUnitError, match=r"column 'time' holds numbers \(the first is 0.0\), not dates: time "
+                                            r"unit 'datetime' \(--time-unit.*use --time-unit s "):
+        import_log(_plain_log(tmp_path / "s.csv"), ColumnMap(time_unit="datetime"))
+    ms = tmp_path / "ms.csv"
+    ms.write_text("t_ms,j1,j2,j3,j4,j5,j6\n" + "".join(f"{10 * k},0,0,0,0,0,0\n" for k in range(50)))
+    with pytest.raises(TimeUnitError, match=r"the first is 0\).*use --time-unit ms ") as e:
+        import_log(ms, ColumnMap(time_unit="datetime"))
+    assert (e.value.column, e.value.suggested) == ("t_ms", "ms")
