@@ -150,7 +150,13 @@ def cmd_run(args) -> int:
     output_file(args.junit, "--junit")
     scn = load_scenario(args.scenario or "seed_fixed")
     robot, backend = None, args.backend
-    if args.backend == "vendor" or args.sdk:
+    kind = "vendor" if args.backend == "vendor" or args.sdk else args.backend or scn.backend["kind"]
+    if args.gui and kind != "twin":  # the GUI is PyBullet's: no other backend has one to open
+        given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk else \
+            f"the scenario's backend {kind!r} ({scn.path}: backend.kind)"
+        raise ScenarioError(f"--gui opens the twin's PyBullet window, and {given} has none: drop --gui, or run "
+                            "--backend twin")
+    if kind == "vendor":
         robot, backend = vendor_robot(args, scn), "vendor"
     outcome = run_scenario(scn, backend=backend, port=args.port, out=args.out, gui=args.gui,
                            progress=not args.quiet, plots=not args.no_plots, robot=robot)
@@ -299,7 +305,8 @@ def register(sub) -> None:
     p.add_argument("--port", help="pyserial URL for --backend serial: /dev/ttyUSB0, a pty path, socket://h:p; "
                                   "the bus's device for --backend dynamixel/feetech (/dev/ttyUSB0, a pty path)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<backend>-<UTC time>)")
-    p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
+    p.add_argument("--gui", action="store_true",
+                   help="open the PyBullet GUI (the twin backend only; needs a display)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots and snapshot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--junit", type=Path, metavar="FILE",

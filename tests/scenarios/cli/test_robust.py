@@ -311,6 +311,18 @@ def test_gui_without_a_display_is_one_line_not_a_process_exit(tmp_path, capsys, 
     assert not (tmp_path / "g").exists()
 
 
+def test_gui_with_a_backend_that_has_none_is_refused_naming_both(tmp_path, capsys):
+    """--gui with --backend kinematic ran headless without a word (found by a hostile test)."""
+    code, _, err = rig_main(capsys, "run", "--backend", "kinematic", "--gui", "--out", tmp_path / "g", "--quiet")
+    assert code == 2
+    assert_one_line(err, "--gui opens the twin's PyBullet window", "--backend kinematic has none", "drop --gui")
+    p = scenario(tmp_path, '[backend]\nkind = "kinematic"\n')
+    code, _, err = rig_main(capsys, "run", p, "--gui", "--out", tmp_path / "g", "--quiet")
+    assert code == 2
+    assert_one_line(err, "--gui", f"the scenario's backend 'kinematic' ({p}: backend.kind)")
+    assert not (tmp_path / "g").exists()
+
+
 def test_a_run_refused_before_its_first_tick_is_an_incomplete_log_for_check_and_compare(tmp_path, capsys):
     from planner import KinematicRobot, RobotFault
     from scenarios.runner import run_scenario
