@@ -60,8 +60,17 @@ def _positive_float(text: str) -> float:
 
 def cmd_sweep(args) -> int:
     from ..progress import Progress
-    from ..sweep import default_out, load_sweep, run_sweep, summary_text
+    from ..sweep import SweepError, default_out, load_sweep, run_sweep, summary_text
 
+    if args.json and not args.dry_run:  # a sweep's results are its --out folder's files, not stdout
+        raise SweepError("--json prints what --dry-run checks (the sweep, its axes and every run's parameters) "
+                         "as JSON, and runs nothing: add --dry-run, or drop --json (a sweep's results are in its "
+                         "--out folder: summary.json, results.parquet)")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        flags = "--dry-run --out" if args.dry_run else "--out"
+        raise SweepError(f"{flags} {args.out}: that is a file, and a sweep writes a folder there (summary.json, "
+                         "results/, runs/, the plots): give a folder" + (" (the dry run checks it as the sweep "
+                                                                          "would)" if args.dry_run else ""))
     bar = None
 
     def progress(done, total):  # building every run's scenario takes a while for a big sweep: say so
@@ -124,7 +133,8 @@ def register(sub) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the heatmap and the metric plot")
     p.add_argument("--dry-run", action="store_true", help="check the sweep file and list the axes; run nothing")
     p.add_argument("--json", action="store_true",
-                   help="with --dry-run: print the sweep, its axes and every run's parameters as JSON (and nothing else)")
+                   help="with --dry-run (refused without it): print the sweep, its axes and every run's parameters "
+                        "as JSON (and nothing else)")
     p.add_argument("--yes", action="store_true",
                    help="go ahead with a sweep of more than 10000 runs (without it such a sweep is refused)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

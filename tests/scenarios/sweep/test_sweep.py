@@ -170,6 +170,27 @@ def test_cli_bad_input_exits_2_and_dry_run_lists_axes(tmp_path, capsys):
     assert ei.value.code == 2
 
 
+def test_json_without_dry_run_and_an_out_that_is_a_file_are_refused_naming_the_flags(tmp_path, capsys):
+    """--json without --dry-run ran the whole sweep and printed no JSON; --dry-run --out FILE said the output
+    would go to the file, where the sweep then failed with 'Not a directory' (found by a hostile test)."""
+    from scenarios.cli.main import main
+
+    good = sweep_file(tmp_path, '[grid]\n"profile.joint2.tau_max" = [2.0, 3.0]\n', name="good")
+    assert main(["sweep", str(good), "--json", "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "rig: error: --json prints what --dry-run checks" in err and "add --dry-run, or drop --json" in err
+    assert not (tmp_path / "o").exists()  # nothing ran
+    file = tmp_path / "f.txt"
+    file.write_text("mine\n")
+    for argv, flags in ((["--dry-run"], "--dry-run --out"), (["--dry-run", "--json"], "--dry-run --out"),
+                        ([], "--out")):
+        assert main(["sweep", str(good), *argv, "--out", str(file), "--quiet"]) == 2, argv
+        out, err = capsys.readouterr()
+        assert err.startswith(f"rig: error: {flags} {file}: that is a file") and "give a folder" in err, err
+        assert out == ""
+    assert file.read_text() == "mine\n"
+
+
 # ----------------------------------------------------------------------------- running
 KIN_BODY = """
 [grid]
