@@ -36,6 +36,20 @@ class BusConfigError(ConfigError):
         super().__init__(f"{where}" + (f":{line}" if line else "") + f": {key}: {detail}")
 
 
+class UnknownServoIdError(ConfigError):
+    """A fault of the bus emulator names a servo id that is not on the bus: ``field`` (the fault's field,
+    ``alarm_id``), ``servo_id`` (as given), ``ids`` (the joints' ids), ``suction_id`` (the suction's servo, or
+    None) and ``family``. ``known`` says which ids there are, in words."""
+
+    def __init__(self, field: str, servo_id: int, ids, family: str, suction_id: int | None = None):
+        self.field, self.servo_id, self.ids, self.family = field, servo_id, list(ids), family
+        self.suction_id = suction_id
+        self.known = f"{', '.join(map(str, self.ids))} (the joints)" + (
+            f" and {suction_id} (the suction)" if suction_id is not None and suction_id not in self.ids else "")
+        super().__init__(f"bus faults.{field} {servo_id}: the {family} bus has no servo of that id; its ids are "
+                         f"{self.known}")
+
+
 class CodecError(HardwareError, ValueError):
     """Bytes that are not a valid frame or message (bad sync, CRC, length, field)."""
 

@@ -44,7 +44,7 @@ from planner.arm import ArmModel
 
 from ..backends import BackendError
 from ..emulator import check_fault_fields
-from ..errors import ConfigError
+from ..errors import ConfigError, UnknownServoIdError
 from ..ptyserver import PtyServer
 from .description import TAU, BusDescription, default_bus
 from .robot import load_class
@@ -212,6 +212,11 @@ class BusEmulator(PtyServer):
         self.bus = description or default_bus(codec.family)
         self._init_backend(backend, arm, baud, "BusEmulator")
         self.faults = faults if isinstance(faults, BusFaults) else BusFaults(**(faults or {}))
+        suction = self.bus.suction.id if self.bus.suction.kind == "register" else None
+        for name in ("silent_id", "alarm_id", "overload_id"):  # a fault on no servo would never happen
+            sid = getattr(self.faults, name)
+            if sid is not None and sid not in (*self.bus.ids, suction):
+                raise UnknownServoIdError(name, sid, self.bus.ids, codec.family, suction)
         self.verbose = verbose
         self.events: list = []
         self._init_pty()

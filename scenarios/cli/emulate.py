@@ -21,7 +21,7 @@ import threading
 from hardware import protocol as P
 from hardware.backends import IdealServo, RobotBackend
 from hardware.emulator import DEFAULT_WATCHDOG_MS, Emulator, FaultConfig
-from hardware.errors import ConfigError
+from hardware.errors import ConfigError, UnknownServoIdError
 from planner.arm import DEFAULT_ARM, ArmModel
 
 
@@ -163,8 +163,13 @@ def _emulator(args, backend, kind):
                               "fault flags (--silent-id, --alarm-id, --overload-id, --bus-corrupt-after, ...)")
         if not args.fast_read and args.bus != "dynamixel":
             raise ConfigError(f"--no-fast-read: the {args.bus} bus has no fast read; it needs --bus dynamixel")
-        return BusEmulator(args.bus, backend=backend, baud=args.baud, faults=BusFaults(**bus_faults),
-                           fast_read=args.fast_read, verbose=args.verbose)
+        try:
+            return BusEmulator(args.bus, backend=backend, baud=args.baud, faults=BusFaults(**bus_faults),
+                               fast_read=args.fast_read, verbose=args.verbose)
+        except UnknownServoIdError as e:
+            flag = next(f for f, d, *_ in _BUS_FAULT_FLAGS if d == e.field)
+            raise ConfigError(f"{flag} {e.servo_id}: the {e.family} bus has no servo of that id; its ids are "
+                              f"{e.known}") from e
     if not args.fast_read:
         raise ConfigError("--no-fast-read: a servo-bus option: it needs --bus dynamixel")
     if bus_faults:

@@ -415,3 +415,19 @@ def test_an_emulator_link_that_cannot_be_made_names_the_link_not_the_pty():
 
     r = rig("emulate", "--ideal", "--link", "/nonexistent/dir/x", timeout=30)
     assert r.returncode == 2 and "--link /nonexistent/dir/x: cannot make the link" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("bus, flag", [("dynamixel", "--alarm-id"), ("feetech", "--silent-id"),
+                                       ("dynamixel", "--overload-id")])
+def test_a_bus_fault_on_an_id_the_bus_has_not_is_refused_naming_the_ids(capsys, bus, flag):
+    """--alarm-id 99 served a bus where the fault could never happen (found by a hostile test)."""
+    from hardware.bus.emulator import BusEmulator, BusFaults
+    from hardware.errors import UnknownServoIdError
+
+    with pytest.raises(UnknownServoIdError) as e:  # first: without the check the command below serves on
+        BusEmulator(bus, faults=BusFaults(alarm_id=0))
+    assert (e.value.field, e.value.servo_id, e.value.ids) == ("alarm_id", 0, [1, 2, 3, 4, 5, 6])
+    code, out, err = rig_main(capsys, "emulate", "--bus", bus, flag, "99")
+    assert code == 2 and "serving" not in out
+    assert_one_line(err, f"{flag} 99: the {bus} bus has no servo of that id; its ids are 1, 2, 3, 4, 5, 6 "
+                         "(the joints) and 7 (the suction)")
