@@ -92,8 +92,22 @@ class HardwareFault(HardwareError, RobotFault):
     ``servo_electrical``  the servo's electrical-shock / over-current alarm (Dynamixel bit 4, Feetech bit 3)
     ``servo_overload``    the servo's overload (torque) alarm (Dynamixel, Feetech bit 5): load over its maximum
     ``servo_error``       any other alarm bit
+    ``sdk_error``         the vendor SDK raised an exception of its own on a port that is still open
+                          (:class:`SdkFault`: which call, the exception)
     ``port_unavailable``, ``port_busy``, ``device_gone``, ``not_connected`` as for the serial link
     """
 
     def __init__(self, message: str, *, kind: str):
         RobotFault.__init__(self, message, kind=kind)
+
+
+class SdkFault(HardwareFault):
+    """A vendor SDK (``dynamixel_sdk``, ``scservo_sdk``) raised an exception of its own in a call of the rig's
+    on a port that is still open: not the device going away. ``sdk`` (the module's name), ``call``
+    (``GroupSyncWrite.txPacket``), ``error`` (the exception) and ``where`` (the bus and port)."""
+
+    def __init__(self, where: str, sdk: str, call: str, error: BaseException):
+        self.where, self.sdk, self.call, self.error = where, sdk, call, error
+        super().__init__(f"{where}: {sdk} raised {type(error).__name__} in {call}(): {error} (the port is still "
+                         f"open: not a device that went away; is this {sdk} version one the rig works with?)",
+                         kind="sdk_error")

@@ -19,7 +19,7 @@ from planner import DEFAULT_ARM, KinematicRobot, PlanError
 from . import rundir
 from .errors import ScenarioError
 from .files import atomic_write_json
-from .logs.format import EVENTS_FILE, read_log, write_events
+from .logs.format import EVENTS_FILE, write_events
 from .logs.record import record
 from .metrics import ExpectationResult, aggregate, check_expectations, evaluate, known_metrics, log_metrics
 from .schema import BACKENDS, BUS_BACKENDS, Scenario, bus_description, scenario_plan
@@ -136,7 +136,7 @@ def _execute(scn: Scenario, kind: str, plan, samples, run_dir: Path, *, robot, p
     fault, metrics, files = rec.fault, rec.metrics, {"log": log_path, **rec.files}
     events = label_events(rec.events, samples)
     files["events"] = write_events(run_dir / EVENTS_FILE, events)
-    log = read_log(log_path)
+    log = rec.read_log(log_path)  # a fault before the first row is raised: there is nothing to evaluate
     metrics.update(log_metrics(log))
     metrics = aggregate(metrics)
     # after a fault nothing is judged: the run did not do what the expectations are about

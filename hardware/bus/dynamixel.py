@@ -34,7 +34,7 @@ import select
 
 from ..protocol import seek_sync
 from .emulator import BusCodec, Request, put
-from .robot import PORT_ERRORS, BusDriver, BusFailure
+from .robot import BusDriver, BusFailure
 
 # ---------------------------------------------------------------------------------------------- protocol facts
 HEADER = b"\xff\xff\xfd\x00"
@@ -363,10 +363,7 @@ class DynamixelDriver(BusDriver):
                              f"(error field 0x{error:02X})", id)
 
     def _sdk(self, fn, *args):
-        try:
-            return fn(*args)
-        except PORT_ERRORS as e:
-            raise self.gone(e) from e
+        return self.sdk_call(fn, *args)
 
     def status_counter(self):
         codec = DynamixelCodec()  # it counts every whole packet it sees, status packets too

@@ -12,7 +12,7 @@ from ..errors import CodecError, ConfigError
 from .dynamixel import port_class
 from .feetech import (BAUD_RATES, ERR_OVERCURRENT, ERR_OVERHEAT, ERR_OVERLOAD, ERR_SENSOR, ERR_VOLTAGE, LOAD_FULL,
                       MODE_POSITION, MULTI_TURN_TICKS, STEPS_PER_REV, PacketParser, register, span)
-from .robot import PORT_ERRORS, BusDriver, BusFailure, BusRobot
+from .robot import BusDriver, BusFailure, BusRobot
 
 #: Status-register bits -> (fault kind, name): the kinds of hardware.errors' list.
 ALARMS = {ERR_VOLTAGE: ("servo_voltage", "input voltage out of range"),
@@ -56,10 +56,7 @@ class FeetechDriver(BusDriver):
     def _do(self, what: str, id, fn, *args):
         """``fn(*args)`` of the SDK; its result code (the last or only value) checked: BusFailure if not success."""
         sdk = self.sdk
-        try:
-            out = fn(*args)
-        except PORT_ERRORS as e:
-            raise self.gone(e) from e
+        out = self.sdk_call(fn, *args)
         result = out if isinstance(out, int) else out[1] if len(out) == 3 else out[0]
         if result != sdk.COMM_SUCCESS:
             name = next((n for n in _RESULT_KINDS if getattr(sdk, n) == result), "")

@@ -37,7 +37,7 @@ import serial
 from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from planner.robot import Feedback, Pacer, Robot, check_setpoint
 
-from ..errors import ConfigError, HardwareFault
+from ..errors import ConfigError, HardwareFault, SdkFault
 from .description import BusDescription, default_bus
 
 try:
@@ -120,6 +120,28 @@ class BusDriver(abc.ABC):
         """The fault for a port that went away under the SDK (one of :data:`PORT_ERRORS`)."""
         return HardwareFault(f"{self.family} bus {self.port}: the device went away ({type(e).__name__}: {e})",
                              kind="device_gone")
+
+    def sdk_call(self, fn, *args):
+        """``fn(*args)``, a call of the vendor SDK (``self.sdk``). What it raises is a fault: a port that went
+        away under it ``device_gone`` (a serial or OS error, or a TypeError once the port is closed: the SDK
+        on a dead port), anything else an :class:`SdkFault` naming the call and the exception."""
+        try:
+            return fn(*args)
+        except (serial.SerialException, OSError, _TermiosError) as e:
+            raise self.gone(e) from e
+        except Exception as e:  # noqa: BLE001 - the SDK's own: reported as what it is, not as a lost device
+            if isinstance(e, TypeError) and not self._port_open():
+                raise self.gone(e) from e
+            owner = getattr(fn, "__self__", None)
+            call = f"{type(owner).__name__}.{fn.__name__}" if owner is not None and hasattr(fn, "__name__") \
+                else getattr(fn, "__qualname__", repr(fn))
+            raise SdkFault(f"{self.family} bus {self.port}", getattr(self.sdk, "__name__", "the SDK"), call,
+                           e) from e
+
+    def _port_open(self) -> bool:
+        """Whether the SDK's port is still open (its pyserial port has a file descriptor)."""
+        ser = getattr(getattr(self, "_port", None), "ser", None)
+        return bool(ser is not None and getattr(ser, "is_open", False) and getattr(ser, "fd", 0) is not None)
 
     # ------------------------------------------------------------------ the state read
     _reader = _reader_ids = None

@@ -25,6 +25,21 @@ class Recorded:
     metrics: dict
     files: dict
     events: list = field(default_factory=list)
+    error: RobotFault | None = None  # the fault itself (``fault`` is its message)
+
+    def read_log(self, log_path):
+        """The log written, read back; the fault itself when it stopped the stream before the first row (a
+        log with nothing in it says less than the fault: an SDK's exception on the first tick read as an
+        empty log, exit 2)."""
+        from ..errors import EmptyRunLogError
+        from .format import read_log
+
+        try:
+            return read_log(log_path)
+        except EmptyRunLogError:
+            if self.error is not None:
+                raise self.error from None
+            raise
 
 
 def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: bool = True,
@@ -36,7 +51,7 @@ def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: 
     so the log up to the fault is kept and evaluated.
     """
     bar = Progress(len(samples), label, scale=samples.control_period, enabled=progress)
-    fault = None
+    fault = error = None
     files = {}
     with LogWriter(log_path, meta, live=lambda: {"backend": {"kind": robot.name, **robot.metadata()}}) as writer, \
             robot:
@@ -44,7 +59,7 @@ def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: 
         try:
             run_plan(samples, robot, writer, progress=bar, check_limits=check_limits)
         except RobotFault as f:
-            fault = str(f)
+            fault, error = str(f), f
             writer.incomplete = True
             writer.write_metadata(fault={"message": fault, "kind": f.kind, "segment": f.segment, "time": f.time})
         finally:
@@ -55,4 +70,4 @@ def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: 
         shot = robot.snapshot(snapshot) if snapshot is not None else None  # None: the backend has no picture
         if shot is not None:
             files["snapshot"] = Path(shot)
-    return Recorded(fault, metrics, files, events)
+    return Recorded(fault, metrics, files, events, error)

@@ -222,9 +222,9 @@ def replay(log: Log | str | Path, *, profile="nominal", scene=None, out: Path | 
         raise_if_violated(breaches, f"replay of {hw.path}")
     meta = {"replay": {"of": str(hw.path), "source_columns": src.source, "notes": src.notes,
                        "control_period": dt}, "backend": {"kind": robot.name}}
-    fault = record(s, robot, out / "log.csv", meta, f"replay {hw.path.name}", progress=progress,
-                   check_limits=False).fault
-    twin_log = read_log(out / "log.csv")
+    rec = record(s, robot, out / "log.csv", meta, f"replay {hw.path.name}", progress=progress, check_limits=False)
+    fault = rec.fault
+    twin_log = rec.read_log(out / "log.csv")  # a fault before the first row is raised
     # the twin's clock starts at 0 where the log's first row was: put it back on the log's clock
     twin_log.df["t"] = twin_log.df["t"] + src.t0
     hw = src.reference(hw)  # a jittered log is compared on the ticks its samples were taken on

@@ -431,3 +431,38 @@ def test_a_bus_fault_on_an_id_the_bus_has_not_is_refused_naming_the_ids(capsys, 
     assert code == 2 and "serving" not in out
     assert_one_line(err, f"{flag} 99: the {bus} bus has no servo of that id; its ids are 1, 2, 3, 4, 5, 6 "
                          "(the joints) and 7 (the suction)")
+
+
+@pytest.mark.parametrize("family, sdk_name, cls, method, exc, call", [
+    ("dynamixel", "dynamixel_sdk", "GroupSyncWrite", "txPacket", TypeError, "GroupSyncWrite.txPacket"),
+    ("feetech", "scservo_sdk", "GroupSyncWrite", "txPacket", AttributeError, "GroupSyncWrite.txPacket"),
+])
+def test_a_vendor_sdk_raising_on_the_first_tick_is_the_fault_it_is(tmp_path, capsys, monkeypatch, family,
+                                                                      sdk_name, cls, method, exc, call):
+    """The SDK raising on the first tick was reported as an empty log (exit 2), a TypeError as "the device went
+    away" and an AttributeError as a bug of the rig (found by a hostile test)."""
+    import importlib
+
+    from hardware.bus.emulator import BusEmulator
+
+    klass = getattr(importlib.import_module(sdk_name), cls)
+    real, calls = getattr(klass, method), []
+
+    def txPacket(self):  # goal := present on connect works; the first tick's goals raise
+        calls.append(1)
+        if len(calls) > 1:
+            raise exc("unsupported operand type(s) for &: 'float' and 'int'")
+        return real(self)
+
+    emu = BusEmulator(family)
+    port = emu.start()
+    try:
+        monkeypatch.setattr(klass, method, txPacket)
+        code, _, err = rig_main(capsys, "run", "seed_fixed", "--backend", family, "--port", port,
+                                "--out", tmp_path / "r", "--quiet", "--no-plots")
+    finally:
+        emu.close()
+    assert code == 1, err
+    assert_one_line(err, "robot fault", f"{sdk_name} raised {exc.__name__} in {call}(): unsupported operand",
+                    "the port is still open", "during segment")
+    assert "the device went away" not in err and "no rows" not in err
