@@ -143,6 +143,10 @@ def find_scenario(name_or_path, base_dir: Path | None = None) -> Path:
     if "/" not in stem and lib.is_file():
         return Path(str(lib))
     names = ", ".join(n for n, _ in library())
+    folder = next((c for c in candidates if c.is_dir()), None)
+    if folder is not None:
+        raise ScenarioFileError(folder, "", "is a folder, not a scenario file: give a scenario's .toml file or a "
+                                f"library name (library: {names}; `rig list` shows them)")
     raise ScenarioFileError(raw, "", f"no such scenario file, and no library scenario of that name "
                             f"(library: {names}; `rig list` shows them)")
 

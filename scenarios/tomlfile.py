@@ -51,6 +51,8 @@ class TomlFile:
         self.path = path
         try:
             raw = path.read_bytes()
+        except IsADirectoryError as e:
+            raise error_cls(path, "", "is a folder, not a TOML file") from e
         except OSError as e:
             raise error_cls(path, "", f"cannot read: {e.strerror}") from e
         if not raw.strip():

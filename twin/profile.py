@@ -353,6 +353,9 @@ def load_profile(name_or_path, *, _chain=()) -> ArmProfile:
         source = f"twin/profiles/{text_name}.toml"
     else:
         path = Path(text_name)
+        if path.is_dir():
+            raise ConfigError(f"profile {text_name!r}: is a folder, not a profile file (TOML); the shipped "
+                              f"profiles: {available_profiles()}")
         if not path.is_file():
             raise ConfigError(f"profile {text_name!r}: no such shipped profile {available_profiles()} "
                               f"and no such file")

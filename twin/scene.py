@@ -147,4 +147,6 @@ def load_scene(path) -> SceneDescription:
         data = read_toml(path, str(path))
     except FileNotFoundError as e:
         raise ConfigError(f"scene file {path}: no such file") from e
+    except IsADirectoryError as e:
+        raise ConfigError(f"scene file {path}: is a folder, not a scene file (TOML)") from e
     return scene_from_dict(data, source=str(path))

@@ -138,6 +138,8 @@ class ColumnMap:
         path = Path(path)
         if not path.exists():
             raise LogImportError(f"mapping {path}: no such file")
+        if path.is_dir():
+            raise LogImportError(f"mapping {path}: is a folder, not a mapping file (TOML)")
 
         def error(file, _key, message, line=None):  # what TomlFile raises when it cannot read or parse the file
             return LogImportError(f"mapping {file}" + (f":{line}" if line else "") + f": {message}")

@@ -253,6 +253,9 @@ def _find_file(path: Path) -> Path:
     if "/" not in str(path) and lib.is_file():
         return lib
     names = ", ".join(sweep_library()) or "none"
+    if path.is_dir():
+        raise SweepFileError(path, "", f"is a folder, not a sweep file: give a sweep's .toml file or the name of a "
+                                       f"shipped sweep (shipped: {names})")
     raise SweepFileError(path, "", f"no such sweep file, and no shipped sweep of that name (shipped: {names})")
 
 
@@ -275,7 +278,7 @@ def _header(f: _File, data: dict, path: Path, backend: str | None) -> dict:
     try:
         base_path = find_scenario(base, base_dir=path.parent).resolve()
     except ScenarioFileError as e:
-        raise f.error(None, "base", e.message) from e
+        raise f.error(None, "base", f"{base!r}: {e.message}") from e
     seed = data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise f.error(None, "seed", f"expected a whole number >= 0, got {seed!r}")

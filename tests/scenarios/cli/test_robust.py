@@ -115,6 +115,34 @@ def test_a_byte_order_mark_is_named(tmp_path, capsys):
     assert_one_line(err, "bom.toml:1", "byte order mark")
 
 
+def test_a_folder_where_a_file_is_expected_is_named_a_folder(tmp_path, capsys):
+    """A folder given as a scenario, sweep, parent, base, profile or column map said "no such file" (or
+    "cannot read: Is a directory"; found by a hostile test)."""
+    folder = tmp_path / "d.toml"
+    folder.mkdir()
+    csv = tmp_path / "hw.csv"
+    csv.write_text("time,j1,j2,j3,j4,j5,j6\n" + "".join(f"{k * 0.01:.2f},0,0,0,0,0,0\n" for k in range(50)))
+    child = scenario(tmp_path, "", name="child.toml")
+    child.write_text(f'extends = "{folder}"\n')
+    prof = scenario(tmp_path, f'profile = "{folder}"\n', name="prof.toml")
+    sweep = tmp_path / "sw.toml"
+    sweep.write_text(f'base = "{folder}"\n[grid]\n"scene.block_mass" = [0.1]\n')
+    for argv, words in ((["plan", folder], [f"{folder}: is a folder, not a scenario file"]),
+                        (["run", folder, "--backend", "kinematic", "--out", tmp_path / "r"],
+                         [f"{folder}: is a folder, not a scenario file"]),
+                        (["check", folder], [f"{folder}: is a folder, not a scenario file"]),
+                        (["sweep", folder, "--dry-run"], [f"{folder}: is a folder, not a sweep file"]),
+                        (["sweep", sweep, "--dry-run"], ["sw.toml:1: base", "is a folder, not a scenario file"]),
+                        (["plan", child], ["child.toml:1: extends", "is a folder, not a scenario file"]),
+                        (["plan", prof], ["prof.toml:2: profile", "is a folder, not a profile file"]),
+                        (["import", csv, "--map", folder, "--out", tmp_path / "i"],
+                         [f"mapping {folder}: is a folder, not a mapping file"])):
+        code, _, err = rig_main(capsys, *argv)
+        assert code == 2, (argv, err)
+        assert "no such" not in assert_one_line(err, *words), argv
+    assert not (tmp_path / "r").exists() and not (tmp_path / "i").exists()
+
+
 # ----------------------------------------------------------------------------- one meaning of a broken limit
 def test_a_broken_limit_exits_1_in_plan_check_and_run(tmp_path, capsys):
     p = scenario(tmp_path, "[task.durations]\nline = 0.3\n")
