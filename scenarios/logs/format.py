@@ -43,6 +43,9 @@ UNITS = {"t": "s", "fb_time": "s", "q": "rad", "qd": "rad/s", "q_cmd": "rad", "q
          "cup_x/y/z": "m", "cup_rx/ry/rz": "rad (X-Y'-Z' intrinsic Euler)", "suction": "0/1",
          "twin extras": "m, rad, mm where the name ends in _mm, 0/1 flags"}
 LOG_FORMAT_VERSION = 1
+#: The largest joint angle (rad) or speed (rad/s) a log may hold: no arm turns 160,000 times, and values near
+#: the float limit overflow every difference the checks take (a wrong column or unit).
+MAX_JOINT_VALUE = 1e6
 
 
 def _fmt(x) -> str:
@@ -404,14 +407,29 @@ def validate_log(log: Log) -> None:
             bad &= ~np.isnan(values)
         if bad.any():
             i = int(np.argmax(bad))
-            raise LogError(f"{p}: row {i} (line {i + 2}), column {col!r}: value {df[col].iloc[i]!r} "
+            raise LogError(f"{p}: row {i} (line {i + 2}), column {col!r}: value {_plain(df[col].iloc[i])!r} "
                            "is not a finite number")
+    for col in Q + QD + Q_CMD + QD_CMD:
+        if col in df.columns:
+            v = df[col].to_numpy(float)
+            big = np.abs(v) > MAX_JOINT_VALUE
+            if big.any():
+                i = int(np.argmax(big))
+                unit = UNITS[col.rsplit("_", 1)[0]]
+                raise LogError(f"{p}: row {i} (line {i + 2}), column {col!r}: {float(v[i]):.6g} {unit} is no joint "
+                               f"{'speed' if col.startswith('qd') else 'angle'} (at most {MAX_JOINT_VALUE:g} {unit} "
+                               "in size): a wrong column or unit?")
     t = df["t"].to_numpy(float)
     dt = np.diff(t)
     if np.any(dt <= 0):
         i = int(np.argmax(dt <= 0)) + 1
-        raise LogError(f"{p}: row {i} (line {i + 2}), column 't': time {t[i]!r} s does not increase "
-                       f"(previous row has {t[i - 1]!r} s)")
+        raise LogError(f"{p}: row {i} (line {i + 2}), column 't': time {float(t[i])!r} s does not increase "
+                       f"(previous row has {float(t[i - 1])!r} s)")
+
+
+def _plain(x):
+    """A cell as a person writes it: 1.5, inf, 'abc' (not np.float64(1.5))."""
+    return x.item() if hasattr(x, "item") else x
 
 
 def pd_numeric(series):

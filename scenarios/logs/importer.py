@@ -480,11 +480,12 @@ def _reading(values: dict, m: ColumnMap, idx, t, scale: float, arm) -> dict:
     beyond = bool(np.any((q < arm.q_min - 1e-9) | (q > arm.q_max + 1e-9)))
     dt = np.diff(t)
     ok = dt > 0
-    if ok.sum() >= 2:
-        speed = np.percentile(np.abs(np.diff(q, axis=0)[ok] / dt[ok, None]), 99, axis=0) / arm.v_max
-    else:
-        speed = np.zeros(N_JOINTS)
-    moved = np.degrees(q.max(axis=0) - q.min(axis=0))
+    with np.errstate(over="ignore", invalid="ignore"):  # angles near the float limit: inf, impossible either way
+        if ok.sum() >= 2:
+            speed = np.percentile(np.abs(np.diff(q, axis=0)[ok] / dt[ok, None]), 99, axis=0) / arm.v_max
+        else:
+            speed = np.zeros(N_JOINTS)
+        moved = np.degrees(q.max(axis=0) - q.min(axis=0))
     return {"beyond": beyond, "speed": float(speed.max()), "fast": int(np.argmax(speed)),
             "moved": float(moved.max()), "most": int(np.argmax(moved))}
 
@@ -546,8 +547,10 @@ def _check_joint_limits(q, idx, m: ColumnMap, arm, where: str) -> None:
     if over.any():
         r, j = np.argwhere(over)[0]
         i = int(idx[r])
+        deg = float(np.degrees(q[r, j]))
+        shown = f"{deg:.2f}" if abs(deg) < 1e6 else f"{deg:.3g}"
         raise LogImportError(f"{where}: {where.row(i)}, column {m.joints[j]!r}: joint{j + 1} = "
-                           f"{np.degrees(q[r, j]):.2f} deg is beyond its limit [{np.degrees(arm.q_min[j]):.0f}, "
+                           f"{shown} deg is beyond its limit [{np.degrees(arm.q_min[j]):.0f}, "
                            f"{np.degrees(arm.q_max[j]):.0f}] deg (wrong units? use --deg or --rad)")
 
 
@@ -633,7 +636,7 @@ def _suction_values(col, where, name, line):
     out = np.empty(len(col))
     for i, v in enumerate(col.astype(str).str.strip().str.lower()):
         if v not in mapping:
-            raise LogImportError(f"{where}: {line(i)}, column {name!r}: suction value {col.iloc[i]!r}; expected 0/1, "
+            raise LogImportError(f"{where}: {line(i)}, column {name!r}: suction value {_plain(col.iloc[i])!r}; expected 0/1, "
                                "true/false or on/off")
         out[i] = mapping[v]
     return out

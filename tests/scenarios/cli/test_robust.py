@@ -89,6 +89,37 @@ def test_plan_messages_carry_no_numpy_reprs(tmp_path, capsys):
     assert_one_line(err, "s.toml:3", "scene.blocks", "waypoint 'start'", "out of reach")
 
 
+def test_log_messages_carry_plain_numbers_and_no_overflow_warnings(tmp_path, capsys, recwarn):
+    """A log's bad time or value read "time np.float64(0.01) s", "value np.float64(inf)"; angles near the
+    float limit printed numpy's overflow RuntimeWarnings from rig check, compare and plot, and rig import
+    showed the angle with 300 digits (found by a hostile test)."""
+    head = "t,q_1,q_2,q_3,q_4,q_5,q_6\n"
+    cases = {"dup.csv": (head + "0.0,0,0,0,0,0,0\n0.01,0,0,0,0,0,0\n0.01,0,0,0,0,0,0\n",
+                         ["row 2 (line 4), column 't': time 0.01 s does not increase (previous row has 0.01 s)"]),
+             "inf.csv": (head + "0.0,0,0,0,0,0,0\n0.01,0,0,0,0,inf,0\n",
+                         ["row 1 (line 3), column 'q_5': value inf is not a finite number"]),
+             "huge.csv": (head + "".join(f"{k * 0.01:.2f},{(-1) ** k * 1e308},0,0,0,0,0\n" for k in range(50)),
+                          ["row 0 (line 2), column 'q_1': 1e+308 rad is no joint angle", "a wrong column or unit?"])}
+    for name, (text, words) in cases.items():
+        (tmp_path / name).write_text(text)
+        for argv in (["check", tmp_path / name], ["compare", tmp_path / name, tmp_path / name],
+                     ["plot", tmp_path / name, "--out", tmp_path / "p"]):
+            code, _, err = rig_main(capsys, *argv)
+            assert code == 2, (argv, err)
+            assert "np." not in assert_one_line(err, *words)
+    hw = tmp_path / "hw.csv"
+    hw.write_text("time,j1,j2,j3,j4,j5,j6,pump\n" + "".join(f"{k * 0.01:.2f},{(-1) ** k * 1e308},0,0,0,0,0,"
+                                                            f"{2 if k == 5 else 0}\n" for k in range(50)))
+    code, _, err = rig_main(capsys, "import", hw, "--out", tmp_path / "i")
+    assert code == 2
+    assert_one_line(err, "column 'j1': joint1 = 1e+308 deg is beyond its limit [-200, 200] deg")
+    hw.write_text(hw.read_text().replace("e+308", "e-3"))
+    code, _, err = rig_main(capsys, "import", hw, "--out", tmp_path / "i")
+    assert code == 2
+    assert "np." not in assert_one_line(err, "column 'pump': suction value 2; expected 0/1")
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in recwarn]
+
+
 # ----------------------------------------------------------------------------- scenario files
 def test_extends_of_a_missing_parent_names_the_file_and_line(tmp_path, capsys):
     p = tmp_path / "child.toml"
