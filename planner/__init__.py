@@ -8,7 +8,7 @@ other way round.
 from .arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from .conformance import ConformanceError, check_robot, check_robots_match
 from .errors import IKError, InputError, LimitError, PlanError, PlannerError, RobotFault
-from .ik import ik_all, ik_branches, solve, solve_near, solve_path
+from .ik import ik_all, ik_branches, solve, solve_chain, solve_near, solve_path
 from .kinematics import fk, fk_frames, jacobian, matrix_to_pose, pose_to_matrix
 from .limits import Violation, check_limits
 from .robot import Feedback, KinematicRobot, Robot
@@ -20,7 +20,7 @@ __all__ = [
     "DEFAULT_ARM", "N_JOINTS", "ArmModel",
     "PlannerError", "InputError", "IKError", "PlanError", "LimitError", "RobotFault",
     "fk", "fk_frames", "jacobian", "pose_to_matrix", "matrix_to_pose",
-    "ik_all", "ik_branches", "solve", "solve_near", "solve_path",
+    "ik_all", "ik_branches", "solve", "solve_chain", "solve_near", "solve_path",
     "Feedback", "Robot", "KinematicRobot",
     "Quintic", "SeedThreePoint", "ViaQuintic", "Dwell", "CartesianLine",
     "Task", "default_task", "build_plan", "Plan", "Samples",

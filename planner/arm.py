@@ -70,7 +70,8 @@ class ArmModel:
     def within_limits(self, q, tol: float = 1e-9) -> np.ndarray:
         """Boolean mask over the leading axes of ``q`` (``(..., 6)``): inside position limits."""
         q = np.asarray(q, dtype=float)
-        return np.all((q >= self.q_min - tol) & (q <= self.q_max + tol), axis=-1)
+        lo, hi = self.limits_with_tolerance if tol == 1e-9 else (self.q_min - tol, self.q_max + tol)
+        return np.all((q >= lo) & (q <= hi), axis=-1)
 
 
 def _deg(*values) -> np.ndarray:

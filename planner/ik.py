@@ -139,29 +139,40 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
     py = d1 - p4z
     D = (px * px + py * py - a2**2 - a3**2) / (2 * a2 * a3)
     reach2 = np.abs(D) <= 1 + 1e-12  # (2, 2, N)
-    th3 = np.arccos(_clip1(D))[:, :, None] * pm  # (2, 2, 2, N): the elbow's two signs
-    th2 = np.arctan2(py, px)[:, :, None] - np.arctan2(a3 * np.sin(th3), a2 + a3 * np.cos(th3))
+    D = _clip1(D)
+    th3_abs = np.arccos(D)
+    gamma = np.arctan2(py, px)
+    beta = np.arctan2(a3 * np.sqrt(1.0 - D * D), a2 + a3 * D)  # th2 = gamma - beta, beta's sign th3's
 
     # 5. th2 + th3 + th4 from x4 = c5 (c6 x6 - s6 y6) + s5 z6, measured in (x1, y1 = -z0)
     x4x = c5 * (c6 * x6x - s6 * y6x) + s5 * z6x
     x4y = c5 * (c6 * x6y - s6 * y6y) + s5 * z6y
     x4z = c5 * (c6 * x6z - s6 * y6z) + s5 * z6z
-    th4 = np.arctan2(-x4z, x4x * c1 + x4y * s1)[:, :, None] - th2 - th3
+    th234 = np.arctan2(-x4z, x4x * c1 + x4y * s1)
 
-    # (joint, shoulder, wrist, elbow, pose), offsets off, wrapped, then read as (N, 8, 6)
+    # the elbow's two signs: (2, 2, 2, N); th4 = th234 - th2 - th3
+    th2 = gamma[:, :, None] - pm * beta[:, :, None]
+    th3 = pm * th3_abs[:, :, None]
+    th4 = (th234 - gamma)[:, :, None] - pm * (th3_abs - beta)[:, :, None]
+
+    # each joint without its offset, wrapped and held to its limits where it has its own resolution,
+    # then laid out as (joint, shoulder, wrist, elbow, pose) and read as (N, 8, 6)
+    lo, hi = arm.limits_with_tolerance
     theta = np.empty((N_JOINTS, 2, 2, 2, n))
-    for j, th in enumerate((th1[:, None, None], th2, th3, th4, th5[:, :, None], th6[:, :, None])):
-        np.subtract(th, arm.offset[j], out=theta[j])
-    theta = _wrap(theta)
-    lo, hi = (b.reshape(N_JOINTS, 1, 1, 1, 1) for b in arm.limits_with_tolerance)
-    outside = np.any((theta < lo) | (theta > hi), axis=0)
+    outside = np.zeros((2, 2, 2, n), dtype=bool)
+    for j, (th, index) in enumerate(((th1, np.s_[:, None, None]), (th2, ...), (th3, ...), (th4, ...),
+                                     (th5, np.s_[:, :, None]), (th6, np.s_[:, :, None]))):
+        qj = _wrap(th - arm.offset[j])
+        theta[j] = qj[index]
+        outside |= ((qj < lo[j]) | (qj > hi[j]))[index]
 
     # the worst reason wins: out of reach, then joint limits, then the singularity
     reach = reach1 & reach2[:, :, None]
     status = np.where(reach, np.where(outside, JOINT_LIMITS, np.where(singular[:, None, None], WRIST_SINGULAR, OK)),
                       OUT_OF_REACH).astype(np.int8).reshape(N_BRANCHES, n)
     theta = theta.reshape(N_JOINTS, N_BRANCHES, n)
-    theta[:, status == OUT_OF_REACH] = np.nan
+    if not reach.all():
+        theta[:, status == OUT_OF_REACH] = np.nan
     return theta.transpose(2, 1, 0), status.T
 
 
@@ -276,6 +287,33 @@ def solve_near(pose, q_prev, arm: ArmModel = DEFAULT_ARM, *, allow_singular: boo
         raise InputError(f"solve_near(pose): expects one pose, got {T.shape[0]}; use solve_path for a sequence")
     q, status = ik_branches(T, arm, float(q_prev[5]))
     return _nearest(T, q[0], status[0], q_prev, arm, allow_singular)
+
+
+def solve_chain(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, allow_singular: bool = True) -> np.ndarray:
+    """Each pose's solution closest to the one before it (the first's to ``q_prev``), ``(K, 6)``.
+
+    What :func:`solve_near` called pose by pose gives, in one IK call: waypoints that follow each
+    other. Raises :class:`IKError` for the first pose with no solution, its ``index`` set.
+    """
+    q_prev = np.asarray(q_prev, dtype=float)
+    if q_prev.shape != (N_JOINTS,):
+        raise InputError(f"solve_chain(q_prev): expected shape (6,), got {q_prev.shape}")
+    T, _ = as_transforms(poses, "solve_chain(poses)")
+    ref6 = float(q_prev[5])
+    q_all, status = ik_branches(T, arm, ref6)
+    out = np.empty((T.shape[0], N_JOINTS))
+    prev = q_prev
+    for k in range(T.shape[0]):
+        q_k, status_k = q_all[k], status[k]
+        if prev[5] != ref6 and np.any(status_k == WRIST_SINGULAR):
+            # joint 6 at the singularity keeps the previous waypoint's value: solve this one with it
+            q_k, status_k = (a[0] for a in ik_branches(T[k:k + 1], arm, float(prev[5])))
+        try:
+            out[k] = prev = _nearest(T[k:k + 1], q_k, status_k, prev, arm, allow_singular)
+        except IKError as e:
+            e.index = k
+            raise
+    return out
 
 
 def _nearest(T: np.ndarray, q: np.ndarray, status: np.ndarray, q_prev: np.ndarray, arm: ArmModel,

@@ -67,21 +67,32 @@ def fk(q, arm: ArmModel = DEFAULT_ARM) -> np.ndarray:
     return T[0] if single else T
 
 
+def _rotations_last(ang: np.ndarray) -> np.ndarray:
+    """Intrinsic X-Y'-Z' Euler angles ``(N, 3)`` -> rotation matrices laid out ``(3, 3, N)``.
+
+    The pose index last, so each entry is one pass over N contiguous values (written the other way,
+    every pass strides over 3 x 3 matrices and costs twice as much).
+    """
+    at = np.ascontiguousarray(ang.T)
+    (cx, cy, cz), (sx, sy, sz) = np.cos(at), np.sin(at)
+    R = np.empty((3, 3, ang.shape[0]))
+    sxsy, cxsy = sx * sy, cx * sy
+    R[0, 0] = cy * cz
+    R[0, 1] = -cy * sz
+    R[0, 2] = sy
+    R[1, 0] = cx * sz + sxsy * cz
+    R[1, 1] = cx * cz - sxsy * sz
+    R[1, 2] = -sx * cy
+    R[2, 0] = sx * sz - cxsy * cz
+    R[2, 1] = sx * cz + cxsy * sz
+    R[2, 2] = cx * cy
+    return R
+
+
 def euler_xyz_to_matrix(angles) -> np.ndarray:
     """Intrinsic X-Y'-Z' Euler angles ``(N, 3)`` -> rotation matrices ``(N, 3, 3)``."""
     ang, single = as_batch(angles, 3, "euler_xyz_to_matrix(angles)")
-    cx, cy, cz = np.cos(ang).T
-    sx, sy, sz = np.sin(ang).T
-    R = np.empty((ang.shape[0], 3, 3))
-    R[:, 0, 0] = cy * cz
-    R[:, 0, 1] = -cy * sz
-    R[:, 0, 2] = sy
-    R[:, 1, 0] = cx * sz + sx * sy * cz
-    R[:, 1, 1] = cx * cz - sx * sy * sz
-    R[:, 1, 2] = -sx * cy
-    R[:, 2, 0] = sx * sz - cx * sy * cz
-    R[:, 2, 1] = sx * cz + cx * sy * sz
-    R[:, 2, 2] = cx * cy
+    R = np.ascontiguousarray(_rotations_last(ang).transpose(2, 0, 1))
     return R[0] if single else R
 
 
@@ -109,10 +120,11 @@ def matrix_to_euler_xyz(R) -> np.ndarray:
 def pose_to_matrix(pose) -> np.ndarray:
     """Poses ``[x, y, z, rx, ry, rz]`` ``(N, 6)`` -> homogeneous transforms ``(N, 4, 4)``."""
     p, single = as_batch(pose, 6, "pose_to_matrix(pose)")
-    T = np.zeros((p.shape[0], 4, 4))
-    T[:, :3, :3] = euler_xyz_to_matrix(p[:, 3:])
-    T[:, :3, 3] = p[:, :3]
-    T[:, 3, 3] = 1.0
+    T = np.zeros((4, 4, p.shape[0]))
+    T[:3, :3] = _rotations_last(p[:, 3:])
+    T[:3, 3] = p[:, :3].T
+    T[3, 3] = 1.0
+    T = np.ascontiguousarray(T.transpose(2, 0, 1))
     return T[0] if single else T
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from .arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from .errors import IKError, InputError, PlanError
-from .ik import solve_near
+from .ik import solve_chain
 from .limits import check_limits, raise_if_violated
 from .trajectory import CartesianLine, Dwell, Quintic, SeedThreePoint, ViaQuintic
 
@@ -225,6 +225,8 @@ class Samples:
     segment_names: list
     control_period: float
 
+    ARRAYS = ("t", "q", "qd", "qdd", "suction", "segment", "block")
+
     def __len__(self) -> int:
         return self.t.size
 
@@ -243,24 +245,44 @@ class Plan:
     task: Task
     arm: ArmModel
     lines: list  # the CartesianLine of each block
+    #: the last sampling and what it was of (the period and the segments), so the sampling the limit
+    #: check of build_plan did is not done again by the caller that runs the plan at the same period
+    _sampled: tuple = field(default=(None, None, None), repr=False, compare=False)
 
     @property
     def duration(self) -> float:
         return self.segments[-1].t1
 
     def sample(self, control_period: float = 0.01) -> Samples:
-        """Sample every segment at ``control_period`` seconds (last sample at the very end)."""
+        """Sample every segment at ``control_period`` seconds (last sample at the very end).
+
+        Each call returns arrays of its own (a caller may change them); sampling the same plan at the
+        same period again copies the last sampling rather than evaluating every segment again.
+        """
         dt = float(control_period)
         if not (np.isfinite(dt) and dt > 0):
             raise InputError(f"Plan.sample(control_period): must be > 0 s, got {control_period}")
+        key = tuple(self.segments)  # held, so "the same segments" is identity, not a reused id
+        last_dt, last_key, last = self._sampled
+        if last_dt == dt and last_key is not None and len(last_key) == len(key) and all(
+                a is b for a, b in zip(last_key, key)):
+            return dataclasses.replace(last, **{k: getattr(last, k).copy() for k in Samples.ARRAYS},
+                                       segment_names=list(last.segment_names))
+        samples = self._evaluate(dt)
+        self._sampled = (dt, key, dataclasses.replace(
+            samples, **{k: getattr(samples, k).copy() for k in Samples.ARRAYS}))
+        return samples
+
+    def _evaluate(self, dt: float) -> Samples:
         n = int(np.floor(self.duration / dt + 1e-9))
         t = np.arange(n + 1) * dt
         starts = np.array([s.t0 for s in self.segments])
         idx = np.clip(np.searchsorted(starts, t + 1e-12, side="right") - 1, 0, len(self.segments) - 1)
         q, qd, qdd = (np.empty((t.size, N_JOINTS)) for _ in range(3))
+        bounds = np.searchsorted(idx, np.arange(len(self.segments) + 1))  # idx is sorted: a slice each
         for i, seg in enumerate(self.segments):
-            m = idx == i
-            if m.any():
+            m = slice(bounds[i], bounds[i + 1])
+            if m.start < m.stop:
                 q[m], qd[m], qdd[m] = seg.traj.evaluate(t[m] - seg.t0)
         suction = np.array([s.suction for s in self.segments])[idx]
         block = np.array([s.block for s in self.segments])[idx]
@@ -315,10 +337,17 @@ def via_time_fraction(q0, qm, q1, fraction: float | None) -> float:
     return float(np.clip(a / (a + b), 0.25, 0.75)) if a + b > 0 else 0.5
 
 
-def _ik(task: Task, name: str, block: int, xyz, q_prev, arm: ArmModel, yaw=None) -> np.ndarray:
+def _ik_chain(task: Task, block: int, waypoints: list, q_prev, arm: ArmModel) -> list:
+    """Joint angles of ``waypoints`` (``(name, xyz, yaw)`` each), each solved near the one before it.
+
+    One IK call for them all (:func:`planner.ik.solve_chain`); a waypoint with no solution is
+    named in the :class:`PlanError`, with its block.
+    """
+    poses = np.array([task.pose(xyz, yaw) for _, xyz, yaw in waypoints])
     try:
-        return solve_near(task.pose(xyz, yaw), q_prev, arm)
+        return list(solve_chain(poses, q_prev, arm))
     except IKError as e:
+        name, xyz, _ = waypoints[e.index]
         err = PlanError(f"block {block}: waypoint {name!r} at ({', '.join(f'{float(x):.4f}' for x in xyz)}) m: {e}")
         err.block, err.waypoint = block, name  # the facts, for a caller that points at its own copy of the task
         raise err from e
@@ -393,18 +422,18 @@ def _block_waypoints(task: Task, arm: ArmModel, b: int, px: float, py: float, q0
     Returns ``(wp, line)``: ``wp`` maps q0, start, lift, A, B, lay, end (lift
     and lay where used) to joint angles; A and B are the line's own ends.
     """
-    wp = {"q0": q0}
-    wp["start"] = _ik(task, "start", b, (px, py, task.pick_z), q0, arm)
+    to_a = [("start", (px, py, task.pick_z), None)]
     if task.uses("lift", b):
-        wp["lift"] = _ik(task, "lift", b, (px, py, task.pick_z + task.lift_height), wp["start"], arm)
-    wp["A"] = _ik(task, "A", b, task.slot_a, wp.get("lift", wp["start"]), arm)
+        to_a.append(("lift", (px, py, task.pick_z + task.lift_height), None))
+    to_a.append(("A", task.slot_a, None))
+    wp = {"q0": q0, **dict(zip((name for name, _, _ in to_a), _ik_chain(task, b, to_a, q0, arm)))}
     line = _line(task, arm, b, wp["A"])
     wp["A"], wp["B"] = line.q_samples[0], line.q_samples[-1]
     end_xyz = _end_xyz(task, b)
+    to_end = [("end", end_xyz, task.place_yaw)]
     if task.uses("lay", b):
-        wp["lay"] = _ik(task, "lay", b, (end_xyz[0], end_xyz[1], end_xyz[2] + task.lay_height), wp["B"], arm,
-                        yaw=task.place_yaw)
-    wp["end"] = _ik(task, "end", b, end_xyz, wp.get("lay", wp["B"]), arm, yaw=task.place_yaw)
+        to_end.insert(0, ("lay", (end_xyz[0], end_xyz[1], end_xyz[2] + task.lay_height), task.place_yaw))
+    wp.update(zip((name for name, _, _ in to_end), _ik_chain(task, b, to_end, wp["B"], arm)))
     return wp, line
 
 

@@ -43,12 +43,8 @@ def _row(t: float, order: int) -> np.ndarray:
 
 def _poly_eval(coeffs: np.ndarray, t: np.ndarray):
     """Evaluate ``coeffs`` ``(6, J)`` (ascending powers) at ``t`` ``(K,)`` -> three ``(K, J)``."""
-    t = t[:, None]
-    c = coeffs
-    q = ((((c[5] * t + c[4]) * t + c[3]) * t + c[2]) * t + c[1]) * t + c[0]
-    qd = (((5 * c[5] * t + 4 * c[4]) * t + 3 * c[3]) * t + 2 * c[2]) * t + c[1]
-    qdd = ((20 * c[5] * t + 12 * c[4]) * t + 6 * c[3]) * t + 2 * c[2]
-    return q, qd, qdd
+    V = np.vander(t, 6, increasing=True)  # [1, t, ..., t^5]: three small matrix products, not 15 passes
+    return V @ coeffs, V[:, :5] @ (_FACT[1, 1:, None] * coeffs[1:]), V[:, :4] @ (_FACT[2, 2:, None] * coeffs[2:])
 
 
 def _joint_vec(name: str, v, default=0.0) -> np.ndarray:
@@ -228,7 +224,7 @@ class CartesianLine:
         T0, _ = as_transforms(start, "CartesianLine(start)")
         T1, _ = as_transforms(end, "CartesianLine(end)")
         T0, T1 = T0[0], T1[0]
-        if not np.allclose(T0[:3, :3], T1[:3, :3], atol=1e-9):
+        if not np.all(np.abs(T0[:3, :3] - T1[:3, :3]) <= 1e-9 + 1e-5 * np.abs(T1[:3, :3])):  # np.allclose's test
             raise InputError("CartesianLine: start and end orientations differ; a line holds the orientation")
         self.p0, self.p1 = T0[:3, 3].copy(), T1[:3, 3].copy()
         self.length = float(np.linalg.norm(self.p1 - self.p0))
@@ -238,8 +234,9 @@ class CartesianLine:
         self.path = solve_path(poses, q_prev, arm, max_step=max_joint_step, on_unreachable=on_unreachable)
         self.q_samples = self.path.q
         self.max_step = self.path.max_step
-        self._dq_ds = np.gradient(self.q_samples, self.s, axis=0, edge_order=2)
-        self._d2q_ds2 = np.gradient(self._dq_ds, self.s, axis=0, edge_order=2)
+        h = 1.0 / (n - 1)  # the s grid is uniform: np.gradient's uniform formula is 4x cheaper than its general one
+        self._dq_ds = np.gradient(self.q_samples, h, axis=0, edge_order=2)
+        self._d2q_ds2 = np.gradient(self._dq_ds, h, axis=0, edge_order=2)
 
     def time_law_eval(self, t):
         """``s, sdot, sddot`` at times ``t`` ``(K,)``."""

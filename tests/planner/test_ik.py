@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from helpers import random_q, wrap
-from planner import DEFAULT_ARM, IKError, InputError, fk, ik_all, ik_branches, solve, solve_near, solve_path
+from planner import DEFAULT_ARM, IKError, InputError, fk, ik_all, ik_branches, solve, solve_chain, solve_near, solve_path
 from planner.ik import JOINT_LIMITS, OK, WRIST_SINGULAR, joint_alternatives
 
 CUP_DOWN = [np.pi, 0.0, -np.pi / 2]
@@ -232,3 +232,27 @@ def test_path_through_the_wrist_singularity_is_refused_as_a_branch_flip():
     with pytest.raises(IKError, match="sample 11 of 21 cannot stay on branch") as e:
         solve_path(fk(q), q[0])
     assert e.value.reason == "branch_flip" and e.value.index == 11
+
+
+def test_solve_chain_is_solve_near_pose_by_pose(rng):
+    # random waypoints, three of them on the wrist singularity (q5 = -90 deg), where joint 6 comes
+    # from the waypoint before (so it keeps its value there): the chain must give what solve_near
+    # called in turn gives
+    q = np.radians([10, 30, 40, -20, -60, 23]) + np.cumsum(rng.uniform(-0.05, 0.05, (12, 6)), axis=0)
+    for k in (3, 4, 9):
+        q[k, 4], q[k, 5] = -np.pi / 2, q[k - 1, 5]
+    T = fk(q)
+    q_prev = q[0] + 0.05
+    expected, prev = [], q_prev
+    for Tk in T:
+        prev = solve_near(Tk, prev)
+        expected.append(prev)
+    assert np.array_equal(solve_chain(T, q_prev), np.array(expected))
+
+
+def test_solve_chain_names_the_waypoint_it_cannot_solve():
+    T = fk(np.radians([[10, 20, 30, 40, -60, 25], [0, 0, 0, 0, -60, 0]]))
+    T[1, :3, 3] = [2.0, 0.0, 0.1]  # 2 m out: no arm reaches it
+    with pytest.raises(IKError, match="out of reach") as e:
+        solve_chain(T, np.zeros(6))
+    assert e.value.index == 1 and e.value.reason == "out_of_reach"
