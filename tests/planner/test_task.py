@@ -232,3 +232,19 @@ def test_a_waypoint_out_of_reach_carries_its_name_and_block_as_fields():
         build_plan(default_task().replace(lift_height=10.0))
     assert (e.value.waypoint, e.value.block) == ("lift", 1)
     assert "np.float64" not in str(e.value) and "10.1500" in str(e.value)
+
+
+def test_sampling_again_gives_the_same_samples_in_arrays_of_their_own():
+    # build_plan's check sampled the plan; the caller's sampling at that period reuses it
+    plan = build_plan()
+    a = plan.sample(DT)
+    a.q[:] = 0.0
+    a.suction[:] = False
+    b = plan.sample(DT)
+    fresh = build_plan(check=False).sample(DT)
+    assert np.array_equal(b.q, fresh.q) and np.array_equal(b.suction, fresh.suction)
+    assert b.segment_names == fresh.segment_names
+    # a new period, or other segments, is sampled anew
+    assert len(plan.sample(DT / 2)) == 2 * len(b) - 1
+    plan.segments = plan.segments[:-1]
+    assert plan.sample(DT).t[-1] < b.t[-1]
