@@ -112,7 +112,8 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
     p5x, p5y, p5z = p6x - d6 * z6x, p6y - d6 * z6y, p6z - d6 * z6z
     r = np.sqrt(p5x * p5x + p5y * p5y)
     reach1 = r >= abs(d4) - 1e-12
-    alpha = np.arcsin(_clip1(d4 / np.where(r > 0, r, 1.0)))
+    # NaN where the wrist centre is out of reach: it runs through every joint of those branches
+    alpha = np.arcsin(np.where(reach1, _clip1(d4 / np.where(r > 0, r, 1.0)), np.nan))
     th1 = np.arctan2(p5y, p5x) - pm * alpha - np.array([[0.0], [np.pi]])  # (2, N)
     c1, s1 = np.cos(th1), np.sin(th1)  # x1 = (c1, s1, 0), z1 = (-s1, c1, 0)
 
@@ -139,7 +140,9 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
     py = d1 - p4z
     D = (px * px + py * py - a2**2 - a3**2) / (2 * a2 * a3)
     reach2 = np.abs(D) <= 1 + 1e-12  # (2, 2, N)
-    D = _clip1(D)
+    D = np.where(reach2, _clip1(D), np.nan)  # NaN through th2, th3, th4 where out of reach ...
+    hole = 0.0 * D  # ... and th1, th5, th6 as they join the (2, 2, N) arrays (adding +-0 changes no number)
+    th1, th5, th6 = th1[:, None] + hole, th5 + hole, th6 + hole
     th3_abs = np.arccos(D)
     gamma = np.arctan2(py, px)
     beta = np.arctan2(a3 * np.sqrt(1.0 - D * D), a2 + a3 * D)  # th2 = gamma - beta, beta's sign th3's
@@ -150,19 +153,23 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
     x4z = c5 * (c6 * x6z - s6 * y6z) + s5 * z6z
     th234 = np.arctan2(-x4z, x4x * c1 + x4y * s1)
 
-    # the elbow's two signs: (2, 2, 2, N); th4 = th234 - th2 - th3
-    th2 = gamma[:, :, None] - pm * beta[:, :, None]
-    th3 = pm * th3_abs[:, :, None]
-    th4 = (th234 - gamma)[:, :, None] - pm * (th3_abs - beta)[:, :, None]
+    # the joints without their offsets, each where it has its own resolution; the elbow's two signs
+    # make th2, th3, th4 (2, 2, 2, N), and th4 = th234 - th2 - th3
+    off = arm.offset
+    qs = ((th1 - off[0], np.s_[:, :, None]),
+          ((gamma - off[1])[:, :, None] - pm * beta[:, :, None], ...),
+          (pm * th3_abs[:, :, None] - off[2], ...),
+          ((th234 - gamma - off[3])[:, :, None] - pm * (th3_abs - beta)[:, :, None], ...),
+          (th5 - off[4], np.s_[:, :, None]),
+          (th6 - off[5], np.s_[:, :, None]))
 
-    # each joint without its offset, wrapped and held to its limits where it has its own resolution,
-    # then laid out as (joint, shoulder, wrist, elbow, pose) and read as (N, 8, 6)
+    # each wrapped and held to its limits at that resolution, then laid out as (joint, shoulder,
+    # wrist, elbow, pose) and read as (N, 8, 6)
     lo, hi = arm.limits_with_tolerance
     theta = np.empty((N_JOINTS, 2, 2, 2, n))
     outside = np.zeros((2, 2, 2, n), dtype=bool)
-    for j, (th, index) in enumerate(((th1, np.s_[:, None, None]), (th2, ...), (th3, ...), (th4, ...),
-                                     (th5, np.s_[:, :, None]), (th6, np.s_[:, :, None]))):
-        qj = _wrap(th - arm.offset[j])
+    for j, (qj, index) in enumerate(qs):
+        qj = _wrap_in_place(qj)
         theta[j] = qj[index]
         outside |= ((qj < lo[j]) | (qj > hi[j]))[index]
 
@@ -170,10 +177,16 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
     reach = reach1 & reach2[:, :, None]
     status = np.where(reach, np.where(outside, JOINT_LIMITS, np.where(singular[:, None, None], WRIST_SINGULAR, OK)),
                       OUT_OF_REACH).astype(np.int8).reshape(N_BRANCHES, n)
-    theta = theta.reshape(N_JOINTS, N_BRANCHES, n)
-    if not reach.all():
-        theta[:, status == OUT_OF_REACH] = np.nan
-    return theta.transpose(2, 1, 0), status.T
+    return theta.reshape(N_JOINTS, N_BRANCHES, n).transpose(2, 1, 0), status.T
+
+
+def _wrap_in_place(x: np.ndarray) -> np.ndarray:
+    """:func:`_wrap` of an array the caller gives up: one temporary instead of four."""
+    k = x - np.pi
+    k /= 2 * np.pi
+    np.ceil(k, out=k)
+    k *= 2 * np.pi
+    return np.subtract(x, k, out=x)
 
 
 def _usable(status: np.ndarray, allow_singular: bool) -> np.ndarray:
