@@ -320,6 +320,13 @@ def port_class(sdk):
     return WaitingPortHandler
 
 
+def _state_of(d: bytes) -> list:
+    """``[position, velocity, load, 0]`` (raw, signed) from the ``STATE_LEN`` bytes read at ``ADDR_LOAD``;
+    the last is the alarm, filled in after the read."""
+    return [int.from_bytes(d[6:10], "little", signed=True), int.from_bytes(d[2:6], "little", signed=True),
+            int.from_bytes(d[0:2], "little", signed=True), 0]
+
+
 class DynamixelDriver(BusDriver):
     """Protocol 2.0 through ``dynamixel_sdk``: PortHandler, PacketHandler(2.0), GroupSyncWrite of Goal
     Position, GroupSyncRead of Present Load..Position (its status packets read with the SDK's readRx, so
@@ -470,9 +477,7 @@ class DynamixelDriver(BusDriver):
         self._fast_run = 0
         out, alerts = {}, []
         for k, i in zip(range(0, len(d), step), ids):
-            out[i] = [int.from_bytes(d[k + 8:k + 12], "little", signed=True),
-                      int.from_bytes(d[k + 4:k + 8], "little", signed=True),
-                      int.from_bytes(d[k + 2:k + 4], "little", signed=True), 0]
+            out[i] = _state_of(d[k + 2:k + 2 + STATE_LEN])  # after ERR and ID
             if d[k] & ALERT:
                 alerts.append(i)
         return self._with_alarms(out, alerts)
@@ -490,9 +495,7 @@ class DynamixelDriver(BusDriver):
             except BusFailure as e:  # the packets of this read not taken yet may still come: the next read skips them
                 self.read_failed(len(ids) - k - (e.kind != "servo_silent"), e)
                 raise
-            d = bytes(data)
-            out[i] = [int.from_bytes(d[6:10], "little", signed=True), int.from_bytes(d[2:6], "little", signed=True),
-                      int.from_bytes(d[0:2], "little", signed=True), 0]
+            out[i] = _state_of(bytes(data))
             if error & ALERT:
                 alerts.append(i)
         return self._with_alarms(out, alerts)
