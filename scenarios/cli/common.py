@@ -93,16 +93,15 @@ def refuse_overwrite(outputs, inputs, flag: str = "--out") -> None:
                            "file or folder")
 
 
-def output_file(path, flag: str):
-    """``path`` as a file to write (``flag`` names the option): LogError (exit 2) for an empty name or an
-    existing folder, before any work is done."""
+def output_file(path, flag: str) -> None:
+    """Check ``path`` (None: the option was not given) can be a file to write (``flag`` names the option):
+    LogError (exit 2) for an empty name or an existing folder, before any work is done."""
     from ..errors import LogError
 
     if path is None:
-        return None
+        return
     if str(path).strip() in ("", "."):
         raise LogError(f"{flag}: expected a file name, got an empty one")
     if Path(path).is_dir():
         raise LogError(f"{flag} {path}: that is a folder; give a file name (in it, e.g. {Path(path) / 'out'})")
-    return path
 

@@ -77,6 +77,8 @@ written as TOML); this one runs a calibration and reports it.
 """
 from __future__ import annotations
 
+import math
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -198,9 +200,6 @@ def calibrate(log: Log | str | Path, params, *, profile="nominal", scene=None, p
             raise CalibrationError(f"calibrate: {name} must be a whole number >= 1, got {v!r}")
     if time_limit is not None and not time_limit > 0:
         raise CalibrationError(f"calibrate: time_limit must be > 0 s, got {time_limit!r}")
-    import math
-    import os
-
     if workers > 4 * (os.cpu_count() or 1):
         raise CalibrationError(f"calibrate: workers {workers}: this machine has {os.cpu_count()} cores; each worker "
                                "is a process replaying the log, give at most a few per core")
@@ -362,8 +361,6 @@ def _leave_unpinned_limits(F: _Fit, out, start, is_tau, notes: list) -> None:
     reached, and goes back to the profile's value where that is higher (a
     replay then gives the fitted twin's motion as written).
     """
-    from .calibrate_fit import BudgetSpent
-
     back = []
     for i in np.flatnonzero(is_tau):
         why = out.reasons[i]
