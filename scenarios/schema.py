@@ -12,7 +12,8 @@ A scenario says what to run and what must hold::
     [task]                        # planner.Task fields; the layout defaults come from [scene]
     [task.durations]              # seconds per arrow: to_start, grip, to_a, line, to_end, release, to_q0
     [timing]                      # control_period (s), physics_step (s)
-    [backend]                     # kind = "twin" | "kinematic" | "serial" | "dynamixel" | "feetech", port, gui
+    [backend]                     # kind = "twin" | "kinematic" | "serial" | "dynamixel" | "feetech", port,
+                                  # gui (PyBullet's window: kind "twin" only)
     [backend.bus]                 # a servo bus's description (kind "dynamixel"/"feetech"): baud, joint1..6,
                                   # suction (hardware.bus.description; docs/servo-buses.md)
     [expect]                      # metric = "<= 2", "== 0", ">= 10", "in [10, 20]", or true/false
@@ -206,6 +207,7 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     """
     path = find_scenario(name_or_path)
     data, files, owners = _resolve(path)
+    file_backend = data.get("backend")  # as the files have it: a sweep's backend override is the sweep's own
     if overrides:
         data = merge_tables(data, overrides)
     last = TomlFile(path)
@@ -237,6 +239,7 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     control_period, physics_step = _timing(data.get("timing", {}), err)
     backend = _backend(data.get("backend", {}), err)
     backend["bus"] = _bus(data.get("backend", {}), backend, owners, last, err)
+    _gui_needs_twin(file_backend, owners, err)
     scn = Scenario(path=path, name=name, description=desc, data=data, task=None,
                    control_period=control_period, physics_step=physics_step, backend=backend,
                    expect=[], chain=files)
@@ -306,6 +309,21 @@ def _backend(b: dict, err) -> dict:
     if out["timeout"] is not None:
         _positive(out["timeout"], "backend.timeout", err)
     return out
+
+
+def _gui_needs_twin(b, owners: dict, err) -> None:
+    """``gui = true`` with a ``kind`` other than the twin: the GUI is PyBullet's, no other backend has one to
+    open, and the run would go headless without a word. ``b`` is the files' ``[backend]`` (before any
+    override), so the file that says both is the one refused."""
+    if not isinstance(b, dict) or b.get("gui") is not True:
+        return
+    kind = b.get("kind", "twin")
+    if kind == "twin":
+        return
+    gui_file, kind_file = owners.get("backend.gui"), owners.get("backend.kind")
+    where = f" ({kind_file.path}: backend.kind)" if kind_file is not None and kind_file is not gui_file else ""
+    raise err("backend.gui", f"gui = true opens the twin's PyBullet window, and kind {kind!r}{where} has none: "
+                             'set kind = "twin", or drop gui')
 
 
 def _bus(b: dict, backend: dict, owners: dict, last, err):

@@ -156,6 +156,11 @@ def cmd_run(args) -> int:
             f"the scenario's backend {kind!r} ({scn.path}: backend.kind)"
         raise ScenarioError(f"--gui opens the twin's PyBullet window, and {given} has none: drop --gui, or run "
                             "--backend twin")
+    if scn.backend["gui"] and kind != "twin":  # the file asks for the twin's GUI (its loader saw kind twin)
+        given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk else \
+            f"backend.kind {kind!r}"
+        raise scenario_key_error(scn, "backend.gui", f"gui = true opens the twin's PyBullet window, and {given} "
+                                                     "has none: run it on the twin, or set gui = false")
     if kind == "vendor":
         robot, backend = vendor_robot(args, scn), "vendor"
     outcome = run_scenario(scn, backend=backend, port=args.port, out=args.out, gui=args.gui,
@@ -164,6 +169,21 @@ def cmd_run(args) -> int:
     if args.junit:
         print(f"JUnit report: {write_junit(outcome, args.junit)}")
     return EXIT_OK if outcome.passed else EXIT_FAIL
+
+
+def scenario_key_error(scn, key: str, message: str):
+    """A :class:`ScenarioFileError` on ``key`` (``a.b``), naming the file of ``scn``'s chain that sets it last
+    (the one whose value won the merge) and its line."""
+    from ..tomlfile import TomlFile
+
+    for path in reversed(scn.chain):
+        rd = TomlFile(path)
+        d = rd.data
+        for part in key.split("."):
+            d = d.get(part) if isinstance(d, dict) else None
+        if d is not None:
+            return rd.error(key, message)
+    return TomlFile(scn.path).error(key, message)
 
 
 class SdkError(ScenarioError):

@@ -382,6 +382,39 @@ def test_gui_with_a_backend_that_has_none_is_refused_naming_both(tmp_path, capsy
     assert not (tmp_path / "g").exists()
 
 
+def test_a_scenario_gui_on_a_backend_that_has_none_is_refused_naming_the_file_and_key(tmp_path, capsys):
+    """[backend] gui = true with kind kinematic, or with --backend kinematic / --sdk, ran headless without a
+    word: only the --gui flag was refused (found by a hostile test)."""
+    from scenarios.errors import ScenarioFileError
+    from scenarios.schema import load_scenario
+
+    p = scenario(tmp_path, '[backend]\nkind = "kinematic"\ngui = true\n')
+    for cmd in (["run", p, "--out", tmp_path / "g", "--quiet"], ["plan", p]):  # the file contradicts itself
+        code, _, err = rig_main(capsys, *cmd)
+        assert code == 2, cmd
+        assert_one_line(err, f"{p}:4: backend.gui: gui = true opens the twin's PyBullet window",
+                        "kind 'kinematic' has none", 'set kind = "twin", or drop gui')
+    parent = scenario(tmp_path, '[backend]\nkind = "kinematic"\n', name="parent.toml")
+    child = tmp_path / "child.toml"
+    child.write_text('extends = "parent.toml"\n[backend]\ngui = true\n', encoding="utf-8")
+    with pytest.raises(ScenarioFileError) as ei:
+        load_scenario(child)
+    assert (ei.value.path, ei.value.key, ei.value.line) == (child, "backend.gui", 3)
+    assert f"kind 'kinematic' ({parent}: backend.kind) has none" in str(ei.value)
+    # a sweep's backend override is the sweep's, not the file's: the base still loads
+    assert load_scenario(scenario(tmp_path, "[backend]\ngui = true\n", name="t.toml"),
+                         overrides={"backend": {"kind": "kinematic"}}).backend["kind"] == "kinematic"
+
+    twin_gui = scenario(tmp_path, "[backend]\ngui = true\n", name="twin_gui.toml")
+    for flags, given in ((["--backend", "kinematic"], "--backend kinematic"),
+                         (["--sdk", "lab_sdk:connect"], "--sdk lab_sdk:connect (the vendor backend)")):
+        code, _, err = rig_main(capsys, "run", twin_gui, *flags, "--out", tmp_path / "g", "--quiet")
+        assert code == 2, flags
+        assert_one_line(err, f"{twin_gui}:3: backend.gui: gui = true opens the twin's PyBullet window",
+                        f"and {given} has none", "set gui = false")
+    assert not (tmp_path / "g").exists()
+
+
 def test_a_run_refused_before_its_first_tick_is_an_incomplete_log_for_check_and_compare(tmp_path, capsys):
     from planner import KinematicRobot, RobotFault
     from scenarios.runner import run_scenario
