@@ -219,9 +219,7 @@ def joint_alternatives(q, arm: ArmModel = DEFAULT_ARM) -> np.ndarray:
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     out = [q]
-    for j in range(N_JOINTS):
-        if arm.q_max[j] - arm.q_min[j] <= 2 * np.pi:
-            continue
+    for j in np.flatnonzero(arm.q_max - arm.q_min > 2 * np.pi).tolist():  # the joints with more than a turn
         grown = []
         for cand in out:
             for k in (-1, 1):
@@ -383,7 +381,7 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
         q_all, status = ik_branches(T, arm, float(first[5]))
     # which branch produced ``first`` (up to a 2 pi shift of a joint)
     diff = np.abs(_wrap(q_all[0] - first))
-    branch = int(np.nanargmin(np.where(_usable(status[0], True), diff.max(axis=1), np.inf)))
+    branch = int(np.argmin(np.where(_usable(status[0], True), diff.max(axis=1), np.inf)))  # usable: no NaN
     q = q_all[:, branch, :].copy()
     held = []
     bad = np.flatnonzero(~_usable(status[:, branch], True))

@@ -32,13 +32,13 @@ _FACT = np.array([[np.prod(np.arange(k - order + 1, k + 1)) if k >= order else 0
                    for k in range(6)] for order in range(6)], dtype=float)
 
 
+_FACT_ROWS = _FACT.tolist()
+
+
 def _row(t: float, order: int) -> np.ndarray:
     """Row of the monomial basis ``[1, t, ..., t^5]`` differentiated ``order`` times at ``t``."""
-    powers = np.arange(6) - order
-    out = np.zeros(6)
-    ok = powers >= 0
-    out[ok] = _FACT[order, ok] * float(t) ** powers[ok]
-    return out
+    t, fact = float(t), _FACT_ROWS[order]
+    return np.array([fact[k] * t ** (k - order) if k >= order else 0.0 for k in range(6)])
 
 
 def _poly_eval(coeffs: np.ndarray, t: np.ndarray):
