@@ -49,8 +49,14 @@ _ALPHA = (-np.pi / 2, 0.0, 0.0, np.pi / 2, np.pi / 2, 0.0)
 _FIRST_SECOND = np.array([[1.0], [-1.0]])
 
 
+#: the arms whose structure was found right, by id (each held, so its id is not reused while in here)
+_STRUCTURE_OK: dict = {}
+
+
 def _check_structure(arm: ArmModel) -> None:
-    # in plain floats, with np.allclose's tolerances: this runs on every IK call, a single pose's too
+    if _STRUCTURE_OK.get(id(arm)) is arm:  # every IK call, a single pose's too, asks
+        return
+    # in plain floats, with np.allclose's tolerances
     a, d = arm.a.tolist(), arm.d.tolist()
     ok = (all(abs(x - y) <= 1e-8 + 1e-5 * abs(y) for x, y in zip(arm.alpha.tolist(), _ALPHA))
           and a[0] == 0 and not any(a[3:]) and not any(d[1:3]) and a[1] > 0 and a[2] > 0)
@@ -59,6 +65,9 @@ def _check_structure(arm: ArmModel) -> None:
             f"closed-form IK: arm {arm.name!r} does not have the UR-like structure it solves "
             "(alpha = [-pi/2, 0, 0, pi/2, pi/2, 0], a1 = a4 = a5 = a6 = 0, d2 = d3 = 0, a2, a3 > 0)"
         )
+    if len(_STRUCTURE_OK) >= 64:  # a sweep over arm models: keep the memory bounded
+        _STRUCTURE_OK.clear()
+    _STRUCTURE_OK[id(arm)] = arm
 
 
 def _clip1(x: np.ndarray) -> np.ndarray:
@@ -153,25 +162,20 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
     x4z = c5 * (c6 * x6z - s6 * y6z) + s5 * z6z
     th234 = np.arctan2(-x4z, x4x * c1 + x4y * s1)
 
-    # the joints without their offsets, each where it has its own resolution; the elbow's two signs
-    # make th2, th3, th4 (2, 2, 2, N), and th4 = th234 - th2 - th3
-    off = arm.offset
-    qs = ((th1 - off[0], np.s_[:, :, None]),
-          ((gamma - off[1])[:, :, None] - pm * beta[:, :, None], ...),
-          (pm * th3_abs[:, :, None] - off[2], ...),
-          ((th234 - gamma - off[3])[:, :, None] - pm * (th3_abs - beta)[:, :, None], ...),
-          (th5 - off[4], np.s_[:, :, None]),
-          (th6 - off[5], np.s_[:, :, None]))
-
-    # each wrapped and held to its limits at that resolution, then laid out as (joint, shoulder,
-    # wrist, elbow, pose) and read as (N, 8, 6)
-    lo, hi = arm.limits_with_tolerance
+    # (joint, shoulder, wrist, elbow, pose): each joint where it has its own resolution broadcast into
+    # it, the elbow's two signs making th2, th3, th4 (th4 = th234 - th2 - th3); then the offsets off,
+    # the wrap and the limits over the whole array at once, read as (N, 8, 6)
     theta = np.empty((N_JOINTS, 2, 2, 2, n))
-    outside = np.zeros((2, 2, 2, n), dtype=bool)
-    for j, (qj, index) in enumerate(qs):
-        qj = _wrap_in_place(qj)
-        theta[j] = qj[index]
-        outside |= ((qj < lo[j]) | (qj > hi[j]))[index]
+    theta[0] = th1[:, :, None]
+    theta[1] = gamma[:, :, None] - pm * beta[:, :, None]
+    theta[2] = pm * th3_abs[:, :, None]
+    theta[3] = (th234 - gamma)[:, :, None] - pm * (th3_abs - beta)[:, :, None]
+    theta[4] = th5[:, :, None]
+    theta[5] = th6[:, :, None]
+    theta -= arm.offset.reshape(N_JOINTS, 1, 1, 1, 1)
+    theta = _wrap_in_place(theta)
+    lo, hi = (b.reshape(N_JOINTS, 1, 1, 1, 1) for b in arm.limits_with_tolerance)
+    outside = np.any((theta < lo) | (theta > hi), axis=0)
 
     # the worst reason wins: out of reach, then joint limits, then the singularity
     reach = reach1 & reach2[:, :, None]

@@ -256,3 +256,16 @@ def test_solve_chain_names_the_waypoint_it_cannot_solve():
     with pytest.raises(IKError, match="out of reach") as e:
         solve_chain(T, np.zeros(6))
     assert e.value.index == 1 and e.value.reason == "out_of_reach"
+
+
+@pytest.mark.parametrize("change", [dict(alpha=[-np.pi / 2, 0, 0, np.pi / 2, -np.pi / 2, 0]),
+                                    dict(a=[0, 0.2, 0.2, 0.01, 0, 0]), dict(d=[0.1, 0.02, 0, 0.1, 0.1, 0.05])])
+def test_an_arm_the_closed_form_does_not_solve_is_refused_every_time(change):
+    import dataclasses
+
+    bent = dataclasses.replace(DEFAULT_ARM, name="bent", **change)
+    T = fk(np.radians([10, 20, 30, 40, -60, 25]))
+    assert (ik_branches(T)[1] == OK).any()  # the real arm is solved (and its check kept)
+    for _ in range(2):  # refused again: only arms found right are remembered
+        with pytest.raises(InputError, match="arm 'bent' does not have the UR-like structure"):
+            ik_branches(T, bent)
