@@ -9,9 +9,11 @@
      the same arm (one branch only), with its accuracy; with PyBullet's
      default damping the error is centimetres, so small ``jointDamping`` is
      used and reported too.
-   Target: at least 100,000 poses per second for all branches.
+   Target: at least 300,000 poses per second for all branches.
 2. Building and sampling the whole default plan (two blocks) at 10 ms.
-   Target: under 50 ms.
+   Target: under 30 ms.
+
+Each time is the best of ``--repeat`` runs (the least disturbed by the rest of a shared machine).
 
 Nothing here is asserted; ``benchmarks/run_all.py`` writes the figures into docs/performance.md.
 """
@@ -84,7 +86,7 @@ def pybullet_ik(poses, q_seed, damping, warm=True):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeat", type=int, default=5, help="timing repeats; the best is reported")
+    ap.add_argument("--repeat", type=int, default=20, help="timing repeats; the best is reported")
     add_json_flag(ap)
     args = ap.parse_args(argv)
 
@@ -95,7 +97,7 @@ def main(argv=None):
     t_loop = best_of(lambda: [ik_branches(pz) for pz in poses], max(1, args.repeat // 2))
     q_seed = solve_near(poses[0], np.zeros(6))
     figures = [Figure("batch IK, all 8 branches", n / t_batch, "poses/s", ">= 300000", ratio=False,
-                      note=f"{n} poses of the line A=>B"),
+                      note=f"{n} poses of the line A=>B, best of {args.repeat}"),
                Figure("batch IK against a per-pose loop of the same solver", t_loop / t_batch, "x")]
     print(f"IK, all 8 branches, {n} poses of the line A=>B")
     print(f"  batch           {t_batch * 1e3:8.2f} ms  {n / t_batch:12,.0f} poses/s  (target >= 300,000)")
@@ -120,7 +122,7 @@ def main(argv=None):
     t_plan = best_of(lambda: build_plan().sample(0.01), args.repeat)
     print(f"\nDefault plan (2 blocks), build + sample at 10 ms: {t_plan * 1e3:.1f} ms (target < 30 ms)")
     figures.append(Figure("default plan (2 blocks), build + sample at 10 ms", t_plan * 1e3, "ms", "< 30",
-                          ratio=False))
+                          ratio=False, note=f"best of {args.repeat}"))
     t_build = best_of(lambda: build_plan(check=False), args.repeat)
     print(f"  of which building without the limit check: {t_build * 1e3:.1f} ms "
           f"({t_build / t_plan:.0%} of the total)")

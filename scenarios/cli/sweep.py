@@ -60,7 +60,7 @@ def _positive_float(text: str) -> float:
 
 def cmd_sweep(args) -> int:
     from ..progress import Progress
-    from ..sweep import SweepError, default_out, load_sweep, run_sweep, summary_text
+    from ..sweep import SweepError, load_sweep, plan_sweep, run_sweep, summary_text
 
     if args.json and not args.dry_run:  # a sweep's results are its --out folder's files, not stdout
         raise SweepError("--json prints what --dry-run checks (the sweep, its axes and every run's parameters) "
@@ -85,9 +85,16 @@ def cmd_sweep(args) -> int:
     finally:
         if bar is not None:
             bar.close()
+    if args.dry_run:  # what the sweep would do with these options, checked as it checks them; nothing written
+        plan = plan_sweep(sweep, out=args.out, workers=args.workers, dask=args.dask, retry_failed=args.retry_failed,
+                          timeout=args.timeout, logs=args.logs)
     if args.dry_run and args.json:  # JSON only on stdout, so that `| jq` works
         print(json.dumps({"sweep": sweep.name, "base": sweep.base, "base_path": str(sweep.base_path),
-                          "backend": sweep.backend, "out": str(args.out or default_out(sweep)),
+                          "backend": sweep.backend, "out": str(plan.out),
+                          "to_run": len(plan.todo), "already_done": plan.skipped,
+                          "errored_lost_or_timed_out_done": plan.failed_done, "retry_failed": plan.retry_failed,
+                          "workers": plan.n_workers, "dask": plan.dask, "executor": plan.where,
+                          "timeout_s": plan.timeout, "logs": plan.logs, "plots": not args.no_plots,
                           "axes": [{"section": a.section, "key": a.key, "target": a.target,
                                     **({"values": list(a.values)} if a.section == "grid" else
                                        {"draws": sweep.n_random, "dist": a.dist})} for a in sweep.axes],
@@ -100,7 +107,8 @@ def cmd_sweep(args) -> int:
             what = (f"{len(a.values)} values {list(a.values)[:8]}{' ...' if len(a.values) > 8 else ''}"
                     if a.section == "grid" else f"{sweep.n_random} draws of {a.dist}")
             print(f"  [{a.section}] {a.key}" + (f" (= {a.target})" if a.target != a.key else "") + f": {what}")
-        print(f"every run's scenario is valid; output would go to {args.out or default_out(sweep)}")
+        print(f"every run's scenario is valid; output would go to {plan.out}")
+        print(dry_run_plan(plan, len(sweep.runs), workers=args.workers, plots=not args.no_plots))
         return EXIT_OK
     res = run_sweep(sweep, out=args.out, workers=args.workers, dask=args.dask, progress=not args.quiet,
                     plots=not args.no_plots, retry_failed=args.retry_failed, timeout=args.timeout, logs=args.logs)
@@ -109,6 +117,35 @@ def cmd_sweep(args) -> int:
     bad = c["error"] + c["lost"] + c["timeout"]
     mono = res.summary.get("boundary", {}).get("monotonic", True)
     return EXIT_FAIL if bad or not mono else EXIT_OK
+
+
+LOGS_KEPT = {"all": "every run's log kept", "failed": "only failing runs' logs kept (--logs failed)",
+             "none": "no run logs kept (--logs none; the metrics are in the table)"}
+
+
+def dry_run_plan(plan, total: int, *, workers: int | None, plots: bool) -> str:
+    """The lines of ``rig sweep --dry-run`` that say what the run options would do: the runs to do of
+    ``total`` and those done in the folder (and what --retry-failed does with them), where they would run
+    (``workers`` as given), the time limit, the logs kept and the plots."""
+    done, k = len(plan.records), plan.failed_done
+    was = "was" if k == 1 else "were"
+    if plan.dask is not None:
+        where = f"the {plan.where} (--dask; not contacted by a dry run)"
+    else:
+        where = plan.where + (f" (--workers {workers}, at most one per run to do)"
+                              if workers is not None and workers > len(plan.todo) else
+                              f" (--workers {workers})" if workers is not None else "")
+    text = f"would run {len(plan.todo)} of {total} runs on {where}; {done} already done there"
+    if plan.retry_failed:
+        text += (f", of which {k} that errored, {was} lost or timed out run again (--retry-failed)" if k else
+                 ", none of which errored, was lost or timed out (nothing for --retry-failed to run again)")
+    elif k:
+        them = "it" if k == 1 else "them"
+        text += f", of which {k} errored, {was} lost or timed out (--retry-failed would run {them} again)"
+    limit = f"stopped after {plan.timeout:g} s (--timeout)" if plan.timeout is not None else "no time limit"
+    then = "the results table, summary.json and the plots" if plots else \
+        "the results table and summary.json; no plots (--no-plots)"
+    return f"{text}\n  each run: {limit}; {LOGS_KEPT[plan.logs]}\n  then: {then}"
 
 
 def register(sub) -> None:
@@ -127,14 +164,17 @@ def register(sub) -> None:
     p.add_argument("--retry-failed", action="store_true",
                    help="run again the runs that errored, were lost or timed out in an earlier attempt")
     p.add_argument("--timeout", type=_positive_float, metavar="S",
-                   help="local workers: stop a run after S seconds (recorded as timeout)")
+                   help="local workers: stop a run after S seconds (recorded as timeout); refused with --dask")
     p.add_argument("--logs", choices=["all", "failed", "none"], default="all",
                    help="which run logs to keep (default all; the metrics are in the table either way)")
     p.add_argument("--no-plots", action="store_true", help="skip the heatmap and the metric plot")
-    p.add_argument("--dry-run", action="store_true", help="check the sweep file and list the axes; run nothing")
+    p.add_argument("--dry-run", action="store_true",
+                   help="check the sweep file and the options, list the axes and say what the sweep would do: the "
+                        "runs to do and those done in --out, on how many workers or which Dask cluster, --timeout, "
+                        "--logs, the plots; run nothing, write nothing, contact no cluster")
     p.add_argument("--json", action="store_true",
-                   help="with --dry-run (refused without it): print the sweep, its axes and every run's parameters "
-                        "as JSON (and nothing else)")
+                   help="with --dry-run (refused without it): print the sweep, its axes, what it would do and every "
+                        "run's parameters as JSON (and nothing else)")
     p.add_argument("--yes", action="store_true",
                    help="go ahead with a sweep of more than 10000 runs (without it such a sweep is refused)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -47,11 +47,13 @@ cluster (``dask="tcp://host:port"``). Each finished run is stored at once as
 into the same folder skips the runs already done. At the end the folder holds
 ``results.parquet`` (``results.csv`` without pyarrow), ``summary.json``
 (counts, the pass/fail boundary, the monotonic check) and the PNG plots.
+:func:`plan_sweep` checks the same options and finds the runs still to do,
+writing nothing and contacting no cluster (``rig sweep --dry-run``).
 
 The modules, by concern: :mod:`.spec` (constants, errors, the sweep and its
 runs), :mod:`.parse` (reading the sweep file), :mod:`.expand` (its runs),
 :mod:`.execute` (one run, on a worker), :mod:`.pool` (local workers),
-:mod:`.cluster` (Dask), :mod:`.run` (:func:`run_sweep`), :mod:`.results`
+:mod:`.cluster` (Dask), :mod:`.run` (:func:`run_sweep`, :func:`plan_sweep`), :mod:`.results`
 (the table and the folder), :mod:`.analysis` (boundary, summary) and
 :mod:`.plots`.
 """
@@ -62,12 +64,12 @@ from .parse import load_sweep
 from .plots import make_plots, plot_heatmap, plot_metric_vs_axis
 from .pool import LocalPool
 from .results import SweepResult, comparable, default_out, load_done, read_results, results_table, write_table
-from .run import run_sweep
+from .run import SweepPlan, plan_sweep, run_sweep
 from .spec import (FAULTS, RUN_COLUMNS, Axis, InjectedFault, Sweep, SweepError, SweepFileError, SweepRun, run_seed,
                    sweep_library, sweep_library_dir)
 
-__all__ = ["Axis", "Sweep", "SweepRun", "SweepResult", "SweepError", "SweepFileError", "InjectedFault",
-           "LocalPool", "load_sweep", "run_sweep", "execute_run", "run_dask", "dask_client", "results_table",
-           "read_results", "write_table", "comparable", "boundary", "monotonic_violations", "summarise",
-           "summary_text", "make_plots", "plot_heatmap", "plot_metric_vs_axis", "load_done", "run_seed",
+__all__ = ["Axis", "Sweep", "SweepRun", "SweepResult", "SweepPlan", "SweepError", "SweepFileError", "InjectedFault",
+           "LocalPool", "load_sweep", "plan_sweep", "run_sweep", "execute_run", "run_dask", "dask_client",
+           "results_table", "read_results", "write_table", "comparable", "boundary", "monotonic_violations",
+           "summarise", "summary_text", "make_plots", "plot_heatmap", "plot_metric_vs_axis", "load_done", "run_seed",
            "sweep_library", "sweep_library_dir", "FAULTS", "RUN_COLUMNS", "default_out"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from .analysis import summarise
@@ -29,20 +30,11 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
     """
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
-    if logs not in LOG_POLICIES:
-        raise SweepError(f"logs: expected one of {list(LOG_POLICIES)}, got {logs!r}")
-    if workers is not None and dask is not None:
-        raise SweepError("give either local workers or a Dask cluster, not both")
-    if dask is not None:
-        _distributed()  # a missing optional extra fails before anything is written
-        check_address(dask)
-    out = _prepare(sweep, Path(out) if out is not None else default_out(sweep))
-    todo, records = _pending(sweep, out, retry_failed)
-    skipped = len(sweep.runs) - len(todo)
+    plan = plan_sweep(sweep, out=out, workers=workers, dask=dask, retry_failed=retry_failed, timeout=timeout,
+                      logs=logs)
+    out = _prepare(sweep, plan.out)
+    todo, records, skipped, n_workers, where = plan.todo, plan.records, plan.skipped, plan.n_workers, plan.where
     stream = stream if stream is not None else sys.stderr
-    n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    where = f"Dask cluster {getattr(dask, 'scheduler_address', None) or dask}" if dask is not None \
-        else f"{min(n_workers, max(len(todo), 1))} local worker process(es)"
     if progress:
         stream.write(f"sweep {sweep.name}: {len(sweep.runs)} runs on {sweep.backend}, {skipped} already done in "
                      f"{out}, {len(todo)} to run on {where}\n")
@@ -71,6 +63,55 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
                        ran=len(todo), skipped=skipped)
 
 
+@dataclass
+class SweepPlan:
+    """What :func:`run_sweep` would do, checked as it checks, with nothing written (``rig sweep --dry-run``).
+
+    ``out``: the output folder; ``todo``: the runs it would run (not in ``out`` yet, or errored, lost or timed
+    out with ``retry_failed``); ``records``: those already done there; ``skipped``: how many it would skip;
+    ``failed_done``: how many of the done ones errored, were lost or timed out (run again or skipped, as
+    ``retry_failed`` says); ``n_workers``: local worker processes (None on Dask); ``dask``: the cluster;
+    ``where``: the executor in words; ``timeout``, ``logs``, ``retry_failed``: as given."""
+
+    out: Path
+    todo: list
+    records: dict
+    skipped: int
+    failed_done: int
+    n_workers: int | None
+    dask: object
+    where: str
+    timeout: float | None
+    logs: str
+    retry_failed: bool
+
+
+def plan_sweep(sweep: Sweep, *, out=None, workers: int | None = None, dask=None, retry_failed: bool = False,
+               timeout: float | None = None, logs: str = "all") -> SweepPlan:
+    """Check :func:`run_sweep`'s options and find the runs to do in ``out``, writing nothing and contacting no
+    cluster (a Dask address is checked for its form, and the ``distributed`` extra for being installed)."""
+    if logs not in LOG_POLICIES:
+        raise SweepError(f"logs: expected one of {list(LOG_POLICIES)}, got {logs!r}")
+    if workers is not None and dask is not None:
+        raise SweepError("give either local workers or a Dask cluster, not both")
+    if dask is not None:
+        _distributed()  # a missing optional extra fails before anything is written
+        check_address(dask)
+        if timeout is not None:  # only the local pool stops a run: on Dask it would run on without a word
+            raise SweepError(f"--timeout {timeout:g} stops a run on a local worker process, and a Dask cluster "
+                             f"(--dask {getattr(dask, 'scheduler_address', None) or dask}) has no such limit "
+                             "here: drop --timeout, or run on local workers (--workers N)")
+    out = Path(out) if out is not None else default_out(sweep)
+    todo, records = _pending(sweep, out, retry_failed)
+    failed_done = sum(1 for rec in records.values() if rec.get("status") in RETRIED)
+    n_workers = None if dask is not None else workers if workers is not None else (os.cpu_count() or 1)
+    where = f"Dask cluster {getattr(dask, 'scheduler_address', None) or dask}" if dask is not None \
+        else f"{min(n_workers, max(len(todo), 1))} local worker process(es)"
+    return SweepPlan(out=out, todo=todo, records=records, skipped=len(sweep.runs) - len(todo),
+                     failed_done=failed_done, n_workers=n_workers, dask=dask, where=where, timeout=timeout,
+                     logs=logs, retry_failed=retry_failed)
+
+
 def _prepare(sweep: Sweep, out: Path) -> Path:
     """The output folder, made, with the sweep file and the plan of every run in it."""
     out = out.resolve()
@@ -84,11 +125,15 @@ def _prepare(sweep: Sweep, out: Path) -> Path:
     return out
 
 
+#: the statuses of a run that ``retry_failed`` runs again (not ``failed``: an expectation failing is a result)
+RETRIED = ("error", "lost", "timeout")
+
+
 def _pending(sweep: Sweep, out: Path, retry_failed: bool) -> tuple[list, dict]:
     """The runs to do (not in ``out`` yet, or errored when ``retry_failed``) and the records of those done."""
     done = load_done(out)
     wanted = {r.run_id for r in sweep.runs}
-    redo = ("error", "lost", "timeout") if retry_failed else ()
+    redo = RETRIED if retry_failed else ()
     todo = [r for r in sweep.runs if r.run_id not in done or done[r.run_id].get("status") in redo]
     return todo, {k: v for k, v in done.items() if k in wanted}
 

@@ -191,6 +191,60 @@ def test_json_without_dry_run_and_an_out_that_is_a_file_are_refused_naming_the_f
     assert file.read_text() == "mine\n"
 
 
+def test_dry_run_shows_what_the_run_options_would_do_and_writes_nothing(tmp_path, capsys):
+    """--dry-run ignored --workers, --dask, --timeout, --retry-failed, --logs and --no-plots without a word: it
+    printed the same plan whatever they said, and not what was done already in --out (found by a hostile test)."""
+    from scenarios.cli.main import main
+
+    body = '[grid]\n"sweep.fault" = ["none", "raise"]\n'
+    p = sweep_file(tmp_path, body, name="dry")
+    out = tmp_path / "out"
+    first = run_sweep(load_sweep(p), out=out, workers=1, progress=False, plots=False)  # one passes, one errors
+    assert sorted(first.table["status"]) == ["error", "passed"]
+    p.write_text(p.read_text().replace('["none", "raise"]', '["none", "raise", "exit"]'))
+    before = sorted((f.relative_to(out), f.stat().st_mtime_ns) for f in out.rglob("*"))
+
+    def dry(*flags):
+        assert main(["sweep", str(p), "--dry-run", "--out", str(out), *flags]) == 0, flags
+        cap = capsys.readouterr()
+        assert cap.err == ""
+        return cap.out
+
+    text = dry()
+    assert "would run 1 of 3 runs on 1 local worker process(es); 2 already done there, of which 1 errored, was " \
+           "lost or timed out (--retry-failed would run it again)\n" in text
+    assert "  each run: no time limit; every run's log kept\n  then: the results table, summary.json and the " \
+           "plots\n" in text
+    text = dry("--workers", "2", "--retry-failed", "--timeout", "2.5", "--logs", "failed", "--no-plots")
+    assert "would run 2 of 3 runs on 2 local worker process(es) (--workers 2); 2 already done there, of which 1 " \
+           "that errored, was lost or timed out run again (--retry-failed)\n" in text
+    assert "  each run: stopped after 2.5 s (--timeout); only failing runs' logs kept (--logs failed)\n" \
+           "  then: the results table and summary.json; no plots (--no-plots)\n" in text
+    assert "1 local worker process(es) (--workers 4, at most one per run to do)" in dry("--workers", "4")
+    assert "no run logs kept (--logs none" in dry("--logs", "none")
+    plan = json.loads(dry("--json", "--workers", "2", "--timeout", "3", "--logs", "none", "--no-plots"))
+    assert {k: plan[k] for k in ("to_run", "already_done", "errored_lost_or_timed_out_done", "retry_failed",
+                                 "workers", "dask", "timeout_s", "logs", "plots")} == \
+        {"to_run": 1, "already_done": 2, "errored_lost_or_timed_out_done": 1, "retry_failed": False, "workers": 2,
+         "dask": None, "timeout_s": 3.0, "logs": "none", "plots": False}
+    if pytest.importorskip("distributed"):
+        text = dry("--dask", "tcp://10.0.0.5:8786", "--retry-failed")
+        assert "would run 2 of 3 runs on the Dask cluster tcp://10.0.0.5:8786 (--dask; not contacted by a dry " \
+               "run); 2 already done there" in text
+        assert json.loads(dry("--json", "--dask", "tcp://10.0.0.5:8786"))["dask"] == "tcp://10.0.0.5:8786"
+        # the dry run checks the options as the sweep would: a bad address, and --timeout that Dask would ignore
+        for argv in ([], ["--dry-run"]):
+            assert main(["sweep", str(p), *argv, "--out", str(out), "--dask", "nohost"]) == 2
+            assert "--dask 'nohost': expected a scheduler address" in capsys.readouterr().err
+            assert main(["sweep", str(p), *argv, "--out", str(out), "--dask", "tcp://10.0.0.5:8786",
+                         "--timeout", "5"]) == 2
+            cap = capsys.readouterr()
+            assert cap.err.startswith("rig: error: --timeout 5 stops a run on a local worker process, and a Dask "
+                                      "cluster (--dask tcp://10.0.0.5:8786) has no such limit here: drop --timeout")
+            assert cap.out == ""
+    assert sorted((f.relative_to(out), f.stat().st_mtime_ns) for f in out.rglob("*")) == before  # nothing written
+
+
 # ----------------------------------------------------------------------------- running
 KIN_BODY = """
 [grid]
