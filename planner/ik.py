@@ -80,31 +80,9 @@ def _wrap(x: np.ndarray) -> np.ndarray:
     return x - 2 * np.pi * np.ceil((x - np.pi) / (2 * np.pi))  # np.mod is 10x slower on floats
 
 
-def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndarray, np.ndarray]:
-    """All eight IK branches with a status per branch.
-
-    ``poses``: ``(N, 4, 4)`` transforms or ``(N, 6)`` ``[x, y, z, rx, ry, rz]``
-    (a single pose is accepted too and is returned with ``N = 1``).
-
-    Returns ``q`` of shape ``(N, 8, 6)`` and ``status`` of shape ``(N, 8)``
-    (``OK``, ``OUT_OF_REACH``, ``WRIST_SINGULAR``, ``JOINT_LIMITS``). Every
-    angle is wrapped into ``(-pi, pi]``; a branch whose wrapped angles break a
-    limit is marked ``JOINT_LIMITS`` (its angles are kept so a caller can say
-    by how much); unreachable branches are NaN.
-
-    At the wrist singularity (``sin th5 = 0``: the axes of joints 4 and 6
-    align) the pose fixes only a combination of joints, so joint 6 is set to
-    ``q6_ref`` (scalar or ``(N,)``, rad) and the rest solved around it; such
-    branches are exact solutions marked ``WRIST_SINGULAR`` (a limit breach
-    there still reads ``JOINT_LIMITS``).
-
-    One algorithm that reads top to bottom (wrist centre, the shoulder, elbow
-    and wrist branches in closed form, then the limit check), so it is kept
-    in one function. Every quantity past step 1 is an ``(N, 8)`` array, one
-    column per branch, and vectors are kept as their x, y, z components: the
-    solver is a few dozen whole-array operations whatever ``N`` is, which is
-    what makes a single pose cheap and a dense line fast.
-    """
+def _branches(poses, arm: ArmModel, q6_ref) -> tuple:
+    """:func:`ik_branches`, and per pose whether it is at the wrist singularity ``(N,)`` (on either
+    shoulder, whether or not the branch is then in reach: joint 6's value there decides that too)."""
     _check_structure(arm)
     T, _ = as_transforms(poses, "ik(poses)")
     a2, a3 = arm.a[1], arm.a[2]
@@ -134,9 +112,14 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
     singular = s5_abs < SINGULAR_EPS  # (2, N)
     th5 = np.arctan2(np.where(singular, 0.0, s5_abs)[:, None] * pm, -zz[:, None])
     th6 = np.arctan2(-yz[:, None] * pm, xz[:, None] * pm)
+    ref6 = np.asarray(q6_ref, dtype=float)
+    if ref6.ndim:
+        try:
+            ref6 = np.broadcast_to(ref6, (n,))
+        except ValueError:
+            raise InputError(f"ik(q6_ref): expected a number or {n} of them, got shape {ref6.shape}") from None
     if singular.any():
-        ref6 = np.broadcast_to(np.asarray(q6_ref, dtype=float), (n,)) + arm.offset[5]
-        th6 = np.where(singular[:, None], ref6, th6)
+        th6 = np.where(singular[:, None], ref6 + arm.offset[5], th6)
     c5, s5 = np.cos(th5), np.sin(th5)
     c6, s6 = np.cos(th6), np.sin(th6)
     c1, s1 = c1[:, None], s1[:, None]
@@ -181,7 +164,36 @@ def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndar
     reach = reach1 & reach2[:, :, None]
     status = np.where(reach, np.where(outside, JOINT_LIMITS, np.where(singular[:, None, None], WRIST_SINGULAR, OK)),
                       OUT_OF_REACH).astype(np.int8).reshape(N_BRANCHES, n)
-    return theta.reshape(N_JOINTS, N_BRANCHES, n).transpose(2, 1, 0), status.T
+    return theta.reshape(N_JOINTS, N_BRANCHES, n).transpose(2, 1, 0), status.T, singular.any(axis=0)
+
+
+def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndarray, np.ndarray]:
+    """All eight IK branches with a status per branch.
+
+    ``poses``: ``(N, 4, 4)`` transforms or ``(N, 6)`` ``[x, y, z, rx, ry, rz]``
+    (a single pose is accepted too and is returned with ``N = 1``).
+
+    Returns ``q`` of shape ``(N, 8, 6)`` and ``status`` of shape ``(N, 8)``
+    (``OK``, ``OUT_OF_REACH``, ``WRIST_SINGULAR``, ``JOINT_LIMITS``). Every
+    angle is wrapped into ``(-pi, pi]``; a branch whose wrapped angles break a
+    limit is marked ``JOINT_LIMITS`` (its angles are kept so a caller can say
+    by how much); unreachable branches are NaN.
+
+    At the wrist singularity (``sin th5 = 0``: the axes of joints 4 and 6
+    align) the pose fixes only a combination of joints, so joint 6 is set to
+    ``q6_ref`` (scalar or ``(N,)``, rad) and the rest solved around it; such
+    branches are exact solutions marked ``WRIST_SINGULAR`` (a limit breach
+    there still reads ``JOINT_LIMITS``).
+
+    One algorithm that reads top to bottom (wrist centre, the shoulder, elbow
+    and wrist branches in closed form, then the limit check), so it is kept
+    in one function (:func:`_branches`). Every quantity past step 1 is an ``(N, 8)`` array, one
+    column per branch, and vectors are kept as their x, y, z components: the
+    solver is a few dozen whole-array operations whatever ``N`` is, which is
+    what makes a single pose cheap and a dense line fast.
+    """
+    q, status, _ = _branches(poses, arm, q6_ref)
+    return q, status
 
 
 def _wrap_in_place(x: np.ndarray) -> np.ndarray:
@@ -315,12 +327,12 @@ def solve_chain(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, allow_singular: b
         raise InputError(f"solve_chain(q_prev): expected shape (6,), got {q_prev.shape}")
     T, _ = as_transforms(poses, "solve_chain(poses)")
     ref6 = float(q_prev[5])
-    q_all, status = ik_branches(T, arm, ref6)
+    q_all, status, singular = _branches(T, arm, ref6)
     out = np.empty((T.shape[0], N_JOINTS))
     prev = q_prev
     for k in range(T.shape[0]):
         q_k, status_k = q_all[k], status[k]
-        if prev[5] != ref6 and np.any(status_k == WRIST_SINGULAR):
+        if prev[5] != ref6 and singular[k]:
             # joint 6 at the singularity keeps the previous waypoint's value: solve this one with it
             q_k, status_k = (a[0] for a in ik_branches(T[k:k + 1], arm, float(prev[5])))
         try:
@@ -379,9 +391,9 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
         raise InputError(f"solve_path(q_prev): expected shape (6,), got {q_prev.shape}")
     # the whole path in one call, the first pose's solution picked from its own row; joint 6 at a
     # singular sample keeps the path's first value, so when that is not q_prev's solve again with it
-    q_all, status = ik_branches(T, arm, float(q_prev[5]))
+    q_all, status, singular = _branches(T, arm, float(q_prev[5]))
     first = _nearest(T[:1], q_all[0], status[0], q_prev, arm, True)
-    if abs(_wrap(first[5] - q_prev[5])) > 0 and np.any(status[1:] == WRIST_SINGULAR):
+    if abs(_wrap(first[5] - q_prev[5])) > 0 and singular[1:].any():
         q_all, status = ik_branches(T, arm, float(first[5]))
     # which branch produced ``first`` (up to a 2 pi shift of a joint)
     diff = np.abs(_wrap(q_all[0] - first))

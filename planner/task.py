@@ -257,15 +257,17 @@ class Plan:
         """Sample every segment at ``control_period`` seconds (last sample at the very end).
 
         Each call returns arrays of its own (a caller may change them); sampling the same plan at the
-        same period again copies the last sampling rather than evaluating every segment again.
+        same period again copies the last sampling rather than evaluating every segment again (a
+        segment changed, added or replaced since is sampled anew; a trajectory object is taken as
+        it was built).
         """
         dt = float(control_period)
         if not (np.isfinite(dt) and dt > 0):
             raise InputError(f"Plan.sample(control_period): must be > 0 s, got {control_period}")
-        key = tuple(self.segments)  # held, so "the same segments" is identity, not a reused id
+        # what each segment is (its trajectory by identity: held, so its id is not reused)
+        key = [(s.name, s.block, s.traj, s.suction, s.t0) for s in self.segments]
         last_dt, last_key, last = self._sampled
-        if last_dt == dt and last_key is not None and len(last_key) == len(key) and all(
-                a is b for a, b in zip(last_key, key)):
+        if last_dt == dt and last_key == key:
             return dataclasses.replace(last, **{k: getattr(last, k).copy() for k in Samples.ARRAYS},
                                        segment_names=list(last.segment_names))
         samples = self._evaluate(dt)

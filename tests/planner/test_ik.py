@@ -215,11 +215,13 @@ def test_bad_input_shapes_name_the_argument():
 
 
 
-def test_path_into_the_wrist_singularity_keeps_joint6_of_its_first_sample():
+@pytest.mark.parametrize("off", [0.01, 1.0, 3.0])
+def test_path_into_the_wrist_singularity_keeps_joint6_of_its_first_sample(off):
     # q5 reaches -90 deg (the singularity) at the last sample with joint 6 still; q_prev's joint 6 is
-    # off by 0.01 rad, so the path's own first value, not q_prev's, is what the singular sample keeps
+    # off, so the path's own first value, not q_prev's, is what the singular sample keeps (with
+    # q_prev's, 1 rad off or more, that sample is out of reach on every branch)
     q = np.linspace(np.radians([10, 30, 40, -20, -80, 23]), np.radians([12, 31, 41, -21, -90, 23]), 11)
-    q_prev = q[0] + np.array([0, 0, 0, 0, 0, 0.01])
+    q_prev = q[0] + np.array([0, 0, 0, 0, 0, off])
     _, status = ik_branches(fk(q[-1]))
     assert (status == WRIST_SINGULAR).any()
     path = solve_path(fk(q), q_prev)
@@ -269,3 +271,24 @@ def test_an_arm_the_closed_form_does_not_solve_is_refused_every_time(change):
     for _ in range(2):  # refused again: only arms found right are remembered
         with pytest.raises(InputError, match="arm 'bent' does not have the UR-like structure"):
             ik_branches(T, bent)
+
+
+def test_solve_chain_is_solve_near_pose_by_pose_into_the_singularity(rng):
+    # a pose, then one near it on the wrist singularity, from a q_prev whose joint 6 is anywhere: with
+    # q_prev's joint 6 the singular pose is often out of reach or on another branch, with the first
+    # pose's (what solve_near in turn uses) it is not
+    for _ in range(150):
+        q0 = random_q(rng, 1)[0]
+        q1 = q0 + rng.uniform(-0.3, 0.3, 6)
+        q1[4] = -np.pi / 2
+        q_prev = q0.copy()
+        q_prev[5] = rng.uniform(-np.pi, np.pi)
+        T = fk(np.array([q0, q1]))
+        try:
+            first = solve_near(T[0], q_prev)
+            expected = np.array([first, solve_near(T[1], first)])
+        except IKError:
+            with pytest.raises(IKError):
+                solve_chain(T, q_prev)
+            continue
+        assert np.array_equal(solve_chain(T, q_prev), expected)

@@ -248,3 +248,12 @@ def test_sampling_again_gives_the_same_samples_in_arrays_of_their_own():
     assert len(plan.sample(DT / 2)) == 2 * len(b) - 1
     plan.segments = plan.segments[:-1]
     assert plan.sample(DT).t[-1] < b.t[-1]
+    # a segment changed in place is sampled anew too
+    grip = next(i for i, seg in enumerate(plan.segments) if seg.name == "grip")
+    before = plan.sample(DT).suction.sum()
+    plan.segments[grip].suction = False
+    assert plan.sample(DT).suction.sum() < before
+    stale = plan.sample(DT).q
+    plan.segments[0].t0 = 0.5
+    assert np.array_equal(plan.sample(DT).q, plan._evaluate(DT).q)
+    assert not np.array_equal(plan.sample(DT).q, stale)
