@@ -1,4 +1,5 @@
 """Parameter sweeps: the file format and its errors, local workers and Dask, lost workers, resume, boundary."""
+import importlib.util
 import json
 import sys
 import time
@@ -227,7 +228,10 @@ def test_dry_run_shows_what_the_run_options_would_do_and_writes_nothing(tmp_path
                                  "workers", "dask", "timeout_s", "logs", "plots")} == \
         {"to_run": 1, "already_done": 2, "errored_lost_or_timed_out_done": 1, "retry_failed": False, "workers": 2,
          "dask": None, "timeout_s": 3.0, "logs": "none", "plots": False}
-    if pytest.importorskip("distributed"):
+    if importlib.util.find_spec("distributed") is None:  # the dry run checks the extra, as the sweep would
+        assert main(["sweep", str(p), "--dry-run", "--out", str(out), "--dask", "tcp://10.0.0.5:8786"]) == 2
+        assert "pip install" in capsys.readouterr().err
+    else:
         text = dry("--dask", "tcp://10.0.0.5:8786", "--retry-failed")
         assert "would run 2 of 3 runs on the Dask cluster tcp://10.0.0.5:8786 (--dask; not contacted by a dry " \
                "run); 2 already done there" in text
