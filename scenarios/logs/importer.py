@@ -210,8 +210,10 @@ _JOINT_PATTERNS = [r"^(?:q|j|joint|theta|angle|a|pos|position)[_ ]?{i}(?:[_ ]?(?
 _CMD_PATTERNS = [r"^(?:q_?cmd|cmd|command|commanded|target|setpoint|ref|desired|goal)[_ ]?(?:q|j|joint)?[_ ]?{i}"
                  r"(?:[_ ]?(?:deg|rad))?$",
                  r"^(?:q|j|joint)[_ ]?{i}[_ ]?(?:cmd|command|target|setpoint|ref|des|desired)(?:[_ ]?(?:deg|rad))?$"]
-_VEL_PATTERNS = [r"^(?:qd|dq|v|vel|velocity|omega|w|speed)[_ ]?(?:q|j|joint)?[_ ]?{i}(?:[_ ]?\w*)?$",
-                 r"^(?:q|j|joint)[_ ]?{i}[_ ]?(?:vel|velocity|speed|dot|d)(?:[_ ]?\w*)?$"]
+# a unit or other suffix after the joint's number or the velocity word comes after a separator: "q1_d" and
+# "q1_vel_rad_s" are velocities, "q1_deg" is not
+_VEL_PATTERNS = [r"^(?:qd|dq|v|vel|velocity|omega|w|speed)[_ ]?(?:q|j|joint)?[_ ]?{i}(?:[_ ]\w+)?$",
+                 r"^(?:q|j|joint)[_ ]?{i}[_ ]?(?:vel|velocity|speed|dot|d)(?:[_ ]\w+)?$"]
 _SUCTION_NAMES = re.compile(r"^(suction|pump|vacuum|cup|suck|gripper|grip)(_?(on|state|cmd))?$", re.I)
 _STATE_NAMES = re.compile(r"^(state|segment|phase|label|stage|step_name)$", re.I)
 
@@ -277,13 +279,16 @@ def guess_mapping(columns: list, given: ColumnMap, report: ImportReport, where: 
         cols = getattr(m, key)
         if cols is not None and len(cols) != N_JOINTS:
             raise LogImportError(f"{where}: {key}: {len(cols)} columns {cols}; expected {N_JOINTS}")
+    # the suction and state guesses take no column that already has a meaning (given or guessed)
+    assigned = {m.time, m.suction, m.state, *m.joints, *(m.commanded or []), *(m.velocities or [])}
     if m.suction is None:
-        hits = [c for c in columns if _SUCTION_NAMES.match(c.strip())]
+        hits = [c for c in columns if _SUCTION_NAMES.match(c.strip()) and c not in assigned]
         if hits:
             m.suction = hits[0]
+            assigned.add(m.suction)
             report.assumptions.append(f"suction column {m.suction!r}")
     if m.state is None:
-        hits = [c for c in columns if _STATE_NAMES.match(c.strip())]
+        hits = [c for c in columns if _STATE_NAMES.match(c.strip()) and c not in assigned]
         if hits:
             m.state = hits[0]
             report.assumptions.append(f"state label column {m.state!r}")

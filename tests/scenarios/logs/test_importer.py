@@ -253,6 +253,33 @@ def test_a_column_given_two_meanings_is_refused_naming_it_and_both(tmp_path):
     assert len(df) == 50
 
 
+def test_a_column_the_user_gave_a_meaning_is_not_guessed_into_another(tmp_path):
+    """A 0/1 'state' column given as the suction was also guessed as the state label, and a 'gripper'
+    column given as the state label also guessed as the suction: both refused as used twice, with no flag
+    to turn the guess off (found by a review)."""
+    rows = "".join(f"{0.01 * k:.2f},0,0,0,0,0,0,{int(k > 20)}\n" for k in range(50))
+    for name, given, key in (("state", ColumnMap(suction="state"), "suction"),
+                             ("gripper", ColumnMap(state="gripper"), "state")):
+        path = tmp_path / f"{name}.csv"
+        path.write_text(f"time,j1,j2,j3,j4,j5,j6,{name}\n" + rows)
+        _, report = import_log(path, given)
+        assert report.mapping[key] == name
+        other = "state" if key == "suction" else "suction"
+        assert report.mapping.get(other) is None
+
+
+def test_joint_columns_with_a_unit_suffix_are_not_taken_for_velocities(tmp_path):
+    """'q1_deg' matched the velocity pattern ('q1' + 'd' + 'eg'), so the measured joints read as used twice
+    (found by a review)."""
+    path = tmp_path / "deg.csv"
+    path.write_text("time,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n"
+                    + "".join(f"{0.01 * k:.2f},1,2,3,4,5,6\n" for k in range(50)))
+    df, report = import_log(path, ColumnMap(units="deg"))
+    assert report.mapping["joints"] == [f"q{j}_deg" for j in range(1, 7)]
+    assert report.mapping.get("velocities") is None
+    assert np.allclose(df["q_1"], np.radians(1))
+
+
 def test_datetime_on_a_numeric_time_column_says_it_holds_numbers_and_which_unit(tmp_path):
     """It said "duplicate timestamp": pandas read 0.01 as 10 ns after 1970 (found by a hostile test)."""
     from scenarios.logs.importer import TimeUnitError
