@@ -104,10 +104,12 @@ class HardwareFault(HardwareError, RobotFault):
 class SdkFault(HardwareFault):
     """A vendor SDK (``dynamixel_sdk``, ``scservo_sdk``) raised an exception of its own in a call of the rig's
     on a port that is still open: not the device going away. ``sdk`` (the module's name), ``call``
-    (``GroupSyncWrite.txPacket``), ``error`` (the exception) and ``where`` (the bus and port)."""
+    (``GroupSyncWrite.txPacket``), ``error`` (the exception), ``where`` (the bus and port) and
+    ``port_open`` (False when the port was not open, which the message then says)."""
 
-    def __init__(self, where: str, sdk: str, call: str, error: BaseException):
-        self.where, self.sdk, self.call, self.error = where, sdk, call, error
-        super().__init__(f"{where}: {sdk} raised {type(error).__name__} in {call}(): {error} (the port is still "
-                         f"open: not a device that went away; is this {sdk} version one the rig works with?)",
+    def __init__(self, where: str, sdk: str, call: str, error: BaseException, port_open: bool = True):
+        self.where, self.sdk, self.call, self.error, self.port_open = where, sdk, call, error, port_open
+        why = (f"the port is still open: not a device that went away; is this {sdk} version one the rig works "
+               "with?" if port_open else "the port is not open: was the bus connected?")
+        super().__init__(f"{where}: {sdk} raised {type(error).__name__} in {call}(): {error} ({why})",
                          kind="sdk_error")

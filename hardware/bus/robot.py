@@ -136,7 +136,7 @@ class BusDriver(abc.ABC):
             call = f"{type(owner).__name__}.{fn.__name__}" if owner is not None and hasattr(fn, "__name__") \
                 else getattr(fn, "__qualname__", repr(fn))
             raise SdkFault(f"{self.family} bus {self.port}", getattr(self.sdk, "__name__", "the SDK"), call,
-                           e) from e
+                           e, port_open=self._port_open()) from e
 
     def _port_open(self) -> bool:
         """Whether the SDK's port is still open (its pyserial port has a file descriptor)."""

@@ -50,3 +50,18 @@ def test_after_a_late_read_every_read_answers_its_own_tick(bus_emulators, family
     fresh = np.r_[True, np.diff(t) > 0]
     assert (~fresh).sum() == misses
     np.testing.assert_allclose(got[fresh], cmd[fresh], atol=TICK)  # the kinematic arm is where it was sent
+
+
+def test_an_sdk_error_on_a_port_never_opened_says_the_port_is_not_open():
+    """The message said "the port is still open" whether or not it was (found by a review)."""
+    from hardware.bus.dynamixel import DynamixelDriver
+    from hardware.errors import SdkFault
+
+    driver = DynamixelDriver("/dev/rig-no-such-port", 1_000_000)
+
+    def read():
+        raise AttributeError("'NoneType' object has no attribute 'ser'")
+
+    with pytest.raises(SdkFault, match=r"raised AttributeError in .*read\(\).*the port is not open") as e:
+        driver.sdk_call(read)
+    assert e.value.port_open is False and e.value.kind == "sdk_error"
