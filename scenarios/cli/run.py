@@ -98,6 +98,12 @@ def verdict(o, reproduces: str | None = None) -> str:
     return "PASSED" if o.passed else "FAILED"
 
 
+def plain(v):
+    """A metric's value as a plain Python number (``np.float64(17.3)`` is ``17.3``): a backend's metrics may be
+    numpy scalars (the twin's carried sag is), whose repr would reach a report."""
+    return v.item() if isinstance(v, np.generic) else v
+
+
 def print_outcome(o, out=None, reproduces: str | None = None) -> None:
     out = out or sys.stdout
     out.write(f"\n{o.scenario} on {o.backend}: {verdict(o, reproduces)}  "
@@ -113,14 +119,14 @@ def print_outcome(o, out=None, reproduces: str | None = None) -> None:
             if e.skipped:
                 out.write(f"  [skip] {str(e.expectation):<{w}}   not measured by the {o.backend} backend\n")
                 continue
-            a = e.actual
+            a = plain(e.actual)
             shown = f"{a:.3f}" if isinstance(a, float) else str(a)
             out.write(f"  [{'pass' if e.passed else 'FAIL'}] {str(e.expectation):<{w}}   actual {shown}\n")
     else:
         out.write("  (no [expect] section: nothing to pass or fail)\n")
     keys = ["duration_s", "tracking_rms_deg", "sag_carried_mm_max", "drag_mm_max", "place_err_mm_max",
             "wall_contact_ticks", "grip_lost", "smooth"]
-    shown = [(k, o.metrics[k]) for k in keys if k in o.metrics]
+    shown = [(k, plain(o.metrics[k])) for k in keys if k in o.metrics]
     if shown:
         out.write("  metrics: " + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
                                             for k, v in shown) + "\n")
@@ -254,9 +260,9 @@ def write_junit(o, path) -> Path:
             counts["skipped"] += 1
         elif not e.passed:
             ET.SubElement(case, "failure", type="expectation",
-                          message=f"{e.expectation}: actual {e.actual!r}" + (f" ({o.fault})" if o.fault else ""))
+                          message=f"{e.expectation}: actual {plain(e.actual)!r}" + (f" ({o.fault})" if o.fault else ""))
             counts["failures"] += 1
-        ET.SubElement(case, "system-out").text = f"actual {e.actual!r}"
+        ET.SubElement(case, "system-out").text = f"actual {plain(e.actual)!r}"
     case = ET.SubElement(suite, "testcase", classname=f"rig.{o.scenario}.{o.backend}", name="robot fault", time="0")
     counts["tests"] += 1
     if o.fault:

@@ -89,6 +89,28 @@ def test_plan_messages_carry_no_numpy_reprs(tmp_path, capsys):
     assert_one_line(err, "s.toml:3", "scene.blocks", "waypoint 'start'", "out of reach")
 
 
+def test_junit_and_expectation_lines_carry_plain_numbers(tmp_path, capsys):
+    """The twin's carried sag is a numpy scalar: the JUnit report said 'actual np.float64(1.93...)' in the failure
+    message and in every case's output (found by a hostile test)."""
+    p = scenario(tmp_path, '[expect]\nsag_carried_mm_block2 = "< 0.5"\nsag_carried_mm_max = "< 50"\n'
+                           'block_strike_ticks_block2 = "== 0"\n')
+    junit = tmp_path / "junit.xml"
+    code, out, err = rig_main(capsys, "run", p, "--out", tmp_path / "r", "--no-plots", "--quiet", "--junit", junit)
+    assert code == 1, err  # the sag bound fails
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    sag = {e["metric"]: e["actual"] for e in summary["expectations"]}
+    assert isinstance(sag["sag_carried_mm_block2"], float) and sag["sag_carried_mm_block2"] > 0.5
+    text = junit.read_text(encoding="utf-8")
+    assert "np." not in text and "float64" not in text, text
+    cases = {c.get("name"): c for c in ElementTree.fromstring(text.encode()).iter("testcase")}
+    failed, actual = cases["sag_carried_mm_block2 < 0.5"], sag["sag_carried_mm_block2"]
+    assert failed.find("failure").get("message") == f"sag_carried_mm_block2 < 0.5: actual {actual!r}"
+    assert failed.find("system-out").text == f"actual {actual!r}"
+    assert cases["sag_carried_mm_max < 50"].find("system-out").text == f"actual {sag['sag_carried_mm_max']!r}"
+    assert cases["block_strike_ticks_block2 == 0"].find("system-out").text == "actual 0.0"
+    assert f"actual {actual:.3f}" in out and "np." not in out
+
+
 def test_log_messages_carry_plain_numbers_and_no_overflow_warnings(tmp_path, capsys, recwarn):
     """A log's bad time or value read "time np.float64(0.01) s", "value np.float64(inf)"; angles near the
     float limit printed numpy's overflow RuntimeWarnings from rig check, compare and plot, and rig import
