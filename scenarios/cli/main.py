@@ -122,17 +122,17 @@ def main(argv=None) -> int:
         return _report(f"limit broken: {e}", EXIT_FAIL, debug)
     except bad as e:
         return _report(f"error: {e}", EXIT_BAD_INPUT, debug)
+    except BrokenPipeError:  # `rig compare a b | head`: the reader left; not an error of ours (before OSError,
+        import os  # which it is)
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except OSError as e:  # what the system refuses: a permission, a full disk, a folder in the way
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         return _report(f"error: {where}{e.strerror or e}", EXIT_BAD_INPUT, debug)
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # `rig compare a b | head`: the reader left; not an error of ours
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return EXIT_OK
     except Exception:  # noqa: BLE001 - anything else is a bug of the rig: say so, with the traceback
         import traceback
 

@@ -313,6 +313,18 @@ def _wait_for(run_dir: Path, pid: int, timeout=120):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("args", [["list"], ["plan", "--json"]])
+def test_a_reader_that_leaves_early_is_no_error(args):
+    """`rig list | head -1` said 'rig: error: Broken pipe' and exit 2: the OSError handler came before the
+    broken pipe's (found by a hostile test)."""
+    p = subprocess.Popen(_rig_cmd(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env(), cwd=ROOT)
+    p.stdout.close()  # the reader is gone before the first write
+    err = p.stderr.read().decode()
+    p.stderr.close()
+    assert p.wait(timeout=120) == 0, err
+    assert err == ""
+
+
 def test_a_second_run_into_a_held_folder_fails_at_once_naming_the_holder(tmp_path, capsys):  # bug 9
     d = tmp_path / "D"
     first = subprocess.Popen(_rig_cmd("run", "--backend", "kinematic", "--out", d, "--quiet", "--no-plots"),
