@@ -517,3 +517,37 @@ def test_a_dask_address_that_is_not_one_is_named_before_anything_runs(tmp_path, 
     with pytest.raises(SweepError, match="expected a scheduler address"):
         check_address(address)
     check_address("tcp://127.0.0.1:8786")
+
+
+def test_a_dask_address_where_something_else_answers_is_named(tmp_path):
+    """A server there that is not a Dask scheduler made Dask read a length of 3 EiB from its answer: a
+    MemoryError traceback, exit 3 (found by a hostile test)."""
+    pytest.importorskip("distributed")
+    import socket
+    import threading
+
+    from scenarios.sweep.cluster import dask_client
+    from scenarios.sweep.spec import SweepError
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+
+    def serve():  # a web server's answer to whatever comes
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            with conn:
+                conn.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: 5\r\n\r\nhello" * 10)
+                conn.recv(1024)
+
+    threading.Thread(target=serve, daemon=True).start()
+    address = f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+    try:
+        with pytest.raises(SweepError, match=rf"--dask {address}: something answers there, but not as a Dask "
+                                             r"scheduler \(reading its answer as Dask's protocol: "):
+            dask_client(address)
+    finally:
+        srv.close()
