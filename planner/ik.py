@@ -80,9 +80,13 @@ def _wrap(x: np.ndarray) -> np.ndarray:
     return x - 2 * np.pi * np.ceil((x - np.pi) / (2 * np.pi))  # np.mod is 10x slower on floats
 
 
-def _branches(poses, arm: ArmModel, q6_ref) -> tuple:
+def _branches(poses, arm: ArmModel, q6_ref, branch: int | None = None) -> tuple:
     """:func:`ik_branches`, and per pose whether it is at the wrist singularity ``(N,)`` (on either
-    shoulder, whether or not the branch is then in reach: joint 6's value there decides that too)."""
+    shoulder, whether or not the branch is then in reach: joint 6's value there decides that too).
+
+    ``branch`` (0..7): that branch only, ``(N, 1, 6)`` and ``(N, 1)`` (a path that follows one branch
+    needs no other: an eighth of the work past the base angle), its singularity its shoulder's.
+    """
     _check_structure(arm)
     T, _ = as_transforms(poses, "ik(poses)")
     a2, a3 = arm.a[1], arm.a[2]
@@ -93,7 +97,13 @@ def _branches(poses, arm: ArmModel, q6_ref) -> tuple:
     # (shoulder, wrist, elbow: the leading axes, 2 each) only repeat it
     (x6x, y6x, z6x, p6x), (x6y, y6y, z6y, p6y), (x6z, y6z, z6z, p6z) = np.ascontiguousarray(
         T[:, :3, :].transpose(1, 2, 0))
-    pm = _FIRST_SECOND  # (2, 1): + for a branch's first choice, - for its second
+    # per choice (shoulder, wrist, elbow) its signs, (2, 1): + for the first, - for the second; or, for
+    # one branch, its own (1, 1)
+    pm, shift = _FIRST_SECOND, np.array([[0.0], [np.pi]])
+    sh = wr = el = pm
+    if branch is not None:
+        s, w, e = branch // 4, branch // 2 % 2, branch % 2
+        sh, shift, wr, el = pm[s:s + 1], shift[s:s + 1], pm[w:w + 1], pm[e:e + 1]
 
     # 1. wrist centre and the base angle, two choices (shoulder axis): th1 = phi - alpha or phi - pi + alpha
     p5x, p5y, p5z = p6x - d6 * z6x, p6y - d6 * z6y, p6z - d6 * z6z
@@ -101,7 +111,7 @@ def _branches(poses, arm: ArmModel, q6_ref) -> tuple:
     reach1 = r >= abs(d4) - 1e-12
     # NaN where the wrist centre is out of reach: it runs through every joint of those branches
     alpha = np.arcsin(np.where(reach1, _clip1(d4 / np.where(r > 0, r, 1.0)), np.nan))
-    th1 = np.arctan2(p5y, p5x) - pm * alpha - np.array([[0.0], [np.pi]])  # (2, N)
+    th1 = np.arctan2(p5y, p5x) - sh * alpha - shift  # (2, N)
     c1, s1 = np.cos(th1), np.sin(th1)  # x1 = (c1, s1, 0), z1 = (-s1, c1, 0)
 
     # 2./3. wrist angles, two choices of the sign of sin(th5): (2, 2, N)
@@ -110,8 +120,8 @@ def _branches(poses, arm: ArmModel, q6_ref) -> tuple:
     zz = c1 * z6y - s1 * z6x
     s5_abs = np.sqrt(xz * xz + yz * yz)
     singular = s5_abs < SINGULAR_EPS  # (2, N)
-    th5 = np.arctan2(np.where(singular, 0.0, s5_abs)[:, None] * pm, -zz[:, None])
-    th6 = np.arctan2(-yz[:, None] * pm, xz[:, None] * pm)
+    th5 = np.arctan2(np.where(singular, 0.0, s5_abs)[:, None] * wr, -zz[:, None])
+    th6 = np.arctan2(-yz[:, None] * wr, xz[:, None] * wr)
     ref6 = np.asarray(q6_ref, dtype=float)
     if ref6.ndim:
         try:
@@ -148,11 +158,12 @@ def _branches(poses, arm: ArmModel, q6_ref) -> tuple:
     # (joint, shoulder, wrist, elbow, pose): each joint where it has its own resolution broadcast into
     # it, the elbow's two signs making th2, th3, th4 (th4 = th234 - th2 - th3); then the offsets off,
     # the wrap and the limits over the whole array at once, read as (N, 8, 6)
-    theta = np.empty((N_JOINTS, 2, 2, 2, n))
+    shape = (len(sh), len(wr), len(el), n)
+    theta = np.empty((N_JOINTS, *shape))
     theta[0] = th1[:, :, None]
-    theta[1] = gamma[:, :, None] - pm * beta[:, :, None]
-    theta[2] = pm * th3_abs[:, :, None]
-    theta[3] = (th234 - gamma)[:, :, None] - pm * (th3_abs - beta)[:, :, None]
+    theta[1] = gamma[:, :, None] - el * beta[:, :, None]
+    theta[2] = el * th3_abs[:, :, None]
+    theta[3] = (th234 - gamma)[:, :, None] - el * (th3_abs - beta)[:, :, None]
     theta[4] = th5[:, :, None]
     theta[5] = th6[:, :, None]
     theta -= arm.offset.reshape(N_JOINTS, 1, 1, 1, 1)
@@ -163,8 +174,8 @@ def _branches(poses, arm: ArmModel, q6_ref) -> tuple:
     # the worst reason wins: out of reach, then joint limits, then the singularity
     reach = reach1 & reach2[:, :, None]
     status = np.where(reach, np.where(outside, JOINT_LIMITS, np.where(singular[:, None, None], WRIST_SINGULAR, OK)),
-                      OUT_OF_REACH).astype(np.int8).reshape(N_BRANCHES, n)
-    return theta.reshape(N_JOINTS, N_BRANCHES, n).transpose(2, 1, 0), status.T, singular.any(axis=0)
+                      OUT_OF_REACH).astype(np.int8).reshape(-1, n)
+    return theta.reshape(N_JOINTS, -1, n).transpose(2, 1, 0), status.T, singular.any(axis=0)
 
 
 def ik_branches(poses, arm: ArmModel = DEFAULT_ARM, q6_ref=0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -371,6 +382,11 @@ class PathSolution:
     held: list
 
 
+#: From this many poses a path is solved on its first pose's branch only, after that pose alone (below it,
+#: the eight branches of every pose in one call cost less than the second call).
+ONE_BRANCH_FROM = 200
+
+
 def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = np.radians(5.0),
                on_unreachable: str = "raise") -> PathSolution:
     """Solve a dense pose sequence ``(N, 6)`` or ``(N, 4, 4)`` with branch continuity.
@@ -389,27 +405,40 @@ def solve_path(poses, q_prev, arm: ArmModel = DEFAULT_ARM, *, max_step: float = 
     q_prev = np.asarray(q_prev, dtype=float)
     if q_prev.shape != (N_JOINTS,):
         raise InputError(f"solve_path(q_prev): expected shape (6,), got {q_prev.shape}")
-    # the whole path in one call, the first pose's solution picked from its own row; joint 6 at a
-    # singular sample keeps the path's first value, so when that is not q_prev's solve again with it
-    q_all, status, singular = _branches(T, arm, float(q_prev[5]))
+    # the first pose's solution, and its branch (up to a 2 pi shift of a joint), from all its branches;
+    # then the whole path on that branch only. Joint 6 at a singular sample keeps the path's first
+    # value, so when that is not q_prev's the path is solved with it
+    ref6 = float(q_prev[5])
+    one_branch = len(T) >= ONE_BRANCH_FROM
+    if one_branch:  # pose 0 alone, then the path on its branch only
+        q_all, status, singular = _branches(T[:1], arm, ref6)
+    else:  # all branches of the path at once: a short path costs one call whatever it solves
+        q_all, status, singular = _branches(T, arm, ref6)
     first = _nearest(T[:1], q_all[0], status[0], q_prev, arm, True)
-    if abs(_wrap(first[5] - q_prev[5])) > 0 and singular[1:].any():
-        q_all, status = ik_branches(T, arm, float(first[5]))
-    # which branch produced ``first`` (up to a 2 pi shift of a joint)
-    diff = np.abs(_wrap(q_all[0] - first))
-    branch = int(np.argmin(np.where(_usable(status[0], True), diff.max(axis=1), np.inf)))  # usable: no NaN
-    q = q_all[:, branch, :].copy()
+    diff = np.abs(_wrap(q_all[0] - first)).max(axis=1)
+    branch = int(np.argmin(np.where(_usable(status[0], True), diff, np.inf)))  # usable: no NaN
+    if one_branch:
+        q_all, status, singular = _branches(T, arm, ref6, branch)
+        branch_col = 0
+    else:
+        branch_col = branch
+    if abs(_wrap(first[5] - ref6)) > 0 and singular[1:].any():
+        ref6 = float(first[5])
+        q_all, status, _ = _branches(T, arm, ref6, branch)
+        branch_col = 0
+    q, status = q_all[:, branch_col, :].copy(), status[:, branch_col]
     held = []
-    bad = np.flatnonzero(~_usable(status[:, branch], True))
+    bad = np.flatnonzero(~_usable(status, True))
     if bad.size:
         if on_unreachable == "raise":
             i = int(bad[0])
             pose = matrix_to_pose(T[i:i + 1])[0]
-            if np.any(_usable(status[i], True)):  # (explain_failure is for a pose no branch solves)
+            q_i, status_i = (a[0] for a in ik_branches(T[i:i + 1], arm, ref6))  # all its branches, to say why
+            if np.any(_usable(status_i, True)):  # (explain_failure is for a pose no branch solves)
                 raise IKError(f"IK path: sample {i} of {len(T)} cannot stay on branch {branch} "
-                              f"({STATUS_NAMES[int(status[i, branch])]}); following the path would "
+                              f"({STATUS_NAMES[int(status[i])]}); following the path would "
                               "flip the arm to another branch", reason="branch_flip", pose=pose, index=i)
-            raise explain_failure(pose, q_all[i], status[i], arm, index=i)
+            raise explain_failure(pose, q_i, status_i, arm, index=i)
         for i in bad:
             if i == 0:
                 raise IKError("IK path: the first sample has no solution to hold", reason="out_of_reach",

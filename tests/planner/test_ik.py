@@ -215,12 +215,16 @@ def test_bad_input_shapes_name_the_argument():
 
 
 
+@pytest.mark.parametrize("n", [11, 401])  # a short path solved all branches at once, a long one on its branch
 @pytest.mark.parametrize("off", [0.01, 1.0, 3.0])
-def test_path_into_the_wrist_singularity_keeps_joint6_of_its_first_sample(off):
+def test_path_into_the_wrist_singularity_keeps_joint6_of_its_first_sample(off, n):
     # q5 reaches -90 deg (the singularity) at the last sample with joint 6 still; q_prev's joint 6 is
     # off, so the path's own first value, not q_prev's, is what the singular sample keeps (with
     # q_prev's, 1 rad off or more, that sample is out of reach on every branch)
-    q = np.linspace(np.radians([10, 30, 40, -20, -80, 23]), np.radians([12, 31, 41, -21, -90, 23]), 11)
+    from planner.ik import ONE_BRANCH_FROM
+
+    assert (n >= ONE_BRANCH_FROM) == (n == 401)
+    q = np.linspace(np.radians([10, 30, 40, -20, -80, 23]), np.radians([12, 31, 41, -21, -90, 23]), n)
     q_prev = q[0] + np.array([0, 0, 0, 0, 0, off])
     _, status = ik_branches(fk(q[-1]))
     assert (status == WRIST_SINGULAR).any()
@@ -228,12 +232,13 @@ def test_path_into_the_wrist_singularity_keeps_joint6_of_its_first_sample(off):
     assert np.abs(path.q - q).max() < 1e-9
 
 
-def test_path_through_the_wrist_singularity_is_refused_as_a_branch_flip():
+@pytest.mark.parametrize("n, flips_at", [(21, 11), (401, 201)])
+def test_path_through_the_wrist_singularity_is_refused_as_a_branch_flip(n, flips_at):
     # sin(theta5) changes sign there, so no branch covers the whole path: said, with the sample
-    q = np.linspace(np.radians([10, 30, 40, -20, -80, 23]), np.radians([12, 31, 41, -21, -100, 23]), 21)
-    with pytest.raises(IKError, match="sample 11 of 21 cannot stay on branch") as e:
+    q = np.linspace(np.radians([10, 30, 40, -20, -80, 23]), np.radians([12, 31, 41, -21, -100, 23]), n)
+    with pytest.raises(IKError, match=f"sample {flips_at} of {n} cannot stay on branch") as e:
         solve_path(fk(q), q[0])
-    assert e.value.reason == "branch_flip" and e.value.index == 11
+    assert e.value.reason == "branch_flip" and e.value.index == flips_at
 
 
 def test_solve_chain_is_solve_near_pose_by_pose(rng):
