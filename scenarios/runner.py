@@ -109,6 +109,10 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     keeps the log up to the fault and is reported in the outcome.
     """
     kind = backend or scn.backend["kind"]
+    if robot is None and kind != "twin" and (gui or scn.backend["gui"]):  # (rig run says this with its flags)
+        asked = "gui=True" if gui else f"{scn.path}: backend.gui = true"
+        raise ScenarioError(f"{asked} opens the twin's PyBullet window, and backend {kind!r} has none: run it on "
+                            "the twin, or without the GUI")
     t_wall = time.monotonic()
     check_expectations(scn)
     plan = scenario_plan(scn)

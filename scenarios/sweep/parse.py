@@ -339,6 +339,9 @@ def _check_metrics(sweep: Sweep, f: _File) -> None:
     if not sweep.runs:
         return
     scn = load_scenario(sweep.base_path, overrides=sweep.runs[0].overrides)
+    if scn.backend["gui"]:  # every worker would open a window (and, with no display, every run fail)
+        raise f.error(None, "base", f"{sweep.base!r} sets backend.gui = true: a sweep's runs are headless, in "
+                                    "worker processes; sweep a scenario that sets gui = false (the default)")
     if sweep.expect is not None:
         scn.expect = parse_expectations(sweep.expect, lambda k, m: f.error(None, k, m))
     try:

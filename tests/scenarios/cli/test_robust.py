@@ -449,6 +449,33 @@ def test_a_scenario_gui_on_a_backend_that_has_none_is_refused_naming_the_file_an
     assert not (tmp_path / "g").exists()
 
 
+def test_the_gui_on_a_backend_that_has_none_is_refused_by_the_api_and_in_a_sweep(tmp_path, capsys):
+    """run_scenario dropped gui on a non-twin backend without a word (rig run refuses it with its flags),
+    and a sweep of a scenario with gui = true opened a window in every worker, or with no display failed
+    every run (found by a hostile test)."""
+    from scenarios.errors import ScenarioError
+    from scenarios.runner import run_scenario
+    from scenarios.schema import load_scenario
+    from scenarios.sweep import SweepFileError, load_sweep
+
+    twin_gui = scenario(tmp_path, "[backend]\ngui = true\n", name="twin_gui.toml")
+    with pytest.raises(ScenarioError, match=rf"{twin_gui}: backend.gui = true opens the twin's PyBullet window, "
+                                            r"and backend 'kinematic' has none"):
+        run_scenario(load_scenario(twin_gui), backend="kinematic", out=tmp_path / "a", progress=False)
+    with pytest.raises(ScenarioError, match=r"gui=True opens the twin's PyBullet window, and backend "
+                                            r"'kinematic' has none"):
+        run_scenario(load_scenario(scenario(tmp_path, "")), backend="kinematic", gui=True, out=tmp_path / "b",
+                     progress=False)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    sweep = tmp_path / "sw.toml"
+    sweep.write_text(f'base = "{twin_gui}"\nbackend = "kinematic"\n[grid]\n"task.lift_height" = [0.05, 0.06]\n')
+    with pytest.raises(SweepFileError, match=r"base: .*sets backend.gui = true: a sweep's runs are headless"):
+        load_sweep(sweep)
+    code, _, err = rig_main(capsys, "sweep", sweep, "--dry-run")
+    assert code == 2
+    assert_one_line(err, "sets backend.gui = true: a sweep's runs are headless")
+
+
 def test_a_run_refused_before_its_first_tick_is_an_incomplete_log_for_check_and_compare(tmp_path, capsys):
     from planner import KinematicRobot, RobotFault
     from scenarios.runner import run_scenario
