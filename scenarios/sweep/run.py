@@ -102,6 +102,10 @@ def plan_sweep(sweep: Sweep, *, out=None, workers: int | None = None, dask=None,
                              f"(--dask {getattr(dask, 'scheduler_address', None) or dask}) has no such limit "
                              "here: drop --timeout, or run on local workers (--workers N)")
     out = Path(out) if out is not None else default_out(sweep)
+    blocker = next((d for d in (out, *out.parents) if d.exists()), None)
+    if blocker is not None and not blocker.is_dir():  # (the folder, or one it would be made in, is a file)
+        raise SweepError(f"out {out}: {blocker} is a file, and a sweep writes a folder at {out} (summary.json, "
+                         "results/, runs/, the plots): give another folder (--out DIR)")
     todo, records = _pending(sweep, out, retry_failed)
     failed_done = sum(1 for rec in records.values() if rec.get("status") in RETRIED)
     n_workers = None if dask is not None else workers if workers is not None else (os.cpu_count() or 1)

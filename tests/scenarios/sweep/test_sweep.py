@@ -192,6 +192,25 @@ def test_json_without_dry_run_and_an_out_that_is_a_file_are_refused_naming_the_f
     assert file.read_text() == "mine\n"
 
 
+def test_an_out_folder_inside_a_file_is_refused_before_anything_runs(tmp_path, capsys, monkeypatch):
+    """--out FILE/sub, or the default sweeps/<name> where sweeps is a file, passed the dry run; the sweep then
+    failed on 'Not a directory' (found by a review)."""
+    from scenarios.cli.main import main
+
+    good = sweep_file(tmp_path, '[grid]\n"profile.joint2.tau_max" = [2.0, 3.0]\n', name="good")
+    file = tmp_path / "f.txt"
+    file.write_text("mine\n")
+    for argv in (["--dry-run"], []):
+        assert main(["sweep", str(good), *argv, "--out", str(file / "sub"), "--quiet"]) == 2, argv
+        err = capsys.readouterr().err
+        assert f"rig: error: out {file / 'sub'}: {file} is a file, and a sweep writes a folder" in err, err
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sweeps").write_text("not a folder\n")
+    assert main(["sweep", str(good), "--dry-run", "--quiet"]) == 2
+    assert "rig: error: out sweeps/good: sweeps is a file" in capsys.readouterr().err
+    assert file.read_text() == "mine\n" and (tmp_path / "sweeps").read_text() == "not a folder\n"
+
+
 def test_dry_run_shows_what_the_run_options_would_do_and_writes_nothing(tmp_path, capsys):
     """--dry-run ignored --workers, --dask, --timeout, --retry-failed, --logs and --no-plots without a word: it
     printed the same plan whatever they said, and not what was done already in --out (found by a hostile test)."""
