@@ -567,12 +567,13 @@ def _log_frame(raw, m: ColumnMap, t, q, idx, values: dict, scale: float, arm, re
     for j in range(N_JOINTS):
         out[f"q_{j + 1}"] = q[:, j]
     if m.commanded:
-        qc = np.stack([values[c][idx] * scale for c in m.commanded], axis=1)
+        qc = np.stack([_bounded(values[c][idx] * scale, c, idx, where, "commanded angle", "rad")
+                       for c in m.commanded], axis=1)
         for j in range(N_JOINTS):
             out[f"q_cmd_{j + 1}"] = qc[:, j]
     if m.velocities:
         for j, c in enumerate(m.velocities):
-            out[f"qd_{j + 1}"] = values[c][idx] * scale
+            out[f"qd_{j + 1}"] = _bounded(values[c][idx] * scale, c, idx, where, "speed", "rad/s")
     else:
         qd = np.gradient(q, t, axis=0) if len(t) > 2 else np.zeros_like(q)
         for j in range(N_JOINTS):
@@ -590,6 +591,20 @@ def _log_frame(raw, m: ColumnMap, t, q, idx, values: dict, scale: float, arm, re
         for k, name in enumerate(["cup_cmd_x", "cup_cmd_y", "cup_cmd_z"]):
             out[name] = cc[:, k]
     return pd.DataFrame(out)
+
+
+def _bounded(v, col: str, idx, where, what: str, unit: str):
+    """``v`` (rad or rad/s, row ``r`` is file row ``idx[r]``), unless a value is beyond what a log holds
+    (:data:`.format.MAX_JOINT_VALUE`): then the input's row and column are named, not the log written."""
+    from .format import MAX_JOINT_VALUE
+
+    big = np.abs(v) > MAX_JOINT_VALUE
+    if big.any():
+        r = int(np.argmax(big))
+        raise LogImportError(f"{where}: {where.row(int(idx[r]))}, column {col!r}: {float(v[r]):.3g} {unit} is no "
+                             f"joint's {what} (a log holds at most {MAX_JOINT_VALUE:g} {unit}; wrong column or "
+                             "units?)")
+    return v
 
 
 def _find_gaps(t, gap_factor: float, report: ImportReport) -> None:

@@ -292,3 +292,23 @@ def test_datetime_on_a_numeric_time_column_says_it_holds_numbers_and_which_unit(
     with pytest.raises(TimeUnitError, match=r"the first is 0\).*use --time-unit ms ") as e:
         import_log(ms, ColumnMap(time_unit="datetime"))
     assert (e.value.column, e.value.suggested) == ("t_ms", "ms")
+
+
+def test_a_commanded_angle_or_speed_no_joint_has_names_the_input_row_and_column(tmp_path):
+    """A velocities column of 1e300 was imported and failed only as the log was written, naming the output
+    log.csv; a commanded angle of 1e300 went through FK (found by a hostile test)."""
+    head = "time,j1,j2,j3,j4,j5,j6,v1,v2,v3,v4,v5,v6,c1,c2,c3,c4,c5,c6\n"
+    for bad, col, what in ((7, "v2", "speed"), (13, "c2", "commanded angle")):  # (0-based after the time)
+        rows = []
+        for k in range(50):
+            vals = ["0"] * 18
+            if k == 30:
+                vals[bad] = "1e300"
+            rows.append(f"{0.01 * k:.2f}," + ",".join(vals) + "\n")
+        path = tmp_path / f"{col}.csv"
+        path.write_text(head + "".join(rows))
+        six = [f"j{j}" for j in range(1, 7)]
+        with pytest.raises(LogImportError, match=rf"{path}: row 30 \(line 32\), column '{col}': 1e\+300 rad.* is no "
+                                                 rf"joint's {what}"):
+            import_log(path, ColumnMap(joints=six, velocities=[f"v{j}" for j in range(1, 7)],
+                                       commanded=[f"c{j}" for j in range(1, 7)], units="rad"))
