@@ -39,6 +39,7 @@ from planner.task import DURATION_KEYS
 from twin.profile import merge_tables
 
 from .errors import ScenarioFileError
+from .expectations import OPS, Expectation, parse_expectations  # noqa: F401  (the scenario file's [expect])
 from .tomlfile import TomlFile, line_of
 
 TOP_KEYS = {"name", "description", "extends", "profile", "scene", "task", "timing", "backend", "expect", "reproduces"}
@@ -50,42 +51,11 @@ TIMING_KEYS = {"control_period", "physics_step"}
 DEG_FIELDS = {"q0": "q0_deg", "cup_rpy": "cup_rpy_deg", "place_yaw": "place_yaw_deg"}
 #: Task fields that default to the scene's numbers when the task does not set them.
 FROM_SCENE = ("picks", "pick_z", "place_xy", "place_z", "block_size", "slot_a", "slot_b")
-OPS = {"<=": lambda a, b: a <= b, "<": lambda a, b: a < b, ">=": lambda a, b: a >= b,
-       ">": lambda a, b: a > b, "==": lambda a, b: a == b, "!=": lambda a, b: a != b}
-_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-_EXPR = re.compile(rf"^\s*(<=|>=|==|!=|<|>)\s*({_NUM})\s*$")
-_RANGE = re.compile(rf"^\s*in\s*\[\s*({_NUM})\s*,\s*({_NUM})\s*\]\s*$")
 #: Bounds of the timing: the control period (s), the shortest physics step (s), and the most
 #: control ticks a plan may have (about 5.5 h at 10 ms), checked before anything is sampled.
 CONTROL_PERIOD_RANGE = (0.001, 0.1)
 MIN_PHYSICS_STEP = 1e-4
 MAX_PLAN_TICKS = 2_000_000
-
-
-@dataclass(frozen=True)
-class Expectation:
-    """One ``[expect]`` line: ``metric op value`` (or a flag that must be true/false)."""
-
-    metric: str
-    op: str  # one of OPS, or "in" with value (low, high), both inclusive
-    value: float | bool | tuple
-    source: str = ""
-
-    def holds(self, actual) -> bool:
-        if isinstance(self.value, bool):
-            return bool(actual) == self.value
-        if actual is None or (isinstance(actual, float) and math.isnan(actual)):
-            return False
-        if self.op == "in":
-            return self.value[0] <= float(actual) <= self.value[1]
-        return OPS[self.op](float(actual), float(self.value))
-
-    def __str__(self) -> str:
-        if isinstance(self.value, bool):
-            return f"{self.metric} is {str(self.value).lower()}"
-        if self.op == "in":
-            return f"{self.metric} in [{self.value[0]:g}, {self.value[1]:g}]"
-        return f"{self.metric} {self.op} {self.value:g}"
 
 
 @dataclass
@@ -481,33 +451,6 @@ def _numbers(v, key, err):
     if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
         raise err(key, f"expected a list of numbers, got {v!r}")
     return [float(x) for x in v]
-
-
-def parse_expectations(e: dict, err) -> list[Expectation]:
-    out = []
-    for k, v in e.items():
-        key = f"expect.{k}"
-        if isinstance(v, bool):
-            out.append(Expectation(k, "==", v, key))
-            continue
-        if isinstance(v, (int, float)):
-            out.append(Expectation(k, "==", float(v), key))
-            continue
-        if not isinstance(v, str):
-            raise err(key, f"expected a bound like \"<= 2\" or true/false, got {v!r}")
-        r = _RANGE.match(v)
-        if r:
-            lo, hi = float(r.group(1)), float(r.group(2))
-            if lo > hi:
-                raise err(key, f"range [{lo:g}, {hi:g}] is empty: the low end is above the high end")
-            out.append(Expectation(k, "in", (lo, hi), key))
-            continue
-        m = _EXPR.match(v)
-        if not m:
-            raise err(key, f"expected a bound like \"<= 2\", \">= 10\", \"== 0\" or \"in [10, 20]\" "
-                           f"(operators {', '.join(OPS)}), got {v!r}")
-        out.append(Expectation(k, m.group(1), float(m.group(2)), key))
-    return out
 
 
 def build_profile(scn: Scenario):
