@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .analysis import summarise
-from .cluster import _distributed, check_address, run_dask
+from .cluster import _distributed, check_address, dask_client, run_dask
 from .parse import load_sweep
 from .plots import make_plots
 from .pool import LocalPool
@@ -32,6 +32,17 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
         sweep = load_sweep(sweep)
     plan = plan_sweep(sweep, out=out, workers=workers, dask=dask, retry_failed=retry_failed, timeout=timeout,
                       logs=logs)
+    client, own = dask_client(dask) if dask is not None and plan.todo else (None, False)  # before anything is written
+    try:
+        return _run_planned(sweep, plan, client, progress=progress, plots=plots, start_method=start_method,
+                            timeout=timeout, logs=logs, stream=stream)
+    finally:
+        if own:
+            client.close()
+
+
+def _run_planned(sweep: Sweep, plan, client, *, progress, plots, start_method, timeout, logs, stream) -> SweepResult:
+    """:func:`run_sweep` once the plan is checked and the cluster (``client``, or None for local workers) reached."""
     out = _prepare(sweep, plan.out)
     todo, records, skipped, n_workers, where = plan.todo, plan.records, plan.skipped, plan.n_workers, plan.where
     stream = stream if stream is not None else sys.stderr
@@ -40,8 +51,8 @@ def run_sweep(sweep: Sweep | str | Path, *, out=None, workers: int | None = None
                      f"{out}, {len(todo)} to run on {where}\n")
 
     def execute(payloads, on_result):
-        if dask is not None:
-            run_dask(dask, payloads, on_result)
+        if client is not None:
+            run_dask(client, payloads, on_result)
         else:
             LocalPool(n_workers, start_method=start_method, timeout=timeout).run(payloads, on_result)
 

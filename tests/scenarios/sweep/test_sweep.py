@@ -538,21 +538,17 @@ def test_a_dask_address_that_is_not_one_is_named_before_anything_runs(tmp_path, 
     check_address("tcp://127.0.0.1:8786")
 
 
-def test_a_dask_address_where_something_else_answers_is_named(tmp_path):
-    """A server there that is not a Dask scheduler made Dask read a length of 3 EiB from its answer: a
-    MemoryError traceback, exit 3 (found by a hostile test)."""
-    pytest.importorskip("distributed")
+@pytest.fixture
+def not_a_scheduler():
+    """The address of a TCP server that answers whatever comes with a web server's reply."""
     import socket
     import threading
-
-    from scenarios.sweep.cluster import dask_client
-    from scenarios.sweep.spec import SweepError
 
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0))
     srv.listen(4)
 
-    def serve():  # a web server's answer to whatever comes
+    def serve():
         while True:
             try:
                 conn, _ = srv.accept()
@@ -563,10 +559,32 @@ def test_a_dask_address_where_something_else_answers_is_named(tmp_path):
                 conn.recv(1024)
 
     threading.Thread(target=serve, daemon=True).start()
-    address = f"tcp://127.0.0.1:{srv.getsockname()[1]}"
     try:
-        with pytest.raises(SweepError, match=rf"--dask {address}: something answers there, but not as a Dask "
-                                             r"scheduler \(reading its answer as Dask's protocol: "):
-            dask_client(address)
+        yield f"tcp://127.0.0.1:{srv.getsockname()[1]}"
     finally:
         srv.close()
+
+
+def test_a_dask_address_where_something_else_answers_is_named(not_a_scheduler):
+    """A server there that is not a Dask scheduler made Dask read a length of 3 EiB from its answer: a
+    MemoryError traceback, exit 3 (found by a hostile test)."""
+    pytest.importorskip("distributed")
+    from scenarios.sweep.cluster import dask_client
+    from scenarios.sweep.spec import SweepError
+
+    address = not_a_scheduler
+    with pytest.raises(SweepError, match=rf"--dask {address}: something answers there, but not as a Dask "
+                                         r"scheduler \(reading its answer as Dask's protocol: "):
+        dask_client(address)
+
+
+def test_a_dask_cluster_that_cannot_be_reached_leaves_no_sweep_folder(tmp_path, not_a_scheduler):
+    """The cluster is reached before the output folder, its sweep.toml and plan.json are written (they were
+    written first, and a sweep that never ran left them behind)."""
+    pytest.importorskip("distributed")
+    from scenarios.sweep.spec import SweepError
+
+    out = tmp_path / "out"
+    with pytest.raises(SweepError, match="not as a Dask scheduler"):
+        run_sweep(load_sweep(sweep_file(tmp_path, KIN_BODY)), out=out, dask=not_a_scheduler, progress=False)
+    assert not out.exists()
