@@ -46,6 +46,9 @@ LOG_FORMAT_VERSION = 1
 #: The largest joint angle (rad) or speed (rad/s) a log may hold: no arm turns 160,000 times, and values near
 #: the float limit overflow every difference the checks take (a wrong column or unit).
 MAX_JOINT_VALUE = 1e6
+#: The longest a log may last (s), about 116 days: a longer time column is a wrong column or unit, and times
+#: near the float limit lose every digit a tick needs.
+MAX_LOG_SECONDS = 1e7
 
 
 def _fmt(x) -> str:

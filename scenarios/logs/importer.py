@@ -282,10 +282,28 @@ def _time_seconds(raw, m: ColumnMap, report: ImportReport, where: str) -> np.nda
         if bad.any():
             i = int(np.argmax(bad))
             raise LogImportError(f"{where}: {where.row(i)}, column {m.time!r}: {tcol.iloc[i]!r} is not a timestamp")
-        return (ts - ts.iloc[0]).dt.total_seconds().to_numpy(float)
+        return _within_span((ts - ts.iloc[0]).dt.total_seconds().to_numpy(float), tcol, m.time, where)
     tn = pd.to_numeric(tcol, errors="coerce").to_numpy(float)
     _finite_or_fail(tn, m.time, where, where.row)
-    return (tn - tn[0]) * TIME_UNITS[unit]
+    with np.errstate(over="ignore", invalid="ignore"):  # times near the float limit: inf, refused below
+        return _within_span((tn - tn[0]) * TIME_UNITS[unit], tcol, m.time, where)
+
+
+def _within_span(t: np.ndarray, tcol, col: str, where) -> np.ndarray:
+    """``t`` (s from the first row), unless a row lies further from the first than a log can last
+    (:data:`.format.MAX_LOG_SECONDS`): then that row and column are named."""
+    from .format import MAX_LOG_SECONDS
+
+    far = ~(np.abs(t) <= MAX_LOG_SECONDS)
+    if far.any():
+        i = int(np.argmax(far))
+        cell = [_plain(tcol.iloc[k]) for k in (i, 0)]
+        at, first = (f"{x:g}" if isinstance(x, float) else x for x in cell)
+        raise LogImportError(f"{where}: {where.row(i)}, column {col!r}: time {at} is "
+                             f"{abs(t[i]):.3g} s from the first row's {first}; a log lasts at most "
+                             f"{MAX_LOG_SECONDS:g} s (about {MAX_LOG_SECONDS / 86400:.0f} days): is it the time "
+                             "column, and is --time-unit right?")
+    return t
 
 
 def _numeric_columns(raw, m: ColumnMap, where: str) -> dict:

@@ -312,3 +312,24 @@ def test_a_commanded_angle_or_speed_no_joint_has_names_the_input_row_and_column(
                                                  rf"joint's {what}"):
             import_log(path, ColumnMap(joints=six, velocities=[f"v{j}" for j in range(1, 7)],
                                        commanded=[f"c{j}" for j in range(1, 7)], units="rad"))
+
+
+@pytest.mark.parametrize("last, unit, cell, shown", [("1e300", "s", "1e\\+300", "1e\\+300"), ("2e7", "s", "2e\\+07", "2e\\+07"),
+                                                     ("2e10", "ms", "2e\\+10", "2e\\+07"),
+                                                     ("2026-01-01T00:00:00", "datetime", "2026-01-01T00:00:00", "3.15e\\+07")])
+def test_a_time_further_from_the_first_row_than_a_log_lasts_names_its_row_and_column(tmp_path, last, unit, cell,
+                                                                                       shown):
+    """A last time of 1e300 s was imported (found by a hostile test); 1e7 s (116 days) is the bound, in every
+    unit, and a 1e7 s log is still imported."""
+    first = "2025-01-01T00:00:00" if unit == "datetime" else "0"
+    step = [f"2025-01-01T00:00:{k:02d}" for k in range(1, 40)] if unit == "datetime" else \
+        [f"{k * (10 if unit == 'ms' else 0.01):g}" for k in range(1, 40)]
+    path = tmp_path / "far.csv"
+    path.write_text("time,j1,j2,j3,j4,j5,j6\n" + "".join(f"{t},0,0,0,0,0,0\n" for t in [first, *step, last]))
+    with pytest.raises(LogImportError, match=rf"{path}: row 40 \(line 42\), column 'time': time {cell} is {shown} s "
+                                             r"from the first row's .*a log lasts at most 1e\+07 s"):
+        import_log(path, ColumnMap(time_unit=unit, units="rad"))
+    path.write_text(path.read_text().replace(f"{last},", "1e7," if unit == "s" else
+                                             ("1e10," if unit == "ms" else "2025-04-26T00:00:00,")))
+    df, _ = import_log(path, ColumnMap(time_unit=unit, units="rad"))
+    assert 9.9e6 < df["t"].iloc[-1] <= 1e7
