@@ -4,7 +4,8 @@ Prints (does not assert) the twin's wall time and real-time factor at the
 default 1 ms physics step and 10 ms control tick, and the wall time of the
 same scene stepped raw in PyBullet for the same number of physics steps (no
 Python servo, no probes, no logging; PyBullet's own motors hold the arm).
-Target: twin / raw <= 1.2 (the real-time factor is the machine's).
+Target: twin / raw <= 1.2 (the real-time factor is the machine's). The fast mode
+(``accuracy="fast"``) runs the same task in the same rounds: target fast / default <= 0.5.
 
     python benchmarks/bench_twin.py [--profile nominal] [--repeat 3]
 """
@@ -26,8 +27,8 @@ from twin import TwinRobot  # noqa: E402
 from figures import Figure, add_json_flag, finish  # noqa: E402
 
 
-def run_twin(profile: str, samples) -> tuple[float, float, int]:
-    with TwinRobot(profile) as tw:
+def run_twin(profile: str, samples, accuracy: str = "full") -> tuple[float, float, int]:
+    with TwinRobot(profile, accuracy=accuracy) as tw:
         t0 = time.perf_counter()
         run_plan(samples, tw)
         wall = time.perf_counter() - t0
@@ -86,14 +87,15 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     plan = build_plan(default_task())
     samples = plan.sample(0.01)
-    best_twin = best_raw = float("inf")
+    best_twin = best_raw = best_fast = float("inf")
     for r in range(args.repeat):
         wall, sim, steps = run_twin(args.profile, samples)
         raw = run_raw(args.profile, steps)
-        best_twin, best_raw = min(best_twin, wall), min(best_raw, raw)
+        fast = run_twin(args.profile, samples, accuracy="fast")[0]
+        best_twin, best_raw, best_fast = min(best_twin, wall), min(best_raw, raw), min(best_fast, fast)
         print(f"run {r + 1}: twin {wall:.3f} s for {sim:.2f} s simulated ({steps} steps of 1 ms) = "
               f"{sim / wall:.1f}x real time; raw stepping {raw:.3f} s ({steps / raw:,.0f} steps/s); "
-              f"twin/raw {wall / raw:.2f}")
+              f"twin/raw {wall / raw:.2f}; fast mode {fast:.3f} s, fast/default {fast / wall:.2f}")
     wall, stepping = run_twin_accounted(args.profile, samples)
     print(f"breakdown (separate run, timing wrapper adds a little): PyBullet stepping {stepping:.3f} s of the "
           f"twin's {wall:.3f} s; the twin's own Python per tick (servo, suction, probes, feedback) = "
@@ -108,6 +110,8 @@ def main(argv=None) -> None:
                "x", "<= 1.2", note="best of the runs; raw: the same bodies stepped with PyBullet's own motors"),
         Figure("the twin's PyBullet stepping against raw stepping (contacts, grip constraint)", stepping / best_raw,
                "x"),
+        Figure("the fast mode (accuracy = \"fast\") against the default, the two-block task", best_fast / best_twin,
+               "x", "<= 0.5", note="best of the runs, interleaved: a 2 ms physics step, the servo's damping implicit"),
         Figure("the twin, headless, real-time factor", sim / best_twin, "x real time", ratio=False),
         Figure("raw PyBullet stepping of the scene", steps / best_raw, "steps/s", ratio=False),
         Figure("the twin's own Python per 10 ms tick (servo, suction, probes, feedback)", own_us, "us",

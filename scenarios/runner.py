@@ -68,8 +68,9 @@ def make_robot(scn: Scenario, kind: str, *, port: str | None = None, gui: bool =
     if kind == "twin":
         from twin import TwinRobot
 
-        return TwinRobot(profile=scn.profile(), scene=scn.scene(), physics_step=scn.physics_step,
-                         control_period=scn.control_period, q0=scn.task.q0, gui=gui)
+        fast = scn.accuracy == "fast"  # the twin sets the step (the ideal control keeps 1 ms)
+        return TwinRobot(profile=scn.profile(), scene=scn.scene(), physics_step=None if fast else scn.physics_step,
+                         control_period=scn.control_period, q0=scn.task.q0, gui=gui, accuracy=scn.accuracy)
     if kind == "serial":
         from hardware import SerialRobot
 

@@ -11,7 +11,8 @@ A scenario says what to run and what must hold::
     [scene]                       # the twin's scene (twin.SceneDescription fields)
     [task]                        # planner.Task fields; the layout defaults come from [scene]
     [task.durations]              # seconds per arrow: to_start, grip, to_a, line, to_end, release, to_q0
-    [timing]                      # control_period (s), physics_step (s)
+    [timing]                      # control_period (s), physics_step (s), accuracy = "full" | "fast"
+                                  # (fast: a 2 ms step and an implicit servo step, docs/twin.md)
     [backend]                     # kind = "twin" | "kinematic" | "serial" | "dynamixel" | "feetech", port,
                                   # gui (PyBullet's window: kind "twin" only)
     [backend.bus]                 # a servo bus's description (kind "dynamixel"/"feetech"): baud, joint1..6,
@@ -46,7 +47,7 @@ TOP_KEYS = {"name", "description", "extends", "profile", "scene", "task", "timin
 BUS_BACKENDS = ("dynamixel", "feetech")
 BACKENDS = ("twin", "kinematic", "serial", *BUS_BACKENDS)
 BACKEND_KEYS = {"kind", "port", "gui", "baud", "timeout", "bus"}
-TIMING_KEYS = {"control_period", "physics_step"}
+TIMING_KEYS = {"control_period", "physics_step", "accuracy"}
 #: Task fields that may be given in degrees with a ``_deg`` suffix instead.
 DEG_FIELDS = {"q0": "q0_deg", "cup_rpy": "cup_rpy_deg", "place_yaw": "place_yaw_deg"}
 #: Task fields that default to the scene's numbers when the task does not set them.
@@ -72,6 +73,7 @@ class Scenario:
     backend: dict
     expect: list = field(default_factory=list)
     chain: list = field(default_factory=list)  # files merged, base first
+    accuracy: str = "full"  # the twin's ([timing] accuracy; twin.accuracy.ACCURACY)
 
     @property
     def scene_data(self) -> dict:
@@ -206,13 +208,13 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     if not isinstance(prof, (str, dict)):
         raise err("profile", f"expected a profile name, a profile file path, or a [profile] table, got {prof!r}")
 
-    control_period, physics_step = _timing(data.get("timing", {}), err)
+    control_period, physics_step, accuracy = _timing(data.get("timing", {}), err)
     backend = _backend(data.get("backend", {}), err)
     backend["bus"] = _bus(data.get("backend", {}), backend, owners, last, err)
     _gui_needs_twin(file_backend, owners, err)
     scn = Scenario(path=path, name=name, description=desc, data=data, task=None,
                    control_period=control_period, physics_step=physics_step, backend=backend,
-                   expect=[], chain=files)
+                   expect=[], chain=files, accuracy=accuracy)
     # the twin's own validators check the profile and scene now, so a typo fails before anything runs
     # (the scene first: the task's layout is read from it)
     if backend["kind"] == "twin" or "scene" in data:
@@ -241,15 +243,30 @@ def _positive(value, key, err, unit="s"):
     return float(value)
 
 
-def _timing(t: dict, err) -> tuple[float, float]:
+def _timing(t: dict, err) -> tuple[float, float, str]:
+    from twin.accuracy import ACCURACY, FAST_PHYSICS_STEP
+
     for k in t:
         if k not in TIMING_KEYS:
             raise err(f"timing.{k}", f"unknown key; expected one of {sorted(TIMING_KEYS)}")
     cp = _positive(t.get("control_period", 0.01), "timing.control_period", err)
-    ps = _positive(t.get("physics_step", 0.001), "timing.physics_step", err)
     lo, hi = CONTROL_PERIOD_RANGE
     if not lo <= cp <= hi:
         raise err("timing.control_period", f"expected between {lo:g} and {hi:g} s, got {cp:g} s")
+    accuracy = t.get("accuracy", ACCURACY[0])
+    if accuracy not in ACCURACY:
+        raise err("timing.accuracy", f"expected one of {list(ACCURACY)}, got {accuracy!r}")
+    if accuracy == "fast":
+        if t.get("physics_step", 0.001) != 0.001:  # the default's, as the library's base states it, may stay
+            raise err("timing.physics_step", f"accuracy 'fast' sets the physics step ({FAST_PHYSICS_STEP * 1000:g} ms);"
+                                             f" physics_step = {t['physics_step']!r} asks for another: give "
+                                             "timing.accuracy or timing.physics_step, not both")
+        n = cp / FAST_PHYSICS_STEP
+        if abs(n - round(n)) > 1e-6:
+            raise err("timing.accuracy", f"accuracy 'fast' steps the physics at {FAST_PHYSICS_STEP * 1000:g} ms: the "
+                                         f"control period {cp} s must be a whole number of such steps")
+        return cp, FAST_PHYSICS_STEP, accuracy
+    ps = _positive(t.get("physics_step", 0.001), "timing.physics_step", err)
     if ps < MIN_PHYSICS_STEP:
         raise err("timing.physics_step", f"expected at least {MIN_PHYSICS_STEP:g} s, got {ps:g} s")
     if ps > cp:
@@ -258,7 +275,7 @@ def _timing(t: dict, err) -> tuple[float, float]:
     if abs(ratio - round(ratio)) > 1e-6:
         raise err("timing.physics_step", f"the control period {cp} s must be a whole number of physics "
                                          f"steps; {cp} / {ps} = {ratio:.4f}")
-    return cp, ps
+    return cp, ps, accuracy
 
 
 def _backend(b: dict, err) -> dict:

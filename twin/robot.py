@@ -22,6 +22,7 @@ from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from planner.errors import InputError
 from planner.robot import Feedback, Robot, check_setpoint
 
+from .accuracy import ACCURACY, FAST_PHYSICS_STEP
 from .bodies import build_scene
 from .bullet import p
 from .errors import ConfigError, TwinFault
@@ -61,7 +62,9 @@ class TwinRobot(Robot):
     (``"nominal"``, ``"weak"``) or a TOML path. ``scene``: a
     :class:`~twin.scene.SceneDescription` (the lab layout by default).
     ``physics_step`` and ``control_period`` in seconds (the tick must be a
-    whole number of steps). ``q0``: start joints (rest pose by default).
+    whole number of steps; the physics step is 1 ms by default, and
+    FAST_PHYSICS_STEP with ``accuracy="fast"``, which sets it: give one or the
+    other). ``q0``: start joints (rest pose by default).
     ``gui``: open PyBullet's GUI instead of DIRECT. ``check_rates``: refuse
     (``TwinFault(kind="limit")``, a RobotFault that stops the run) a setpoint
     that moves a joint faster than its velocity limit, as the lab's checker
@@ -72,9 +75,19 @@ class TwinRobot(Robot):
     name = "twin"
 
     def __init__(self, profile="nominal", scene: SceneDescription | None = None, arm: ArmModel = DEFAULT_ARM,
-                 *, physics_step: float = 1e-3, control_period: float = 0.01, q0=None, gui: bool = False,
-                 check_rates: bool = True, rate_tolerance: float = 0.02):
+                 *, physics_step: float | None = None, control_period: float = 0.01, q0=None, gui: bool = False,
+                 check_rates: bool = True, rate_tolerance: float = 0.02, accuracy: str = "full"):
         self.profile: ArmProfile = load_profile(profile)
+        if accuracy not in ACCURACY:
+            raise ConfigError(f"TwinRobot(accuracy): expected one of {list(ACCURACY)}, got {accuracy!r}",
+                              key="accuracy")
+        self.accuracy = accuracy
+        self._implicit = accuracy == "fast" and self.profile.servo.model != "ideal"
+        if accuracy == "fast" and physics_step not in (None, 1e-3):  # the default's, stated, may stay
+            raise ConfigError(f"TwinRobot: accuracy 'fast' sets the physics step ({FAST_PHYSICS_STEP * 1000:g} ms); "
+                              f"give accuracy or physics_step ({physics_step}), not both", key="physics_step")
+        if physics_step is None or accuracy == "fast":
+            physics_step = FAST_PHYSICS_STEP if self._implicit else 1e-3
         self.scene = scene if scene is not None else SceneDescription()
         if not isinstance(self.scene, SceneDescription):
             raise ConfigError(f"TwinRobot(scene): expected a SceneDescription, got {type(self.scene).__name__}")
@@ -156,6 +169,11 @@ class TwinRobot(Robot):
             finally:
                 self.cid = None
 
+    def _mass(self, st) -> tuple:
+        """The arm's mass matrix at the joint states ``st``, row-major (the fast mode's servo step)."""
+        return tuple(x for row in p.calculateMassMatrix(self.arm_id, [s[0] for s in st], physicsClientId=self.cid)
+                     for x in row)
+
     def _fault(self, kind: str, text: str) -> TwinFault:
         return TwinFault(f"twin: {text}", kind=kind)
 
@@ -163,7 +181,8 @@ class TwinRobot(Robot):
         prof = self.profile
         sm = prof.servo_model()
         self._tm = sm["tau_max"]
-        self._servo = compile_servo(**sm, physics_step=self.physics_step)
+        self._servo = compile_servo(**sm, physics_step=self.physics_step,
+                                    mass=self._mass if self._implicit else None)
         self._mode = p.POSITION_CONTROL if self._servo.position_control else p.TORQUE_CONTROL
         self._nosat = [0] * N_JOINTS
         self.t = 0.0
@@ -301,6 +320,7 @@ class TwinRobot(Robot):
     def metadata(self) -> dict:
         pr = self.profile
         return {"backend": self.name, "control_period": self.control_period, "physics_step": self.physics_step,
+                "accuracy": self.accuracy,
                 "profile": pr.name, "profile_source": pr.source, "profile_values": pr.to_dict(),
                 "scene": {k: v for k, v in vars(self.scene).items()}, "arm": self.arm.name,
                 "pybullet_api_version": p.getAPIVersion(), "numpy": np.__version__}

@@ -146,21 +146,27 @@ def servo_reference(q, qd, q_cmd, kp, kd, tau_max, coulomb, viscous, deadband, *
     return tau, u, sat, gear
 
 
-def _clip_lines(j: int, var: str, lo: str, hi: str) -> list:
-    """Source lines clipping ``var`` to ``[lo, hi]`` and setting joint ``j``'s saturation bit."""
+def _clip_lines(j: int, var: str, lo: str, hi: str, also: str | None = None) -> list:
+    """Source lines clipping ``var`` to ``[lo, hi]`` and setting joint ``j``'s saturation bit (and running the
+    statement ``also`` when it clips)."""
+    extra = [f"            {also}"] if also else []
     return [f"        if {var} > {hi}:",
             f"            {var} = {hi}",
-            f"            sat |= {1 << j}",
+            f"            sat |= {1 << j}", *extra,
             f"        elif {var} < {lo}:",
             f"            {var} = {lo}",
-            f"            sat |= {1 << j}"]
+            f"            sat |= {1 << j}", *extra]
 
 
-def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband, mc, gc) -> list:
+def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband, mc, gc, slopes=False) -> list:
     """The unrolled source of joint ``j``'s servo for one physics step (``mc``: :func:`motor_constants`,
-    ``gc``: :func:`_gear_constants`)."""
+    ``gc``: :func:`_gear_constants`). ``slopes``: also ``k<j>``, the servo's damping on the link at this
+    state, ``-d tau / d qd`` (N m s/rad) less the Coulomb friction's, which the implicit step of
+    :func:`compile_servo` takes (the friction's slope near rest, at most ``h coulomb / (QD_EPS m)`` = 0.9 at
+    2 ms on the elbow, is stable explicit, and near rest it would flip with the sign of the speed)."""
     f = repr
     lines = []
+    clipped = f"k{j} = 0.0" if slopes else None
     e = f"(c{j} - q{j})"
     if deadband[j] > 0:
         d = f(float(deadband[j]))
@@ -169,14 +175,18 @@ def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband
         e = f"e{j}"
     if model == "pd_clip":
         m = f(float(tau_max[j]))
+        if slopes:
+            lines.append(f"        k{j} = {f(float(kd[j]))}")
         lines.append(f"        u{j} = {f(float(kp[j]))} * {e} - {f(float(kd[j]))} * v{j}")
-        lines += _clip_lines(j, f"u{j}", f"-{m}", m)
+        lines += _clip_lines(j, f"u{j}", f"-{m}", m, clipped)
     else:
+        if slopes:
+            lines.append(f"        k{j} = {f(mc['S'][j] * mc['gd'][j] + mc['B'][j])}")
         lines.append(f"        d{j} = {f(mc['gp'][j])} * {e} - {f(mc['gd'][j])} * v{j}")
-        lines += _clip_lines(j, f"d{j}", "-1.0", "1.0")
+        lines += _clip_lines(j, f"d{j}", "-1.0", "1.0", f"k{j} = {f(mc['B'][j])}" if slopes else None)
         S, B = f(mc["S"][j]), f(mc["B"][j])
         lines.append(f"        u{j} = {S} * d{j} - {B} * v{j}")
-        lines += _clip_lines(j, f"u{j}", f"-{S}", S)
+        lines += _clip_lines(j, f"u{j}", f"-{S}", S, clipped)
     t = f"u{j}"
     if gc[j] is not None:
         h, a, b, dt = (f(x) for x in gc[j])
@@ -184,6 +194,7 @@ def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband
                   f"            x{j} = u{j}",
                   f"            w{j} = 0.0",
                   "        else:",
+                  *([f"            {clipped}"] if slopes else []),  # the gears apart: the link feels no servo
                   f"            w{j} = w{j} + u{j} * {a}",
                   f"            g{j} = g{j} + w{j} * {dt}",
                   f"            if g{j} >= {h}:",
@@ -199,6 +210,8 @@ def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband
         t = f"x{j}"
     if viscous[j] > 0:
         t += f" - {f(float(viscous[j]))} * v{j}"
+        if slopes:
+            lines.append(f"        k{j} += {f(float(viscous[j]))}")
     if coulomb[j] > 0:
         lines.append(f"        a{j} = v{j} if v{j} > {QD_EPS!r} else (-v{j} if v{j} < -{QD_EPS!r} else {QD_EPS!r})")
         t += f" - {f(float(coulomb[j]))} * v{j} / a{j}"
@@ -207,7 +220,7 @@ def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband
 
 
 def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor", tau_ref=None, supply=None,
-                  no_load_speed=None, backlash=None, armature=None, physics_step=None):
+                  no_load_speed=None, backlash=None, armature=None, physics_step=None, mass=None):
     """A function ``run(n, st, qc, get, setm, step, arm, idx, mode, cid) -> (st, u, satmask)``.
 
     ``st``: the last ``getJointStates`` result; ``qc``: six commanded angles.
@@ -217,11 +230,19 @@ def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
     the last step, ``satmask`` has bit ``j`` set if joint ``j`` saturated on
     any step. With backlash the gears' state lives in ``run.gear`` (six ``(g, w)``, as
     :func:`servo_reference` takes it), carried from one call to the next.
+
+    ``mass`` (the fast mode's step, see :func:`implicit_torque`): a function of ``st`` giving the
+    arm's mass matrix (36 numbers, row-major), called once per ``run``; the torque applied is then
+    the formula's taken at the end of each step's speed change, so a step longer than the explicit formula's
+    stability limit stays stable. ``u`` and ``satmask`` are the formula's either way.
     """
     if model not in MODELS:
         raise ValueError(f"compile_servo(model): expected one of {list(MODELS)}, got {model!r}")
     if model == "ideal":
         return _ideal_run(tau_max, physics_step)
+    implicit = mass is not None
+    if implicit and not (physics_step and physics_step > 0):
+        raise ValueError("compile_servo(mass): the implicit step needs the physics step")
     mc = motor_constants(kp, kd, tau_max, tau_ref, supply, no_load_speed) if model == "motor" else None
     gc = _gear_constants(backlash, armature, physics_step)
     geared = [j for j in range(6) if gc[j] is not None]
@@ -229,23 +250,87 @@ def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
              "    c0, c1, c2, c3, c4, c5 = qc",
              "    sat = 0"]
     lines += [f"    g{j}, w{j} = gear[{j}]" for j in geared]
+    if implicit:
+        lines += ["    first, p0, p1, p2, p3, p4, p5, r0, r1, r2, r3, r4, r5 = last",
+                  "    M = mass(st)",
+                  "    " + ", ".join(f"m{i}{k}" for i in range(6) for k in range(6)) + " = M",
+                  "    cache = {}"]
     lines += ["    for _ in range(n):",
               "        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _), (q3, v3, _, _), (q4, v4, _, _), (q5, v5, _, _) = st"]
     for j in range(6):
-        lines += _joint_lines(j, model, kp, kd, tau_max, coulomb, viscous, deadband, mc, gc)
-    lines += ["        setm(arm, idx, mode, forces=[t0, t1, t2, t3, t4, t5], physicsClientId=cid)",
+        lines += _joint_lines(j, model, kp, kd, tau_max, coulomb, viscous, deadband, mc, gc, slopes=implicit)
+    if implicit:
+        lines += _implicit_lines(float(physics_step))
+        forces = "r0, r1, r2, r3, r4, r5"
+    else:
+        forces = "t0, t1, t2, t3, t4, t5"
+    lines += [f"        setm(arm, idx, mode, forces=[{forces}], physicsClientId=cid)",
               "        step(physicsClientId=cid)",
               "        st = get(arm, idx, physicsClientId=cid)"]
     lines += [f"    gear[{j}] = (g{j}, w{j})" for j in geared]
+    if implicit:
+        lines += ["    last[:] = [first, p0, p1, p2, p3, p4, p5, r0, r1, r2, r3, r4, r5]"]
     lines += ["    return st, [u0, u1, u2, u3, u4, u5], sat"]
     src = "\n".join(lines) + "\n"
-    ns: dict = {"gear": [(0.0, 0.0)] * 6}
+    ns: dict = {"gear": [(0.0, 0.0)] * 6, "last": [True] + [0.0] * 12, "mass": mass,
+                "wfor": lambda M, k: implicit_gain(M, k, float(physics_step))}
     exec(compile(src, "<twin.servo>", "exec"), ns)  # noqa: S102 - our own generated, numbers-only source
     run = ns["run"]
     run.source = src
     run.gear = ns["gear"]
     run.position_control = False
     return run
+
+
+def implicit_gain(M, k, h: float) -> tuple:
+    """``(M + h diag(k))^-1`` row-major (36 numbers): see :func:`implicit_torque`."""
+    m = np.asarray(M, dtype=float).reshape(6, 6)
+    return tuple(np.linalg.inv(m + np.diag(h * np.asarray(k, dtype=float))).ravel().tolist())
+
+
+def implicit_torque(t, k, v, v_prev, tau_prev, M, h: float):
+    """The fast mode's torque, on arrays: the formula's torques ``t`` at the step's start, taken instead at its
+    end speed.
+
+    The explicit formula holds its torque over the step; with ``k`` its damping (``-d tau / d qd`` per joint),
+    ``M`` the arm's mass matrix and ``h`` the step, that is stable only while ``h k`` is small against the
+    joint's inertia as the other joints leave it (at 2 ms the elbow's ratio is 2.4, past the limit of 2).
+    Here the torque is the formula at the step's end speed, ``tau = t - k dv``, where the engine will make
+    ``M dv = h (tau + g)`` and the load ``g`` (gravity, contacts, the carried block) is read from the last
+    step, ``g = M (v - v_prev) / h - tau_prev``; so
+
+        dv  = (M + h diag(k))^-1 (h (t - tau_prev) + M (v - v_prev))
+        tau = t - k dv
+
+    At rest and in steady motion ``tau = t`` (no bias); only the damping's response to a speed change is
+    taken implicitly.
+    """
+    t, k, v, v_prev, tau_prev = (np.asarray(x, dtype=float) for x in (t, k, v, v_prev, tau_prev))
+    m = np.asarray(M, dtype=float).reshape(6, 6)
+    dv = np.asarray(implicit_gain(m, k, h)).reshape(6, 6) @ (h * (t - tau_prev) + m @ (v - v_prev))
+    return t - k * dv
+
+
+def _implicit_lines(h: float) -> list:
+    """The unrolled :func:`implicit_torque` (``t<j>``, ``k<j>`` of this step; ``p<j>``, ``r<j>``: the last
+    step's speeds and torques; ``m<ik>``: the mass matrix; ``(M + h diag(k))^-1`` cached per set of slopes)."""
+    lines = ["        if first:",
+             "            first = False",
+             "            r0, r1, r2, r3, r4, r5 = t0, t1, t2, t3, t4, t5",
+             "        else:",
+             "            key = (k0, k1, k2, k3, k4, k5)",
+             "            G = cache.get(key)",
+             "            if G is None:",
+             "                G = cache[key] = wfor(M, key)",
+             "            " + ", ".join(f"w{i}{k}" for i in range(6) for k in range(6)) + " = G",
+             "            " + ", ".join(f"e{i}" for i in range(6)) + " = " + ", ".join(f"v{i} - p{i}" for i in range(6))]
+    for i in range(6):
+        mv = " + ".join(f"m{i}{k} * e{k}" for k in range(6))
+        lines.append(f"            y{i} = {h!r} * (t{i} - r{i}) + {mv}")
+    for i in range(6):
+        lines.append(f"            r{i} = t{i} - k{i} * (" + " + ".join(f"w{i}{k} * y{k}" for k in range(6)) + ")")
+    lines.append("        p0, p1, p2, p3, p4, p5 = v0, v1, v2, v3, v4, v5")
+    return lines
 
 
 def _ideal_run(tau_max, physics_step):

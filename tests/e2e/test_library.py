@@ -201,3 +201,37 @@ def test_repeated_runs_write_identical_logs_and_a_finer_physics_step_moves_no_me
     print(f"\n1 ms vs 0.5 ms: carried sag {a['sag_carried_mm_max']:.3f} / {b['sag_carried_mm_max']:.3f} mm, "
           f"drag {a['drag_mm']:.3f} / {b['drag_mm']:.3f} mm")
     assert not moved, moved
+
+
+#: The metrics of the servos and the cup's pose, which the fast mode must keep within 0.5 mm (deg, a ratio
+#: point) of the default; those of contacts (drag, placing, knocks, contact ticks) move with the contact
+#: solver's step as much in the default itself (1 ms against 0.5 ms: drag by up to 1.3 mm, a knocked block's
+#: place by 1.7 mm, contact ticks by 35: docs/twin.md "Fast mode"), and are printed.
+SERVO_METRICS = ("sag_mm_max", "sag_mm_steady_max", "sag_carried_mm", "cup_err_mm", "tracking_", "line_speed_ratio",
+                 "stall_events", "grip_offset_mm")
+FAST_NAMES = [n for n in NAMES if not load_scenario(n).profile().servo.model == "ideal"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", FAST_NAMES)
+def test_the_fast_mode_keeps_every_verdict_and_the_servo_metrics(name, library_run, tmp_path):
+    full, _ = library_run(name)
+    path = tmp_path / f"{name}_fast.toml"
+    path.write_text(f'extends = "{(LIBRARY / f"{name}.toml").as_posix()}"\n[timing]\naccuracy = "fast"\n')
+    fast = run_scenario(load_scenario(path), out=tmp_path / "run", progress=False, plots=False).to_dict()
+    assert [(e["metric"], e["passed"]) for e in fast["expectations"]] == \
+        [(e["metric"], e["passed"]) for e in full["expectations"]]
+    moved, contact = {}, {}
+    for key, va in full["metrics"].items():
+        vb = fast["metrics"][key]
+        if isinstance(va, bool) or key in TIME_METRICS or key.startswith("saturated_s_joint"):
+            continue
+        if isinstance(va, float) and math.isnan(va):
+            assert math.isnan(vb), key
+            continue
+        tol = 1.5 if key.endswith("ticks") or "_ticks_" in key else 0.5
+        if abs(vb - va) >= tol:
+            (moved if key.startswith(SERVO_METRICS) else contact)[key] = (round(va, 3), round(vb, 3))
+    print(f"\n{name}: fast / full wall time {fast['wall_time_s'] / full['wall_time_s']:.2f}; contact metrics "
+          f"past 0.5 mm or a tick: {contact}")
+    assert not moved, moved

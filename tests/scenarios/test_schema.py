@@ -99,6 +99,10 @@ def test_degrees_variants(tmp_path):
     ('[task.durations]\nline = 0\n', "task.durations.line", 2, "positive number of s"),
     ('[task.durations]\nwarp = 1.0\n', "task.durations.warp", 2, "unknown arrow"),
     ('[timing]\ncontrol_period = 0.01\nphysics_step = 0.003\n', "timing.physics_step", 3, "whole number"),
+    ('[timing]\naccuracy = "quick"\n', "timing.accuracy", 2, "expected one of ['full', 'fast'], got 'quick'"),
+    ('[timing]\naccuracy = "fast"\nphysics_step = 0.0005\n', "timing.physics_step", 3,
+     "accuracy 'fast' sets the physics step (2 ms); physics_step = 0.0005 asks for another: give timing.accuracy"),
+    ('[timing]\ncontrol_period = 0.005\naccuracy = "fast"\n', "timing.accuracy", 3, "steps the physics at 2 ms"),
     ('[backend]\nkind = "mujoco"\n', "backend.kind", 2, "expected one of"),
     ('[expect]\nmax_sag_mm = "about 2"\n', "expect.max_sag_mm", 2, "expected a bound"),
     ('[task]\npicks = [[0.4]]\n', "task.picks", 2, "list of [x, y]"),
@@ -118,6 +122,16 @@ def test_each_mistake_names_file_key_and_line(tmp_path, text, key, line, words):
     msg = str(e.value)
     assert str(p) in msg and key in msg and words in msg
     assert e.value.line == line
+
+
+def test_the_fast_mode_is_a_timing_key_the_twin_runs_at_its_step(tmp_path):
+    from scenarios.runner import make_robot
+
+    scn = load_scenario(write(tmp_path, "f.toml", 'extends = "seed_fixed"\n[timing]\naccuracy = "fast"\n'))
+    assert (scn.accuracy, scn.physics_step) == ("fast", 0.002)
+    robot = make_robot(scn, "twin")
+    assert (robot.accuracy, robot.physics_step) == ("fast", 0.002)
+    assert load_scenario("seed_fixed").accuracy == "full" and make_robot(load_scenario("seed_fixed"), "twin").physics_step == 0.001
 
 
 def test_error_in_a_parent_file_names_the_parent(tmp_path):

@@ -30,11 +30,11 @@ def with_joint(profile, key, j, value):
     return profile.with_overrides({"servo": {key: vals}})
 
 
-def recorded_states(seconds=0.6):
+def recorded_states(seconds=0.6, accuracy="full"):
     """Joint states of the nominal twin on a fast move (speeds, errors and saturation all occur)."""
     states, cmds = [], []
     q1 = np.radians([20, 30, 40, -20, 30, 10])
-    with TwinRobot("nominal") as tw:
+    with TwinRobot("nominal", accuracy=accuracy) as tw:
         q = np.zeros(6)
         for k in range(int(seconds / tw.control_period)):
             q = q + np.clip(q1 - q, -0.017, 0.017)

@@ -1,0 +1,117 @@
+"""The fast mode (``accuracy="fast"``): a 2 ms physics step with the servo's damping taken implicitly.
+
+The compiled step is :func:`twin.servo.implicit_torque` on recorded states; the explicit formula at the
+same step shakes the arm apart where the fast mode holds it; bad settings are named. The library's
+verdicts in both modes are compared in ``tests/e2e/test_library.py``.
+"""
+import numpy as np
+import pytest
+
+from twin import ConfigError, TwinRobot, load_profile
+from twin.accuracy import FAST_PHYSICS_STEP
+from twin.servo import compile_servo, implicit_torque, servo_reference
+
+from test_servo_model import recorded_states
+
+H = FAST_PHYSICS_STEP
+
+
+def _slope(params, q, qd, qc, d=1e-7):
+    """``-d tau / d qd`` of the formula less its Coulomb friction, by central differences (good to ~1e-7), and whether it is
+    the same on both sides (no clip boundary within ``d``)."""
+    p0 = {**params, "coulomb": [0.0] * 6}
+    lo, mid, hi = (servo_reference(q, qd + s, qc, **p0)[0] for s in (-d, 0.0, d))
+    left, right = (mid - lo) / d, (hi - mid) / d
+    return -(hi - lo) / (2 * d), np.allclose(left, right, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("model", ["motor", "pd_clip"])
+def test_the_fast_step_is_the_implicit_formula_on_recorded_states(model):
+    states, cmds = recorded_states(0.8, accuracy="fast")
+    with TwinRobot("nominal") as tw:
+        M = tw._mass([(q, 0.0) for q in cmds[len(cmds) // 2]])  # the mass matrix midway through the move
+    params = load_profile("nominal").with_overrides({"servo": {
+        "model": model, "deadband_deg": [0, 0.3, 0, 0.5, 0, 0], "supply": [1, 0.8, 0.6, 1, 1, 0.9],
+        "tau_max": [25, 3.0, 1.0, 3, 3, 1.5], "tau_ref": [25, 40, 20, 3, 3, 1.5]}}).servo_model()
+    run = compile_servo(**params, physics_step=H, mass=lambda st: M)
+    offset = np.radians([4.0, -4.0, 4.0, -4.0, 4.0, -4.0])  # errors beyond the proportional band
+    v_prev = tau_prev = None
+    checked, clipped_seen = 0, 0
+    for k, (st, qc) in enumerate(zip(states, cmds)):
+        qc = qc + (offset if k % 3 == 1 else 0.0)
+        applied = []
+        _, u, sat = run(1, st, list(qc), lambda *a, **kw: st, lambda *a, forces, **kw: applied.append(forces),
+                        lambda **kw: None, 0, list(range(6)), 1, 0)
+        q, qd = np.array([s[0] for s in st]), np.array([s[1] for s in st])
+        t, u_ref, sat_ref, _ = servo_reference(q, qd, qc, **params)
+        assert u == u_ref.tolist() and [(sat >> j) & 1 for j in range(6)] == sat_ref.astype(int).tolist()
+        slope, clean = _slope(params, q, qd, qc)
+        if v_prev is None:
+            assert applied[0] == t.tolist()  # the first step has no speed change to take implicitly
+        elif clean:
+            want = implicit_torque(t, slope, qd, v_prev, tau_prev, M, H)
+            assert np.allclose(applied[0], want, rtol=1e-6, atol=1e-7), (k, np.array(applied[0]) - want, slope, sat)
+            assert not np.allclose(want, t, rtol=1e-3), "the implicit step should differ from the explicit one"
+            checked += 1
+            clipped_seen |= sat
+        v_prev, tau_prev = qd, np.array(applied[0])
+    assert checked > 0.8 * len(states) and clipped_seen, (checked, clipped_seen)
+
+
+def test_implicit_torque_is_the_formula_in_steady_motion_and_damps_a_speed_change_as_one_joint_would():
+    m = np.array([0.06, 0.12, 0.04, 0.01, 0.005, 0.002])
+    t = np.array([1.0, -2.0, 0.5, 0.1, 0.0, -0.05])
+    v = np.array([0.3, -0.2, 0.1, 0.0, 0.5, 1.0])
+    k = np.array([30.0, 29.7, 11.2, 2.2, 1.5, 0.6])
+    coupled = np.diag(m) + 0.001
+    assert np.allclose(implicit_torque(t, k, v, v, t, coupled, H), t, atol=1e-12)  # no speed change: no bias
+    # uncoupled joints, whose speed rose by 0.01 rad/s over the last step under the same torque: each
+    # joint's own implicit step, t - k dv with dv = m 0.01 / (m + h k)
+    dv = m * 0.01 / (m + H * k)
+    assert np.allclose(implicit_torque(t, k, v, v - 0.01, t, np.diag(m), H), t - k * dv, rtol=1e-12)
+
+
+def _hold_speed(**kw):
+    """The largest joint speed (rad/s) over the last 0.2 s of holding the rest pose for 0.6 s, and the pose."""
+    with TwinRobot("nominal", **kw) as tw:
+        worst = 0.0
+        for k in range(60):
+            tw.send_setpoint(np.zeros(6), False)
+            tw.wait_tick()
+            if k >= 40:
+                worst = max(worst, max(abs(s[1]) for s in tw._st))
+        return worst, np.array([s[0] for s in tw._st])
+
+
+def test_the_explicit_servo_shakes_at_the_fast_step_and_the_fast_mode_holds():
+    """At 2 ms the elbow's damping over its coupled inertia is past the explicit limit: the arm shakes (or the
+    physics blows up); the implicit step holds it as the 1 ms default does."""
+    from twin import TwinFault
+
+    try:
+        shaking, _ = _hold_speed(physics_step=H)
+    except TwinFault as e:
+        assert e.kind == "physics"
+        shaking = np.inf
+    held, q_fast = _hold_speed(accuracy="fast")
+    reference, q_full = _hold_speed()
+    assert shaking > 1.0 and held < 1e-3, (shaking, held)
+    # the default chatters at rest (a few 0.01 rad/s, alternating step to step: its Coulomb friction's slope
+    # is explicit), about the same pose: the same sag under gravity
+    assert reference < 0.2 and np.abs(q_fast - q_full).max() < 1e-4, (reference, q_fast - q_full)
+
+
+def test_accuracy_settings_are_named_when_wrong():
+    with pytest.raises(ConfigError, match=r"TwinRobot\(accuracy\): expected one of \['full', 'fast'\], got 'quick'") as e:
+        TwinRobot("nominal", accuracy="quick")
+    assert e.value.key == "accuracy"
+    with pytest.raises(ConfigError, match=r"accuracy 'fast' sets the physics step \(2 ms\); give accuracy or "
+                                          r"physics_step \(0.0005\), not both") as e:
+        TwinRobot("nominal", accuracy="fast", physics_step=0.0005)
+    assert e.value.key == "physics_step"
+    with pytest.raises(ConfigError, match="control_period 0.005 s must be a whole number of physics steps of 0.002"):
+        TwinRobot("nominal", accuracy="fast", control_period=0.005)
+    assert TwinRobot("nominal", accuracy="fast").physics_step == H
+    assert TwinRobot("nominal", accuracy="fast", physics_step=1e-3).physics_step == H  # the default, stated
+    assert TwinRobot("ideal", accuracy="fast").physics_step == 1e-3  # the ideal control keeps its step
+    assert TwinRobot("nominal").physics_step == 1e-3
