@@ -150,6 +150,9 @@ class TwinRobot(Robot):
         finally:
             os.unlink(path)
         self.bodies = build_scene(cid, self.scene)
+        if self._implicit:  # the fast mode: a block at rest sleeps until it is touched or gripped
+            for b in self.bodies.blocks:
+                p.changeDynamics(b, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, physicsClientId=cid)
         self._jidx = list(range(N_JOINTS))
         p.setJointMotorControlArray(self.arm_id, self._jidx, p.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS,
                                     physicsClientId=cid)
@@ -200,7 +203,8 @@ class TwinRobot(Robot):
         self.events: list[dict] = []
         nb = len(self.bodies.blocks)
         self.cup = SuctionCup(self.cid, self.arm_id, CUP_LINK, self.bodies.blocks, prof.suction,
-                              self.scene.block_size / 2, no_collide_links=(CUP_LINK - 1,), log=self._log)
+                              self.scene.block_size / 2, no_collide_links=(CUP_LINK - 1,), log=self._log,
+                              sleeping=self._implicit)
         # probes
         self._block_ids = {b: k for k, b in enumerate(self.bodies.blocks)}
         self._supports = set(self.bodies.supports)

@@ -73,8 +73,10 @@ class SuctionCup:
     """Grip state machine of one cup on one arm; ``update`` runs once per control tick."""
 
     def __init__(self, cid: int, arm_id: int, cup_link: int, blocks: list, params: SuctionParams,
-                 block_half: float, no_collide_links=(), log=None):
+                 block_half: float, no_collide_links=(), log=None, sleeping: bool = False):
         self.cid, self.arm, self.link = cid, arm_id, cup_link
+        #: the blocks may sleep at rest (the twin's fast mode): the gripped one is kept awake while gripped
+        self.sleeping = sleeping
         self.blocks = list(blocks)
         self.p = params
         self.half = block_half
@@ -173,6 +175,9 @@ class SuctionCup:
         # the block's own point that was at the cup point when it was gripped (its seal point):
         # where the carried block is held, to measure how low it hangs (carried sag)
         self.grip_point = -T_rel[:3, :3].T @ T_rel[:3, 3]
+        if self.sleeping:
+            p.changeDynamics(b, -1, activationState=p.ACTIVATION_STATE_WAKE_UP | p.ACTIVATION_STATE_DISABLE_SLEEPING,
+                             physicsClientId=self.cid)
         self.constraint = p.createConstraint(self.arm, self.link, b, -1, p.JOINT_FIXED, [0, 0, 0],
                                              parentFramePosition=T_att[:3, 3].tolist(),
                                              childFramePosition=[0, 0, 0],
@@ -260,6 +265,9 @@ class SuctionCup:
             p.removeConstraint(self.constraint, physicsClientId=self.cid)
         for link in self.no_collide:
             p.setCollisionFilterPair(self.arm, self.blocks[k], link, -1, 1, physicsClientId=self.cid)
+        if self.sleeping:
+            p.changeDynamics(self.blocks[k], -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
+                             physicsClientId=self.cid)
         self.constraint = None
         self.gripped = None
         self._pivot, self._R_child = np.zeros(3), np.eye(3)
