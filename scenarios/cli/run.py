@@ -167,6 +167,9 @@ def cmd_run(args) -> int:
             f"backend.kind {kind!r}"
         raise scenario_key_error(scn, "backend.gui", f"gui = true opens the twin's PyBullet window, and {given} "
                                                      "has none: run it on the twin, or set gui = false")
+    if args.accuracy is not None:
+        scn = with_accuracy(scn, args.accuracy, kind, given=f"--backend {kind}" if args.backend else
+                            f"the scenario's backend {kind!r} ({scn.path}: backend.kind)")
     if kind == "vendor":
         robot, backend = vendor_robot(args, scn), "vendor"
     outcome = run_scenario(scn, backend=backend, port=args.port, out=args.out, gui=args.gui,
@@ -175,6 +178,32 @@ def cmd_run(args) -> int:
     if args.junit:
         print(f"JUnit report: {write_junit(outcome, args.junit)}")
     return EXIT_OK if outcome.passed else EXIT_FAIL
+
+
+def with_accuracy(scn, accuracy: str, kind: str, given: str):
+    """``scn`` run at the twin's ``accuracy`` (``--accuracy``); refused on a backend other than the twin, and
+    where the file asks for a physics step of its own."""
+    import dataclasses
+
+    from twin.accuracy import FAST_PHYSICS_STEP
+
+    if kind != "twin":
+        raise ScenarioError(f"--accuracy sets the twin's physics, and {given} is not the twin: drop --accuracy, "
+                            "or run --backend twin")
+    if accuracy == "full":
+        step = 0.001 if scn.accuracy == "fast" else scn.physics_step
+    else:
+        if scn.accuracy != "fast" and scn.physics_step != 0.001:
+            raise scenario_key_error(scn, "timing.physics_step", f"--accuracy fast sets the physics step "
+                                     f"({FAST_PHYSICS_STEP * 1000:g} ms), and the scenario asks for "
+                                     f"{scn.physics_step:g} s: drop one of them")
+        ratio = scn.control_period / FAST_PHYSICS_STEP
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise scenario_key_error(scn, "timing.control_period", f"--accuracy fast steps the physics at "
+                                     f"{FAST_PHYSICS_STEP * 1000:g} ms: the control period {scn.control_period:g} s"
+                                     " must be a whole number of such steps")
+        step = FAST_PHYSICS_STEP
+    return dataclasses.replace(scn, accuracy=accuracy, physics_step=step)
 
 
 def scenario_key_error(scn, key: str, message: str):
@@ -333,6 +362,10 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<backend>-<UTC time>)")
     p.add_argument("--gui", action="store_true",
                    help="open the PyBullet GUI (the twin backend only; needs a display)")
+    p.add_argument("--accuracy", choices=["full", "fast"],
+                   help="the twin's accuracy (default: the scenario's [timing] accuracy, else full). fast: a 2 ms "
+                        "physics step with the servo's damping taken implicitly, resting blocks asleep; every "
+                        "library verdict as full (docs/twin.md, Fast mode)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots and snapshot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--junit", type=Path, metavar="FILE",
