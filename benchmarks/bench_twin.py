@@ -7,7 +7,7 @@ Python servo, no probes, no logging; PyBullet's own motors hold the arm).
 Target: twin / raw <= 1.2 (the real-time factor is the machine's). The fast mode
 (``accuracy="fast"``) runs the same task in the same rounds: target fast / default <= 0.5.
 
-    python benchmarks/bench_twin.py [--profile nominal] [--repeat 3]
+    python benchmarks/bench_twin.py [--profile nominal] [--repeat 5]
 """
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+import numpy as np  # noqa: E402
 import pybullet as p  # noqa: E402
 
 from planner.statemachine import run_plan  # noqa: E402
@@ -82,17 +83,19 @@ def run_raw(profile: str, steps: int) -> float:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="nominal")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     add_json_flag(ap)
     args = ap.parse_args(argv)
     plan = build_plan(default_task())
     samples = plan.sample(0.01)
-    best_twin = best_raw = best_fast = float("inf")
+    best_twin = best_raw = float("inf")
+    fast_ratios = []  # per round: the fast mode's wall time over the default's, run one after the other
     for r in range(args.repeat):
         wall, sim, steps = run_twin(args.profile, samples)
         raw = run_raw(args.profile, steps)
         fast = run_twin(args.profile, samples, accuracy="fast")[0]
-        best_twin, best_raw, best_fast = min(best_twin, wall), min(best_raw, raw), min(best_fast, fast)
+        best_twin, best_raw = min(best_twin, wall), min(best_raw, raw)
+        fast_ratios.append(fast / wall)
         print(f"run {r + 1}: twin {wall:.3f} s for {sim:.2f} s simulated ({steps} steps of 1 ms) = "
               f"{sim / wall:.1f}x real time; raw stepping {raw:.3f} s ({steps / raw:,.0f} steps/s); "
               f"twin/raw {wall / raw:.2f}; fast mode {fast:.3f} s, fast/default {fast / wall:.2f}")
@@ -110,8 +113,11 @@ def main(argv=None) -> None:
                "x", "<= 1.2", note="best of the runs; raw: the same bodies stepped with PyBullet's own motors"),
         Figure("the twin's PyBullet stepping against raw stepping (contacts, grip constraint)", stepping / best_raw,
                "x"),
-        Figure("the fast mode (accuracy = \"fast\") against the default, the two-block task", best_fast / best_twin,
-               "x", "<= 0.5", note="best of the runs, interleaved: a 2 ms physics step, the servo's damping implicit"),
+        Figure("the fast mode (accuracy = \"fast\") against the default, the two-block task",
+               float(np.median(fast_ratios)), "x", "<= 0.5",
+               note=f"median of {len(fast_ratios)} rounds, each the default then the fast mode "
+                    f"({min(fast_ratios):.2f}-{max(fast_ratios):.2f}): a 2 ms step, the servo's damping implicit, "
+                    "resting blocks asleep"),
         Figure("the twin, headless, real-time factor", sim / best_twin, "x real time", ratio=False),
         Figure("raw PyBullet stepping of the scene", steps / best_raw, "steps/s", ratio=False),
         Figure("the twin's own Python per 10 ms tick (servo, suction, probes, feedback)", own_us, "us",
