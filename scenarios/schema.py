@@ -224,7 +224,23 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     scn.expect = parse_expectations(data.get("expect", {}), err)
     if backend["kind"] == "twin" or "profile" in data:
         build_profile(scn)
+    if accuracy == "fast" and backend["kind"] == "twin":
+        scn.physics_step = fast_timing(scn, err)
     return scn
+
+
+def fast_timing(scn: Scenario, err) -> float:
+    """The twin's physics step in the fast mode, for ``scn``'s profile (the ``ideal`` control keeps 1 ms);
+    ``err("timing.accuracy", ...)`` when the control period is no whole number of those steps."""
+    from twin.accuracy import FAST_PHYSICS_STEP
+
+    if scn.profile().servo.model == "ideal":
+        return 0.001
+    n = scn.control_period / FAST_PHYSICS_STEP
+    if abs(n - round(n)) > 1e-6:
+        raise err("timing.accuracy", f"accuracy 'fast' steps the physics at {FAST_PHYSICS_STEP * 1000:g} ms: the "
+                                     f"control period {scn.control_period:g} s must be a whole number of such steps")
+    return FAST_PHYSICS_STEP
 
 
 def _check_size(task: Task, control_period: float, err) -> None:
@@ -256,16 +272,13 @@ def _timing(t: dict, err) -> tuple[float, float, str]:
     accuracy = t.get("accuracy", ACCURACY[0])
     if accuracy not in ACCURACY:
         raise err("timing.accuracy", f"expected one of {list(ACCURACY)}, got {accuracy!r}")
-    if accuracy == "fast":
-        if t.get("physics_step", 0.001) != 0.001:  # the default's, as the library's base states it, may stay
+    if accuracy == "fast":  # the twin sets the step (fast_timing, once the profile is known)
+        ps = _positive(t.get("physics_step", 0.001), "timing.physics_step", err)
+        if ps not in (0.001, FAST_PHYSICS_STEP):  # the default's, as the library's base states it, may stay
             raise err("timing.physics_step", f"accuracy 'fast' sets the physics step ({FAST_PHYSICS_STEP * 1000:g} ms);"
-                                             f" physics_step = {t['physics_step']!r} asks for another: give "
-                                             "timing.accuracy or timing.physics_step, not both")
-        n = cp / FAST_PHYSICS_STEP
-        if abs(n - round(n)) > 1e-6:
-            raise err("timing.accuracy", f"accuracy 'fast' steps the physics at {FAST_PHYSICS_STEP * 1000:g} ms: the "
-                                         f"control period {cp} s must be a whole number of such steps")
-        return cp, FAST_PHYSICS_STEP, accuracy
+                                             f" physics_step = {ps:g} s asks for another: drop it, or (to override "
+                                             "a file this one extends) set physics_step = 0.001 beside the accuracy")
+        return cp, 0.001, accuracy
     ps = _positive(t.get("physics_step", 0.001), "timing.physics_step", err)
     if ps < MIN_PHYSICS_STEP:
         raise err("timing.physics_step", f"expected at least {MIN_PHYSICS_STEP:g} s, got {ps:g} s")

@@ -168,8 +168,9 @@ def cmd_run(args) -> int:
         raise scenario_key_error(scn, "backend.gui", f"gui = true opens the twin's PyBullet window, and {given} "
                                                      "has none: run it on the twin, or set gui = false")
     if args.accuracy is not None:
-        scn = with_accuracy(scn, args.accuracy, kind, given=f"--backend {kind}" if args.backend else
-                            f"the scenario's backend {kind!r} ({scn.path}: backend.kind)")
+        given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk else \
+            f"the scenario's backend {kind!r} ({scn.path}: backend.kind)"
+        scn = with_accuracy(scn, args.accuracy, kind, given)
     if kind == "vendor":
         robot, backend = vendor_robot(args, scn), "vendor"
     outcome = run_scenario(scn, backend=backend, port=args.port, out=args.out, gui=args.gui,
@@ -187,23 +188,25 @@ def with_accuracy(scn, accuracy: str, kind: str, given: str):
 
     from twin.accuracy import FAST_PHYSICS_STEP
 
+    from ..schema import fast_timing
+
     if kind != "twin":
         raise ScenarioError(f"--accuracy sets the twin's physics, and {given} is not the twin: drop --accuracy, "
                             "or run --backend twin")
     if accuracy == "full":
-        step = 0.001 if scn.accuracy == "fast" else scn.physics_step
-    else:
-        if scn.accuracy != "fast" and scn.physics_step != 0.001:
-            raise scenario_key_error(scn, "timing.physics_step", f"--accuracy fast sets the physics step "
-                                     f"({FAST_PHYSICS_STEP * 1000:g} ms), and the scenario asks for "
-                                     f"{scn.physics_step:g} s: drop one of them")
-        ratio = scn.control_period / FAST_PHYSICS_STEP
-        if abs(ratio - round(ratio)) > 1e-6:
-            raise scenario_key_error(scn, "timing.control_period", f"--accuracy fast steps the physics at "
-                                     f"{FAST_PHYSICS_STEP * 1000:g} ms: the control period {scn.control_period:g} s"
-                                     " must be a whole number of such steps")
-        step = FAST_PHYSICS_STEP
-    return dataclasses.replace(scn, accuracy=accuracy, physics_step=step)
+        return dataclasses.replace(scn, accuracy="full", physics_step=0.001 if scn.accuracy == "fast"
+                                   else scn.physics_step)
+    if scn.accuracy != "fast" and scn.physics_step not in (0.001, FAST_PHYSICS_STEP):
+        raise scenario_key_error(scn, "timing.physics_step", f"--accuracy fast sets the physics step "
+                                 f"({FAST_PHYSICS_STEP * 1000:g} ms), and the scenario asks for "
+                                 f"{scn.physics_step:g} s: drop one of them")
+    out = dataclasses.replace(scn, accuracy="fast")
+
+    def err(key, message):
+        return scenario_key_error(scn, "timing.control_period", "--a" + message[1:])
+
+    out.physics_step = fast_timing(out, err)
+    return out
 
 
 def scenario_key_error(scn, key: str, message: str):

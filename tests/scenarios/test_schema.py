@@ -101,7 +101,9 @@ def test_degrees_variants(tmp_path):
     ('[timing]\ncontrol_period = 0.01\nphysics_step = 0.003\n', "timing.physics_step", 3, "whole number"),
     ('[timing]\naccuracy = "quick"\n', "timing.accuracy", 2, "expected one of ['full', 'fast'], got 'quick'"),
     ('[timing]\naccuracy = "fast"\nphysics_step = 0.0005\n', "timing.physics_step", 3,
-     "accuracy 'fast' sets the physics step (2 ms); physics_step = 0.0005 asks for another: give timing.accuracy"),
+     "accuracy 'fast' sets the physics step (2 ms); physics_step = 0.0005 s asks for another: drop it, or (to "
+     "override a file this one extends) set physics_step = 0.001 beside the accuracy"),
+    ('[timing]\naccuracy = "fast"\nphysics_step = true\n', "timing.physics_step", 3, "positive number of s"),
     ('[timing]\ncontrol_period = 0.005\naccuracy = "fast"\n', "timing.accuracy", 3, "steps the physics at 2 ms"),
     ('[backend]\nkind = "mujoco"\n', "backend.kind", 2, "expected one of"),
     ('[expect]\nmax_sag_mm = "about 2"\n', "expect.max_sag_mm", 2, "expected a bound"),
@@ -132,6 +134,23 @@ def test_the_fast_mode_is_a_timing_key_the_twin_runs_at_its_step(tmp_path):
     robot = make_robot(scn, "twin")
     assert (robot.accuracy, robot.physics_step) == ("fast", 0.002)
     assert load_scenario("seed_fixed").accuracy == "full" and make_robot(load_scenario("seed_fixed"), "twin").physics_step == 0.001
+    # the fast step itself may be stated; the ideal control keeps 1 ms, so its tick need not be 2 ms steps;
+    # on another backend the twin's accuracy does not constrain the tick
+    stated = write(tmp_path, "s.toml", 'extends = "seed_fixed"\n[timing]\nphysics_step = 0.002\naccuracy = "fast"\n')
+    assert load_scenario(stated).physics_step == 0.002
+    ideal = load_scenario(write(tmp_path, "i.toml", 'extends = "seed_fixed_ideal"\n[timing]\naccuracy = "fast"\n'
+                                                     "control_period = 0.003\n"))
+    assert ideal.physics_step == 0.001 and make_robot(ideal, "twin").physics_step == 0.001
+    kin = load_scenario(write(tmp_path, "k.toml", 'extends = "seed_fixed"\n[backend]\nkind = "kinematic"\n'
+                                                   '[timing]\naccuracy = "fast"\ncontrol_period = 0.005\n'))
+    assert kin.control_period == 0.005
+    # a parent's physics step is named in the parent, with the override that lets the child ask for fast
+    write(tmp_path, "parent.toml", 'extends = "seed_fixed"\n[timing]\nphysics_step = 0.0005\n')
+    with pytest.raises(ScenarioFileError, match=r"parent.toml:3: timing.physics_step: .*set physics_step = 0.001 "
+                                                r"beside the accuracy"):
+        load_scenario(write(tmp_path, "child.toml", 'extends = "parent.toml"\n[timing]\naccuracy = "fast"\n'))
+    assert load_scenario(write(tmp_path, "child.toml", 'extends = "parent.toml"\n[timing]\naccuracy = "fast"\n'
+                                                        "physics_step = 0.001\n")).physics_step == 0.002
 
 
 def test_error_in_a_parent_file_names_the_parent(tmp_path):

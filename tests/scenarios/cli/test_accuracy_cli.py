@@ -26,6 +26,10 @@ def test_accuracy_is_refused_where_it_cannot_apply_naming_why(tmp_path, capsys):
                             "--quiet")
     assert code == 2
     assert_one_line(err, "--accuracy sets the twin's physics", "--backend kinematic is not the twin")
+    code, _, err = rig_main(capsys, "run", "--sdk", "no_such_module:make", "--accuracy", "fast", "--out",
+                            tmp_path / "k", "--quiet")
+    assert code == 2
+    assert_one_line(err, "--sdk no_such_module:make (the vendor backend) is not the twin")
     p = scenario(tmp_path, ONE_BLOCK + "[timing]\nphysics_step = 0.0005\n", name="step.toml")
     code, _, err = rig_main(capsys, "run", p, "--accuracy", "fast", "--out", tmp_path / "s", "--quiet")
     assert code == 2
