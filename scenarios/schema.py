@@ -229,18 +229,18 @@ def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     return scn
 
 
-def fast_timing(scn: Scenario, err) -> float:
+def fast_timing(scn: Scenario, err, key: str = "timing.accuracy", asked: str = "accuracy 'fast'") -> float:
     """The twin's physics step in the fast mode, for ``scn``'s profile (the ``ideal`` control keeps 1 ms);
-    ``err("timing.accuracy", ...)`` when the control period is no whole number of those steps."""
-    from twin.accuracy import FAST_PHYSICS_STEP
+    ``err(key, ...)`` when the control period is no whole number of those steps (``asked``: what asked for
+    the fast mode, as the message names it)."""
+    from twin.accuracy import fast_physics_step
 
-    if scn.profile().servo.model == "ideal":
-        return 0.001
-    n = scn.control_period / FAST_PHYSICS_STEP
+    step = fast_physics_step(scn.profile().servo.model)
+    n = scn.control_period / step
     if abs(n - round(n)) > 1e-6:
-        raise err("timing.accuracy", f"accuracy 'fast' steps the physics at {FAST_PHYSICS_STEP * 1000:g} ms: the "
-                                     f"control period {scn.control_period:g} s must be a whole number of such steps")
-    return FAST_PHYSICS_STEP
+        raise err(key, f"{asked} steps the physics at {step * 1000:g} ms: the control period "
+                       f"{scn.control_period:g} s must be a whole number of such steps")
+    return step
 
 
 def _check_size(task: Task, control_period: float, err) -> None:
@@ -260,7 +260,7 @@ def _positive(value, key, err, unit="s"):
 
 
 def _timing(t: dict, err) -> tuple[float, float, str]:
-    from twin.accuracy import ACCURACY, FAST_PHYSICS_STEP
+    from twin.accuracy import ACCURACY, FAST_PHYSICS_STEP, STATED_WITH_FAST
 
     for k in t:
         if k not in TIMING_KEYS:
@@ -274,7 +274,7 @@ def _timing(t: dict, err) -> tuple[float, float, str]:
         raise err("timing.accuracy", f"expected one of {list(ACCURACY)}, got {accuracy!r}")
     if accuracy == "fast":  # the twin sets the step (fast_timing, once the profile is known)
         ps = _positive(t.get("physics_step", 0.001), "timing.physics_step", err)
-        if ps not in (0.001, FAST_PHYSICS_STEP):  # the default's, as the library's base states it, may stay
+        if ps not in STATED_WITH_FAST:
             raise err("timing.physics_step", f"accuracy 'fast' sets the physics step ({FAST_PHYSICS_STEP * 1000:g} ms);"
                                              f" physics_step = {ps:g} s asks for another: drop it, or (to override "
                                              "a file this one extends) set physics_step = 0.001 beside the accuracy")

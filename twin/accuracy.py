@@ -14,3 +14,11 @@ ACCURACY = ("full", "fast")
 #: The fast mode's physics step (s). The ``ideal`` control keeps the step it is given (1 ms): its error is
 #: the interpolation's across the tick, which a longer step doubles.
 FAST_PHYSICS_STEP = 0.002
+#: The physics steps (s) a caller may state beside accuracy "fast": the default's, as the library's base states
+#: it, and the fast step itself.
+STATED_WITH_FAST = (0.001, FAST_PHYSICS_STEP)
+
+
+def fast_physics_step(model: str) -> float:
+    """The fast mode's physics step for a servo ``model``: FAST_PHYSICS_STEP, and 1 ms for the ``ideal`` control."""
+    return 0.001 if model == "ideal" else FAST_PHYSICS_STEP

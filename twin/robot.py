@@ -22,7 +22,7 @@ from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from planner.errors import InputError
 from planner.robot import Feedback, Robot, check_setpoint
 
-from .accuracy import ACCURACY, FAST_PHYSICS_STEP
+from .accuracy import ACCURACY, FAST_PHYSICS_STEP, STATED_WITH_FAST, fast_physics_step
 from .bodies import build_scene
 from .bullet import p
 from .errors import ConfigError, TwinFault
@@ -82,12 +82,13 @@ class TwinRobot(Robot):
             raise ConfigError(f"TwinRobot(accuracy): expected one of {list(ACCURACY)}, got {accuracy!r}",
                               key="accuracy")
         self.accuracy = accuracy
-        self._implicit = accuracy == "fast" and self.profile.servo.model != "ideal"
-        if accuracy == "fast" and physics_step not in (None, 1e-3):  # the default's, stated, may stay
+        fast = accuracy == "fast"
+        self._implicit = fast and self.profile.servo.model != "ideal"
+        if fast and physics_step is not None and physics_step not in STATED_WITH_FAST:
             raise ConfigError(f"TwinRobot: accuracy 'fast' sets the physics step ({FAST_PHYSICS_STEP * 1000:g} ms); "
                               f"give accuracy or physics_step ({physics_step}), not both", key="physics_step")
-        if physics_step is None or accuracy == "fast":
-            physics_step = FAST_PHYSICS_STEP if self._implicit else 1e-3
+        if physics_step is None or fast:
+            physics_step = fast_physics_step(self.profile.servo.model) if fast else 1e-3
         self.scene = scene if scene is not None else SceneDescription()
         if not isinstance(self.scene, SceneDescription):
             raise ConfigError(f"TwinRobot(scene): expected a SceneDescription, got {type(self.scene).__name__}")

@@ -186,7 +186,7 @@ def with_accuracy(scn, accuracy: str, kind: str, given: str):
     where the file asks for a physics step of its own."""
     import dataclasses
 
-    from twin.accuracy import FAST_PHYSICS_STEP
+    from twin.accuracy import FAST_PHYSICS_STEP, STATED_WITH_FAST
 
     from ..schema import fast_timing
 
@@ -196,16 +196,13 @@ def with_accuracy(scn, accuracy: str, kind: str, given: str):
     if accuracy == "full":
         return dataclasses.replace(scn, accuracy="full", physics_step=0.001 if scn.accuracy == "fast"
                                    else scn.physics_step)
-    if scn.accuracy != "fast" and scn.physics_step not in (0.001, FAST_PHYSICS_STEP):
+    if scn.accuracy != "fast" and scn.physics_step not in STATED_WITH_FAST:
         raise scenario_key_error(scn, "timing.physics_step", f"--accuracy fast sets the physics step "
                                  f"({FAST_PHYSICS_STEP * 1000:g} ms), and the scenario asks for "
                                  f"{scn.physics_step:g} s: drop one of them")
     out = dataclasses.replace(scn, accuracy="fast")
-
-    def err(key, message):
-        return scenario_key_error(scn, "timing.control_period", "--a" + message[1:])
-
-    out.physics_step = fast_timing(out, err)
+    out.physics_step = fast_timing(out, lambda key, message: scenario_key_error(scn, key, message),
+                                   key="timing.control_period", asked="--accuracy fast")
     return out
 
 
