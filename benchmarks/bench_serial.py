@@ -41,7 +41,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from hardware import protocol as P  # noqa: E402
-from hardware.emulator import _fine_timer_slack  # noqa: E402
+from hardware.ptyserver import fine_timer_slack  # noqa: E402
 from hardware.serial_robot import SerialRobot  # noqa: E402
 from planner.robot import Pacer  # noqa: E402
 
@@ -92,7 +92,7 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
 
     def server():
         if baud:
-            _fine_timer_slack()
+            fine_timer_slack()
         while True:
             got = 0
             while got < out_bytes:

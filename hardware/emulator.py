@@ -39,29 +39,10 @@ from planner.arm import N_JOINTS, ArmModel
 from . import protocol as P
 from .backends import BackendError
 from .errors import ConfigError
-from .ptyserver import PtyServer
+from .ptyserver import PtyServer, fine_timer_slack
 
 DEFAULT_WATCHDOG_MS = 200
 _LIMIT_TOL = 2e-6  # rad: a setpoint this far outside q_min..q_max is still applied (codec rounding)
-_PR_SET_TIMERSLACK = 29
-
-
-def _fine_timer_slack() -> None:
-    """Ask Linux for 1 us of timer slack on the calling thread (the default is 50 us).
-
-    The emulated UART sleeps in ``select`` until a frame's last byte is due; with
-    the default slack every such wake-up comes up to 50 us late, 5 % of a 1 Mbaud
-    round trip. Elsewhere (or without ``prctl``) a no-op.
-    """
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        import ctypes
-        ctypes.CDLL(None).prctl(_PR_SET_TIMERSLACK, 1000, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-
-
 def _floats(v) -> tuple:
     """A joint vector as a tuple of Python floats (an array's ``tolist`` is far cheaper than its items)."""
     return tuple(v.tolist()) if isinstance(v, np.ndarray) else tuple(v)
@@ -452,7 +433,7 @@ class Emulator(PtyServer):
     # ------------------------------------------------------------------ loop
     def _loop(self) -> None:
         if self.baud:
-            _fine_timer_slack()
+            fine_timer_slack()
         while not self._stop.is_set():
             now = time.monotonic()
             timeout = 0.005

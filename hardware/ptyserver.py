@@ -11,8 +11,27 @@ behind the device in ``_closed()``. Used by :class:`hardware.emulator.Emulator`
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
+
+_PR_SET_TIMERSLACK = 29
+
+
+def fine_timer_slack() -> None:
+    """Ask Linux for 1 us of timer slack on the calling thread (the default is 50 us).
+
+    An emulated wire sleeps in ``select`` until a frame's last byte is due; with
+    the default slack every such wake-up comes up to 50 us late, 5 % of a 1 Mbaud
+    round trip. Elsewhere (or without ``prctl``) a no-op.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+        ctypes.CDLL(None).prctl(_PR_SET_TIMERSLACK, 1000, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 class PtyServer:

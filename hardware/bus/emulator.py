@@ -45,7 +45,7 @@ from planner.arm import ArmModel
 from ..backends import BackendError
 from ..emulator import check_fault_fields
 from ..errors import ConfigError, UnknownServoIdError
-from ..ptyserver import PtyServer
+from ..ptyserver import PtyServer, fine_timer_slack
 from .description import TAU, BusDescription, default_bus
 from .robot import load_class
 
@@ -419,6 +419,8 @@ class BusEmulator(PtyServer):
             self._tx.pop(0)
 
     def _loop(self) -> None:
+        if self.baud:
+            fine_timer_slack()  # the wire's wake-ups on time (the default slack: up to 50 us late each)
         while not self._stop.is_set():
             now = time.monotonic()
             timeout = max(0.0, min(0.005, self._tx[0][0] - now)) if self._tx else 0.005

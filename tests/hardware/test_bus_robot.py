@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 
 import numpy as np
@@ -65,3 +66,33 @@ def test_an_sdk_error_on_a_port_never_opened_says_the_port_is_not_open():
     with pytest.raises(SdkFault, match=r"raised AttributeError in .*read\(\).*the port is not open") as e:
         driver.sdk_call(read)
     assert e.value.port_open is False and e.value.kind == "sdk_error"
+
+
+class SlackRecordingArm(KinematicRobot):
+    """The arm behind the bus, noting the timer slack of the thread that steps it (the emulator's)."""
+
+    slack = None
+
+    def wait_tick(self):
+        import ctypes
+
+        self.slack = ctypes.CDLL(None).prctl(30, 0, 0, 0, 0)  # PR_GET_TIMERSLACK, in ns
+        super().wait_tick()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="timer slack is a Linux setting")
+@pytest.mark.parametrize("family", ["dynamixel", "feetech"])
+def test_a_bus_emulator_that_models_the_wire_wakes_on_time(bus_emulators, family):
+    """With a baud rate the bus emulator sleeps in select until each status packet is due: at Linux's default
+    timer slack (50 us) every such wake-up could come that late, 3 % of a tick at 1 Mbaud, so its thread asks
+    for 1 us, as the rig's own emulator does; without a wire model it keeps the default."""
+    import ctypes
+
+    default = ctypes.CDLL(None).prctl(30, 0, 0, 0, 0)
+    for baud, want in ((1_000_000, 1000), (None, default)):
+        arm = SlackRecordingArm()
+        emu = bus_emulators(family, backend=arm, baud=baud)
+        with BusRobot(dataclasses.replace(emu.bus, port=emu.port), pace=False) as robot:
+            robot.send_setpoint(np.zeros(6), False)
+            robot.wait_tick()
+        assert arm.slack == want, f"baud {baud}"
