@@ -38,6 +38,13 @@ joints), every tick, with the joint angles themselves at a small weight
    within ``TAU_LOWEST..TAU_HIGHEST`` of its demand. A limit the fitted twin
    never runs into was not reached: it is left as the profile had it.
 
+The search stops where the log leaves nothing to find: once a point fits the
+suction point to within ``SETTLED_WITHIN`` (1.1) times the log's noise floor,
+the grid stage's remaining scans are skipped, and so are steps 2 and 3 when
+step 1 ends there with no torque limit binding (one replay says). What is
+left of the residual then is the log's noise; the local fit and the
+identifiability tests still run. Each skip is a note in the report.
+
 Each evaluation is one replay of the whole log on the twin; a point and its
 Jacobian neighbours are replayed in one batch, in parallel worker processes.
 
@@ -93,7 +100,7 @@ from .calibrate_fit import BudgetSpent, _Fit, _fit_values
 from .calibrate_holdout import holdout_lines, holdout_report, parse_holdout
 from .calibrate_params import CalibrationError, Param, parse_params
 from .calibrate_profile import profile_with, write_profile
-from .calibrate_search import basin_search
+from .calibrate_search import SETTLED_WITHIN, basin_search
 from .calibrate_stats import CONFOUNDED, _judge, error_bars
 from .calibrate_verdict import EXPLAINED_WITHIN, RESOLUTION_MM, explained, missing_candidates, noise_floor, rms_mm
 from .format import Log, read_log
@@ -329,9 +336,10 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
     except BudgetSpent as spent:  # the latency's replay: without it, the start as replayed at no latency
         f_start, F.latency_ticks = F.resid(before), 0
         notes.append(f"the latency was left at 0: the {spent.reason} budget was spent")
-    grid_start, f_grid, grid_notes = basin_search(F, start, f_start)
+    settled = _settled(F, floor, resolution_mm)
+    grid_start, f_grid, grid_notes = basin_search(F, start, f_start, settled)
     notes += grid_notes
-    local = _fit_values(F, grid_start, f_grid, demand, is_tau)
+    local = _fit_values(F, grid_start, f_grid, demand, is_tau, settled)
     F.reserve = 0
     notes += local.notes
     out.values, out.reasons = local.values, local.reasons
@@ -350,6 +358,21 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
                  "marked identifiable and no error bar is given")
     out.reasons = [r or "the model does not explain this log" for r in out.reasons]
     return out
+
+
+def _settled(F: _Fit, floor: float, resolution_mm: float):
+    """The search's stop: for a residual whose suction-point RMS is within ``SETTLED_WITHIN`` of the log's
+    noise floor (no lower than ``resolution_mm``), what it fits, as a note; None for any other."""
+    bar = max(floor, resolution_mm)
+
+    def settled(r) -> str | None:
+        cup = rms_mm(r[:F.cup_fit.size].reshape(-1, 3))
+        if cup <= SETTLED_WITHIN * bar:
+            return (f"fits the suction point to {cup:.3g} mm RMS, within {SETTLED_WITHIN:g}x the log's noise floor "
+                    f"({bar:.3g} mm): what is left is the log's noise")
+        return None
+
+    return settled
 
 
 def _leave_unpinned_limits(F: _Fit, out, start, is_tau, notes: list) -> None:

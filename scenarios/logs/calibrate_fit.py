@@ -264,7 +264,7 @@ def _tau_grid(F: _Fit, values, taus, top) -> list:
     return pick
 
 
-def _fit_values(F: _Fit, start, f_start, demand, is_tau) -> SimpleNamespace:
+def _fit_values(F: _Fit, start, f_start, demand, is_tau, settled=None) -> SimpleNamespace:
     """The local fit from ``start`` (the grid stage's best): what :func:`_judge` needs, as a namespace
     ``values, J, f0, active, pinned, lo, hi, reasons, notes``.
 
@@ -278,7 +278,11 @@ def _fit_values(F: _Fit, start, f_start, demand, is_tau) -> SimpleNamespace:
 
     ``f_start``: the residual at ``start``. ``F.reserve`` replays are left
     for what follows (the verdict, the probes). A stage the budget cannot
-    pay for keeps the best point so far.
+    pay for keeps the best point so far. ``settled`` (the grid stage's, see
+    :func:`.calibrate_search.basin_search`): when step 1 fits the log down to
+    its noise and no torque limit binds there (one replay says), steps 2 and 3
+    are skipped: the limits are not reached, which is all the log can say of
+    them, and the grid of step 2 costs dozens of replays (37 for two limits).
     """
     fit = F.fit
     n = len(fit)
@@ -294,7 +298,7 @@ def _fit_values(F: _Fit, start, f_start, demand, is_tau) -> SimpleNamespace:
             out.values, sol = F.lsq(out.values, smooth, max(2 * (int(smooth.sum()) + 1), left() // share))
             out.J, out.f0 = _full_jac(sol.jac, smooth), sol.fun
         if taus.size:
-            _fit_limits(F, out, demand, taus, left)
+            _fit_limits(F, out, demand, taus, left, settled)
     except BudgetSpent as spent:
         out.notes.append(f"the local fit stopped early: the {spent.reason} budget was spent")
         for i in taus:  # a limit whose stage did not finish was never checked against the log: no value is
@@ -341,12 +345,21 @@ def _full_jac(J, active) -> np.ndarray:
     return full
 
 
-def _fit_limits(F: _Fit, out: SimpleNamespace, demand, taus, left) -> None:
-    """Steps 2 and 3 of :func:`_fit_values`, and which limits the fitted twin reaches, into ``out``."""
+def _fit_limits(F: _Fit, out: SimpleNamespace, demand, taus, left, settled=None) -> None:
+    """Steps 2 and 3 of :func:`_fit_values` (skipped where ``settled`` says step 1 fits the log down to its
+    noise and no limit binds), and which limits the fitted twin reaches, into ``out``."""
     fit = F.fit
     n = len(fit)
     top = np.zeros(n)
     top[taus] = [max(demand[fit[i].index], 1e-3 * fit[i].start) for i in taus]
+    why = settled(out.f0) if settled is not None and out.f0 is not None else None
+    if why:
+        (q_end, servo), = F.run([out.values])
+        if not any(servo[1][fit[i].index] for i in taus):
+            out.notes.append(f"the torque-limit grid and the joint fit were skipped: the fit of the other "
+                             f"parameters {why}, and no limit binds there")
+            _limits_reached(F, out, taus, top, q_end, servo)
+            return
     pick = _tau_grid(F, out.values, taus, top)
     # every limit goes into the joint fit from its grid point, even one the grid found at its demand: at
     # the demand the fit's difference is taken from below, where a limit the log does reach shows. The
@@ -358,9 +371,18 @@ def _fit_limits(F: _Fit, out: SimpleNamespace, demand, taus, left) -> None:
         out.hi[i] = math.log(max(TAU_HIGHEST * top[i], v) / fit[i].start)
     out.values, sol = F.lsq(out.values, np.ones(n, dtype=bool), max(2 * (n + 1), left()), out.lo, out.hi)
     out.J, out.f0 = sol.jac.copy(), sol.fun
+    (q_end, servo), = F.run([out.values])
+    _limits_reached(F, out, taus, top, q_end, servo)
+
+
+def _limits_reached(F: _Fit, out: SimpleNamespace, taus, top, q_end, servo) -> None:
+    """Which limits the fitted twin (its replay ``q_end``, ``servo``: the most each joint asked for, and
+    whether it saturated) reaches; those it never reaches go out of reach where that leaves the motion."""
+    fit = F.fit
+    n = len(fit)
+    servo_max, saturated = servo
     # a limit the fitted twin never runs into was not reached: the log says nothing against the profile.
     # (The servo output is clipped to the limit, so a joint that saturated shows exactly its limit.)
-    (q_end, (servo_max, saturated)), = F.run([out.values])
     out.f0 = F.resid(q_end)
     moved = False
     fitted = out.values.copy()

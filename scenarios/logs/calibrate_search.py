@@ -24,7 +24,12 @@ damping the arm has and a limit it never reaches, fits worse than nominal.
 The scans use only replays of the twin with a profile, so they hold for
 whatever servo model the profile describes. A scan the budget cannot pay for
 is skipped (:class:`.calibrate_fit.BudgetSpent`) and the local fit starts
-from the best point found.
+from the best point found. Once the best point fits the log down to its
+noise (``settled``: the suction-point RMS within :data:`SETTLED_WITHIN` of
+the log's noise floor) the scans stop: what is left of the residual is the
+log's noise, which no other point can fit better, and every scan after it
+is a batch of replays spent for nothing (24 of the 32 on the benchmark's
+60 s log, whose first motor-strength scan lands on the truth).
 """
 from __future__ import annotations
 
@@ -43,6 +48,9 @@ def scanned(fit) -> np.ndarray:
     return np.array([p.log_scale and p.key != "tau_max" for p in fit], dtype=bool)
 
 
+#: The grid stage stops once its best point's suction-point RMS is within this multiple of the log's noise floor.
+SETTLED_WITHIN = 1.1
+
 #: The servo fields a joint's motor strength scales together.
 MOTOR = ("kp", "kd", "tau_max")
 
@@ -56,9 +64,11 @@ def motor_groups(fit) -> list:
     return [(j, idx) for j, idx in sorted(groups.items()) if len(idx) >= 2]
 
 
-def basin_search(F: _Fit, values: np.ndarray, resid: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
+def basin_search(F: _Fit, values: np.ndarray, resid: np.ndarray, settled=None
+                 ) -> tuple[np.ndarray, np.ndarray, list]:
     """``(values, resid, notes)``: the best point of the scans (module docstring) from ``values`` and its
-    residual there (``resid``, from a replay already made)."""
+    residual there (``resid``, from a replay already made). ``settled(resid)``: what the residual fits (str,
+    for the note) when it is down to the log's noise, and the scans stop there; None when it is not."""
     fit = F.fit
     notes = []
     cost = float(resid @ resid)
@@ -67,6 +77,10 @@ def basin_search(F: _Fit, values: np.ndarray, resid: np.ndarray) -> tuple[np.nda
     scans = [(f"joint {j + 1}'s motor strength", idx, COARSE) for j, idx in motor_groups(fit)]
     scans += [(fit[i].name, [i], factors) for factors in (COARSE, FINE) for i in np.flatnonzero(scanned(fit))]
     for what, idx, factors in scans:
+        why = settled(resid) if settled is not None else None
+        if why:
+            notes.append(f"the grid stage stopped before {what}: its best point {why}")
+            break
         trials = []
         for f in factors:
             v = values.copy()

@@ -244,6 +244,12 @@ def test_a_the_weak_profile_is_found_from_the_nominal_start(weak_log):
     assert res.explained, res.table()
     found = [name for name, v, ok in _rows(res) if ok]
     assert {"kp2", "kp3", "kd2", "kd3"} <= set(found), res.table()  # found, not merely flagged
+    # the motor-strength scans land on the noise floor: the other scans and the torque-limit grid would
+    # find nothing better (measured before they stopped there: all 60 replays spent, for the same values)
+    assert any(n.startswith("the grid stage stopped before kp2: its best point fits")
+               for n in res.notes), res.table()
+    assert any(n.startswith("the torque-limit grid and the joint fit were skipped") for n in res.notes), res.table()
+    assert res.replays <= 35, res.table()
 
 
 def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):
@@ -253,6 +259,7 @@ def test_a_model_that_cannot_represent_the_log_says_so(tmp_path):
     res = calibrate(imported(tmp_path, truth, seconds=SHORT_S), "kp2,kp3", progress=False, max_replays=40)
     assert not res.explained and not any(res.identifiable), res.table()
     assert "the model does not explain this log" in res.table()
+    assert not any("stopped before" in n for n in res.notes), res.table()  # never at the floor: every scan ran
     assert res.missing and all(np.isnan(res.std_error)), res.table()
 
 
