@@ -83,6 +83,10 @@ def lift_limits(start: dict, lifted: dict, params) -> dict:
     return out
 
 
+#: How many of the last replays :meth:`_Fit.run` keeps, so that a value set asked for again is not replayed.
+RECENT = 16
+
+
 class BudgetSpent(Exception):
     """The calibration's budget cannot pay for the next batch of replays: ``reason`` is "replays" or "time".
     Raised by :meth:`_Fit.run` before anything runs; every stage catches it and keeps what it has."""
@@ -119,6 +123,7 @@ class _Fit:
         self.reserve = 0
         self.lo = self.pack([p.lower for p in fit])
         self.hi = self.pack([p.upper for p in fit])
+        self._recent: dict = {}  # the last replays, by what they replayed: a replay is deterministic
 
     def unpack(self, x) -> np.ndarray:
         return np.array([p.start * math.exp(v) if p.log_scale else p.start + v * 5.0 for p, v in zip(self.fit, x)])
@@ -142,25 +147,42 @@ class _Fit:
         """Replay the log once per value set (in parallel): ``[(q, peaks), ...]`` (see :func:`_replay_q`);
         :class:`BudgetSpent` if the budget cannot pay for them. ``params``: what the values are of (the fitted
         ones by default). ``unclipped``: the positions of value sets whose torque limits are lifted and
-        nothing else changed (:func:`lift_limits`)."""
+        nothing else changed (:func:`lift_limits`).
+
+        A value set replayed in one of the last :data:`RECENT` replays is not replayed again (a replay is
+        deterministic): the stage after a least-squares fit asks again for the point the fit ended on."""
         params = self.fit if params is None else params
-        if not self.affordable(len(value_sets)):
-            over = self.replays + len(value_sets) > self.max_replays - self.reserve
+        keys = [(tuple(float(x) for x in v), tuple(p.name for p in params), self.latency_ticks, k in unclipped)
+                for k, v in enumerate(value_sets)]
+        got = {key: self._recent[key] for key in keys if key in self._recent}
+        todo, seen = [], set(got)
+        for k, key in enumerate(keys):  # each value set not replayed lately, once
+            if key not in seen:
+                seen.add(key)
+                todo.append(k)
+        if todo and not self.affordable(len(todo)):
+            over = self.replays + len(todo) > self.max_replays - self.reserve
             raise BudgetSpent("replays" if over else "time")
-        t0 = time.monotonic()
-        jobs = [(profile_with(self.base, params, v, self.latency_ticks), scene_with(self.scene, params, v),
-                 self.samples, self.physics_step) for v in value_sets]
-        start = profile_with(self.base, [], [])
-        for k in unclipped:
-            jobs[k] = (lift_limits(start, jobs[k][0], params), *jobs[k][1:])
-        if self.pool is not None and len(jobs) > 1:
-            res = list(self.pool.map(_replay_q, jobs))
-        else:
-            res = [_replay_q(j) for j in jobs]
-        self.replays += len(jobs)
-        self.round_times.append((time.monotonic() - t0) / math.ceil(len(jobs) / (self.workers if self.pool else 1)))
-        self.bar.update(self.replays)
-        return res
+        if todo:
+            t0 = time.monotonic()
+            jobs = [(profile_with(self.base, params, value_sets[k], self.latency_ticks),
+                     scene_with(self.scene, params, value_sets[k]), self.samples, self.physics_step) for k in todo]
+            start = profile_with(self.base, [], [])
+            for n, k in enumerate(todo):
+                if k in unclipped:
+                    jobs[n] = (lift_limits(start, jobs[n][0], params), *jobs[n][1:])
+            if self.pool is not None and len(jobs) > 1:
+                res = list(self.pool.map(_replay_q, jobs))
+            else:
+                res = [_replay_q(j) for j in jobs]
+            self.replays += len(jobs)
+            self.round_times.append((time.monotonic() - t0) / math.ceil(len(jobs) / (self.workers if self.pool else 1)))
+            self.bar.update(self.replays)
+            for k, r in zip(todo, res):
+                got[keys[k]] = self._recent[keys[k]] = r
+            while len(self._recent) > RECENT:
+                self._recent.pop(next(iter(self._recent)))
+        return [got[key] for key in keys]
 
     def fit_only(self, mask) -> None:
         """Fit on the ticks where ``mask`` is True (None: every tick); the others are held out of the residual."""

@@ -261,3 +261,80 @@ def test_a_budget_spent_on_the_raised_limit_leaves_the_fit_s_own_values_and_resi
     assert out.values[1] == pytest.approx(4.0, rel=0.02), out.values
     assert float(out.f0 @ out.f0) == pytest.approx(float(F.resid(out.values) @ F.resid(out.values)), rel=1e-9)
     assert any("budget was spent before the raised limit" in n for n in out.notes), out.notes
+
+
+# ----------------------------------------------------------------------------- stopping where the log's noise is
+def test_the_grid_stage_stops_once_its_best_point_is_down_to_the_log_s_noise():
+    """``settled`` says when a residual is down to the log's noise: the scans after it could fit nothing
+    better, so they are not replayed; where it never says so, every scan runs."""
+    from scenarios.logs.calibrate_search import basin_search
+
+    fit = _params("kp2,kd2,tau_max2,kp3")
+    start = np.array([p.start for p in fit])
+    truth = start * [0.1, 0.1, 0.1, 1.0]  # the first scan (joint 2's motor strength) lands on it
+    runs = {}
+    for name, settled in (("never", lambda r: None), ("at the floor", lambda r: "fits" if r @ r < 1e-12 else None)):
+        F = _FakeFit(fit, truth, max_replays=100)
+        values, resid, notes = basin_search(F, start, F.resid(start), settled)
+        assert np.allclose(values, truth), (name, values)
+        runs[name] = (F.replays, notes)
+    assert runs["at the floor"][0] == 4 < runs["never"][0], runs  # one scan of four factors, then the stop
+    assert "the grid stage stopped before kp2: its best point fits" in runs["at the floor"][1], runs
+    assert not any("stopped before" in n for n in runs["never"][1]), runs
+
+
+def test_the_torque_limit_grid_is_skipped_only_where_the_fit_is_down_to_the_noise_and_no_limit_binds():
+    from scenarios.logs.calibrate_fit import _fit_values
+
+    demand = np.zeros(6)
+    demand[1] = _BackEmfFit.ASKED
+    seen = {}
+    for name, start, settled in (("settled", [115.0, 4.0], lambda r: "fits"), ("not settled", [115.0, 4.0], None),
+                                 ("a limit binds", [115.0, 3.0], lambda r: "fits")):
+        fake = _BackEmfFit()
+        start = np.array(start)
+        out = _fit_values(fake.F, start, fake.F.resid(start), demand, np.array([False, True]), settled)
+        seen[name] = (fake.F.replays, any(n.startswith("the torque-limit grid and the joint fit were skipped")
+                                          for n in out.notes))
+        if name == "settled":
+            assert out.reasons[1].startswith("not reached") and out.values[1] == pytest.approx(4.0), out.notes
+    assert seen["settled"][1] and not seen["not settled"][1] and not seen["a limit binds"][1], seen
+    assert seen["settled"][0] < seen["not settled"][0] - 5, seen  # the grid's replays are what it saves
+
+
+def test_a_value_set_replayed_lately_is_not_replayed_again(monkeypatch):
+    """A replay is deterministic: the same values (same latency, same clip) come from the last replays, and
+    cost no replay; anything else that changes what is replayed is replayed."""
+    from twin import load_profile
+
+    import scenarios.logs.calibrate_fit as cf
+    from scenarios.progress import Progress
+
+    replayed = []
+
+    def replay(job):
+        replayed.append(job)
+        return (np.full((3, 6), float(len(replayed))), None)
+
+    monkeypatch.setattr(cf, "_replay_q", replay)
+    fit = _params("kp2,tau_max2")
+    F = cf._Fit(fit, load_profile("nominal"), None, None, 0.001, np.zeros((3, 6)), None, Progress(1, enabled=False),
+                max_replays=40)
+    a, b = np.array([115.0, 4.0]), np.array([200.0, 4.0])
+    r = F.run([a, b, a.copy()])
+    assert F.replays == 2 and r[0][0] is r[2][0] and r[1][0][0, 0] == 2.0
+    assert F.run([a])[0][0] is r[0][0] and F.replays == 2
+    F.run([a], unclipped=[0])  # the limits lifted: another replay
+    F.latency_ticks = 2  # another latency: another replay
+    F.run([a])
+    assert F.replays == 4
+    F.max_replays = F.replays  # spent: what is at hand still comes back, anything new is refused
+    assert F.run([a])[0][0][0, 0] == 4.0
+    with pytest.raises(cf.BudgetSpent):
+        F.run([b])
+    F.max_replays = 100
+    for k in range(cf.RECENT):
+        F.run([np.array([300.0 + k, 4.0])])
+    n = F.replays
+    F.run([a])  # pushed out by RECENT newer ones: replayed again
+    assert F.replays == n + 1
