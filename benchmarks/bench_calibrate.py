@@ -71,9 +71,11 @@ def main(argv=None) -> None:
           f"baseline replays; {res.replays} replays at {res.time_per_replay:.2f} s each = "
           f"{res.time_per_replay / base:.2f}x the baseline replay ({args.workers} workers)")
     what = f"calibrating a {length:.0f} s log, {len(truth)} parameters, {args.workers} workers"
+    stopped = any("time budget was spent" in n for n in res.notes)
     figures = [Figure(f"{what}: wall time", res.wall_time, "s", "< 180", ratio=False,
                       note=f"{res.replays} replays; truth {args.truth}"
-                           + (f"; stopped by --time-limit {args.time_limit:g} s" if args.time_limit else "")),
+                           + (f"; stopped by --time-limit {args.time_limit:g} s" if stopped else
+                              f"; within --time-limit {args.time_limit:g} s" if args.time_limit else "")),
                Figure(f"{what}: wall time in plain replays of the log", res.wall_time / base, "x",
                       note=f"one plain replay: {base:.1f} s, {length / base:.1f}x real time"),
                Figure(f"{what}: replays", res.replays, "replays"),
