@@ -418,12 +418,24 @@ class BusEmulator(PtyServer):
                 return
             self._tx.pop(0)
 
+    #: With a wire modelled: wake this long (s) before a status packet is due and wait out the rest awake,
+    #: then listen without sleeping for ``listen_s`` after one is sent, for the host's next instruction. A
+    #: servo sees each byte as it comes and answers on time; an emulator asleep in select wakes tens of
+    #: microseconds late on a shared machine, each time (0: sleep throughout).
+    spin_s = 2e-4
+    listen_s = 1e-3
+
     def _loop(self) -> None:
         if self.baud:
             fine_timer_slack()  # the wire's wake-ups on time (the default slack: up to 50 us late each)
+        spin, listen = (self.spin_s, self.listen_s) if self.baud else (0.0, 0.0)
+        listen_until = 0.0
         while not self._stop.is_set():
             now = time.monotonic()
-            timeout = max(0.0, min(0.005, self._tx[0][0] - now)) if self._tx else 0.005
+            if self._tx:
+                timeout = max(0.0, min(0.005, self._tx[0][0] - now - spin))
+            else:
+                timeout = 0.0 if now < listen_until else 0.005
             r, _, _ = select.select([self._master, self._wake_r], [], [], timeout)
             now = time.monotonic()
             with self._lock:
@@ -440,4 +452,10 @@ class BusEmulator(PtyServer):
                         self._reply(self._handle(req, now), self._wire(now, req.size))
                         if self._stop.is_set():
                             return
+                if spin and self._tx and not r:
+                    while time.monotonic() < self._tx[0][0]:  # due within spin_s: awake until it is
+                        pass
+                waiting = len(self._tx)
                 self._flush(time.monotonic())
+                if listen and len(self._tx) < waiting:
+                    listen_until = time.monotonic() + listen
