@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import os
 import select
+import struct
 
 from ..protocol import seek_sync
 from .emulator import BusCodec, Request, put
@@ -320,11 +321,17 @@ def port_class(sdk):
     return WaitingPortHandler
 
 
+#: The ``STATE_LEN`` bytes read at ``ADDR_LOAD``: load (2), velocity (4), position (4), signed.
+_STATE = struct.Struct("<hii")
+#: One servo's block of a Fast Sync Read's status: ERR, ID, the state, its CRC (not checked: the packet's is).
+_FAST_BLOCK = struct.Struct("<BBhii2x")
+
+
 def _state_of(d: bytes) -> list:
     """``[position, velocity, load, 0]`` (raw, signed) from the ``STATE_LEN`` bytes read at ``ADDR_LOAD``;
     the last is the alarm, filled in after the read."""
-    return [int.from_bytes(d[6:10], "little", signed=True), int.from_bytes(d[2:6], "little", signed=True),
-            int.from_bytes(d[0:2], "little", signed=True), 0]
+    load, velocity, position = _STATE.unpack(d)
+    return [position, velocity, load, 0]
 
 
 class DynamixelDriver(BusDriver):
@@ -462,9 +469,9 @@ class DynamixelDriver(BusDriver):
         step = STATE_LEN + 4  # ERR ID DATA CRC per servo
         data, result, _ = self._sdk(self._ph.fastSyncReadRx, self._port, BROADCAST, step * len(ids))
         d = bytes(data)
-        whole = len(d) == step * len(ids)
-        got = [d[k + 1] for k in range(0, len(d), step)] if whole else []
-        refused = whole and any(d[k] & ~ALERT for k in range(0, len(d), step))  # the plain read names it
+        blocks = list(_FAST_BLOCK.iter_unpack(d)) if len(d) == step * len(ids) else []  # (err, id, load, vel, pos)
+        got = [b[1] for b in blocks]
+        refused = any(b[0] & ~ALERT for b in blocks)  # the plain read names it
         if result != sdk.COMM_SUCCESS or got != list(ids) or refused:
             self.fast_failures += 1
             self._fast_run += 1
@@ -475,12 +482,8 @@ class DynamixelDriver(BusDriver):
             return None
         self.fast_read = True
         self._fast_run = 0
-        out, alerts = {}, []
-        for k, i in zip(range(0, len(d), step), ids):
-            out[i] = _state_of(d[k + 2:k + 2 + STATE_LEN])  # after ERR and ID
-            if d[k] & ALERT:
-                alerts.append(i)
-        return self._with_alarms(out, alerts)
+        out = {i: [position, velocity, load, 0] for _, i, load, velocity, position in blocks}
+        return self._with_alarms(out, [b[1] for b in blocks if b[0] & ALERT])
 
     def _plain_read(self, ids: tuple) -> dict:
         reader = self.sync_reader(ids, ADDR_LOAD, STATE_LEN)

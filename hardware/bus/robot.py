@@ -38,7 +38,7 @@ from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from planner.robot import Feedback, Pacer, Robot, check_setpoint
 
 from ..errors import ConfigError, HardwareFault, SdkFault
-from .description import BusDescription, default_bus
+from .description import TAU, BusDescription, default_bus
 
 try:
     from termios import error as _TermiosError  # what pyserial raises for a pty whose other side closed
@@ -295,6 +295,12 @@ class BusRobot(Robot):
         self._pacer = Pacer(self.control_period)
         self.reads = self.writes = self.misses = self.max_consecutive_misses = 0
         self.models: dict = {}
+        # each joint's JointMap as arrays, for the tick's conversions (the same arithmetic, in the same order)
+        js = description.joints
+        self._zero = np.array([jm.zero for jm in js])
+        self._dir = np.array([jm.direction for jm in js], dtype=float)
+        self._rad_per_tick = np.array([jm.rad_per_tick for jm in js])
+        self._gear = np.array([jm.gear for jm in js], dtype=float)
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -421,14 +427,14 @@ class BusRobot(Robot):
         self._misses = 0
         self._time = time.monotonic() - self._t0
         self._pos = {i: s[0] for i, s in state.items()}
-        self._q = np.array([jm.to_rad(state[jm.id][0]) for jm in self.bus.joints])
-        self._qd = np.array([jm.motor_rev_s_to_rad_s(self.driver.velocity_rev_s(state[jm.id][1]))
-                             for jm in self.bus.joints])
-        self._load = np.array([self.driver.load_fraction(state[jm.id][2]) for jm in self.bus.joints])
-        for j, jm in enumerate(self.bus.joints, start=1):
-            bits = state[jm.id][3]
-            if bits:
-                self._alarm(j, jm, bits)
+        rows = [state[i] for i in self.bus.ids]
+        d = self.driver
+        self._q = self._dir * (np.array([r[0] for r in rows]) - self._zero) * self._rad_per_tick  # JointMap.to_rad
+        self._qd = self._dir * np.array([d.velocity_rev_s(r[1]) for r in rows], dtype=float) * TAU / self._gear
+        self._load = np.array([d.load_fraction(r[2]) for r in rows], dtype=float)
+        for j, (jm, r) in enumerate(zip(self.bus.joints, rows), start=1):
+            if r[3]:
+                self._alarm(j, jm, r[3])
         return True
 
     def _alarm(self, j: int, jm, bits: int) -> None:
@@ -453,7 +459,7 @@ class BusRobot(Robot):
         q = check_setpoint(self.arm, q)
         if bool(suction) != self._suction:
             self._switch_suction(bool(suction))
-        ticks = [jm.to_ticks(v) for jm, v in zip(self.bus.joints, q.tolist())]
+        ticks = (self._zero + np.rint(self._dir * q / self._rad_per_tick).astype(int)).tolist()  # JointMap.to_ticks
         self._call("writing the goal positions", self.driver.sync_write_goal, self.bus.ids, ticks)
         self.writes += 1
         self._cmd = q.copy()
