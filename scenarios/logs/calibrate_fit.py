@@ -85,6 +85,8 @@ def lift_limits(start: dict, lifted: dict, params) -> dict:
 
 #: How many of the last replays :meth:`_Fit.run` keeps, so that a value set asked for again is not replayed.
 RECENT = 16
+#: Two value sets equal to this many significant digits are the same replay.
+SAME_DIGITS = 12
 
 
 class BudgetSpent(Exception):
@@ -150,10 +152,12 @@ class _Fit:
         nothing else changed (:func:`lift_limits`).
 
         A value set replayed in one of the last :data:`RECENT` replays is not replayed again (a replay is
-        deterministic): the stage after a least-squares fit asks again for the point the fit ended on."""
+        deterministic): the stage after a least-squares fit asks again for the point the fit ended on, and the
+        fit's first point is the grid stage's best, back from its log scale (equal to :data:`SAME_DIGITS`
+        significant digits: a difference in the last bit is no other arm)."""
         params = self.fit if params is None else params
-        keys = [(tuple(float(x) for x in v), tuple(p.name for p in params), self.latency_ticks, k in unclipped)
-                for k, v in enumerate(value_sets)]
+        keys = [(tuple(float(f"{x:.{SAME_DIGITS}g}") for x in v), tuple(p.name for p in params), self.latency_ticks,
+                 k in unclipped) for k, v in enumerate(value_sets)]
         got = {key: self._recent[key] for key in keys if key in self._recent}
         todo, seen = [], set(got)
         for k, key in enumerate(keys):  # each value set not replayed lately, once

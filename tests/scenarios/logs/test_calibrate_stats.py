@@ -321,15 +321,17 @@ def test_a_value_set_replayed_lately_is_not_replayed_again(monkeypatch):
     F = cf._Fit(fit, load_profile("nominal"), None, None, 0.001, np.zeros((3, 6)), None, Progress(1, enabled=False),
                 max_replays=40)
     a, b = np.array([115.0, 4.0]), np.array([200.0, 4.0])
-    r = F.run([a, b, a.copy()])
+    back = F.unpack(F.pack(a))  # the grid stage's best point, back from the fit's log scale
+    r = F.run([a, b, back])
     assert F.replays == 2 and r[0][0] is r[2][0] and r[1][0][0, 0] == 2.0
-    assert F.run([a])[0][0] is r[0][0] and F.replays == 2
+    assert F.run([a * (1 + 1e-9)])[0][0][0, 0] == 3.0 and F.replays == 3  # a billionth off is another arm
+    assert F.run([a])[0][0] is r[0][0] and F.replays == 3
     F.run([a], unclipped=[0])  # the limits lifted: another replay
     F.latency_ticks = 2  # another latency: another replay
     F.run([a])
-    assert F.replays == 4
+    assert F.replays == 5
     F.max_replays = F.replays  # spent: what is at hand still comes back, anything new is refused
-    assert F.run([a])[0][0][0, 0] == 4.0
+    assert F.run([a])[0][0][0, 0] == 5.0
     with pytest.raises(cf.BudgetSpent):
         F.run([b])
     F.max_replays = 100
