@@ -37,6 +37,8 @@ class RunOutcome:
     fault: str | None = None
     wall_time: float = 0.0
     files: dict = field(default_factory=dict)
+    #: the twin's accuracy ("full" or "fast"; None on another backend)
+    accuracy: str | None = None
 
     @property
     def passed(self) -> bool:
@@ -148,7 +150,8 @@ def _execute(scn: Scenario, kind: str, plan, samples, run_dir: Path, *, robot, p
     results = evaluate(scn.expect, metrics, kind) if fault is None else \
         [ExpectationResult(e, None, None) for e in scn.expect]
     outcome = RunOutcome(scenario=scn.name, backend=kind, run_dir=run_dir, log_path=log_path, metrics=metrics,
-                         expectations=results, fault=fault, files=files)
+                         expectations=results, fault=fault, files=files,
+                         accuracy=scn.accuracy if kind == "twin" else None)
     if plots:
         from .logs.plots import plot_cup_path, plot_run
 

@@ -106,7 +106,8 @@ def plain(v):
 
 def print_outcome(o, out=None, reproduces: str | None = None) -> None:
     out = out or sys.stdout
-    out.write(f"\n{o.scenario} on {o.backend}: {verdict(o, reproduces)}  "
+    on = f"{o.backend} (fast mode)" if o.accuracy == "fast" else o.backend  # a verdict of the fast mode says so
+    out.write(f"\n{o.scenario} on {on}: {verdict(o, reproduces)}  "
               f"(wall {o.wall_time:.1f} s, run folder {o.run_dir})\n")
     if o.fault:
         out.write(f"  run stopped on a robot fault: {o.fault}\n")

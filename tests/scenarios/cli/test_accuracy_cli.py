@@ -14,10 +14,11 @@ def _physics(folder):
 def test_accuracy_fast_runs_the_twin_at_its_step_and_full_overrides_the_file(tmp_path, capsys):
     plain = scenario(tmp_path, ONE_BLOCK, name="plain.toml")
     fast = scenario(tmp_path, ONE_BLOCK + '[timing]\naccuracy = "fast"\n', name="fast.toml")
-    for path, flag, out in ((plain, "fast", "a"), (fast, "full", "b")):
+    for path, flag, out, line in ((plain, "fast", "a", "on twin (fast mode): PASS"),
+                                  (fast, "full", "b", "on twin: PASS")):
         code, text, err = rig_main(capsys, "run", path, "--accuracy", flag, "--out", tmp_path / out, "--quiet",
                                    "--no-plots")
-        assert code == 0, (text, err)
+        assert code == 0 and line in text, (text, err)  # the result line says which mode gave the verdict
     assert _physics(tmp_path / "a") == ("fast", 0.002) and _physics(tmp_path / "b") == ("full", 0.001)
 
 
