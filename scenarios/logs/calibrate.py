@@ -363,13 +363,11 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
 def _settled(F: _Fit, floor: float, resolution_mm: float):
     """The search's stop: for a residual whose suction-point RMS is within ``SETTLED_WITHIN`` of the log's
     noise floor (no lower than ``resolution_mm``), what it fits, as a note; None for any other."""
-    bar = max(floor, resolution_mm)
-
     def settled(r) -> str | None:
         cup = rms_mm(r[:F.cup_fit.size].reshape(-1, 3))
-        if cup <= SETTLED_WITHIN * bar:
+        if explained(cup, floor, SETTLED_WITHIN, resolution_mm):
             return (f"fits the suction point to {cup:.3g} mm RMS, within {SETTLED_WITHIN:g}x the log's noise floor "
-                    f"({bar:.3g} mm): what is left is the log's noise")
+                    f"({max(floor, resolution_mm):.3g} mm): what is left is the log's noise")
         return None
 
     return settled
