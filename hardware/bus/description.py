@@ -39,8 +39,11 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, field
+from functools import cached_property
 from importlib import resources
 from typing import Callable, Optional
+
+import numpy as np
 
 from planner.arm import N_JOINTS
 
@@ -76,16 +79,34 @@ class JointMap:
         return TAU / (self.ticks_per_rev * self.gear)
 
     def to_ticks(self, q_rad: float) -> int:
-        """The goal position in ticks for joint angle ``q_rad`` (rounded to the nearest tick)."""
-        return self.zero + int(round(self.direction * float(q_rad) / self.rad_per_tick))
+        """The goal position in ticks for joint angle ``q_rad`` (rounded to the nearest tick, half to even)."""
+        return int(_ticks(float(q_rad), self.zero, self.direction, self.rad_per_tick))
 
     def to_rad(self, ticks: int) -> float:
         """The joint angle (rad) of a position in ticks."""
-        return self.direction * (int(ticks) - self.zero) * self.rad_per_tick
+        return float(_rad(int(ticks), self.zero, self.direction, self.rad_per_tick))
 
     def motor_rev_s_to_rad_s(self, rev_s: float) -> float:
         """A motor speed (revolutions per second) as the joint's angular speed (rad/s)."""
-        return self.direction * float(rev_s) * TAU / self.gear
+        return float(_rad_s(float(rev_s), self.direction, self.gear))
+
+
+# The unit conversions, written once: on one joint's scalars (JointMap) or on every joint's arrays at
+# once (BusDescription, a control tick's six joints in one numpy expression).
+def _ticks(q, zero, direction, rad_per_tick):
+    return zero + np.rint(direction * q / rad_per_tick)
+
+
+def _rad(ticks, zero, direction, rad_per_tick):
+    return direction * (ticks - zero) * rad_per_tick
+
+
+def _rad_s(rev_s, direction, gear):
+    return direction * rev_s * TAU / gear
+
+
+def _rev_s(qd, direction, gear):
+    return direction * qd * gear / TAU
 
 
 @dataclass(frozen=True)
@@ -128,6 +149,33 @@ class BusDescription:
     @property
     def ids(self) -> list[int]:
         return [j.id for j in self.joints]
+
+    @cached_property
+    def _per_joint(self) -> tuple:
+        """zero, direction, radians per tick and gear of joints 1..6, as arrays."""
+        js = self.joints
+        return (np.array([j.zero for j in js]), np.array([j.direction for j in js], dtype=float),
+                np.array([j.rad_per_tick for j in js]), np.array([j.gear for j in js], dtype=float))
+
+    def to_ticks(self, q) -> list[int]:
+        """Every joint's goal position in ticks for the joint angles ``q`` (as :meth:`JointMap.to_ticks`)."""
+        zero, d, r, _ = self._per_joint
+        return _ticks(np.asarray(q, dtype=float), zero, d, r).astype(int).tolist()
+
+    def to_rad(self, ticks) -> np.ndarray:
+        """Every joint's angle (rad) of the positions ``ticks`` (as :meth:`JointMap.to_rad`)."""
+        zero, d, r, _ = self._per_joint
+        return _rad(np.asarray(ticks), zero, d, r)
+
+    def motor_rev_s_to_rad_s(self, rev_s) -> np.ndarray:
+        """Every joint's angular speed (rad/s) of the motor speeds ``rev_s`` (revolutions per second)."""
+        _, d, _, g = self._per_joint
+        return _rad_s(np.asarray(rev_s, dtype=float), d, g)
+
+    def rad_s_to_motor_rev_s(self, qd) -> np.ndarray:
+        """The motor speeds (revolutions per second) of every joint's angular speed ``qd`` (rad/s)."""
+        _, d, _, g = self._per_joint
+        return _rev_s(np.asarray(qd, dtype=float), d, g)
 
     def where(self, key: str) -> str:
         """``source:line: prefix.key``: where a key of this description is written, for a message."""

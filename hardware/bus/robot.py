@@ -38,7 +38,7 @@ from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from planner.robot import Feedback, Pacer, Robot, check_setpoint
 
 from ..errors import ConfigError, HardwareFault, SdkFault
-from .description import TAU, BusDescription, default_bus
+from .description import BusDescription, default_bus
 
 try:
     from termios import error as _TermiosError  # what pyserial raises for a pty whose other side closed
@@ -295,12 +295,6 @@ class BusRobot(Robot):
         self._pacer = Pacer(self.control_period)
         self.reads = self.writes = self.misses = self.max_consecutive_misses = 0
         self.models: dict = {}
-        # each joint's JointMap as arrays, for the tick's conversions (the same arithmetic, in the same order)
-        js = description.joints
-        self._zero = np.array([jm.zero for jm in js])
-        self._dir = np.array([jm.direction for jm in js], dtype=float)
-        self._rad_per_tick = np.array([jm.rad_per_tick for jm in js])
-        self._gear = np.array([jm.gear for jm in js], dtype=float)
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -429,8 +423,8 @@ class BusRobot(Robot):
         self._pos = {i: s[0] for i, s in state.items()}
         rows = [state[i] for i in self.bus.ids]
         d = self.driver
-        self._q = self._dir * (np.array([r[0] for r in rows]) - self._zero) * self._rad_per_tick  # JointMap.to_rad
-        self._qd = self._dir * np.array([d.velocity_rev_s(r[1]) for r in rows], dtype=float) * TAU / self._gear
+        self._q = self.bus.to_rad([r[0] for r in rows])
+        self._qd = self.bus.motor_rev_s_to_rad_s([d.velocity_rev_s(r[1]) for r in rows])
         self._load = np.array([d.load_fraction(r[2]) for r in rows], dtype=float)
         for j, (jm, r) in enumerate(zip(self.bus.joints, rows), start=1):
             if r[3]:
@@ -459,8 +453,7 @@ class BusRobot(Robot):
         q = check_setpoint(self.arm, q)
         if bool(suction) != self._suction:
             self._switch_suction(bool(suction))
-        ticks = (self._zero + np.rint(self._dir * q / self._rad_per_tick).astype(int)).tolist()  # JointMap.to_ticks
-        self._call("writing the goal positions", self.driver.sync_write_goal, self.bus.ids, ticks)
+        self._call("writing the goal positions", self.driver.sync_write_goal, self.bus.ids, self.bus.to_ticks(q))
         self.writes += 1
         self._cmd = q.copy()
 

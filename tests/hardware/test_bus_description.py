@@ -27,6 +27,23 @@ def test_ticks_and_radians_round_trip_with_direction_and_gear():
     assert jm.motor_rev_s_to_rad_s(1.0) == pytest.approx(-math.pi)  # one motor turn a second, geared 2:1
 
 
+def test_a_whole_bus_converts_as_each_of_its_joints_does():
+    t = _table()
+    t["joint2"].update(direction=-1, gear=2.0)
+    t["joint5"].update(ticks_per_rev=1024, zero=100, gear=3.5)
+    bus = parse_bus(t, "arm.toml", family="dynamixel")
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q, ticks, rev_s = rng.uniform(-3, 3, 6), rng.integers(-5000, 9000, 6), rng.uniform(-2, 2, 6)
+        assert bus.to_ticks(q) == [jm.to_ticks(v) for jm, v in zip(bus.joints, q)]
+        assert bus.to_rad(ticks).tolist() == [jm.to_rad(v) for jm, v in zip(bus.joints, ticks)]
+        assert bus.motor_rev_s_to_rad_s(rev_s).tolist() == [jm.motor_rev_s_to_rad_s(v) for jm, v in zip(bus.joints, rev_s)]
+        np.testing.assert_allclose(bus.rad_s_to_motor_rev_s(bus.motor_rev_s_to_rad_s(rev_s)), rev_s, rtol=1e-12)
+    half = bus.joints[0].rad_per_tick / 2  # exactly half a tick: both round half to even
+    assert bus.to_ticks([half, 3 * half, 0, 0, 0, 0])[0] == bus.joints[0].to_ticks(half) == 2048
+    assert bus.joints[0].to_ticks(3 * half) == 2050
+
+
 def test_a_good_table_parses_in_joint_order():
     bus = parse_bus(_table(), "arm.toml", family="dynamixel", port="/dev/ttyUSB0")
     assert bus.ids == [1, 2, 3, 4, 5, 6] and bus.port == "/dev/ttyUSB0" and bus.suction.kind == "register"
