@@ -46,7 +46,7 @@ from ..backends import BackendError
 from ..emulator import check_fault_fields
 from ..errors import ConfigError, UnknownServoIdError
 from ..ptyserver import PtyServer, fine_timer_slack
-from .description import TAU, BusDescription, default_bus
+from .description import BusDescription, default_bus
 from .robot import load_class
 
 #: The emulator codec class of each family (``module:Class``).
@@ -339,7 +339,7 @@ class BusEmulator(PtyServer):
         lay = self.codec.layout
         if not all(get(self.mem[jm.id], *lay["torque"]) for jm in self.bus.joints):
             return
-        q = np.array([jm.to_rad(self.codec.value(self.mem[jm.id], "goal")) for jm in self.bus.joints])
+        q = self.bus.to_rad([self.codec.value(self.mem[jm.id], "goal") for jm in self.bus.joints])
         q = np.clip(q, self.arm.q_min, self.arm.q_max)  # a goal just past a limit by rounding
         try:
             self.backend.setpoint(q, self.suction, now)
@@ -355,10 +355,10 @@ class BusEmulator(PtyServer):
         lay, c = self.codec.layout, self.codec
         alarm = lay["alarm"]
         _, q, qd, _, _ = self.backend.state(now)
-        for jm, qj, vj in zip(self.bus.joints, np.asarray(q).tolist(), np.asarray(qd).tolist()):
+        for jm, ticks, rev_s in zip(self.bus.joints, self.bus.to_ticks(q), self.bus.rad_s_to_motor_rev_s(qd).tolist()):
             mem = self.mem[jm.id]
-            c.set_value(mem, "position", jm.to_ticks(qj))
-            c.set_value(mem, "velocity", c.velocity_raw(jm.direction * vj * jm.gear / TAU))
+            c.set_value(mem, "position", ticks)
+            c.set_value(mem, "velocity", c.velocity_raw(rev_s))
             overloaded = self.faults.overload_id == jm.id and get(mem, *alarm)
             c.set_value(mem, "load", c.load_raw(1.0 if overloaded else 0.0))
 
@@ -437,6 +437,12 @@ class BusEmulator(PtyServer):
             else:
                 timeout = 0.0 if now < listen_until else 0.005
             r, _, _ = select.select([self._master, self._wake_r], [], [], timeout)
+            if spin and not r:
+                with self._lock:
+                    due = self._tx[0][0] if self._tx else None
+                if due is not None and due - time.monotonic() <= spin:  # due within spin_s: awake until it is
+                    while time.monotonic() < due:  # (the lock free meanwhile: a fault injected now waits for
+                        pass  # no status packet)
             now = time.monotonic()
             with self._lock:
                 if self._master is None:
@@ -452,9 +458,6 @@ class BusEmulator(PtyServer):
                         self._reply(self._handle(req, now), self._wire(now, req.size))
                         if self._stop.is_set():
                             return
-                if spin and self._tx and not r:
-                    while time.monotonic() < self._tx[0][0]:  # due within spin_s: awake until it is
-                        pass
                 waiting = len(self._tx)
                 self._flush(time.monotonic())
                 if listen and len(self._tx) < waiting:
