@@ -67,6 +67,13 @@ class ArmModel:
         lo.flags.writeable = hi.flags.writeable = False
         return lo, hi
 
+    @functools.cached_property
+    def limit_pairs(self) -> tuple:
+        """``((lo, hi), ...)`` per joint, as Python floats: :attr:`limits_with_tolerance` for a check of
+        one setpoint, where numpy's per-call cost on six numbers is larger than Python's comparisons."""
+        lo, hi = self.limits_with_tolerance
+        return tuple(zip(lo.tolist(), hi.tolist()))
+
     def within_limits(self, q, tol: float = 1e-9) -> np.ndarray:
         """Boolean mask over the leading axes of ``q`` (``(..., 6)``): inside position limits."""
         q = np.asarray(q, dtype=float)

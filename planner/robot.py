@@ -162,8 +162,7 @@ def check_setpoint(arm: ArmModel, q) -> np.ndarray:
     ``q`` an array of six float64 inside the limits (what the state machine sends every tick) is returned
     as it is after two comparisons (NaN fails them and takes the full check's message)."""
     if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (N_JOINTS,):
-        lo, hi = arm.limits_with_tolerance
-        if (q >= lo).all() and (q <= hi).all():
+        if all(lo <= v <= hi for v, (lo, hi) in zip(q.tolist(), arm.limit_pairs)):
             return q
     try:
         q = np.asarray(q, dtype=float)

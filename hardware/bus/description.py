@@ -80,33 +80,37 @@ class JointMap:
 
     def to_ticks(self, q_rad: float) -> int:
         """The goal position in ticks for joint angle ``q_rad`` (rounded to the nearest tick, half to even)."""
-        return int(_ticks(float(q_rad), self.zero, self.direction, self.rad_per_tick))
+        return _ticks(float(q_rad), self.zero, self.direction, self.rad_per_tick)
 
     def to_rad(self, ticks: int) -> float:
         """The joint angle (rad) of a position in ticks."""
-        return float(_rad(int(ticks), self.zero, self.direction, self.rad_per_tick))
+        return _rad(int(ticks), self.zero, self.direction, self.rad_per_tick)
 
     def motor_rev_s_to_rad_s(self, rev_s: float) -> float:
         """A motor speed (revolutions per second) as the joint's angular speed (rad/s)."""
-        return float(_rad_s(float(rev_s), self.direction, self.gear))
+        return _rad_s(float(rev_s), self.direction, self.gear)
 
 
-# The unit conversions, written once: on one joint's scalars (JointMap) or on every joint's arrays at
-# once (BusDescription, a control tick's six joints in one numpy expression).
-def _ticks(q, zero, direction, rad_per_tick):
-    return zero + np.rint(direction * q / rad_per_tick)
+# The unit conversions, written once, on one joint's numbers (Python scalars: a tick's six joints are six
+# calls, cheaper than numpy's per-call cost on arrays this small).
+def _ticks(q: float, zero: int, direction: int, rad_per_tick: float) -> int:
+    return zero + round(direction * q / rad_per_tick)  # round(): half to even
 
 
-def _rad(ticks, zero, direction, rad_per_tick):
+def _rad(ticks: int, zero: int, direction: int, rad_per_tick: float) -> float:
     return direction * (ticks - zero) * rad_per_tick
 
 
-def _rad_s(rev_s, direction, gear):
+def _rad_s(rev_s: float, direction: int, gear: float) -> float:
     return direction * rev_s * TAU / gear
 
 
-def _rev_s(qd, direction, gear):
+def _rev_s(qd: float, direction: int, gear: float) -> float:
     return direction * qd * gear / TAU
+
+
+def _floats(x) -> list:
+    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
 
 
 @dataclass(frozen=True)
@@ -152,30 +156,24 @@ class BusDescription:
 
     @cached_property
     def _per_joint(self) -> tuple:
-        """zero, direction, radians per tick and gear of joints 1..6, as arrays."""
-        js = self.joints
-        return (np.array([j.zero for j in js]), np.array([j.direction for j in js], dtype=float),
-                np.array([j.rad_per_tick for j in js]), np.array([j.gear for j in js], dtype=float))
+        """``(zero, direction, rad_per_tick, gear)`` of each joint, joints 1..6."""
+        return tuple((j.zero, j.direction, j.rad_per_tick, j.gear) for j in self.joints)
 
     def to_ticks(self, q) -> list[int]:
         """Every joint's goal position in ticks for the joint angles ``q`` (as :meth:`JointMap.to_ticks`)."""
-        zero, d, r, _ = self._per_joint
-        return _ticks(np.asarray(q, dtype=float), zero, d, r).astype(int).tolist()
+        return [_ticks(v, z, d, r) for v, (z, d, r, _) in zip(_floats(q), self._per_joint)]
 
     def to_rad(self, ticks) -> np.ndarray:
         """Every joint's angle (rad) of the positions ``ticks`` (as :meth:`JointMap.to_rad`)."""
-        zero, d, r, _ = self._per_joint
-        return _rad(np.asarray(ticks), zero, d, r)
+        return np.array([_rad(int(t), z, d, r) for t, (z, d, r, _) in zip(ticks, self._per_joint)])
 
     def motor_rev_s_to_rad_s(self, rev_s) -> np.ndarray:
         """Every joint's angular speed (rad/s) of the motor speeds ``rev_s`` (revolutions per second)."""
-        _, d, _, g = self._per_joint
-        return _rad_s(np.asarray(rev_s, dtype=float), d, g)
+        return np.array([_rad_s(v, d, g) for v, (_, d, _, g) in zip(_floats(rev_s), self._per_joint)])
 
     def rad_s_to_motor_rev_s(self, qd) -> np.ndarray:
         """The motor speeds (revolutions per second) of every joint's angular speed ``qd`` (rad/s)."""
-        _, d, _, g = self._per_joint
-        return _rev_s(np.asarray(qd, dtype=float), d, g)
+        return np.array([_rev_s(v, d, g) for v, (_, d, _, g) in zip(_floats(qd), self._per_joint)])
 
     def where(self, key: str) -> str:
         """``source:line: prefix.key``: where a key of this description is written, for a message."""

@@ -420,12 +420,12 @@ class BusRobot(Robot):
         self.reads += 1
         self._misses = 0
         self._time = time.monotonic() - self._t0
-        self._pos = {i: s[0] for i, s in state.items()}
-        rows = [state[i] for i in self.bus.ids]
-        d = self.driver
-        self._q = self.bus.to_rad([r[0] for r in rows])
+        rows = [state[i] for i in ids]
+        d, ticks = self.driver, [r[0] for r in rows]
+        self._pos = dict(zip(ids, ticks))
+        self._q = self.bus.to_rad(ticks)
         self._qd = self.bus.motor_rev_s_to_rad_s([d.velocity_rev_s(r[1]) for r in rows])
-        self._load = np.array([d.load_fraction(r[2]) for r in rows], dtype=float)
+        self._load = np.array([d.load_fraction(r[2]) for r in rows])
         for j, (jm, r) in enumerate(zip(self.bus.joints, rows), start=1):
             if r[3]:
                 self._alarm(j, jm, r[3])
