@@ -32,6 +32,7 @@ from __future__ import annotations
 import os
 import select
 import struct
+import time
 
 from ..protocol import seek_sync
 from .emulator import BusCodec, Request, put
@@ -282,10 +283,28 @@ def port_class(sdk):
     longer takes a whole core from the servos' side of a shared machine (the emulator); a write goes to
     the descriptor at once; and ``clearPort`` leaves the input to the driver (see there). Bytes and
     results are the SDK's own; ``timeout_ms`` (None: the SDK's 34 ms margin) replaces the margin the SDK
-    adds to a packet's wire time before it gives up on a status packet."""
+    adds to a packet's wire time before it gives up on a status packet.
+
+    It keeps the wire's time as the servos see it: what it wrote is on the wire until its bytes have
+    crossed at the baud rate (8N1), and a status packet the driver announces (:meth:`expect`) cannot have
+    all arrived before it has crossed too. From ``poll_before_s`` before then until ``poll_after_s``
+    after, a read polls instead of sleeping: a process woken from select() runs its first microseconds
+    slow (a cold core, cold caches; 30-60 us more a tick here), and what the tick does next (parse, the
+    next goal) is the loop's own time between two packets. Bytes that come earlier still wake the sleep."""
 
     class WaitingPortHandler(sdk.PortHandler):
         timeout_ms = None
+        poll_before_s = 3e-4
+        poll_after_s = 1e-3
+        _wire_free = 0.0  # (time.monotonic) when what was written has crossed the wire
+        _due = 0.0        # when the status packet announced by expect() has crossed it too
+
+        def _crossed(self, start: float, nbytes: int) -> float:
+            return max(start, self._wire_free) + nbytes * 10 / self.baudrate
+
+        def expect(self, nbytes: int) -> None:
+            """The driver waits next for ``nbytes`` of status packets (after what it has just written)."""
+            self._due = self._crossed(time.monotonic(), nbytes)
 
         def clearPort(self):
             # before each packet: the output only (dynamixel_sdk also drops the input here, scservo_sdk does
@@ -302,6 +321,7 @@ def port_class(sdk):
             # the bytes straight to the descriptor: pyserial's write (its timeout loop, its checks) was the
             # largest single cost of sending a packet here after the SDK's own CRC
             fd, data, sent = self.ser.fileno(), bytes(packet), 0
+            self._wire_free = self._crossed(time.monotonic(), len(data))
             while sent < len(data):
                 try:
                     sent += os.write(fd, data[sent:])
@@ -310,8 +330,10 @@ def port_class(sdk):
             return sent
 
         def readPort(self, length):
-            fd = self.ser.fileno()
-            if not select.select([fd], [], [], 0.001)[0]:
+            fd, now = self.ser.fileno(), time.monotonic()
+            until = self._due - self.poll_before_s
+            wait = min(until - now, 0.001) if now < until else 0.0 if now < self._due + self.poll_after_s else 0.001
+            if not select.select([fd], [], [], wait)[0]:
                 return b""
             try:
                 return os.read(fd, length)  # the port is non-blocking (the SDK opens it with timeout 0)
@@ -327,11 +349,11 @@ _STATE = struct.Struct("<hii")
 _FAST_BLOCK = struct.Struct("<BBhii2x")
 
 
-def _state_of(d: bytes) -> list:
-    """``[position, velocity, load, 0]`` (raw, signed) from the ``STATE_LEN`` bytes read at ``ADDR_LOAD``;
+def _state_of(d: bytes) -> tuple:
+    """``(position, velocity, load, 0)`` (raw, signed) from the ``STATE_LEN`` bytes read at ``ADDR_LOAD``;
     the last is the alarm, filled in after the read."""
     load, velocity, position = _STATE.unpack(d)
-    return [position, velocity, load, 0]
+    return position, velocity, load, 0
 
 
 class DynamixelDriver(BusDriver):
@@ -467,6 +489,7 @@ class DynamixelDriver(BusDriver):
         result = self._sdk(reader.fastSyncReadTxPacket)
         self._check("fast sync read of the present state", None, result)
         step = STATE_LEN + 4  # ERR ID DATA CRC per servo
+        self._port.expect(8 + step * len(ids))  # header, id, length, instruction, then a block per servo
         data, result, _ = self._sdk(self._ph.fastSyncReadRx, self._port, BROADCAST, step * len(ids))
         d = bytes(data)
         blocks = list(_FAST_BLOCK.iter_unpack(d)) if len(d) == step * len(ids) else []  # (err, id, load, vel, pos)
@@ -482,7 +505,7 @@ class DynamixelDriver(BusDriver):
             return None
         self.fast_read = True
         self._fast_run = 0
-        out = {i: [position, velocity, load, 0] for _, i, load, velocity, position in blocks}
+        out = {i: (position, velocity, load, 0) for _, i, load, velocity, position in blocks}
         return self._with_alarms(out, [b[1] for b in blocks if b[0] & ALERT])
 
     def _plain_read(self, ids: tuple) -> dict:
@@ -490,6 +513,7 @@ class DynamixelDriver(BusDriver):
         self.discard_late_answers()
         result = self._sdk(reader.txPacket)
         self._check("sync read of the present state", None, result)
+        self._port.expect((11 + STATE_LEN) * len(ids))  # a status packet per servo
         out, alerts = {}, []
         for k, i in enumerate(ids):
             data, result, error = self._sdk(self._ph.readRx, self._port, i, STATE_LEN)
@@ -505,8 +529,8 @@ class DynamixelDriver(BusDriver):
 
     def _with_alarms(self, out: dict, alerts: list) -> dict:
         for i in alerts:  # after the sync read's statuses: one read of Hardware Error Status per alerting id
-            out[i][3] = self.read_register(i, ADDR_HW_ERROR, 1) or ALERT << 8
-        return {i: tuple(v) for i, v in out.items()}
+            out[i] = out[i][:3] + (self.read_register(i, ADDR_HW_ERROR, 1) or ALERT << 8,)
+        return out
 
     # ------------------------------------------------------------------ units and alarms
     def alarms(self, bits: int) -> list:

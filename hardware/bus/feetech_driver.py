@@ -125,6 +125,7 @@ class FeetechDriver(BusDriver):
         reader = self.sync_reader(ids, address, length)
         self.discard_late_answers()
         self._do("sync read of the present state", None, reader.txPacket)
+        self._port.expect((6 + length) * len(ids))  # a status packet per servo: FF FF ID LEN ERR data CHK
         regs = [register(n) for n in ("present_position", "present_speed", "present_load")]
         out = {}
         for k, i in enumerate(ids):

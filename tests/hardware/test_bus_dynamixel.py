@@ -309,3 +309,41 @@ def test_fast_data_that_could_be_stuffed_is_read_again_the_plain_way(bus_emulato
         state = robot.driver.sync_read_state(robot.bus.ids)
         assert state[6][:2] == (0x08FD, -1) and robot.driver.fast_failures == before + 1
         assert robot.driver.fast_read is True and not robot.driver._plain_next
+
+
+def test_a_read_polls_only_around_when_the_announced_status_can_have_crossed_the_wire(monkeypatch):
+    """The driver's PortHandler keeps the wire's time: written bytes cross it at 10 bits a byte, and a
+    status packet the driver announces cannot all be in before it has crossed too. Around then a read
+    polls (select with no timeout); before, it sleeps until poll_before_s ahead of it; long after, it
+    sleeps a millisecond at a time again. Checked on a real pty with the SDK's own PortHandler setup."""
+    master, slave = os.openpty()
+    waits = []
+    real_select = D.select.select
+
+    def recording(r, w, x, timeout):
+        waits.append(timeout)
+        return real_select(r, w, x, 0)  # nothing is sent here: return at once, whatever was asked
+
+    port = D.port_class(sdk)(os.ttyname(slave))
+    try:
+        assert port.setBaudRate(57_600)  # 10/57600 s a byte: 174 us
+        byte_s = 10 / 57_600
+        t0 = time.monotonic()
+        port.writePort(bytes(44))
+        assert t0 + 44 * byte_s <= port._wire_free <= time.monotonic() + 44 * byte_s
+        port.expect(92)
+        assert port._due == pytest.approx(port._wire_free + 92 * byte_s, abs=1e-12)
+        monkeypatch.setattr(D.select, "select", recording)
+        assert port.readPort(10) == b""  # 23 ms before the packet can be in: sleeps, at most 1 ms
+        assert 0 < waits[-1] <= 1e-3
+        port._due = time.monotonic() + port.poll_before_s / 2  # within poll_before_s of it: polls
+        port.readPort(10)
+        assert waits[-1] == 0.0
+        port._due = time.monotonic() - port.poll_after_s - 1e-3  # long overdue (a silent servo): sleeps again
+        port.readPort(10)
+        assert waits[-1] == 1e-3
+    finally:
+        monkeypatch.undo()
+        port.closePort()
+        os.close(master)
+        os.close(slave)
