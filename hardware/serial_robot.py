@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import collections
 import errno
-import operator
 import os
 import select
 import time
@@ -100,8 +99,6 @@ class SerialRobot(Robot):
         self._ser = None
         self._fd = self._raw = None
         # the limits check of send_setpoint's fast path: check_setpoint's bounds (tol 1e-9) as plain floats
-        self._q_lo = (arm.q_min - 1e-9).tolist()
-        self._q_hi = (arm.q_max + 1e-9).tolist()
         self._running = False
         self.hello: P.HelloReply | None = None
         self._reset_counters()
@@ -434,20 +431,8 @@ class SerialRobot(Robot):
 
     def send_setpoint(self, q, suction: bool) -> None:
         self.require_connected()
-        vals = self._inside_limits(q)
-        if vals is None:
-            vals = check_setpoint(self.arm, q).tolist()
+        vals = check_setpoint(self.arm, q).tolist()
         self._sp_seq = self._write(P.Setpoint(tuple(vals), bool(suction)), "SETPOINT")
-
-    def _inside_limits(self, q):
-        """``q`` as six floats if it is a float64 vector inside the arm's limits, else None (then
-        :func:`planner.robot.check_setpoint` decides and names the joint). The same bounds, compared as
-        plain floats: on six values NumPy's per-call cost was a tenth of a round trip."""
-        if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (N_JOINTS,):
-            vals = q.tolist()
-            if all(map(operator.le, self._q_lo, vals)) and all(map(operator.le, vals, self._q_hi)):
-                return vals
-        return None
 
     def wait_tick(self) -> None:
         self.require_connected()
