@@ -37,17 +37,25 @@ class BusConfigError(ConfigError):
 
 
 class UnknownServoIdError(ConfigError):
-    """A fault of the bus emulator names a servo id that is not on the bus: ``field`` (the fault's field,
-    ``alarm_id``), ``servo_id`` (as given), ``ids`` (the joints' ids), ``suction_id`` (the suction's servo, or
-    None) and ``family``. ``known`` says which ids there are, in words."""
+    """A fault of the bus emulator names a servo id where it could never reach the host: ``field`` (the
+    fault's field, ``alarm_id``), ``servo_id`` (as given), ``ids`` (the joints' ids), ``suction_id`` (the
+    suction's servo, or None), ``family`` and ``joints_only`` (the fault shows only on a joint's servo: an
+    alarm or a load the host reads in the tick's sync read). ``known`` says which ids may be given, in
+    words; ``why`` says what is wrong with this one."""
 
-    def __init__(self, field: str, servo_id: int, ids, family: str, suction_id: int | None = None):
+    def __init__(self, field: str, servo_id: int, ids, family: str, suction_id: int | None = None,
+                 joints_only: bool = False):
         self.field, self.servo_id, self.ids, self.family = field, servo_id, list(ids), family
-        self.suction_id = suction_id
+        self.suction_id, self.joints_only = suction_id, bool(joints_only)
         self.known = f"{', '.join(map(str, self.ids))} (the joints)" + (
-            f" and {suction_id} (the suction)" if suction_id is not None and suction_id not in self.ids else "")
-        super().__init__(f"bus faults.{field} {servo_id}: the {family} bus has no servo of that id; its ids are "
-                         f"{self.known}")
+            f" and {suction_id} (the suction)" if suction_id is not None and suction_id not in self.ids
+            and not joints_only else "")
+        if joints_only and servo_id == suction_id:
+            self.why = (f"id {servo_id} is the suction's servo, whose alarms and load the host never reads (it "
+                        f"reads them from the joints' servos, in the tick's sync read); give one of {self.known}")
+        else:
+            self.why = f"the {family} bus has no servo of that id; its ids are {self.known}"
+        super().__init__(f"bus faults.{field} {servo_id}: {self.why}")
 
 
 class CodecError(HardwareError, ValueError):

@@ -213,10 +213,11 @@ class BusEmulator(PtyServer):
         self._init_backend(backend, arm, baud, "BusEmulator")
         self.faults = faults if isinstance(faults, BusFaults) else BusFaults(**(faults or {}))
         suction = self.bus.suction.id if self.bus.suction.kind == "register" else None
-        for name in ("silent_id", "alarm_id", "overload_id"):  # a fault on no servo would never happen
-            sid = getattr(self.faults, name)
-            if sid is not None and sid not in (*self.bus.ids, suction):
-                raise UnknownServoIdError(name, sid, self.bus.ids, codec.family, suction)
+        for name in ("silent_id", "alarm_id", "overload_id"):  # a fault on no servo would never happen, nor
+            sid = getattr(self.faults, name)  # an alarm or a load on the suction's (the host reads the joints')
+            joints_only = name != "silent_id"
+            if sid is not None and sid not in (*self.bus.ids, *(() if joints_only else (suction,))):
+                raise UnknownServoIdError(name, sid, self.bus.ids, codec.family, suction, joints_only)
         self.verbose = verbose
         self.events: list = []
         self._init_pty()

@@ -80,13 +80,13 @@ _FAULT_FLAGS = [
 
 
 _BUS_FAULT_FLAGS = [
-    ("--silent-id", "silent_id", int, "ID", "--bus: this servo id stops answering (host: servo_silent)"),
+    ("--silent-id", "silent_id", int, "ID", "--bus: this servo id stops answering (a joint's or the suction's; host: servo_silent)"),
     ("--silent-after", "silent_after", int, "N", "--bus: ... after N ticks (goal sync writes; default 0: at once)"),
-    ("--alarm-id", "alarm_id", int, "ID", "--bus: this servo raises alarm bits (host: servo_overheat, ...)"),
+    ("--alarm-id", "alarm_id", int, "ID", "--bus: this joint's servo raises alarm bits (host: servo_overheat, ...)"),
     ("--alarm-after", "alarm_after", int, "N", "--bus: ... after N ticks"),
     ("--alarm-bits", "alarm_bits", bit_mask, "MASK",
      "--bus: the alarm bits (default 0x04: overheating, Dynamixel and Feetech alike)"),
-    ("--overload-id", "overload_id", int, "ID", "--bus: this servo reads full load and raises its overload "
+    ("--overload-id", "overload_id", int, "ID", "--bus: this joint's servo reads full load and raises its overload "
                                                  "alarm (host: servo_overload)"),
     ("--overload-after", "overload_after", int, "N", "--bus: ... after N ticks"),
     ("--bus-corrupt-after", "corrupt_after", int, "N", "--bus: every status packet corrupted from tick N on "
@@ -168,8 +168,7 @@ def _emulator(args, backend, kind):
                                fast_read=args.fast_read, verbose=args.verbose)
         except UnknownServoIdError as e:
             flag = next(f for f, d, *_ in _BUS_FAULT_FLAGS if d == e.field)
-            raise ConfigError(f"{flag} {e.servo_id}: the {e.family} bus has no servo of that id; its ids are "
-                              f"{e.known}") from e
+            raise ConfigError(f"{flag} {e.servo_id}: {e.why}") from e
     if not args.fast_read:
         raise ConfigError("--no-fast-read: a servo-bus option: it needs --bus dynamixel")
     if bus_faults:

@@ -582,8 +582,28 @@ def test_a_bus_fault_on_an_id_the_bus_has_not_is_refused_naming_the_ids(capsys, 
     assert (e.value.field, e.value.servo_id, e.value.ids) == ("alarm_id", 0, [1, 2, 3, 4, 5, 6])
     code, out, err = rig_main(capsys, "emulate", "--bus", bus, flag, "99")
     assert code == 2 and "serving" not in out
-    assert_one_line(err, f"{flag} 99: the {bus} bus has no servo of that id; its ids are 1, 2, 3, 4, 5, 6 "
-                         "(the joints) and 7 (the suction)")
+    if flag == "--silent-id":  # a silent suction servo: the host's suction write times out
+        assert_one_line(err, f"{flag} 99: the {bus} bus has no servo of that id; its ids are 1, 2, 3, 4, 5, 6 "
+                             "(the joints) and 7 (the suction)")
+    else:
+        assert_one_line(err, f"{flag} 99: the {bus} bus has no servo of that id; its ids are 1, 2, 3, 4, 5, 6 "
+                             "(the joints)")
+
+
+@pytest.mark.parametrize("bus", ["dynamixel", "feetech"])
+@pytest.mark.parametrize("flag", ["--alarm-id", "--overload-id"])
+def test_an_alarm_or_overload_on_the_suction_servo_is_refused_as_it_never_reaches_the_host(capsys, bus, flag):
+    """--alarm-id 7 (the suction's servo) served a bus whose run never saw the alarm: the host reads alarms
+    and load from the joints' servos only. A silent suction servo is a fault the host does see."""
+    from hardware.bus.emulator import BusEmulator, BusFaults
+
+    code, out, err = rig_main(capsys, "emulate", "--bus", bus, flag, "7")
+    assert code == 2 and "serving" not in out
+    assert_one_line(err, f"{flag} 7: id 7 is the suction's servo, whose alarms and load the host never reads (it "
+                         "reads them from the joints' servos, in the tick's sync read); give one of 1, 2, 3, 4, 5, 6 "
+                         "(the joints)")
+    emu = BusEmulator(bus, faults=BusFaults(silent_id=7))  # accepted
+    emu.close()
 
 
 @pytest.mark.parametrize("family, sdk_name, cls, method, exc, call", [
