@@ -27,6 +27,8 @@ leaves the torque on (the arm holds where it is) and the suction as it is.
 from __future__ import annotations
 
 import abc
+import errno
+import fcntl
 import importlib
 import select
 import time
@@ -105,7 +107,27 @@ class BusDriver(abc.ABC):
         if not ok:
             raise HardwareFault(f"{self.family} bus {self.port}: {sdk_name} cannot set {self.baud} baud (it knows "
                                 f"{bauds})", kind="port_unavailable")
+        self._lock_port(port)
         return port
+
+    def _lock_port(self, port) -> None:
+        """An exclusive lock on the SDK's open port (as SerialRobot's, pyserial's ``exclusive``): two
+        controllers on one bus would interleave their packets on one arm. The vendor SDKs take none.
+        HardwareFault ``port_busy`` when another process (or another driver here) holds it."""
+        try:
+            fd = port.ser.fileno()
+        except (AttributeError, OSError, ValueError):  # a port without a descriptor (a URL handler): no lock
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            self._close_sdk_port(port)
+            if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
+                raise HardwareFault(f"{self.family} bus {self.port}: the port is in use by another process "
+                                    "(exclusive lock held); stop the other rig run or client of this port first",
+                                    kind="port_busy") from e
+            raise HardwareFault(f"{self.family} bus {self.port}: cannot lock the port: {e}",
+                                kind="port_unavailable") from e
 
     @staticmethod
     def _close_sdk_port(port) -> None:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from hardware.bus.robot import BusRobot
+from hardware.errors import HardwareFault
 from planner import KinematicRobot
 
 TICK = 2 * np.pi / 4096  # one tick of a 4096-tick servo (both arms' servos), 1.53e-3 rad
@@ -96,3 +97,23 @@ def test_a_bus_emulator_that_models_the_wire_wakes_on_time(bus_emulators, family
             robot.send_setpoint(np.zeros(6), False)
             robot.wait_tick()
         assert arm.slack == want, f"baud {baud}"
+
+
+@pytest.mark.parametrize("family", ["dynamixel", "feetech"])
+def test_a_second_controller_on_the_same_bus_is_refused_before_it_sends_a_byte(bus_emulators, family):
+    """The vendor SDKs open the port without a lock: two runs on one bus would interleave their packets on
+    one arm. The driver locks it (as SerialRobot does); the second connect is port_busy, and the first
+    run goes on as if nothing had happened. Once the first closes, the port is free again."""
+    emu = bus_emulators(family)
+    first = BusRobot(family, port=emu.port, pace=False)
+    with first:
+        statuses = emu.statuses
+        with pytest.raises(HardwareFault) as e:
+            BusRobot(family, port=emu.port, pace=False).connect()
+        assert e.value.kind == "port_busy" and emu.port in str(e.value) and "in use by another process" in str(e.value)
+        assert emu.statuses == statuses  # the second driver sent nothing the servos answered
+        first.send_setpoint(np.zeros(6), False)
+        first.wait_tick()
+        assert first.read_feedback().q.shape == (6,)
+    with BusRobot(family, port=emu.port, pace=False) as again:
+        again.wait_tick()
