@@ -5,9 +5,11 @@ Runs the same small sweep (the lift-sag scenario over joint 2 torque limits,
 so nothing is skipped:
 
 - 1 local worker process, then 2: runs per minute and the scaling
-  efficiency ``(rate_2 / rate_1) / 2`` (target from issue 7: >= 80 %);
+  efficiency ``(rate_2 / rate_1) / 2`` (target: >= 90 %);
 - a Dask ``LocalCluster`` of 2 worker processes x 1 thread (started before
-  the clock), against 2 local workers: the overhead per run of the Dask path;
+  the clock), against 2 local workers: the overhead per run of the Dask path,
+  with the workers as ``dask worker`` starts them and with their statistical
+  profiler off (:data:`DASK_WORKERS`; docs/sweeps.md recommends it);
 - the same with the kinematic backend (runs ~0.3 s), where fixed per-run
   costs show most.
 
@@ -95,7 +97,7 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
     print(f"  2 local workers: {t2:7.2f} s  {r2:7.1f} runs/min  ({t2 / runs:.2f} s/run; one run inside its "
           f"worker {in2:.2f} s)")
     print(f"  speed-up 2 vs 1: {r2 / r1:.2f}x   scaling efficiency {(r2 / r1) / 2 * 100:.0f} % of linear "
-          f"(target >= 80 %)")
+          f"(target >= 90 %)")
     print(f"  where it goes: a run itself is {in2 / in1:.2f}x slower with 2 workers busy (CPU/memory contention "
           f"on this machine); the pool's own cost is {(t2 - runs * in2 / 2) / runs * 1000:+.0f} ms per run")
     figures = [Figure(f"sweep scaling, 2 local workers against 1 ({backend} runs)", (r2 / r1) / 2 * 100, "%",
@@ -107,19 +109,32 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
     except ImportError:
         print("  (Dask: the 'distributed' package is not installed; skipped)")
         return figures
-    with LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as c:
-        # one warm-up run on each worker imports the rig there, as a long-lived cluster would have done
-        timed(make_warm(tmp, backend), tmp / f"{backend}_warm",
-              dask=c.scheduler_address)
-        td, ind = timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address)
-    rd = runs / td * 60
-    print(f"  Dask LocalCluster 2 x 1 thread: {td:7.2f} s  {rd:7.1f} runs/min  (one run inside its worker "
-          f"{ind:.2f} s)")
-    print(f"  Dask vs 2 local workers: {td / t2:.2f}x the wall time; overhead per run "
-          f"{(td - t2) / runs * 1000:+.0f} ms ({(td - t2) / t2 * 100:+.1f} %)")
-    figures.append(Figure(f"sweep on a Dask LocalCluster (2 x 1 thread) against 2 local workers ({backend} runs)",
-                          td / t2, "x", "<= 1.05", note="wall time of the same runs"))
+    import dask
+
+    for label, config in DASK_WORKERS:
+        with dask.config.set(config), \
+                LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as c:
+            profiling = set(c.get_client().run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks)
+                            .values())
+            # one warm-up run on each worker imports the rig there, as a long-lived cluster would have done
+            timed(make_warm(tmp, backend), tmp / f"{backend}_warm", dask=c.scheduler_address)
+            td, ind = timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address)
+        rd = runs / td * 60
+        print(f"  Dask LocalCluster 2 x 1 thread, {label} (as the workers report it: the profiler "
+              f"{'on' if profiling == {True} else 'off' if profiling == {False} else profiling}): {td:7.2f} s  "
+              f"{rd:7.1f} runs/min  (one run inside its worker {ind:.2f} s)")
+        print(f"    against 2 local workers: {td / t2:.2f}x the wall time; overhead per run "
+              f"{(td - t2) / runs * 1000:+.0f} ms ({(td - t2) / t2 * 100:+.1f} %)")
+        figures.append(Figure(f"sweep on a Dask LocalCluster (2 x 1 thread), {label}, against 2 local workers "
+                              f"({backend} runs)", td / t2, "x", "<= 1.05", note="wall time of the same runs"))
     return figures
+
+
+#: The Dask workers measured: as ``dask worker`` starts them, and as docs/sweeps.md recommends for twin
+#: runs (the statistical profiler samples every worker thread's stack every 10 ms; its cost is CPU the
+#: runs do not get on a small machine).
+DASK_WORKERS = [("default workers", {}),
+                ("the profiler off", {"distributed.worker.profile.enabled": False})]
 
 
 def make_warm(tmp: Path, backend: str) -> Path:
