@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 import os
@@ -52,6 +53,8 @@ MAX_LOG_SECONDS = 1e7
 
 
 def _fmt(x) -> str:
+    if type(x) is float:  # the most of a log's values ("%r" % x is repr(x), without the call's cost)
+        return "%r" % x if x == x else ""
     if isinstance(x, str):
         return x
     if x is None:
@@ -124,17 +127,21 @@ class LogWriter:
         ticks, self._pending = self._pending, []
         if not ticks:
             return
-        q = np.stack([t.feedback.q for t in ticks])
-        cups = matrix_to_pose(fk(q))
-        cmds = fk(np.stack([t.q_cmd for t in ticks]))[:, :3, 3]
-        fmt = _fmt
-        keys = self._extra_keys
-        for tick, cup, cmd in zip(ticks, cups, cmds):
-            fb = tick.feedback
-            row = [tick.t, tick.index, tick.block, tick.segment, fb.time, *tick.q_cmd, *tick.qd_cmd, *fb.q,
-                   *fb.qd, tick.suction_cmd, fb.suction, fb.gripping, *cup, *cmd, ";".join(fb.faults)]
-            row += [fb.extra.get(k, float("nan")) for k in keys]
-            self._csv.writerow([fmt(x) for x in row])
+        fbs = [t.feedback for t in ticks]
+        q, q_cmd = np.stack([fb.q for fb in fbs]), np.stack([t.q_cmd for t in ticks])
+        # the batch's float columns as Python floats in two blocks, each formatted as _fmt would one by one
+        joints = np.hstack([q_cmd, np.stack([t.qd_cmd for t in ticks]), q, np.stack([fb.qd for fb in fbs])])
+        poses = np.hstack([matrix_to_pose(fk(q)), fk(q_cmd)[:, :3, 3]])
+        fmt, keys, write = _fmt, self._extra_keys, self._csv.writerow
+        nans = itertools.repeat(float("nan"))  # a probe missing from a tick: NaN, written empty
+        for tick, fb, js, ps in zip(ticks, fbs, joints.astype(float).tolist(), poses.astype(float).tolist()):
+            row = [fmt(tick.t), fmt(tick.index), fmt(tick.block), fmt(tick.segment), fmt(fb.time)]
+            row += ["%r" % v if v == v else "" for v in js]  # q_cmd, qd_cmd, q, qd
+            row += [fmt(tick.suction_cmd), fmt(fb.suction), fmt(fb.gripping)]
+            row += ["%r" % v if v == v else "" for v in ps]  # cup pose, commanded cup position
+            row.append(";".join(fb.faults))
+            row += ["%r" % v if type(v) is float and v == v else fmt(v) for v in map(fb.extra.get, keys, nans)]
+            write(row)
         self.rows += len(ticks)
 
     def flush(self) -> None:
