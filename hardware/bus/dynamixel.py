@@ -34,6 +34,8 @@ import select
 import struct
 import time
 
+import serial
+
 from ..protocol import seek_sync
 from .emulator import BusCodec, Request, put
 from .robot import BusDriver, BusFailure
@@ -305,6 +307,21 @@ def port_class(sdk):
         def expect(self, nbytes: int) -> None:
             """The driver waits next for ``nbytes`` of status packets (after what it has just written)."""
             self._due = self._crossed(time.monotonic(), nbytes)
+
+        def setupPort(self, cflag_baud):
+            # the SDK's own setup (both SDKs alike), with pyserial's exclusive lock, which it takes right after
+            # the device opens and before it sets the line or flushes the input. Neither SDK locks: a second
+            # controller on the bus would interleave its packets with the first's on one arm, and a tty's
+            # settings and input belong to every descriptor on it, so a lock taken after the SDK's open would
+            # be too late (the first run's baud changed, its unread status bytes dropped).
+            if self.is_open:
+                self.closePort()
+            self.ser = serial.Serial(port=self.port_name, baudrate=self.baudrate, bytesize=serial.EIGHTBITS,
+                                     timeout=0, exclusive=True)
+            self.is_open = True
+            self.ser.reset_input_buffer()
+            self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
+            return True
 
         def clearPort(self):
             # before each packet: the output only (dynamixel_sdk also drops the input here, scservo_sdk does

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import abc
 import errno
-import fcntl
 import importlib
 import select
 import time
@@ -102,32 +101,16 @@ class BusDriver(abc.ABC):
         try:
             ok = port.setBaudRate(self.baud)
         except (serial.SerialException, OSError, ValueError) as e:
+            if getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):  # the lock (port_class) is held
+                raise HardwareFault(f"{self.family} bus {self.port}: the port is in use (exclusive lock held by "
+                                    "another process, or another connection in this one); stop the other rig "
+                                    "run or client of this port first", kind="port_busy") from e
             raise HardwareFault(f"{self.family} bus {self.port}: cannot open the port: {e}",
                                 kind="port_unavailable") from e
         if not ok:
             raise HardwareFault(f"{self.family} bus {self.port}: {sdk_name} cannot set {self.baud} baud (it knows "
                                 f"{bauds})", kind="port_unavailable")
-        self._lock_port(port)
         return port
-
-    def _lock_port(self, port) -> None:
-        """An exclusive lock on the SDK's open port (as SerialRobot's, pyserial's ``exclusive``): two
-        controllers on one bus would interleave their packets on one arm. The vendor SDKs take none.
-        HardwareFault ``port_busy`` when another process (or another driver here) holds it."""
-        try:
-            fd = port.ser.fileno()
-        except (AttributeError, OSError, ValueError):  # a port without a descriptor (a URL handler): no lock
-            return
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as e:
-            self._close_sdk_port(port)
-            if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
-                raise HardwareFault(f"{self.family} bus {self.port}: the port is in use by another process "
-                                    "(exclusive lock held); stop the other rig run or client of this port first",
-                                    kind="port_busy") from e
-            raise HardwareFault(f"{self.family} bus {self.port}: cannot lock the port: {e}",
-                                kind="port_unavailable") from e
 
     @staticmethod
     def _close_sdk_port(port) -> None:
@@ -447,7 +430,7 @@ class BusRobot(Robot):
         self._pos = dict(zip(ids, ticks))
         self._q = self.bus.to_rad(ticks)
         self._qd = self.bus.motor_rev_s_to_rad_s([d.velocity_rev_s(r[1]) for r in rows])
-        self._load = np.array([d.load_fraction(r[2]) for r in rows])
+        self._load = np.array([d.load_fraction(r[2]) for r in rows], dtype=float)
         for j, (jm, r) in enumerate(zip(self.bus.joints, rows), start=1):
             if r[3]:
                 self._alarm(j, jm, r[3])

@@ -110,10 +110,42 @@ def test_a_second_controller_on_the_same_bus_is_refused_before_it_sends_a_byte(b
         statuses = emu.statuses
         with pytest.raises(HardwareFault) as e:
             BusRobot(family, port=emu.port, pace=False).connect()
-        assert e.value.kind == "port_busy" and emu.port in str(e.value) and "in use by another process" in str(e.value)
+        assert e.value.kind == "port_busy" and emu.port in str(e.value) and "the port is in use" in str(e.value)
         assert emu.statuses == statuses  # the second driver sent nothing the servos answered
         first.send_setpoint(np.zeros(6), False)
         first.wait_tick()
         assert first.read_feedback().q.shape == (6,)
     with BusRobot(family, port=emu.port, pace=False) as again:
         again.wait_tick()
+
+
+@pytest.mark.parametrize("family", ["dynamixel", "feetech"])
+def test_a_refused_second_connect_leaves_the_first_runs_line_and_unread_bytes_alone(family):
+    """A tty's settings and input queue belong to every descriptor on it: a lock taken after the SDK's own
+    open (it sets the baud and flushes the input) refused the second controller too late, with the first
+    run's line already at the second's baud and its status bytes in flight dropped. The lock comes first."""
+    import os
+    import termios
+
+    from hardware.bus.robot import DRIVERS, load_class
+
+    master, slave = os.openpty()
+    cls = load_class(DRIVERS[family])
+    first = cls(os.ttyname(slave), 1_000_000)
+    first.open()
+    try:
+        fd = first._port.ser.fileno()
+        in_flight = b"\xff\xff status bytes in flight for the first run"
+        os.write(master, in_flight)
+        deadline = time.monotonic() + 2
+        while first._port.ser.in_waiting < len(in_flight) and time.monotonic() < deadline:
+            time.sleep(0.005)
+        line, waiting = termios.tcgetattr(fd), first._port.ser.in_waiting
+        with pytest.raises(HardwareFault) as e:
+            cls(os.ttyname(slave), 57_600).open()
+        assert e.value.kind == "port_busy" and "exclusive lock held" in str(e.value)
+        assert termios.tcgetattr(fd) == line and first._port.ser.in_waiting == waiting == len(in_flight)
+    finally:
+        first.close()
+        os.close(master)
+        os.close(slave)
