@@ -53,6 +53,8 @@ class UnknownServoIdError(ConfigError):
         if joints_only and servo_id == suction_id:
             self.why = (f"id {servo_id} is the suction's servo, whose alarms and load the host never reads (it "
                         f"reads them from the joints' servos, in the tick's sync read); give one of {self.known}")
+        elif joints_only:
+            self.why = f"the {family} bus has no joint of that id; it takes a joint's id: {self.known}"
         else:
             self.why = f"the {family} bus has no servo of that id; its ids are {self.known}"
         super().__init__(f"bus faults.{field} {servo_id}: {self.why}")

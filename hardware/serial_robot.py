@@ -98,7 +98,6 @@ class SerialRobot(Robot):
         self.exclusive = bool(exclusive)
         self._ser = None
         self._fd = self._raw = None
-        # the limits check of send_setpoint's fast path: check_setpoint's bounds (tol 1e-9) as plain floats
         self._running = False
         self.hello: P.HelloReply | None = None
         self._reset_counters()

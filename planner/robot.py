@@ -160,7 +160,8 @@ def check_setpoint(arm: ArmModel, q) -> np.ndarray:
     """Validate one setpoint: shape ``(6,)``, finite, inside the position limits; :class:`InputError` if not.
 
     ``q`` an array of six float64 inside the limits (what the state machine sends every tick) is returned
-    as it is after two comparisons (NaN fails them and takes the full check's message)."""
+    as it is after comparing each angle with its bounds as Python floats (NaN fails them and takes the full
+    check's message)."""
     if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (N_JOINTS,):
         if all(lo <= v <= hi for v, (lo, hi) in zip(q.tolist(), arm.limit_pairs)):
             return q

@@ -161,19 +161,19 @@ class BusDescription:
 
     def to_ticks(self, q) -> list[int]:
         """Every joint's goal position in ticks for the joint angles ``q`` (as :meth:`JointMap.to_ticks`)."""
-        return [_ticks(v, z, d, r) for v, (z, d, r, _) in zip(_floats(q), self._per_joint)]
+        return [_ticks(v, z, d, r) for v, (z, d, r, _) in zip(_floats(q), self._per_joint, strict=True)]
 
     def to_rad(self, ticks) -> np.ndarray:
         """Every joint's angle (rad) of the positions ``ticks`` (as :meth:`JointMap.to_rad`)."""
-        return np.array([_rad(int(t), z, d, r) for t, (z, d, r, _) in zip(ticks, self._per_joint)])
+        return np.array([_rad(int(t), z, d, r) for t, (z, d, r, _) in zip(ticks, self._per_joint, strict=True)])
 
     def motor_rev_s_to_rad_s(self, rev_s) -> np.ndarray:
         """Every joint's angular speed (rad/s) of the motor speeds ``rev_s`` (revolutions per second)."""
-        return np.array([_rad_s(v, d, g) for v, (_, d, _, g) in zip(_floats(rev_s), self._per_joint)])
+        return np.array([_rad_s(v, d, g) for v, (_, d, _, g) in zip(_floats(rev_s), self._per_joint, strict=True)])
 
     def rad_s_to_motor_rev_s(self, qd) -> np.ndarray:
         """The motor speeds (revolutions per second) of every joint's angular speed ``qd`` (rad/s)."""
-        return np.array([_rev_s(v, d, g) for v, (_, d, _, g) in zip(_floats(qd), self._per_joint)])
+        return np.array([_rev_s(v, d, g) for v, (_, d, _, g) in zip(_floats(qd), self._per_joint, strict=True)])
 
     def where(self, key: str) -> str:
         """``source:line: prefix.key``: where a key of this description is written, for a message."""

@@ -129,7 +129,8 @@ class LogWriter:
             return
         fbs = [t.feedback for t in ticks]
         q, q_cmd = np.stack([fb.q for fb in fbs]), np.stack([t.q_cmd for t in ticks])
-        # the batch's float columns as Python floats in two blocks, each formatted as _fmt would one by one
+        # the batch's joint and pose columns as Python floats in two blocks (floats whatever the backend gave:
+        # an int 0 is written 0.0), each formatted as _fmt formats a float
         joints = np.hstack([q_cmd, np.stack([t.qd_cmd for t in ticks]), q, np.stack([fb.qd for fb in fbs])])
         poses = np.hstack([matrix_to_pose(fk(q)), fk(q_cmd)[:, :3, 3]])
         fmt, keys, write = _fmt, self._extra_keys, self._csv.writerow

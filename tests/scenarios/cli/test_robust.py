@@ -586,8 +586,8 @@ def test_a_bus_fault_on_an_id_the_bus_has_not_is_refused_naming_the_ids(capsys, 
         assert_one_line(err, f"{flag} 99: the {bus} bus has no servo of that id; its ids are 1, 2, 3, 4, 5, 6 "
                              "(the joints) and 7 (the suction)")
     else:
-        assert_one_line(err, f"{flag} 99: the {bus} bus has no servo of that id; its ids are 1, 2, 3, 4, 5, 6 "
-                             "(the joints)")
+        assert_one_line(err, f"{flag} 99: the {bus} bus has no joint of that id; it takes a joint's id: 1, 2, 3, "
+                             "4, 5, 6 (the joints)")
 
 
 @pytest.mark.parametrize("bus", ["dynamixel", "feetech"])

@@ -1,5 +1,6 @@
-"""The log writer's rows: each value written as _fmt writes it alone, whatever its type, in column order
-(the writer formats a batch's float columns in blocks; this holds it to the one-value-at-a-time rule)."""
+"""The log writer's rows: each value written as _fmt writes it alone, in column order (the writer formats a
+batch's joint and pose columns in blocks; this holds it to the one-value-at-a-time rule). Those columns are
+floats whatever a backend hands over: an int 0 there is written 0.0."""
 import csv
 import math
 
@@ -26,8 +27,9 @@ def _ticks(n=40, seed=3):
         fb = Feedback(time=0.01 * i if i != 4 else None, q=q, qd=qd, suction=bool(i > 10),
                       gripping=None if i < 3 else bool(i % 4), faults=("overheat",) if i == 9 else (),
                       extra=extra)
+        q_cmd = [0, 1, 0, -1, 0, 0] if i == 11 else q + 1e-3  # a backend's plain list of ints: floats all the same
         out.append(Tick(index=i, t=0.01 * i, segment="q0->start" if i < 20 else "", block=1 + i // 20,
-                        q_cmd=q + 1e-3, qd_cmd=rng.uniform(-1, 1, 6), suction_cmd=bool(i > 9), feedback=fb))
+                        q_cmd=q_cmd, qd_cmd=rng.uniform(-1, 1, 6), suction_cmd=bool(i > 9), feedback=fb))
     return out
 
 
@@ -47,12 +49,14 @@ def test_every_value_is_written_as_fmt_writes_it_alone(tmp_path):
         fb = tick.feedback
         cup = matrix_to_pose(fk(np.asarray(fb.q)[None]))[0]
         cmd = fk(np.asarray(tick.q_cmd)[None])[0, :3, 3]
-        raw = [tick.t, tick.index, tick.block, tick.segment, fb.time, *tick.q_cmd, *tick.qd_cmd, *fb.q, *fb.qd,
+        floats = [float(x) for x in (*tick.q_cmd, *tick.qd_cmd, *fb.q, *fb.qd)]
+        raw = [tick.t, tick.index, tick.block, tick.segment, fb.time, *floats,
                tick.suction_cmd, fb.suction, fb.gripping, *cup, *cmd, ";".join(fb.faults)]
         raw += [fb.extra.get(k, math.nan) for k in keys]
         assert got == [_fmt(x) for x in raw], tick.index
     assert rows[6][BASE_COLUMNS.index("qd_3")] == "" and rows[5][BASE_COLUMNS.index("fb_time")] == ""
     assert rows[8][len(BASE_COLUMNS)] == ""  # the missing probe
+    assert rows[12][BASE_COLUMNS.index("q_cmd_2")] == "1.0"
     assert {r[len(BASE_COLUMNS) + 1] for r in rows[1:]} == {"0", "1"}  # a bool extra: 0/1, not 0.0/1.0
 
 
