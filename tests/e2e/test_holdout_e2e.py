@@ -49,23 +49,37 @@ def test_a_well_posed_fit_predicts_its_held_out_part_and_is_not_called_over_fitt
 
 
 def test_a_budget_too_small_for_the_cross_validation_says_so_without_a_traceback(tmp_path, monkeypatch, capsys):
-    """A one-second budget: the fit stops after its first replay. The cross-validation replays the fitted
-    twin over the whole log; with the replay of that very point at hand (the fit never moved) it costs
-    nothing and the verdict comes; where it would need a replay of its own (the last replays not kept), the
-    report says there is no cross-validation, and the command fails without a traceback."""
+    """A budget that pays for the fit's first replay and no more: the fit stops there. The cross-validation
+    replays the fitted twin over the whole log; with the replay of that very point at hand (the fit never
+    moved) it costs nothing and the verdict comes; where it would need a replay of its own (the last replays
+    not kept), the report says there is no cross-validation, and the command fails without a traceback.
+
+    The budget is 0.6x what a one-replay calibration takes on this machine, measured first, all in one process
+    (workers=1: no pool to start inside it): the first replay starts at once (a fit needs its start), and
+    nothing after it fits, even on a machine twice as fast as during the measurement (a fixed second on a
+    machine three times faster than the one it was chosen on paid for two)."""
+    import time
+
     import scenarios.logs.calibrate_fit as cf
 
     log = imported(tmp_path, load_profile("weak"), seconds=4.0)
-    res = calibrate(log, "kp3", profile="weak", progress=False, time_limit=1.0, holdout="last:0.3")
+    took = []
+    for _ in range(2):  # the first in a process pays for imports and caches as well: the second is the budget's
+        t0 = time.monotonic()
+        one = calibrate(log, "kp3", profile="weak", progress=False, max_replays=1, workers=1)
+        took.append(time.monotonic() - t0)
+        assert one.replays == 1, one.table()
+    limit = 0.6 * min(took)
+    res = calibrate(log, "kp3", profile="weak", progress=False, time_limit=limit, holdout="last:0.3", workers=1)
     assert res.holdout is not None and res.replays == 1, res.table()  # the verdict from the replay already made
     with monkeypatch.context() as m:
         m.setattr(cf, "RECENT", 0)  # nothing kept: the cross-validation needs a replay the budget cannot pay for
-        res = calibrate(log, "kp3", profile="weak", progress=False, time_limit=1.0, holdout="last:0.3")
+        res = calibrate(log, "kp3", profile="weak", progress=False, time_limit=limit, holdout="last:0.3", workers=1)
     assert res.holdout is None and any("no cross-validation" in n for n in res.notes), res.table()
     assert np.isfinite(res.cup_rms_after_mm) and res.traces["fitted"].shape == res.traces["log"].shape
     out = tmp_path / "fitted.toml"
     r = rig("calibrate", log.path, "--profile", "weak", "--params", "kp3", "--holdout", "last:0.3",
-            "--time-limit", "1", "--out", out, "--quiet")
+            "--time-limit", f"{limit:.3f}", "--workers", "1", "--out", out, "--quiet")
     assert r.returncode == 0 and "no cross-validation verdict" not in r.stdout and "Traceback" not in r.stderr, \
         r.stdout + r.stderr
     assert out.with_suffix(".png").exists()
@@ -74,6 +88,7 @@ def test_a_budget_too_small_for_the_cross_validation_says_so_without_a_traceback
     with monkeypatch.context() as m:  # the command itself, in this process, with nothing kept
         m.setattr(cf, "RECENT", 0)
         code = main(["calibrate", str(log.path), "--profile", "weak", "--params", "kp3", "--holdout", "last:0.3",
-                     "--time-limit", "1", "--out", str(tmp_path / "again.toml"), "--quiet"])
+                     "--time-limit", f"{limit:.3f}", "--workers", "1", "--out", str(tmp_path / "again.toml"),
+                     "--quiet"])
     printed = capsys.readouterr().out
     assert code == 1 and "no cross-validation verdict" in printed, printed
