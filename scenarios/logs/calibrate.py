@@ -61,7 +61,11 @@ Identifiability: a parameter is flagged (the log does not pin it down) when
   goes flat past the difference step (a limit barely reached, an offset the
   hold force caps). A smooth parameter must show on one side at least; a
   torque limit must show when it is raised, since lowering any limit below
-  the demand makes things worse.
+  the demand makes things worse;
+- the fit ended above ``SETTLED_WITHIN`` times the noise floor and one of
+  those probes (both sides, limits too) fits the log better than the fit by
+  as much: a local minimum, and nothing is identifiable (a note names the
+  better value).
 
 The tests are against the residual variance, so what the log pins down is
 judged against its own noise: encoder noise in the log raises the bar.
@@ -347,8 +351,9 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
     cup_after = rms_mm(local.f0[:F.cup_fit.size].reshape(-1, 3))
     out.explained = explained(cup_after, floor, ratio, resolution_mm)
     if out.explained:
+        at_floor = explained(cup_after, floor, SETTLED_WITHIN, resolution_mm)  # no point can fit it better
         out.std, out.ident = _judge(F, local.values, local.J, local.f0, local.active & ~local.pinned, is_tau,
-                                    local.lo, local.hi, notes, out.reasons)
+                                    local.lo, local.hi, notes, out.reasons, at_floor=at_floor)
         out.ident = [bool(ok) and bool(a) for ok, a in zip(out.ident, local.active & ~local.pinned)]
         _leave_unpinned_limits(F, out, start, is_tau, notes)
         return out

@@ -49,13 +49,15 @@ def _identifiable(p: Param, std: float, value: float) -> bool:
     return bool(std < allowed)
 
 
-def _judge(F, values, J, f0, candidates, is_tau, lo, hi, notes, reasons) -> tuple:
+def _judge(F, values, J, f0, candidates, is_tau, lo, hi, notes, reasons, *, at_floor: bool = False) -> tuple:
     """``(std_error, identifiable)`` at the fit's result (the tests: :mod:`scenarios.logs.calibrate`'s docstring).
 
     ``F``: the calibration's replays (a :class:`.calibrate_fit._Fit`);
     ``J`` and ``f0``: the Jacobian and residual there; ``candidates``: the
     parameters that can be identifiable at all (not a limit never reached,
-    not stopped by a bound); notes on confounded pairs go to ``notes``, why
+    not stopped by a bound); ``at_floor``: the fit is at the log's noise floor (no point can fit the log
+    better than the noise lets it tell, so a probe that fits it a little better is not another minimum);
+    notes on confounded pairs go to ``notes``, why
     each parameter is or is not identifiable to ``reasons`` (filled where
     empty). Probes the budget cannot pay for leave their parameters not
     identifiable ("not probed").
@@ -85,18 +87,22 @@ def _judge(F, values, J, f0, candidates, is_tau, lo, hi, notes, reasons) -> tupl
                          f"{corr[i, k]:+.3f}): it pins down a combination of the two; fit one of them")
     std = np.array([abs(v) * sx if p.log_scale else 5.0 * sx for p, v, sx in zip(fit, values, std_x)])
     # a linearised error bar can look small on a response that goes flat past the difference step (a
-    # limit barely reached): probe each parameter well away from the fit and call it pinned down only if
-    # the cost rises well above the noise. A smooth parameter may show on one side only (an offset the
-    # hold force caps); a torque limit must show from above, since below the demand any limit makes
-    # things worse and above what the log needed nothing changes
-    probes, owner = [], []
+    # limit barely reached): probe each parameter well away from the fit, on both sides, and call it pinned
+    # down only if the cost rises well above the noise. A smooth parameter may show on one side only (an
+    # offset the hold force caps); a torque limit must show from above, since below the demand any limit
+    # makes things worse and above what the log needed nothing changes. Away from the noise floor, a probe
+    # that fits the log better than the fit by as much shows the fit ended in a local minimum (a torque
+    # limit's cost is not convex: one joint's limit too high, another's too low, can sag the cup alike):
+    # nothing is pinned down there
+    probes, owner, side = [], [], []
     for i in np.flatnonzero(candidates & live):
-        for sgn in ((1,) if is_tau[i] else (-1, 1)):
+        for sgn in (-1, 1):
             xp = x.copy()
             xp[i] = x[i] + sgn * PROBE_STEP if is_tau[i] else np.clip(x[i] + sgn * PROBE_STEP, lo[i], hi[i])
             if xp[i] != x[i]:
                 probes.append(F.unpack(xp))
                 owner.append(i)
+                side.append(sgn)
     sigma2 = max(c0 / dof, 1e-300)
     shows = np.full(n, -np.inf)  # the probe's rise in units of the residual variance, the better side
     try:
@@ -106,12 +112,25 @@ def _judge(F, values, J, f0, candidates, is_tau, lo, hi, notes, reasons) -> tupl
         notes.append(f"the identifiability probes were not run: the {spent.reason} budget was spent")
     else:
         probed = True
-    for i, c in zip(owner, costs):
-        shows[i] = max(shows[i], (c - c0) / sigma2)
+    for i, sgn, c in zip(owner, side, costs):
+        if sgn > 0 or not is_tau[i]:
+            shows[i] = max(shows[i], (c - c0) / sigma2)
+    drop = [((c0 - c) / sigma2, k) for k, c in enumerate(costs)]
+    local = max(drop, default=(0.0, None)) if not at_floor else (0.0, None)
+    if local[0] > PROBE_SIGNIFICANCE:
+        k = local[1]
+        i, better = owner[k], probes[k][owner[k]]
+        unit = "mm" if fit[i].key == "offset_mm" else ""
+        notes.append(f"the fit ended in a local minimum: {fit[i].name} = {better:.4g}{unit and ' ' + unit} (its "
+                     f"probe, the others as fitted) fits the log better, the cost {costs[k] / c0:.2g}x the "
+                     f"fit's; no parameter is marked identifiable: calibrate again from there (the written "
+                     f"profile with {fit[i].name} = {better:.4g})")
     ident = []
     for i, p in enumerate(fit):
         why = ("not moved by the log" if not live[i] else "confounded with another parameter" if confounded[i]
                else "not probed (budget)" if not probed
+               else f"the fit ended in a local minimum (a probe of {fit[owner[local[1]]].name} fits better)"
+               if local[0] > PROBE_SIGNIFICANCE
                else f"the cost barely changes when it moves ({max(shows[i], 0):.3g} x the residual variance)"
                if shows[i] < PROBE_SIGNIFICANCE
                else "error bar over half its value" if not _identifiable(p, std[i], values[i]) else "")

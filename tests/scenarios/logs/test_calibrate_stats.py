@@ -340,3 +340,43 @@ def test_a_value_set_replayed_lately_is_not_replayed_again(monkeypatch):
     n = F.replays
     F.run([a])  # pushed out by RECENT newer ones: replayed again
     assert F.replays == n + 1
+
+
+# ----------------------------------------------------------------------------- the verdict's probes
+def _judged(cost_below_limit: float, at_floor: bool = False):
+    """_judge on kp2 and tau_max2 at kp 115, a 4 N m limit, where every probe raises the cost 10x except the
+    limit's probe from below (22 % lower), whose cost is ``cost_below_limit`` x the fit's."""
+    from scenarios.logs.calibrate_fit import _Fit
+    from scenarios.logs.calibrate_stats import _judge
+    from scenarios.progress import Progress
+
+    fit = _params("kp2,tau_max2")
+    F = _Fit(fit, None, None, None, 0.001, np.zeros((3, 6)), None, Progress(1, enabled=False), max_replays=300)
+    values = np.array([115.0, 4.0])
+    rng = np.random.default_rng(11)
+    f0 = rng.normal(0.0, 1e-4, 400)
+    c0 = float(f0 @ f0)
+    J = rng.normal(0.0, 1.0, (400, 2))  # well conditioned: small error bars for both
+    F.costs = lambda sets: [c0 * (cost_below_limit if v[1] < values[1] else 10.0) for v in sets]
+    notes, reasons = [], ["", ""]
+    _, ident = _judge(F, values, J, f0, np.array([True, True]), np.array([False, True]), F.lo, F.hi, notes,
+                      reasons, at_floor=at_floor)
+    return ident, notes, reasons
+
+
+def test_a_probe_that_fits_better_than_the_fit_marks_nothing_identifiable():
+    """A torque limit's cost is not convex (one joint's limit too high and another's too low sag the cup
+    alike): the six-parameter acceptance fit ended at tau_max2 4.09 (truth 3.3) with an error bar of 0.018,
+    where tau_max2 at 3.35, the others as fitted, fitted the log better (cup RMS 0.047 against 0.071 mm)."""
+    ident, notes, _ = _judged(10.0)
+    assert ident == [True, True] and not any("local minimum" in n for n in notes)  # a real minimum
+    ident, notes, reasons = _judged(0.3)
+    assert ident == [False, False]
+    assert any(n.startswith("the fit ended in a local minimum: tau_max2 = 3.275") and "0.3x" in n for n in notes), notes
+    assert all("local minimum (a probe of tau_max2 fits better)" in r for r in reasons), reasons
+    ident, notes, _ = _judged(0.9999)  # better by less than the log can tell: still a minimum
+    assert ident == [True, True] and not any("local minimum" in n for n in notes)
+    # a fit at the log's noise floor (the encoder-noise case: offset 4.48 mm, truth 5, its probe 4 % better):
+    # every point near it explains the log, none is another minimum
+    ident, notes, _ = _judged(0.3, at_floor=True)
+    assert ident == [True, True] and not any("local minimum" in n for n in notes)
