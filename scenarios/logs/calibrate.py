@@ -351,7 +351,7 @@ def _run(F: _Fit, want_latency: bool, t_hw, q_hw, dt: float, notes: list, ratio:
     cup_after = rms_mm(local.f0[:F.cup_fit.size].reshape(-1, 3))
     out.explained = explained(cup_after, floor, ratio, resolution_mm)
     if out.explained:
-        at_floor = explained(cup_after, floor, SETTLED_WITHIN, resolution_mm)  # no point can fit it better
+        at_floor = settled(local.f0) is not None  # at the noise floor: no point can fit the log better
         out.std, out.ident = _judge(F, local.values, local.J, local.f0, local.active & ~local.pinned, is_tau,
                                     local.lo, local.hi, notes, out.reasons, at_floor=at_floor)
         out.ident = [bool(ok) and bool(a) for ok, a in zip(out.ident, local.active & ~local.pinned)]

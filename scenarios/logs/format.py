@@ -52,6 +52,11 @@ MAX_JOINT_VALUE = 1e6
 MAX_LOG_SECONDS = 1e7
 
 
+def _fmt_floats(values) -> list:
+    """Python floats as :func:`_fmt` writes each (a batch's joint and pose columns, a block at a time)."""
+    return ["%r" % v if v == v else "" for v in values]
+
+
 def _fmt(x) -> str:
     if type(x) is float:  # the most of a log's values ("%r" % x is repr(x), without the call's cost)
         return "%r" % x if x == x else ""
@@ -130,18 +135,18 @@ class LogWriter:
         fbs = [t.feedback for t in ticks]
         q, q_cmd = np.stack([fb.q for fb in fbs]), np.stack([t.q_cmd for t in ticks])
         # the batch's joint and pose columns as Python floats in two blocks (floats whatever the backend gave:
-        # an int 0 is written 0.0), each formatted as _fmt formats a float
+        # an int 0 is written 0.0)
         joints = np.hstack([q_cmd, np.stack([t.qd_cmd for t in ticks]), q, np.stack([fb.qd for fb in fbs])])
         poses = np.hstack([matrix_to_pose(fk(q)), fk(q_cmd)[:, :3, 3]])
         fmt, keys, write = _fmt, self._extra_keys, self._csv.writerow
         nans = itertools.repeat(float("nan"))  # a probe missing from a tick: NaN, written empty
         for tick, fb, js, ps in zip(ticks, fbs, joints.astype(float).tolist(), poses.astype(float).tolist()):
             row = [fmt(tick.t), fmt(tick.index), fmt(tick.block), fmt(tick.segment), fmt(fb.time)]
-            row += ["%r" % v if v == v else "" for v in js]  # q_cmd, qd_cmd, q, qd
+            row += _fmt_floats(js)  # q_cmd, qd_cmd, q, qd
             row += [fmt(tick.suction_cmd), fmt(fb.suction), fmt(fb.gripping)]
-            row += ["%r" % v if v == v else "" for v in ps]  # cup pose, commanded cup position
+            row += _fmt_floats(ps)  # cup pose, commanded cup position
             row.append(";".join(fb.faults))
-            row += ["%r" % v if type(v) is float and v == v else fmt(v) for v in map(fb.extra.get, keys, nans)]
+            row += [fmt(v) for v in map(fb.extra.get, keys, nans)]
             write(row)
         self.rows += len(ticks)
 
