@@ -193,11 +193,10 @@ class TwinRobot(Robot):
         self.ticks = 0
         self.steps = 0
         self._cmd = self.q0.tolist()
-        self._cmd_arr = self.q0.copy()
         self._cmd_suction = False
         self._cmd_changed = True
         self._fk = FastFK(self.arm)
-        self._dq_max = self.arm.v_max * (1 + self.rate_tolerance) * self.control_period
+        self._dq_max = (self.arm.v_max * (1 + self.rate_tolerance) * self.control_period).tolist()
         self._tau = [0.0] * N_JOINTS
         self._sat = [0] * N_JOINTS
         self._st = p.getJointStates(self.arm_id, self._jidx, physicsClientId=self.cid)
@@ -259,22 +258,20 @@ class TwinRobot(Robot):
     def send_setpoint(self, q, suction: bool) -> None:
         self.require_connected()
         q = check_setpoint(self.arm, q)  # InputError naming the joint and the limit (six float64 inside: as is)
-        dq = q - self._cmd_arr
-        adq = np.abs(dq)  # once per tick: the rest-point probe and the rate check share it
-        self._rest_point(float(adq.max()) / self.control_period)
-        if self.check_rates and (adq > self._dq_max).any():
-            v = adq / self.control_period
-            j = int(np.argmax(adq > self._dq_max))
-            raise TwinFault(f"twin: setpoint moves joint{j + 1} at {math.degrees(v[j]):.1f} deg/s, over its "
-                            f"limit {math.degrees(self.arm.v_max[j]):.0f} deg/s (from "
-                            f"{math.degrees(self._cmd_arr[j]):.2f} to {math.degrees(q[j]):.2f} deg in one "
-                            f"{self.control_period * 1000:.0f} ms tick)", kind="limit")
-        if dq.any():
-            self._cmd_arr = q.copy()
-            self._cmd = self._cmd_arr.tolist()
-            self._cmd_changed = True
-        else:
-            self._cmd_changed = False
+        ql = q.tolist()  # per tick, six Python floats are cheaper than numpy calls on six numbers
+        adq = [abs(a - b) for a, b in zip(ql, self._cmd)]
+        top = max(adq)  # once per tick: the rest-point probe and the rate check share it
+        self._rest_point(top / self.control_period)
+        if self.check_rates:
+            for j, (d, most) in enumerate(zip(adq, self._dq_max)):
+                if d > most:
+                    raise TwinFault(f"twin: setpoint moves joint{j + 1} at {math.degrees(d / self.control_period):.1f} "
+                                    f"deg/s, over its limit {math.degrees(self.arm.v_max[j]):.0f} deg/s (from "
+                                    f"{math.degrees(self._cmd[j]):.2f} to {math.degrees(ql[j]):.2f} deg in one "
+                                    f"{self.control_period * 1000:.0f} ms tick)", kind="limit")
+        self._cmd_changed = top > 0.0
+        if self._cmd_changed:
+            self._cmd = ql
         self._cmd_suction = bool(suction)
 
     def _hang(self, k: int) -> float:
@@ -313,9 +310,7 @@ class TwinRobot(Robot):
         if self.cid is None:
             return
         q = np.array([s[0] for s in self._st])
-        q = np.clip(q, self.arm.q_min, self.arm.q_max)
-        self._cmd_arr = q
-        self._cmd = q.tolist()
+        self._cmd = np.clip(q, self.arm.q_min, self.arm.q_max).tolist()
         self._cmd_changed = True
         reset = getattr(self._servo, "reset", None)
         if reset is not None:  # the ideal model ramps from the last command: hold from here instead

@@ -62,11 +62,13 @@ def _nlerp(R: np.ndarray, a: float) -> np.ndarray:
     return _mat(q / np.linalg.norm(q))
 
 
-def _seg_dist(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    d = b - a
-    n2 = float(d @ d)
-    t = 0.0 if n2 == 0 else min(1.0, max(0.0, float((x - a) @ d) / n2))
-    return float(np.linalg.norm(x - (a + t * d)))
+def _seg_dist(x, a, b) -> float:
+    """Distance (m) of the point ``x`` from the segment ``a``-``b`` (three floats each; once a tick, so no numpy)."""
+    d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    u0, u1, u2 = x[0] - a[0], x[1] - a[1], x[2] - a[2]
+    n2 = d0 * d0 + d1 * d1 + d2 * d2
+    t = 0.0 if n2 == 0 else min(1.0, max(0.0, (u0 * d0 + u1 * d1 + u2 * d2) / n2))
+    return math.sqrt((u0 - t * d0) ** 2 + (u1 - t * d1) ** 2 + (u2 - t * d2) ** 2)
 
 
 class SuctionCup:
@@ -97,10 +99,11 @@ class SuctionCup:
         self.gripped = None          # index into blocks, or None
         self.grip_point = None       # the gripped block's seal point, in the block frame (m)
         self.constraint = None
-        self._seat = self._target = None
+        self._seat = self._target = self._seat_f = self._target_f = None
         self.play = s.lateral_play_mm / 1000.0
         self._pivot, self._R_child = np.zeros(3), np.eye(3)  # the constraint's frame on the block (the bellows)
         self._held_at = self._held_R = None  # where and how friction holds the gripped block on a surface (world)
+        self._recentred = False  # the bellows have centred in free air: follow() has nothing to move
         self._R_att = np.eye(3)
         self._period_gripped = False
         self._empty_logged = False
@@ -171,6 +174,7 @@ class SuctionCup:
         T_rel[2, 3] -= gap  # the vacuum pulls a block captured from a distance flush to the cup
         T_att = self.T_off @ T_rel
         self._seat, self._target = T_rel[:3, 3].copy(), T_att[:3, 3].copy()
+        self._seat_f, self._target_f = self._seat.tolist(), self._target.tolist()  # the tear check's, as floats
         self._R_att = T_att[:3, :3].copy()
         # the block's own point that was at the cup point when it was gripped (its seal point):
         # where the carried block is held, to measure how low it hangs (carried sag)
@@ -221,6 +225,7 @@ class SuctionCup:
             return
         b = self.blocks[self.gripped]
         if touching:
+            self._recentred = False
             pos, orn = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
             seat = cup_pos + cup_R @ self._target  # where the rigid seal would put the block's centre
             if self._held_at is None:  # friction holds the block where, and as, this contact began
@@ -234,12 +239,15 @@ class SuctionCup:
             R = self._held_R
             pivot = R.T @ (seat - want)
             R_child = R.T @ cup_R @ self._R_att
+        elif self._recentred:  # the same state as the last tick's, which moved nothing: nor would this one
+            return
         else:
             self._held_at = None
             a = math.exp(-dt / self.p.recentre_s)
             pivot = self._pivot * a
             R_child = _nlerp(self._R_child, a)
         if float(np.abs(pivot - self._pivot).max()) < 1e-8 and float(np.abs(R_child - self._R_child).max()) < 1e-8:
+            self._recentred = not touching
             return
         self._pivot, self._R_child = pivot, R_child
         p.changeConstraint(self.constraint, jointChildPivot=pivot.tolist(),
@@ -249,8 +257,10 @@ class SuctionCup:
     def _check_tear(self, t, cup_pos, cup_R):
         b = self.blocks[self.gripped]
         pos, _ = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
-        x = cup_R.T @ (np.asarray(pos) - cup_pos)
-        d = _seg_dist(x, self._seat, self._target)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = cup_R.tolist()
+        v0, v1, v2 = pos[0] - float(cup_pos[0]), pos[1] - float(cup_pos[1]), pos[2] - float(cup_pos[2])
+        x = (r00 * v0 + r10 * v1 + r20 * v2, r01 * v0 + r11 * v1 + r21 * v2, r02 * v0 + r12 * v1 + r22 * v2)
+        d = _seg_dist(x, self._seat_f, self._target_f)  # the block in the cup frame, from its seat
         if d > self.tear:
             k = self.gripped
             self.lost += 1
@@ -272,4 +282,5 @@ class SuctionCup:
         self.gripped = None
         self._pivot, self._R_child = np.zeros(3), np.eye(3)
         self._held_at = self._held_R = None
+        self._recentred = False
         self.log(t, kind, k, message)

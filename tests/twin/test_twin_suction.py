@@ -123,10 +123,11 @@ def test_grip_delay_and_stop_keeps_the_suction():
             tw.wait_tick()
         fb = tw.read_feedback()
         assert fb.gripping and fb.suction
-        assert np.allclose(fb.q, tw._cmd_arr, atol=np.radians(0.3))
-        move(tw, tw._cmd_arr, tw._cmd_arr, 0.15, False)
+        held = np.array(tw._cmd)  # what stop() holds
+        assert np.allclose(fb.q, held, atol=np.radians(0.3))
+        move(tw, held, held, 0.15, False)
         assert tw.read_feedback().gripping  # release_delay: still held
-        move(tw, tw._cmd_arr, tw._cmd_arr, 0.1, False)
+        move(tw, held, held, 0.1, False)
         assert not tw.read_feedback().gripping
 
 
@@ -172,3 +173,19 @@ def test_past_the_bellows_travel_the_block_slides():
         drag = tw.metrics()["drag_mm_block1"]
     play = load_profile("nominal").suction.lateral_play_mm
     assert 15.0 - play - 1.0 < drag < 15.0 + 1.0, drag
+
+
+def test_the_tear_checks_distance_from_the_seat_is_the_distance_to_the_segment():
+    """_seg_dist (plain floats, once a tick) against the geometry: the nearest point of the segment, its ends
+    included, and a segment of no length."""
+    from twin.suction import _seg_dist
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        x, a, b = rng.normal(size=(3, 3))
+        ts = np.linspace(0.0, 1.0, 20001)
+        nearest = np.min(np.linalg.norm(a + ts[:, None] * (b - a) - x, axis=1))
+        assert _seg_dist(x.tolist(), a.tolist(), b.tolist()) == pytest.approx(nearest, abs=1e-3 * np.linalg.norm(b - a))
+    assert _seg_dist((1.0, 2.0, 2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) == pytest.approx(3.0)
+    assert _seg_dist((0.0, 0.0, 5.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)) == pytest.approx(4.0)  # past the end
+    assert _seg_dist((3.0, 0.0, 0.5), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)) == pytest.approx(3.0)  # beside it
