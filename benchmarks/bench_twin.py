@@ -1,13 +1,28 @@
-"""Benchmark: the seed's two-block task on the twin, headless, against raw PyBullet stepping.
+"""Benchmark: the seed's two-block task on the twin, headless, against raw PyBullet stepping of the same scene.
 
 Prints (does not assert) the twin's wall time and real-time factor at the
-default 1 ms physics step and 10 ms control tick, and the wall time of the
-same scene stepped raw in PyBullet for the same number of physics steps (no
-Python servo, no probes, no logging; PyBullet's own motors hold the arm).
-Target: twin / raw <= 1.2 (the real-time factor is the machine's). The fast mode
-(``accuracy="fast"``) runs the same task in the same rounds: target fast / default <= 0.5.
+default 1 ms physics step and 10 ms control tick, and the time of the raw
+PyBullet stepping of the same scene doing the same work: the
+``stepSimulation`` calls of the twin's own run, timed one by one. So the
+bodies, the contacts and the grip constraint are the same, and twin / raw is
+the rig's own cost on top of the physics (the servo, the suction, the
+probes, the feedback). Target: twin / raw <= 1.2 (the real-time factor is
+the machine's). The timing wrappers' own cost counts against the twin.
 
-    python benchmarks/bench_twin.py [--profile nominal] [--repeat 5]
+Two more figures from the same run: the floor, the stepping plus the two
+PyBullet calls a torque servo cannot do without on every physics step (read
+the joints, set the motors), against the stepping alone; and the twin
+against the same scene stepped with the arm held still by PyBullet's motors
+(no grip, the blocks at rest: what the target was first measured against).
+The fast mode (``accuracy="fast"``) runs the same task in the same rounds:
+target fast / default <= 0.5.
+
+The runs are interleaved: every simulation lives in its own PyBullet client
+of one process, and the task runs on each of them in turn, half a second of
+simulated time at a time (the order rotating), each timed on its own. A
+shared, noisy machine then slows them all alike.
+
+    python benchmarks/bench_twin.py [--profile nominal] [--repeat 3]
 """
 from __future__ import annotations
 
@@ -15,111 +30,153 @@ import argparse
 import os
 import sys
 import time
+import types
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import numpy as np  # noqa: E402
 import pybullet as p  # noqa: E402
 
-from planner.statemachine import run_plan  # noqa: E402
+import twin.robot as twin_robot  # noqa: E402
 from planner.task import build_plan, default_task  # noqa: E402
 from twin import TwinRobot  # noqa: E402
 
 from figures import Figure, add_json_flag, finish  # noqa: E402
 
-
-def run_twin(profile: str, samples, accuracy: str = "full") -> tuple[float, float, int]:
-    with TwinRobot(profile, accuracy=accuracy) as tw:
-        t0 = time.perf_counter()
-        run_plan(samples, tw)
-        wall = time.perf_counter() - t0
-        return wall, tw.t, tw.steps
+#: The PyBullet calls the twin's servo makes on every physics step, timed in the accounted lane.
+PER_STEP = ("stepSimulation", "getJointStates", "setJointMotorControlArray")
 
 
-def run_twin_accounted(profile: str, samples) -> tuple[float, float]:
-    """The twin run again with the time inside ``stepSimulation`` summed: (wall, stepping)."""
-    import twin.robot as tr
-
-    real = p.stepSimulation
-    spent = [0.0]
+def _timed_pybullet(spent: dict):
+    """PyBullet as the twin module sees it, with each PER_STEP call adding its seconds and one call to
+    ``spent[name]`` (``[seconds, calls]``)."""
     clock = time.perf_counter
+    view = types.SimpleNamespace(**{k: getattr(p, k) for k in dir(p) if not k.startswith("__")})
 
-    class _P:  # the twin's view of pybullet, with a timed stepSimulation
-        def __getattr__(self, name):
-            return getattr(p, name)
-
-        @staticmethod
-        def stepSimulation(**kw):
+    def timed(name, real):
+        def call(*a, **kw):
             t0 = clock()
-            real(**kw)
-            spent[0] += clock() - t0
+            out = real(*a, **kw)
+            tally = spent[name]
+            tally[0] += clock() - t0
+            tally[1] += 1
+            return out
+        return call
 
-    tr.p = _P()
-    try:
-        with TwinRobot(profile) as tw:
-            t0 = clock()
-            run_plan(samples, tw)
-            return clock() - t0, spent[0]
-    finally:
-        tr.p = p
+    for name in PER_STEP:
+        spent[name] = [0.0, 0]
+        setattr(view, name, timed(name, getattr(p, name)))
+    return view
 
 
-def run_raw(profile: str, steps: int) -> float:
-    tw = TwinRobot(profile)
-    tw.connect()
-    try:
-        cid, arm = tw.cid, tw.arm_id
-        p.setJointMotorControlArray(arm, list(range(6)), p.POSITION_CONTROL, targetPositions=[0.0] * 6,
+def twin_lane(profile: str, samples, accuracy: str = "full", spent: dict | None = None):
+    """The twin on the task, a tick per ``next()`` (after a first, setup one), as the state machine drives it.
+    ``spent``: time the servo's per-step PyBullet calls into it (see :func:`_timed_pybullet`)."""
+    view = _timed_pybullet(spent) if spent is not None else p
+    with TwinRobot(profile, accuracy=accuracy) as tw:
+        yield
+        for k in range(len(samples)):
+            twin_robot.p = view
+            try:
+                if k:
+                    tw.read_feedback()
+                tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
+                tw.wait_tick()
+            finally:
+                twin_robot.p = p
+            yield
+
+
+def still_lane(profile: str, ticks: int):
+    """Raw stepping with the arm held still by PyBullet's motors (no grip, the blocks at rest)."""
+    with TwinRobot(profile) as tw:
+        cid, n, step = tw.cid, tw.substeps, p.stepSimulation
+        p.setJointMotorControlArray(tw.arm_id, list(range(6)), p.POSITION_CONTROL, targetPositions=[0.0] * 6,
                                     forces=list(tw.profile.servo.tau_max), physicsClientId=cid)
-        step = p.stepSimulation
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            step(physicsClientId=cid)
-        return time.perf_counter() - t0
+        yield
+        for _ in range(ticks):
+            for _ in range(n):
+                step(physicsClientId=cid)
+            yield
+
+
+#: Ticks a lane runs before the next lane's turn: long enough that a lane finds its own data back in the
+#: caches (tick by tick, each lane paid for refilling them after the others: the ratios came out near 1),
+#: short enough (about 0.1 s) that the machine's load changes little within one turn of all the lanes.
+CHUNK = 50
+
+
+def interleaved(lanes: dict, ticks: int) -> dict:
+    """Run every lane (a generator: setup, then a tick per ``next()``) CHUNK ticks at a time, in turn (the order
+    rotating); the seconds each spent."""
+    clock = time.perf_counter
+    spent = dict.fromkeys(lanes, 0.0)
+    order = list(lanes.items())
+    for gen in lanes.values():
+        next(gen)  # setup, untimed
+    try:
+        for c, k0 in enumerate(range(0, ticks, CHUNK)):
+            n = min(CHUNK, ticks - k0)
+            r = c % len(order)
+            for name, gen in order[r:] + order[:r]:
+                t0 = clock()
+                for _ in range(n):
+                    next(gen)
+                spent[name] += clock() - t0
     finally:
-        tw.close()
+        for gen in lanes.values():
+            gen.close()
+    return spent
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="nominal")
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=3, help="rounds of the interleaved runs (default 3)")
     add_json_flag(ap)
     args = ap.parse_args(argv)
-    plan = build_plan(default_task())
-    samples = plan.sample(0.01)
-    best_twin = best_raw = float("inf")
-    fast_ratios = []  # per round: the fast mode's wall time over the default's, run one after the other
+    samples = build_plan(default_task()).sample(0.01)
+    ticks = len(samples)
+    sim, steps = ticks * 0.01, ticks * 10
+    rounds = []
     for r in range(args.repeat):
-        wall, sim, steps = run_twin(args.profile, samples)
-        raw = run_raw(args.profile, steps)
-        fast = run_twin(args.profile, samples, accuracy="fast")[0]
-        best_twin, best_raw = min(best_twin, wall), min(best_raw, raw)
-        fast_ratios.append(fast / wall)
-        print(f"run {r + 1}: twin {wall:.3f} s for {sim:.2f} s simulated ({steps} steps of 1 ms) = "
-              f"{sim / wall:.1f}x real time; raw stepping {raw:.3f} s ({steps / raw:,.0f} steps/s); "
-              f"twin/raw {wall / raw:.2f}; fast mode {fast:.3f} s, fast/default {fast / wall:.2f}")
-    wall, stepping = run_twin_accounted(args.profile, samples)
-    print(f"breakdown (separate run, timing wrapper adds a little): PyBullet stepping {stepping:.3f} s of the "
-          f"twin's {wall:.3f} s; the twin's own Python per tick (servo, suction, probes, feedback) = "
-          f"{(wall - stepping) / (sim / 0.01) * 1e6:.0f} us; its stepping vs raw stepping = "
-          f"{stepping / best_raw:.2f} (contacts and the grip constraint cost PyBullet time too)")
-    print(f"best: twin {best_twin:.3f} s = {sim / best_twin:.1f}x real time (target >= 20x); "
-          f"raw {best_raw:.3f} s = {sim / best_raw:.1f}x; overhead twin/raw = {best_twin / best_raw:.2f} "
-          f"(target <= 1.2)")
-    own_us = (wall - stepping) / (sim / 0.01) * 1e6
+        calls: dict = {}
+        s = interleaved({"twin": twin_lane(args.profile, samples, spent=calls), "still": still_lane(args.profile, ticks),
+                         "fast": twin_lane(args.profile, samples, accuracy="fast")}, ticks)
+        s["raw"] = calls["stepSimulation"][0]
+        s["floor"] = sum(seconds for seconds, _ in calls.values())
+        rounds.append(s)
+        own = (s["twin"] - s["floor"]) / ticks * 1e6
+        print(f"run {r + 1}: twin {s['twin']:.3f} s for {sim:.2f} s simulated ({steps} steps of 1 ms) = "
+              f"{sim / s['twin']:.1f}x real time, of which stepping {s['raw']:.3f} s ({steps / s['raw']:,.0f} "
+              f"steps/s): twin/raw {s['twin'] / s['raw']:.2f}; the per-step reads and sets {s['floor'] - s['raw']:.3f} "
+              f"s (floor/raw {s['floor'] / s['raw']:.2f}), the rest {own:.0f} us a tick; twin/arm held still "
+              f"{s['twin'] / s['still']:.2f}; fast mode {s['fast']:.3f} s, fast/default {s['fast'] / s['twin']:.2f}")
+
+    def ratio(a: str, b: str) -> tuple[float, str]:
+        """The median over the rounds of ``a / b``, and how it was measured."""
+        r = [x[a] / x[b] for x in rounds]
+        return float(np.median(r)), f"median of {len(r)} interleaved rounds ({min(r):.2f}-{max(r):.2f})"
+
+    (overhead, how), (floor, floor_how) = ratio("twin", "raw"), ratio("floor", "raw")
+    (still, still_how), (fast, fast_how) = ratio("twin", "still"), ratio("fast", "twin")
+    own_us = float(np.median([(x["twin"] - x["raw"]) / ticks * 1e6 for x in rounds]))
+    print(f"twin/raw = {overhead:.2f}, {how} (target <= 1.2); the floor of a Python servo at the physics rate: "
+          f"{floor:.2f}; against the arm held still: {still:.2f}; fast/default = {fast:.2f} (target <= 0.5)")
+    best_twin = min(x["twin"] for x in rounds)
     return finish(args, [
-        Figure("twin against raw PyBullet stepping of the same scene, the two-block task", best_twin / best_raw,
-               "x", "<= 1.2", note="best of the runs; raw: the same bodies stepped with PyBullet's own motors"),
-        Figure("the twin's PyBullet stepping against raw stepping (contacts, grip constraint)", stepping / best_raw,
-               "x"),
-        Figure("the fast mode (accuracy = \"fast\") against the default, the two-block task",
-               float(np.median(fast_ratios)), "x", "<= 0.5",
-               note=f"median of {len(fast_ratios)} rounds, each the default then the fast mode "
-                    f"({min(fast_ratios):.2f}-{max(fast_ratios):.2f}): a 2 ms step, the servo's damping implicit, "
-                    "resting blocks asleep"),
+        Figure("twin against raw PyBullet stepping of the same scene, the two-block task", overhead, "x", "<= 1.2",
+               note=f"{how}; raw: the twin's own stepSimulation calls, timed (same bodies, contacts and grip "
+                    "constraint)"),
+        Figure("the floor: the stepping and the two PyBullet calls a torque servo makes each physics step "
+               "(read the joints, set the motors), against the stepping", floor, "x",
+               note=f"{floor_how}; what no Python servo at the physics rate can go under"),
+        Figure("the twin against the scene stepped with the arm held still, no grip (the first baseline)", still,
+               "x", note=still_how),
+        Figure("the fast mode (accuracy = \"fast\") against the default, the two-block task", fast, "x", "<= 0.5",
+               note=f"{fast_how}: a 2 ms step, the servo's damping implicit, resting blocks asleep"),
         Figure("the twin, headless, real-time factor", sim / best_twin, "x real time", ratio=False),
-        Figure("raw PyBullet stepping of the scene", steps / best_raw, "steps/s", ratio=False),
+        Figure("raw PyBullet stepping of the scene", steps / min(x["raw"] for x in rounds), "steps/s", ratio=False),
         Figure("the twin's own Python per 10 ms tick (servo, suction, probes, feedback)", own_us, "us",
                ratio=False)])
 

@@ -64,3 +64,33 @@ def test_a_benchmark_that_fails_stops_the_run_with_its_output_and_writes_nothing
     assert "benchmark planner (bench_planner.py) failed with exit code 2" in err and "--repeat" in err
     assert not (tmp_path / "docs" / "performance.json").exists()
     assert (tmp_path / "README.md").read_text() == (ROOT / "README.md").read_text()
+
+
+def test_the_twin_benchmarks_raw_baseline_is_every_physics_step_of_the_twins_own_run():
+    """bench_twin's raw stepping is the twin's own stepSimulation calls, timed: all of them (none bypass the
+    timer, or raw would be part of the physics and twin / raw too high), with the reads and sets of every step,
+    and the timing changes nothing the twin does."""
+    import bench_twin
+    from planner.task import build_plan, default_task
+    from twin import TwinRobot
+
+    samples = build_plan(default_task()).sample(0.01)
+    ticks = 500  # past the first grip (tick 300 of the plan)
+    calls: dict = {}
+    lanes = {"timed": bench_twin.twin_lane("nominal", samples, spent=calls),
+             "plain": bench_twin.twin_lane("nominal", samples)}
+    spent = bench_twin.interleaved(lanes, ticks)
+    assert [calls[n][1] for n in bench_twin.PER_STEP] == [ticks * 10] * 3
+    assert 0 < calls["stepSimulation"][0] < spent["timed"]
+    assert bench_twin.twin_robot.p is bench_twin.p  # the timed view is gone once the lane has run
+    with TwinRobot("nominal") as plain, TwinRobot("nominal") as timed:
+        view = bench_twin._timed_pybullet({})
+        for k in range(ticks):
+            for tw in (plain, timed):
+                bench_twin.twin_robot.p = view if tw is timed else bench_twin.p
+                tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
+                tw.wait_tick()
+        bench_twin.twin_robot.p = bench_twin.p
+        assert timed.cup.gripped == plain.cup.gripped == 0
+        assert timed.read_feedback().q.tolist() == plain.read_feedback().q.tolist()
+        assert repr(timed.metrics()) == repr(plain.metrics())  # NaN where no block has been let go yet
