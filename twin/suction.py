@@ -65,10 +65,10 @@ def _nlerp(R: np.ndarray, a: float) -> np.ndarray:
 def _seg_dist(x, a, b) -> float:
     """Distance (m) of the point ``x`` from the segment ``a``-``b`` (three floats each; once a tick, so no numpy)."""
     d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    u0, u1, u2 = x[0] - a[0], x[1] - a[1], x[2] - a[2]
     n2 = d0 * d0 + d1 * d1 + d2 * d2
-    t = 0.0 if n2 == 0 else min(1.0, max(0.0, (u0 * d0 + u1 * d1 + u2 * d2) / n2))
-    return math.sqrt((u0 - t * d0) ** 2 + (u1 - t * d1) ** 2 + (u2 - t * d2) ** 2)
+    t = 0.0 if n2 == 0 else min(1.0, max(0.0, ((x[0] - a[0]) * d0 + (x[1] - a[1]) * d1 + (x[2] - a[2]) * d2) / n2))
+    w0, w1, w2 = x[0] - (a[0] + t * d0), x[1] - (a[1] + t * d1), x[2] - (a[2] + t * d2)  # as numpy's order had it
+    return math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
 
 
 class SuctionCup:
