@@ -7,7 +7,10 @@ PyBullet stepping of the same scene doing the same work: the
 bodies, the contacts and the grip constraint are the same, and twin / raw is
 the rig's own cost on top of the physics (the servo, the suction, the
 probes, the feedback). Target: twin / raw <= 1.2 (the real-time factor is
-the machine's). The timing wrappers' own cost counts against the twin.
+the machine's). The timing wrappers' own cost (about half a microsecond a
+call, 30 calls a tick) counts against the twin, and a little of it (about
+1 %) inside the timed calls; the fast mode is timed alike, so fast / default
+compares like with like.
 
 Two more figures from the same run: the floor, the stepping plus the two
 PyBullet calls a torque servo cannot do without on every physics step (read
@@ -112,9 +115,9 @@ def interleaved(lanes: dict, ticks: int) -> dict:
     clock = time.perf_counter
     spent = dict.fromkeys(lanes, 0.0)
     order = list(lanes.items())
-    for gen in lanes.values():
-        next(gen)  # setup, untimed
     try:
+        for gen in lanes.values():
+            next(gen)  # setup, untimed
         for c, k0 in enumerate(range(0, ticks, CHUNK)):
             n = min(CHUNK, ticks - k0)
             r = c % len(order)
@@ -142,7 +145,7 @@ def main(argv=None) -> None:
     for r in range(args.repeat):
         calls: dict = {}
         s = interleaved({"twin": twin_lane(args.profile, samples, spent=calls), "still": still_lane(args.profile, ticks),
-                         "fast": twin_lane(args.profile, samples, accuracy="fast")}, ticks)
+                         "fast": twin_lane(args.profile, samples, accuracy="fast", spent={})}, ticks)
         s["raw"] = calls["stepSimulation"][0]
         s["floor"] = sum(seconds for seconds, _ in calls.values())
         rounds.append(s)
@@ -160,7 +163,7 @@ def main(argv=None) -> None:
 
     (overhead, how), (floor, floor_how) = ratio("twin", "raw"), ratio("floor", "raw")
     (still, still_how), (fast, fast_how) = ratio("twin", "still"), ratio("fast", "twin")
-    own_us = float(np.median([(x["twin"] - x["raw"]) / ticks * 1e6 for x in rounds]))
+    own_us = float(np.median([(x["twin"] - x["floor"]) / ticks * 1e6 for x in rounds]))
     print(f"twin/raw = {overhead:.2f}, {how} (target <= 1.2); the floor of a Python servo at the physics rate: "
           f"{floor:.2f}; against the arm held still: {still:.2f}; fast/default = {fast:.2f} (target <= 0.5)")
     best_twin = min(x["twin"] for x in rounds)
@@ -177,7 +180,8 @@ def main(argv=None) -> None:
                note=f"{fast_how}: a 2 ms step, the servo's damping implicit, resting blocks asleep"),
         Figure("the twin, headless, real-time factor", sim / best_twin, "x real time", ratio=False),
         Figure("raw PyBullet stepping of the scene", steps / min(x["raw"] for x in rounds), "steps/s", ratio=False),
-        Figure("the twin's own Python per 10 ms tick (servo, suction, probes, feedback)", own_us, "us",
+        Figure("the twin's own Python per 10 ms tick beyond the floor (servo formula, suction, probes, feedback)",
+               own_us, "us",
                ratio=False)])
 
 

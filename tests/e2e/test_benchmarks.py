@@ -78,19 +78,22 @@ def test_the_twin_benchmarks_raw_baseline_is_every_physics_step_of_the_twins_own
     ticks = 500  # past the first grip (tick 300 of the plan)
     calls: dict = {}
     lanes = {"timed": bench_twin.twin_lane("nominal", samples, spent=calls),
-             "plain": bench_twin.twin_lane("nominal", samples)}
-    spent = bench_twin.interleaved(lanes, ticks)
+             "plain": bench_twin.twin_lane("nominal", samples), "still": bench_twin.still_lane("nominal", ticks)}
+    spent = bench_twin.interleaved(lanes, ticks)  # a lane with fewer ticks would stop it (StopIteration)
+    assert set(spent) == set(lanes)
     assert [calls[n][1] for n in bench_twin.PER_STEP] == [ticks * 10] * 3
     assert 0 < calls["stepSimulation"][0] < spent["timed"]
     assert bench_twin.twin_robot.p is bench_twin.p  # the timed view is gone once the lane has run
     with TwinRobot("nominal") as plain, TwinRobot("nominal") as timed:
         view = bench_twin._timed_pybullet({})
-        for k in range(ticks):
-            for tw in (plain, timed):
-                bench_twin.twin_robot.p = view if tw is timed else bench_twin.p
-                tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
-                tw.wait_tick()
-        bench_twin.twin_robot.p = bench_twin.p
+        try:
+            for k in range(ticks):
+                for tw in (plain, timed):
+                    bench_twin.twin_robot.p = view if tw is timed else bench_twin.p
+                    tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
+                    tw.wait_tick()
+        finally:
+            bench_twin.twin_robot.p = bench_twin.p
         assert timed.cup.gripped == plain.cup.gripped == 0
         assert timed.read_feedback().q.tolist() == plain.read_feedback().q.tolist()
         assert repr(timed.metrics()) == repr(plain.metrics())  # NaN where no block has been let go yet
