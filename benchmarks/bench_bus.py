@@ -32,6 +32,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from bench_serial import finish, spawn  # noqa: E402  (rig emulate in its own process)
+from hardware import protocol as P  # noqa: E402
 from hardware.bus.robot import BusRobot  # noqa: E402
 
 from figures import Figure, add_json_flag  # noqa: E402
@@ -163,7 +164,7 @@ def measure(family: str, baud: int, seconds: float, fast: bool) -> dict:
     fast = bool(bmeta.get("fast_sync_read"))  # what the driver ended up using
     sizes = mod.tick_frame_sizes(6, fast=True) if fast else mod.tick_frame_sizes(6)
     total = sum(sizes.values())
-    wire_s = total * 10 / baud
+    wire_s = P.wire_seconds(total, baud)
     read = "Fast Sync Read" if fast else "Sync Read"
     print(f"\n{family} bus, six servos, one Sync Write + one {read} per tick")
     for name, n in sizes.items():

@@ -102,8 +102,8 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
                 t_in = time.monotonic()
                 got += len(data)
             if baud:
-                time.sleep(max(0.0, t_in + out_bytes * 10 / baud - time.monotonic()))
-                time.sleep(back_bytes * 10 / baud)
+                time.sleep(max(0.0, t_in + P.wire_seconds(out_bytes, baud) - time.monotonic()))
+                time.sleep(P.wire_seconds(back_bytes, baud))
             os.write(master, reply)
 
     th = threading.Thread(target=server, daemon=True)
@@ -168,7 +168,7 @@ def saturated_feedback(port, seconds, baud):
     send(P.Empty(P.ENABLE))
     wait_for(lambda f: f.type == P.ACK)
     stop = threading.Event()
-    sp_rate = 0.95 * baud / 10 / P.frame_size(P.SETPOINT)  # just under what the host->firmware line carries
+    sp_rate = 0.95 * P.wire_rate(P.frame_size(P.SETPOINT), baud)  # just under what the host->firmware line carries
 
     def writer():
         k, t0 = 0, time.monotonic()
@@ -245,7 +245,7 @@ def main(argv=None):
         finish(proc)
 
     for baud in LOCKSTEP_BAUDS:
-        lock_limit = baud / 10 / (fb + sp)
+        lock_limit = P.wire_rate(fb + sp, baud)
         floor = pty_echo(a.seconds, sp, fb, baud) / lock_limit
         proc, port = spawn("--kinematic", "--baud", str(baud))
         try:
@@ -253,7 +253,7 @@ def main(argv=None):
                 fb_rate, hb_rate, bps, crc = saturated_feedback(port, a.seconds, baud)
                 limit = P.wire_rate(fb, baud)
                 # heartbeats share the line: the FEEDBACK limit given the heartbeats actually seen
-                limit_hb = (baud / 10 - hb_rate * P.frame_size(P.HEARTBEAT)) / fb
+                limit_hb = P.wire_rate(fb, baud) - hb_rate * P.frame_size(P.HEARTBEAT) / fb
                 print(f"[{baud} baud, saturated] FEEDBACK frames/s: {fb_rate:7.1f}   wire limit {limit:6.1f} -> "
                       f"ratio {fb_rate / limit:5.3f} (net of {hb_rate:.1f} heartbeats/s: {limit_hb:6.1f} -> "
                       f"{fb_rate / limit_hb:5.3f});  bytes/s {bps:7.0f} of {baud / 10:.0f} -> "

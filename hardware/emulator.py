@@ -286,7 +286,7 @@ class Emulator(PtyServer):
             due += f.latency
         if self.baud:
             start = max(due, self._tx_free)
-            due = start + len(data) * 10 / self.baud
+            due = start + P.wire_seconds(len(data), self.baud)
             self._tx_free = due
         self._tx_queue.append((due, data))
 
@@ -466,7 +466,7 @@ class Emulator(PtyServer):
                     for frame in self._parser.feed(data):
                         if self.baud:
                             start = max(now, self._rx_free)
-                            self._rx_free = start + frame.size * 10 / self.baud
+                            self._rx_free = start + P.wire_seconds(frame.size, self.baud)
                             self._rx_queue.append((self._rx_free, frame))
                         else:
                             self._handle(frame, now)

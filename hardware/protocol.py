@@ -527,6 +527,11 @@ def frame_size(msg_type: int, n_joints: int = 6, firmware_id_len: int = 16) -> i
     return OVERHEAD + payload
 
 
+def wire_seconds(nbytes: int, baud: int, bits_per_byte: int = 10) -> float:
+    """Seconds ``nbytes`` take to cross a UART at ``baud`` (8N1: 10 bits per byte, start and stop bit included)."""
+    return nbytes * bits_per_byte / baud
+
+
 def wire_rate(frame_bytes: int, baud: int, bits_per_byte: int = 10) -> float:
     """Frames per second one way at ``baud`` (8N1: 10 bits per byte)."""
     return baud / bits_per_byte / frame_bytes

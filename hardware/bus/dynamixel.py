@@ -36,7 +36,7 @@ import time
 
 import serial
 
-from ..protocol import seek_sync
+from ..protocol import seek_sync, wire_seconds
 from .emulator import BusCodec, Request, put
 from .robot import BusDriver, BusFailure
 
@@ -302,7 +302,7 @@ def port_class(sdk):
         _due = 0.0        # when the status packet announced by expect() has crossed it too
 
         def _crossed(self, start: float, nbytes: int) -> float:
-            return max(start, self._wire_free) + nbytes * 10 / self.baudrate
+            return max(start, self._wire_free) + wire_seconds(nbytes, self.baudrate)
 
         def expect(self, nbytes: int) -> None:
             """The driver waits next for ``nbytes`` of status packets (after what it has just written)."""

@@ -45,6 +45,7 @@ from planner.arm import ArmModel
 from ..backends import BackendError
 from ..emulator import check_fault_fields
 from ..errors import ConfigError, UnknownServoIdError
+from ..protocol import wire_seconds
 from ..ptyserver import PtyServer, fine_timer_slack
 from .description import BusDescription, default_bus
 from .robot import load_class
@@ -386,7 +387,7 @@ class BusEmulator(PtyServer):
         if not self.baud:
             return start
         begin = max(start, self._wire_free)
-        self._wire_free = begin + nbytes * 10 / self.baud
+        self._wire_free = begin + wire_seconds(nbytes, self.baud)
         return self._wire_free
 
     def _reply(self, packets: list, start: float) -> None:

@@ -28,6 +28,14 @@ def test_frame_sizes_match_the_document():
     assert P.wire_rate(32, 115200) == pytest.approx(360.0)
 
 
+def test_a_byte_takes_ten_bit_times_on_the_wire():
+    """8N1: a start bit, eight data bits and a stop bit; what every emulator and the bus wait model use."""
+    assert P.wire_seconds(1, 115200) == 10 / 115200  # the emulators' arithmetic, to the bit
+    assert P.wire_seconds(92, 1_000_000) == pytest.approx(92e-5)  # a fast sync read's status of six servos
+    assert P.wire_seconds(34, 115200) * P.wire_rate(34, 115200) == pytest.approx(1.0)
+    assert P.wire_seconds(4, 9600, bits_per_byte=11) == pytest.approx(44 / 9600)  # 8E1 or 8N2
+
+
 def test_layout_is_little_endian_with_crc_after_sync():
     f = P.encode_frame(P.SETPOINT, 7, b"\x01\x02\x03")
     assert f[:2] == b"\xAA\x55"
