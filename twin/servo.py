@@ -254,7 +254,8 @@ def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
         lines += ["    first, p0, p1, p2, p3, p4, p5, r0, r1, r2, r3, r4, r5 = last",
                   "    M = mass(st)",
                   "    " + ", ".join(f"m{i}{k}" for i in range(6) for k in range(6)) + " = M",
-                  "    cache = {}"]
+                  "    cache = {}",
+                  "    gkey = None"]
     lines += ["    for _ in range(n):",
               "        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _), (q3, v3, _, _), (q4, v4, _, _), (q5, v5, _, _) = st"]
     for j in range(6):
@@ -282,10 +283,45 @@ def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
     return run
 
 
+def _spd_inverse_source(n: int = 6) -> str:
+    """Straight-line source of ``spd_inverse(a)``: the inverse of a symmetric positive definite ``n x n`` matrix
+    (``a`` row-major; only its lower triangle is read), row-major, by Cholesky ``a = L L^T`` and ``a^-1 = W^T W``
+    with ``W = L^-1``; None when a pivot is not positive. Unrolled for the same reason as :func:`compile_servo`:
+    it runs once a tick in the fast mode, where numpy's inverse cost ten times the arithmetic in its wrappers."""
+    lines = ["def spd_inverse(a):",
+             "    " + ", ".join(f"a{i}{j}" for i in range(n) for j in range(n)) + " = a"]
+    for j in range(n):
+        lines.append(f"    s = a{j}{j}" + "".join(f" - l{j}{m} * l{j}{m}" for m in range(j)))
+        lines += ["    if not s > 0.0:", "        return None", f"    l{j}{j} = sqrt(s)", f"    r{j} = 1.0 / l{j}{j}"]
+        for i in range(j + 1, n):
+            lines.append(f"    l{i}{j} = (a{i}{j}" + "".join(f" - l{i}{m} * l{j}{m}" for m in range(j)) + f") * r{j}")
+    for i in range(n):
+        lines.append(f"    w{i}{i} = r{i}")
+        for j in range(i):
+            lines.append(f"    w{i}{j} = -(" + " + ".join(f"l{i}{m} * w{m}{j}" for m in range(j, i)) + f") * r{i}")
+    for i in range(n):
+        for j in range(i, n):
+            lines.append(f"    g{i}{j} = " + " + ".join(f"w{m}{i} * w{m}{j}" for m in range(j, n)))
+    lines.append("    return (" + ", ".join(f"g{min(i, j)}{max(i, j)}" for i in range(n) for j in range(n)) + ")")
+    return "\n".join(lines) + "\n"
+
+
+_ns: dict = {"sqrt": math.sqrt}
+exec(compile(_spd_inverse_source(), "<twin.servo.spd_inverse>", "exec"), _ns)  # noqa: S102 - numbers-only source
+spd_inverse = _ns["spd_inverse"]
+
+
 def implicit_gain(M, k, h: float) -> tuple:
-    """``(M + h diag(k))^-1`` row-major (36 numbers): see :func:`implicit_torque`."""
-    m = np.asarray(M, dtype=float).reshape(6, 6)
-    return tuple(np.linalg.inv(m + np.diag(h * np.asarray(k, dtype=float))).ravel().tolist())
+    """``(M + h diag(k))^-1`` row-major (36 numbers): see :func:`implicit_torque`. ``M`` is a mass matrix and
+    ``k >= 0``, so the matrix is symmetric positive definite (:func:`spd_inverse`); numpy's inverse is the
+    fallback should a pivot not be positive."""
+    a = [float(x) for x in M]
+    for i in range(6):
+        a[7 * i] += h * float(k[i])
+    g = spd_inverse(a)
+    if g is None:
+        return tuple(np.linalg.inv(np.array(a).reshape(6, 6)).ravel().tolist())
+    return g
 
 
 def implicit_torque(t, k, v, v_prev, tau_prev, M, h: float):
@@ -307,7 +343,7 @@ def implicit_torque(t, k, v, v_prev, tau_prev, M, h: float):
     """
     t, k, v, v_prev, tau_prev = (np.asarray(x, dtype=float) for x in (t, k, v, v_prev, tau_prev))
     m = np.asarray(M, dtype=float).reshape(6, 6)
-    dv = np.asarray(implicit_gain(m, k, h)).reshape(6, 6) @ (h * (t - tau_prev) + m @ (v - v_prev))
+    dv = np.linalg.solve(m + h * np.diag(k), h * (t - tau_prev) + m @ (v - v_prev))  # numpy's, not the compiled one's
     return t - k * dv
 
 
@@ -319,10 +355,12 @@ def _implicit_lines(h: float) -> list:
              "            r0, r1, r2, r3, r4, r5 = t0, t1, t2, t3, t4, t5",
              "        else:",
              "            key = (k0, k1, k2, k3, k4, k5)",
-             "            G = cache.get(key)",
-             "            if G is None:",
-             "                G = cache[key] = wfor(M, key)",
-             "            " + ", ".join(f"w{i}{k}" for i in range(6) for k in range(6)) + " = G",
+             "            if key != gkey:  # the slopes changed (a clip): the gain for them, computed once a tick",
+             "                gkey = key",
+             "                G = cache.get(key)",
+             "                if G is None:",
+             "                    G = cache[key] = wfor(M, key)",
+             "                " + ", ".join(f"w{i}{k}" for i in range(6) for k in range(6)) + " = G",
              "            " + ", ".join(f"e{i}" for i in range(6)) + " = " + ", ".join(f"v{i} - p{i}" for i in range(6))]
     for i in range(6):
         mv = " + ".join(f"m{i}{k} * e{k}" for k in range(6))

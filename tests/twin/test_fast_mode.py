@@ -115,3 +115,22 @@ def test_accuracy_settings_are_named_when_wrong():
     assert TwinRobot("nominal", accuracy="fast", physics_step=1e-3).physics_step == H  # the default, stated
     assert TwinRobot("ideal", accuracy="fast").physics_step == 1e-3  # the ideal control keeps its step
     assert TwinRobot("nominal").physics_step == 1e-3
+
+
+def test_the_fast_steps_inverse_is_numpys_on_mass_matrices_and_falls_back_to_it_off_them():
+    """implicit_gain's unrolled Cholesky inverse (once a tick) against numpy's on random SPD matrices of the mass
+    matrix's scale and real slopes, and numpy's own inverse for a matrix with a pivot that is not positive."""
+    from twin.servo import implicit_gain, spd_inverse
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        a = rng.normal(size=(6, 6))
+        m = a @ a.T * 0.01 + np.eye(6) * 0.002
+        k = rng.uniform(0.0, 30.0, 6)
+        want = np.linalg.inv(m + H * np.diag(k))
+        got = np.array(implicit_gain(tuple(m.ravel()), k, H)).reshape(6, 6)
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    indefinite = np.diag([1.0, -2.0, 3.0, 4.0, 5.0, 6.0])
+    assert spd_inverse(indefinite.ravel().tolist()) is None
+    assert np.allclose(np.array(implicit_gain(tuple(indefinite.ravel()), [0.0] * 6, H)).reshape(6, 6),
+                       np.linalg.inv(indefinite))
