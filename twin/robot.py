@@ -15,6 +15,7 @@ import math
 import os
 import tempfile
 from collections import deque
+from itertools import chain
 
 import numpy as np
 
@@ -175,8 +176,8 @@ class TwinRobot(Robot):
 
     def _mass(self, st) -> tuple:
         """The arm's mass matrix at the joint states ``st``, row-major (the fast mode's servo step)."""
-        return tuple(x for row in p.calculateMassMatrix(self.arm_id, [s[0] for s in st], physicsClientId=self.cid)
-                     for x in row)
+        return tuple(chain.from_iterable(p.calculateMassMatrix(self.arm_id, [s[0] for s in st],
+                                                               physicsClientId=self.cid)))
 
     def _fault(self, kind: str, text: str) -> TwinFault:
         return TwinFault(f"twin: {text}", kind=kind)
