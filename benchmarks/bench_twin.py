@@ -138,19 +138,20 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=3, help="rounds of the interleaved runs (default 3)")
     add_json_flag(ap)
     args = ap.parse_args(argv)
-    samples = build_plan(default_task()).sample(0.01)
+    period = 0.01  # the control tick the plan is sampled at, the twin's default
+    samples = build_plan(default_task()).sample(period)
     ticks = len(samples)
-    sim, steps = ticks * 0.01, ticks * 10
+    sim = ticks * period
     rounds = []
     for r in range(args.repeat):
         calls: dict = {}
         s = interleaved({"twin": twin_lane(args.profile, samples, spent=calls), "still": still_lane(args.profile, ticks),
                          "fast": twin_lane(args.profile, samples, accuracy="fast", spent={})}, ticks)
-        s["raw"] = calls["stepSimulation"][0]
+        s["raw"], steps = calls["stepSimulation"]  # every physics step of the twin's run, and how many
         s["floor"] = sum(seconds for seconds, _ in calls.values())
         rounds.append(s)
         own = (s["twin"] - s["floor"]) / ticks * 1e6
-        print(f"run {r + 1}: twin {s['twin']:.3f} s for {sim:.2f} s simulated ({steps} steps of 1 ms) = "
+        print(f"run {r + 1}: twin {s['twin']:.3f} s for {sim:.2f} s simulated ({steps} physics steps) = "
               f"{sim / s['twin']:.1f}x real time, of which stepping {s['raw']:.3f} s ({steps / s['raw']:,.0f} "
               f"steps/s): twin/raw {s['twin'] / s['raw']:.2f}; the per-step reads and sets {s['floor'] - s['raw']:.3f} "
               f"s (floor/raw {s['floor'] / s['raw']:.2f}), the rest {own:.0f} us a tick; twin/arm held still "

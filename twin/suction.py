@@ -99,7 +99,7 @@ class SuctionCup:
         self.gripped = None          # index into blocks, or None
         self.grip_point = None       # the gripped block's seal point, in the block frame (m)
         self.constraint = None
-        self._seat = self._target = self._seat_f = self._target_f = None
+        self._seat = self._target = self._target_f = None
         self.play = s.lateral_play_mm / 1000.0
         self._pivot, self._R_child = np.zeros(3), np.eye(3)  # the constraint's frame on the block (the bellows)
         self._held_at = self._held_R = None  # where and how friction holds the gripped block on a surface (world)
@@ -173,8 +173,8 @@ class SuctionCup:
         T_rel = np.linalg.inv(T_cup) @ T_blk
         T_rel[2, 3] -= gap  # the vacuum pulls a block captured from a distance flush to the cup
         T_att = self.T_off @ T_rel
-        self._seat, self._target = T_rel[:3, 3].copy(), T_att[:3, 3].copy()
-        self._seat_f, self._target_f = self._seat.tolist(), self._target.tolist()  # the tear check's, as floats
+        self._seat, self._target = T_rel[:3, 3].tolist(), T_att[:3, 3].copy()  # the seat: the tear check's floats
+        self._target_f = self._target.tolist()  # follow() moves the seal with the array, the tear check the floats
         self._R_att = T_att[:3, :3].copy()
         # the block's own point that was at the cup point when it was gripped (its seal point):
         # where the carried block is held, to measure how low it hangs (carried sag)
@@ -260,7 +260,7 @@ class SuctionCup:
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = cup_R.tolist()
         v0, v1, v2 = pos[0] - float(cup_pos[0]), pos[1] - float(cup_pos[1]), pos[2] - float(cup_pos[2])
         x = (r00 * v0 + r10 * v1 + r20 * v2, r01 * v0 + r11 * v1 + r21 * v2, r02 * v0 + r12 * v1 + r22 * v2)
-        d = _seg_dist(x, self._seat_f, self._target_f)  # the block in the cup frame, from its seat
+        d = _seg_dist(x, self._seat, self._target_f)  # the block in the cup frame, from its seat
         if d > self.tear:
             k = self.gripped
             self.lost += 1
