@@ -18,8 +18,8 @@ What one run prints, each figure with its target (issue 16) beside it:
 4. Lockstep round trips (SETPOINT, wait for its FEEDBACK, next) at emulated
    115200 and 1,000,000 baud, as a fraction of the lockstep wire limit
    baud / 10 / (SETPOINT + FEEDBACK bytes) (target >= 0.9 at both), next to
-   the fraction the bare echo reaches when it sleeps the same byte times (the
-   machine's floor: its wake-ups alone).
+   the fraction the bare echo reaches when it waits out the same byte times
+   as the emulator and the host do (the machine's floor: its wake-ups alone).
 
 Absolute speeds are the machine's (2 shared cores here): compare the ratios,
 and repeat a run before believing one figure. Asserts nothing.
@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import select
 import subprocess
 import sys
 import threading
@@ -41,6 +42,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from hardware import protocol as P  # noqa: E402
+from hardware.emulator import Emulator  # noqa: E402
 from hardware.ptyserver import fine_timer_slack  # noqa: E402
 from hardware.serial_robot import SerialRobot  # noqa: E402
 from planner.robot import Pacer  # noqa: E402
@@ -81,14 +83,16 @@ def finish(proc):
 def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
     """Round trips/s of a bare echo over a raw pty between two threads (no codec, no emulator).
 
-    With ``baud``, the echoing thread sleeps as the emulator's UART model does: until the request's
-    last byte would be in, then for the reply's byte time (1 us timer slack, like the emulator), so
-    the ratio of this echo to its wire limit is the machine's floor for the lockstep figures. With
-    ``period``, the client paces its round trips with :class:`planner.robot.Pacer` (as SerialRobot
-    does) and the overruns are returned too."""
+    With ``baud``, each side waits as the rig's does: the echoing thread as the emulator's UART model
+    (until the request's last byte would be in, then for the reply's byte time, sleeping with 1 us timer
+    slack but awake for the last ``Emulator.spin_s``), the client as SerialRobot (asleep until
+    ``poll_before_s`` before the reply is expected, polling from then), so the ratio of this echo to its
+    wire limit is the machine's floor for the lockstep figures. With ``period``, the client paces its
+    round trips with :class:`planner.robot.Pacer` (as SerialRobot does) and the overruns are returned too."""
     master, slave = os.openpty()
     tty.setraw(slave)
     request, reply = b"S" * out_bytes, b"F" * back_bytes
+    spin, poll_before = (Emulator.spin_s, SerialRobot.poll_before_s) if baud else (0.0, 0.0)
 
     def server():
         if baud:
@@ -102,20 +106,31 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
                 t_in = time.monotonic()
                 got += len(data)
             if baud:
-                time.sleep(max(0.0, t_in + P.wire_seconds(out_bytes, baud) - time.monotonic()))
-                time.sleep(P.wire_seconds(back_bytes, baud))
+                due = t_in + P.wire_seconds(out_bytes, baud) + P.wire_seconds(back_bytes, baud)
+                time.sleep(max(0.0, due - spin - time.monotonic()))
+                while time.monotonic() < due:
+                    pass
             os.write(master, reply)
 
     th = threading.Thread(target=server, daemon=True)
     th.start()
     pacer = Pacer(period) if period else None
+    rtt = P.wire_seconds(out_bytes + back_bytes, baud) if baud else 0.0
     n, t0 = 0, time.perf_counter()
     try:
         while time.perf_counter() - t0 < seconds:
             os.write(slave, request)
+            t_sent = time.monotonic()
             got = 0
             while got < back_bytes:
+                wait = t_sent + rtt - poll_before - time.monotonic()
+                if wait > 0:
+                    select.select([slave], [], [], wait)
+                elif poll_before:
+                    while not select.select([slave], [], [], 0)[0]:
+                        pass
                 got += len(os.read(slave, 4096))
+            rtt += 0.25 * (time.monotonic() - t_sent - rtt)
             n += 1
             if pacer:
                 pacer.wait()
@@ -128,9 +143,9 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
     return (n / dt, pacer.overruns) if pacer else n / dt
 
 
-def round_trips(port, seconds, period=None):
+def round_trips(port, seconds, period=None, baud=1_000_000):
     pace = period is not None
-    with SerialRobot(port, control_period=period or 0.002, pace=pace, feedback_timeout=0.05) as robot:
+    with SerialRobot(port, control_period=period or 0.002, baudrate=baud, pace=pace, feedback_timeout=0.05) as robot:
         n, t0 = 0, time.monotonic()
         while time.monotonic() - t0 < seconds:
             robot.read_feedback()
@@ -258,12 +273,12 @@ def main(argv=None):
                       f"ratio {fb_rate / limit:5.3f} (net of {hb_rate:.1f} heartbeats/s: {limit_hb:6.1f} -> "
                       f"{fb_rate / limit_hb:5.3f});  bytes/s {bps:7.0f} of {baud / 10:.0f} -> "
                       f"{bps / (baud / 10):5.3f}; crc errors {crc}")
-            lock, meta3 = round_trips(port, a.seconds)
+            lock, meta3 = round_trips(port, a.seconds, baud=baud)
             ratio = lock / lock_limit
             print(f"[{baud} baud, lockstep]  round trips/s: {lock:7.1f}   wire limit {lock_limit:6.1f} -> ratio "
                   f"{ratio:5.3f}   target >= {TARGET_LOCKSTEP}: {verdict(ratio >= TARGET_LOCKSTEP)};  "
                   f"+{1e6 / lock - 1e6 / lock_limit:4.0f} us per round trip over the wire;  the bare echo with "
-                  f"the same byte-time sleeps reaches {floor:5.3f} ({ratio / floor:5.3f} of it);  "
+                  f"the same byte times, waited alike, reaches {floor:5.3f} ({ratio / floor:5.3f} of it);  "
                   f"timeouts {meta3['timeouts']}")
             figures += [Figure(f"serial lockstep at emulated {baud} baud, fraction of the wire limit", ratio, "",
                                f">= {TARGET_LOCKSTEP}", note=f"the bare echo with the same byte times: {floor:.3f}")]

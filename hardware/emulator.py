@@ -431,19 +431,45 @@ class Emulator(PtyServer):
                         f"(watchdog {self.watchdog_ms} ms): holding position, suction unchanged")
 
     # ------------------------------------------------------------------ loop
+    #: With a wire modelled (``baud``), as the bus emulator does: wake this long (s) before a frame's last
+    #: byte is due (in or out) and wait out the rest awake, then listen without sleeping for ``listen_s``
+    #: after a frame is sent, for the host's answer. A firmware sees each byte as it comes and answers on
+    #: time; an emulator asleep in select wakes tens of microseconds late on a shared machine, each time,
+    #: 5 % of a 1 Mbaud round trip (0: sleep throughout).
+    spin_s = 2e-4
+    listen_s = 1e-3
+
+    def _wire_due(self):
+        with self._lock:
+            due = [q[0][0] for q in (self._tx_queue, self._rx_queue) if q]
+        return min(due) if due else None
+
+    def _sleep_for(self, now: float, listen_until: float) -> float:
+        """How long the loop may sleep in select from ``now``: until ``spin_s`` before the next frame's last
+        byte is due (with a wire model), 0 while listening, at most until the next heartbeat, at most 5 ms."""
+        timeout = 0.005
+        due = self._wire_due()
+        if due is not None:
+            timeout = max(0.0, min(timeout, due - now - (self.spin_s if self.baud else 0.0)))
+        elif self.baud and now < listen_until:
+            timeout = 0.0
+        if self.heartbeat_ms:
+            timeout = max(0.0, min(timeout, self._next_heartbeat - now))
+        return timeout
+
     def _loop(self) -> None:
         if self.baud:
             fine_timer_slack()
+        spin, listen = (self.spin_s, self.listen_s) if self.baud else (0.0, 0.0)
+        listen_until = 0.0
         while not self._stop.is_set():
-            now = time.monotonic()
-            timeout = 0.005
-            with self._lock:
-                due = [q[0][0] for q in (self._tx_queue, self._rx_queue) if q]
-            if due:
-                timeout = max(0.0, min(timeout, min(due) - now))
-            if self.heartbeat_ms:
-                timeout = max(0.0, min(timeout, self._next_heartbeat - now))
+            timeout = self._sleep_for(time.monotonic(), listen_until)
             r, _, _ = select.select([self._master, self._wake_r], [], [], timeout)
+            if spin and not r:
+                due = self._wire_due()
+                if due is not None and due - time.monotonic() <= spin:  # due within spin_s: awake until it is
+                    while time.monotonic() < due:  # (the lock free meanwhile)
+                        pass
             now = time.monotonic()
             with self._lock:
                 if self._master is None:
@@ -484,4 +510,7 @@ class Emulator(PtyServer):
                 if self.heartbeat_ms and now >= self._next_heartbeat and self.stalled_until is None:
                     self._next_heartbeat = max(self._next_heartbeat + self.heartbeat_ms / 1000.0, now)
                     self._send(self._heartbeat(now), now)
+                waiting = len(self._tx_queue)
                 self._flush_tx(now)
+                if listen and len(self._tx_queue) < waiting:
+                    listen_until = time.monotonic() + listen

@@ -5,7 +5,8 @@ emulate`` pty), ``SerialRobot("socket://host:port")``: the port is opened with
 ``serial.serial_for_url`` and an exclusive lock, so two runs cannot share an
 arm. The control thread reads the port itself while it waits for a reply: it
 sleeps in ``select`` on the port's descriptor until bytes come or the deadline
-passes, reads what is there and feeds a :class:`hardware.protocol.FrameParser`.
+passes (polling instead around when the FEEDBACK is expected: see
+``poll_before_s``), reads what is there and feeds a :class:`hardware.protocol.FrameParser`.
 No reader thread: handing each frame from one over a queue cost a second
 thread wake-up and a GIL hand-off per round trip (``benchmarks/bench_serial.py``
 measures the link). Between ticks the OS buffers what arrives (a tty keeps
@@ -109,6 +110,10 @@ class SerialRobot(Robot):
         self._lost: BaseException | None = None  # the read error that ended the link
         self._tx_seq = 0
         self._sp_seq = None
+        # when the FEEDBACK answering the last SETPOINT is expected (time.monotonic): sent at ``_t_sent``,
+        # plus the round trip seen so far (a running mean; the wire time of the two frames to begin with)
+        self._t_sent = self._due = 0.0
+        self._rtt = P.wire_seconds(P.frame_size(P.SETPOINT) + P.frame_size(P.FEEDBACK), self.baudrate)
         self.frames_sent = 0
         self.bytes_out = 0
         self.bytes_in = 0
@@ -200,7 +205,7 @@ class SerialRobot(Robot):
         fd = self._raw
         if fd is not None:
             waited = timeout > 0
-            if waited and not select.select([fd], [], [], timeout)[0]:
+            if waited and not self._readable(fd, timeout):
                 return b""
             try:
                 data = os.read(fd, 4096)  # b"" when nothing is there (pyserial sets VMIN = VTIME = 0)
@@ -221,6 +226,29 @@ class SerialRobot(Robot):
         if not select.select([self._fd], [], [], timeout)[0]:
             return b""
         return ser.read(ser.in_waiting or 1)  # readable with nothing waiting is a hang-up: read() raises it
+
+    #: From this long (s) before the FEEDBACK that answers a SETPOINT is expected until ``poll_after_s``
+    #: after, a wait for bytes polls instead of sleeping in select (as the servo-bus port does): a process
+    #: woken from select runs its first tens of microseconds slow on a shared machine, 5 % of a 1 Mbaud
+    #: round trip each time. Bytes that come earlier still wake the sleep; 0 and 0: sleep throughout.
+    poll_before_s = 3e-4
+    poll_after_s = 1e-3
+
+    def _readable(self, fd: int, timeout: float) -> bool:
+        """Whether ``fd`` has bytes within ``timeout`` s: asleep in select, but polling around ``_due``."""
+        end = time.monotonic() + timeout
+        while True:
+            now = time.monotonic()
+            left = end - now
+            if left <= 0:
+                return False
+            until = self._due - self.poll_before_s
+            if now < until:
+                wait = min(left, until - now)
+            else:
+                wait = 0.0 if now < self._due + self.poll_after_s else left
+            if select.select([fd], [], [], wait)[0]:
+                return True
 
     def _pull(self, timeout: float) -> None:
         """Parse what arrives within ``timeout`` s into ``_frames``. Raises device_gone on a read error, then on
@@ -432,6 +460,8 @@ class SerialRobot(Robot):
         self.require_connected()
         vals = check_setpoint(self.arm, q).tolist()
         self._sp_seq = self._write(P.Setpoint(tuple(vals), bool(suction)), "SETPOINT")
+        self._t_sent = t = time.monotonic()
+        self._due = t + self._rtt
 
     def wait_tick(self) -> None:
         self.require_connected()
@@ -445,6 +475,7 @@ class SerialRobot(Robot):
             self._dispatch(msg)
             got = isinstance(msg, P.FeedbackMsg) and msg.ack_seq == target
         if got:
+            self._rtt += 0.25 * (time.monotonic() - self._t_sent - self._rtt)
             self._misses = 0
             self._window = self._window_start()
         else:

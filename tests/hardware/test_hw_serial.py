@@ -332,3 +332,74 @@ def test_emulated_uart_reply_starts_when_the_answered_frame_is_in():
     emu._send(P.Heartbeat(0, 0, 0), t_in + 0.02)
     assert emu._tx_queue[-1][0] - t_in == pytest.approx(0.02 + P.frame_size(P.HEARTBEAT) * 10 / baud, abs=1e-9)
     emu.backend.close()
+
+
+def test_a_wait_for_feedback_polls_only_around_when_it_is_expected(emulators, monkeypatch):
+    """The host sleeps in select until ``poll_before_s`` before the FEEDBACK answering its SETPOINT is expected
+    (sent + the round trip seen so far), polls from then until ``poll_after_s`` after, and sleeps again
+    after that (a lost FEEDBACK does not keep a core busy). Checked on a real pty, the select calls recorded."""
+    import hardware.serial_robot as SR
+
+    emu = emulators(KinematicRobot(), baud=115200, heartbeat_ms=0)  # nothing comes unasked
+    with SerialRobot(emu.port, baudrate=115200, pace=False, feedback_timeout=0.05) as robot:
+        wire = P.wire_seconds(P.frame_size(P.SETPOINT) + P.frame_size(P.FEEDBACK), 115200)
+        assert robot._rtt == pytest.approx(wire)  # before any round trip: the wire time of the two frames
+        _ramp(robot, 20)
+        assert wire < robot._rtt < wire + 0.02  # the round trips seen: the wire's time and the machine's
+        t0 = time.monotonic()
+        robot.send_setpoint(np.zeros(6), False)
+        assert t0 + robot._rtt <= robot._due <= time.monotonic() + robot._rtt
+        robot.wait_tick()
+        waits = []
+        real_select = SR.select.select
+
+        def recording(r, w, x, timeout):
+            waits.append(timeout)
+            return real_select(r, w, x, 0)  # answer at once, whatever was asked
+
+        def first_wait(due_in):
+            waits.clear()
+            robot._due = time.monotonic() + due_in
+            assert robot._readable(robot._raw, 0.05) is False  # nothing comes: the whole 50 ms waited out
+            return waits[0]
+
+        monkeypatch.setattr(SR.select, "select", recording)
+        # 10 ms ahead: sleeps until poll_before_s ahead of it, no longer
+        assert 0.01 - robot.poll_before_s - 1e-3 < first_wait(0.01) <= 0.01 - robot.poll_before_s
+        assert first_wait(robot.poll_before_s / 2) == 0.0  # within poll_before_s of it: polls
+        assert 0.049 < first_wait(-robot.poll_after_s - 1e-3) <= 0.05  # long overdue: sleeps the whole timeout
+        monkeypatch.undo()
+
+
+@pytest.mark.parametrize("baud", [1_000_000, None])
+def test_an_emulator_that_models_the_wire_listens_awake_only_then(emulators, monkeypatch, baud):
+    """With a baud rate the emulator wakes ``spin_s`` before a frame is due and waits the rest awake, and
+    listens without sleeping (select with no timeout) after it sends one; without a wire model it sleeps
+    in select throughout (0 only when a heartbeat is already due). The emulator's own selects recorded."""
+    import hardware.emulator as EM
+
+    waits = []
+    real_select = EM.select.select
+
+    def recording(r, w, x, timeout):
+        if threading.current_thread().name.startswith("emulator"):
+            waits.append(timeout)
+        return real_select(r, w, x, timeout)
+
+    monkeypatch.setattr(EM.select, "select", recording)
+    emu = emulators(KinematicRobot(), baud=baud)
+    with SerialRobot(emu.port, baudrate=baud or 1_000_000, pace=False, feedback_timeout=0.05) as robot:
+        _ramp(robot, 30)
+    monkeypatch.undo()
+    polls = sum(1 for w in waits if w == 0.0)
+    if baud:
+        assert polls > 30  # at least one listening select after each of the 30 FEEDBACKs
+    else:
+        assert polls < 5
+    # a frame due 1 ms from now: asleep until spin_s before it with a wire model, until it without
+    with emu._lock:
+        emu._tx_queue.append((100.001, b""))
+    assert emu._sleep_for(100.0, 0.0) == pytest.approx(0.001 - (emu.spin_s if baud else 0.0), abs=1e-9)
+    with emu._lock:
+        emu._tx_queue.clear()
+    assert emu._sleep_for(100.0, 100.0005) == (0.0 if baud else 0.005)  # listening, or asleep up to 5 ms
