@@ -23,7 +23,8 @@ from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from planner.errors import InputError
 from planner.robot import Feedback, Robot, check_setpoint
 
-from .accuracy import ACCURACY, FAST_PHYSICS_STEP, STATED_WITH_FAST, fast_physics_step
+from .accuracy import (ACCURACY, FAST_MASS_REUSE_RAD, FAST_PHYSICS_STEP, FULL_PHYSICS_STEP, STATED_WITH_FAST,
+                       fast_physics_step, servo_lead)
 from .bodies import build_scene
 from .bullet import p
 from .errors import ConfigError, TwinFault
@@ -89,7 +90,7 @@ class TwinRobot(Robot):
             raise ConfigError(f"TwinRobot: accuracy 'fast' sets the physics step ({FAST_PHYSICS_STEP * 1000:g} ms); "
                               f"give accuracy or physics_step ({physics_step}), not both", key="physics_step")
         if physics_step is None or fast:
-            physics_step = fast_physics_step(self.profile.servo.model) if fast else 1e-3
+            physics_step = fast_physics_step(self.profile.servo.model) if fast else FULL_PHYSICS_STEP
         self.scene = scene if scene is not None else SceneDescription()
         if not isinstance(self.scene, SceneDescription):
             raise ConfigError(f"TwinRobot(scene): expected a SceneDescription, got {type(self.scene).__name__}")
@@ -175,9 +176,15 @@ class TwinRobot(Robot):
                 self.cid = None
 
     def _mass(self, st) -> tuple:
-        """The arm's mass matrix at the joint states ``st``, row-major (the fast mode's servo step)."""
-        return tuple(chain.from_iterable(p.calculateMassMatrix(self.arm_id, [s[0] for s in st],
-                                                               physicsClientId=self.cid)))
+        """The arm's mass matrix at the joint states ``st``, row-major (the fast mode's servo step): the one
+        computed last (the same object) while no joint has moved FAST_MASS_REUSE_RAD from where it was computed."""
+        q = [s[0] for s in st]
+        mq = self._mass_q
+        if mq is not None and max(abs(a - b) for a, b in zip(q, mq)) < FAST_MASS_REUSE_RAD:
+            return self._mass_M
+        self._mass_q = q
+        self._mass_M = tuple(chain.from_iterable(p.calculateMassMatrix(self.arm_id, q, physicsClientId=self.cid)))
+        return self._mass_M
 
     def _fault(self, kind: str, text: str) -> TwinFault:
         return TwinFault(f"twin: {text}", kind=kind)
@@ -186,8 +193,10 @@ class TwinRobot(Robot):
         prof = self.profile
         sm = prof.servo_model()
         self._tm = sm["tau_max"]
+        self._mass_q = self._mass_M = None
         self._servo = compile_servo(**sm, physics_step=self.physics_step,
-                                    mass=self._mass if self._implicit else None)
+                                    mass=self._mass if self._implicit else None,
+                                    lead=servo_lead(self.physics_step) if self._implicit else 0.0)
         self._mode = p.POSITION_CONTROL if self._servo.position_control else p.TORQUE_CONTROL
         self._nosat = [0] * N_JOINTS
         self.t = 0.0

@@ -110,13 +110,15 @@ def _deadband(e, db):
 
 def servo_reference(q, qd, q_cmd, kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
                     tau_ref=None, supply=None, no_load_speed=None, backlash=None, armature=None,
-                    physics_step=None, gear=None):
+                    physics_step=None, gear=None, lead=0.0):
     """``(tau, u, saturated, gear)`` for arrays of shape ``(6,)`` (see the module docstring).
 
     ``backlash`` (rad, total play per joint), ``armature`` (kg m^2) and ``physics_step`` (s) make the
     gears; ``gear`` is their state before the step, six ``(g, w)`` (default all ``(0, 0)``), and the
-    returned ``gear`` the state after it."""
+    returned ``gear`` the state after it. ``lead`` (s): the position error is taken at ``q + qd lead``."""
     q, qd, q_cmd = (np.asarray(x, dtype=float) for x in (q, qd, q_cmd))
+    if lead:
+        q = q + qd * float(lead)
     e = _deadband(q_cmd - q, np.asarray(deadband, dtype=float))
     if model == "pd_clip":
         raw = np.asarray(kp) * e - np.asarray(kd) * qd
@@ -220,7 +222,7 @@ def _joint_lines(j: int, model: str, kp, kd, tau_max, coulomb, viscous, deadband
 
 
 def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor", tau_ref=None, supply=None,
-                  no_load_speed=None, backlash=None, armature=None, physics_step=None, mass=None):
+                  no_load_speed=None, backlash=None, armature=None, physics_step=None, mass=None, lead=0.0):
     """A function ``run(n, st, qc, get, setm, step, arm, idx, mode, cid) -> (st, u, satmask)``.
 
     ``st``: the last ``getJointStates`` result; ``qc``: six commanded angles.
@@ -235,6 +237,9 @@ def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
     arm's mass matrix (36 numbers, row-major), called once per ``run``; the torque applied is then
     the formula's taken at the end of each step's speed change, so a step longer than the explicit formula's
     stability limit stays stable. ``u`` and ``satmask`` are the formula's either way.
+
+    ``lead`` (s): the position error is taken ``lead`` ahead along the joint speed, ``q + qd lead``
+    (:func:`servo_reference` takes the same; the fast mode's, :func:`twin.accuracy.servo_lead`).
     """
     if model not in MODELS:
         raise ValueError(f"compile_servo(model): expected one of {list(MODELS)}, got {model!r}")
@@ -253,11 +258,15 @@ def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
     if implicit:
         lines += ["    first, p0, p1, p2, p3, p4, p5, r0, r1, r2, r3, r4, r5 = last",
                   "    M = mass(st)",
+                  "    if M is not memo[0]:  # a new mass matrix: the gains of the last one no longer hold",
+                  "        memo[0] = M",
+                  "        cache.clear()",
                   "    " + ", ".join(f"m{i}{k}" for i in range(6) for k in range(6)) + " = M",
-                  "    cache = {}",
                   "    gkey = None"]
     lines += ["    for _ in range(n):",
               "        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _), (q3, v3, _, _), (q4, v4, _, _), (q5, v5, _, _) = st"]
+    if lead:
+        lines += [f"        q{j} = q{j} + v{j} * {float(lead)!r}" for j in range(6)]
     for j in range(6):
         lines += _joint_lines(j, model, kp, kd, tau_max, coulomb, viscous, deadband, mc, gc, slopes=implicit)
     if implicit:
@@ -273,7 +282,7 @@ def compile_servo(kp, kd, tau_max, coulomb, viscous, deadband, *, model="motor",
         lines += ["    last[:] = [first, p0, p1, p2, p3, p4, p5, r0, r1, r2, r3, r4, r5]"]
     lines += ["    return st, [u0, u1, u2, u3, u4, u5], sat"]
     src = "\n".join(lines) + "\n"
-    ns: dict = {"gear": [(0.0, 0.0)] * 6, "last": [True] + [0.0] * 12, "mass": mass,
+    ns: dict = {"gear": [(0.0, 0.0)] * 6, "last": [True] + [0.0] * 12, "mass": mass, "memo": [None], "cache": {},
                 "wfor": lambda M, k: implicit_gain(M, k, float(physics_step))}
     exec(compile(src, "<twin.servo>", "exec"), ns)  # noqa: S102 - our own generated, numbers-only source
     run = ns["run"]

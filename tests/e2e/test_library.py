@@ -221,7 +221,7 @@ def test_the_fast_mode_keeps_every_verdict_and_the_servo_metrics(name, library_r
     fast = run_scenario(load_scenario(path), out=tmp_path / "run", progress=False, plots=False).to_dict()
     assert [(e["metric"], e["passed"]) for e in fast["expectations"]] == \
         [(e["metric"], e["passed"]) for e in full["expectations"]]
-    moved, contact = {}, {}
+    moved, contact, servo = {}, {}, (0.0, None)
     for key, va in full["metrics"].items():
         vb = fast["metrics"][key]
         if isinstance(va, bool) or key in TIME_METRICS or key.startswith("saturated_s_joint"):
@@ -230,8 +230,10 @@ def test_the_fast_mode_keeps_every_verdict_and_the_servo_metrics(name, library_r
             assert math.isnan(vb), key
             continue
         tol = 1.5 if key.endswith("ticks") or "_ticks_" in key else 0.5
+        if key.startswith(SERVO_METRICS) and abs(vb - va) > servo[0]:
+            servo = (abs(vb - va), key)
         if abs(vb - va) >= tol:
             (moved if key.startswith(SERVO_METRICS) else contact)[key] = (round(va, 3), round(vb, 3))
-    print(f"\n{name}: fast / full wall time {fast['wall_time_s'] / full['wall_time_s']:.2f}; contact metrics "
-          f"past 0.5 mm or a tick: {contact}")
+    print(f"\n{name}: fast / full wall time {fast['wall_time_s'] / full['wall_time_s']:.2f}; the servo metric "
+          f"furthest from the default's: {servo[1]} by {servo[0]:.3f}; contact metrics past 0.5 mm or a tick: {contact}")
     assert not moved, moved

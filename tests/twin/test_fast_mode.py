@@ -1,6 +1,7 @@
 """The fast mode (``accuracy="fast"``): a 2 ms physics step with the servo's damping taken implicitly.
 
-The compiled step is :func:`twin.servo.implicit_torque` on recorded states; the explicit formula at the
+The compiled step is :func:`twin.servo.implicit_torque` on recorded states, with the position error read
+:func:`twin.accuracy.servo_lead` ahead and the mass matrix read again only once the arm has moved; the explicit formula at the
 same step shakes the arm apart where the fast mode holds it; bad settings are named. The library's
 verdicts in both modes are compared in ``tests/e2e/test_library.py``.
 """
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 from twin import ConfigError, TwinRobot, load_profile
-from twin.accuracy import FAST_PHYSICS_STEP
+from twin.accuracy import FAST_MASS_REUSE_RAD, FAST_PHYSICS_STEP, FULL_PHYSICS_STEP, servo_lead
 from twin.servo import compile_servo, implicit_torque, servo_reference
 
 from test_servo_model import recorded_states
@@ -33,7 +34,9 @@ def test_the_fast_step_is_the_implicit_formula_on_recorded_states(model):
     params = load_profile("nominal").with_overrides({"servo": {
         "model": model, "deadband_deg": [0, 0.3, 0, 0.5, 0, 0], "supply": [1, 0.8, 0.6, 1, 1, 0.9],
         "tau_max": [25, 3.0, 1.0, 3, 3, 1.5], "tau_ref": [25, 40, 20, 3, 3, 1.5]}}).servo_model()
-    run = compile_servo(**params, physics_step=H, mass=lambda st: M)
+    lead = servo_lead(H)
+    assert lead == pytest.approx(0.0005)  # the formula held over 2 ms answers 0.5 ms later than over 1 ms
+    run = compile_servo(**params, physics_step=H, mass=lambda st: M, lead=lead)
     offset = np.radians([4.0, -4.0, 4.0, -4.0, 4.0, -4.0])  # errors beyond the proportional band
     v_prev = tau_prev = None
     checked, clipped_seen = 0, 0
@@ -43,9 +46,11 @@ def test_the_fast_step_is_the_implicit_formula_on_recorded_states(model):
         _, u, sat = run(1, st, list(qc), lambda *a, **kw: st, lambda *a, forces, **kw: applied.append(forces),
                         lambda **kw: None, 0, list(range(6)), 1, 0)
         q, qd = np.array([s[0] for s in st]), np.array([s[1] for s in st])
-        t, u_ref, sat_ref, _ = servo_reference(q, qd, qc, **params)
+        t, u_ref, sat_ref, _ = servo_reference(q, qd, qc, **params, lead=lead)
         assert u == u_ref.tolist() and [(sat >> j) & 1 for j in range(6)] == sat_ref.astype(int).tolist()
-        slope, clean = _slope(params, q, qd, qc)
+        # the damping taken implicitly is the formula's own: the position error read ahead adds its part
+        # (kp lead, 2.5 % of kd on the base) explicitly
+        slope, clean = _slope(params, q + qd * lead, qd, qc)
         if v_prev is None:
             assert applied[0] == t.tolist()  # the first step has no speed change to take implicitly
         elif clean:
@@ -134,3 +139,39 @@ def test_the_fast_steps_inverse_is_numpys_on_mass_matrices_and_falls_back_to_it_
     assert spd_inverse(indefinite.ravel().tolist()) is None
     assert np.allclose(np.array(implicit_gain(tuple(indefinite.ravel()), [0.0] * 6, H)).reshape(6, 6),
                        np.linalg.inv(indefinite))
+
+
+def test_the_mass_matrix_is_read_again_once_a_joint_has_moved_and_the_gains_with_it():
+    """The fast step keeps the arm's mass matrix (the same object) while no joint is FAST_MASS_REUSE_RAD from
+    where it was read, and reads it again past that; the compiled step keeps the gains it derived from a
+    matrix until it is given another (a stale gain on a new matrix would be the old arm's)."""
+    with TwinRobot("nominal", accuracy="fast") as tw:
+        q = [0.1, -0.4, 0.6, 0.0, 0.3, 0.0]
+        first = tw._mass([(a, 0.0) for a in q])
+        near = [a + 0.9 * FAST_MASS_REUSE_RAD for a in q]
+        assert tw._mass([(a, 0.0) for a in near]) is first
+        far = list(near)
+        far[1] += 0.2 * FAST_MASS_REUSE_RAD  # joint 2 now 1.1 x the distance from where the matrix was read
+        moved = tw._mass([(a, 0.0) for a in far])
+        assert moved is not first and not np.allclose(moved, first, rtol=1e-6, atol=0)
+        assert tw._mass([(a, 0.0) for a in far]) is moved  # and kept from there
+    from twin.servo import implicit_gain
+
+    params = load_profile("nominal").servo_model()
+    mats = [tuple((np.eye(6) * 0.05 + 0.001).ravel()), tuple((np.eye(6) * 0.02 + 0.001).ravel())]
+    given = [mats[0]]
+    run = compile_servo(**params, physics_step=H, mass=lambda st: given[0])
+    cache = run.__globals__["cache"]  # the gains the compiled step holds, by the slopes they are for
+    st = tuple((0.0, 0.1 * j, (0.0,) * 6, 0.0) for j in range(6))
+    held = []
+    for M in (mats[0], mats[0], mats[1]):
+        given[0] = M
+        run(2, st, [0.01] * 6, lambda *a, **kw: st, lambda *a, **kw: None, lambda **kw: None, 0, list(range(6)), 1, 0)
+        assert cache and all(np.allclose(g, implicit_gain(M, key, H), rtol=1e-12) for key, g in cache.items())
+        held.append(dict(cache))
+    assert all(held[1][k] is g for k, g in held[0].items())  # the same matrix: the gains kept, not derived again
+    assert not any(held[2].get(k) is g for k, g in held[1].items())  # another: derived again for it
+
+
+def test_the_lead_is_none_at_the_defaults_step():
+    assert servo_lead(FULL_PHYSICS_STEP) == 0.0 and servo_lead(FAST_PHYSICS_STEP) > 0.0
