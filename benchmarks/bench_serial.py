@@ -5,8 +5,8 @@
 What one run prints, each figure with its target (issue 16) beside it:
 
 0. Baseline: a bare pty echo between two Python threads of this process
-   (34 bytes out, 65 back, os.read/os.write, no codec): the machine's own
-   floor for a round trip.
+   (34 bytes out, 65 back, os.read/os.write, no codec, the client waiting as
+   SerialRobot does): the machine's own floor for a round trip.
 1. SerialRobot against ``rig emulate --ideal`` (no baud pacing): unpaced
    round trips/s (target >= 2,000) and its ratio to the echo, plus what the
    rig adds per round trip over the echo.
@@ -83,16 +83,18 @@ def finish(proc):
 def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
     """Round trips/s of a bare echo over a raw pty between two threads (no codec, no emulator).
 
-    With ``baud``, each side waits as the rig's does: the echoing thread as the emulator's UART model
-    (until the request's last byte would be in, then for the reply's byte time, sleeping with 1 us timer
-    slack but awake for the last ``Emulator.spin_s``), the client as SerialRobot (asleep until
-    ``poll_before_s`` before the reply is expected, polling from then), so the ratio of this echo to its
-    wire limit is the machine's floor for the lockstep figures. With ``period``, the client paces its
-    round trips with :class:`planner.robot.Pacer` (as SerialRobot does) and the overruns are returned too."""
+    The client waits as SerialRobot does: asleep until ``poll_before_s`` before the reply is expected
+    (sent + a running mean of the round trips), polling from then until ``poll_after_s`` after. With
+    ``baud``, the echoing thread waits as the emulator's UART model does: until the request's last byte
+    would be in, then for the reply's byte time, sleeping with 1 us timer slack but awake for the last
+    ``Emulator.spin_s``; so the ratio of this echo to its wire limit is the machine's floor for the
+    lockstep figures. With ``period``, the client paces its round trips with :class:`planner.robot.Pacer`
+    (as SerialRobot does) and the overruns are returned too."""
     master, slave = os.openpty()
     tty.setraw(slave)
     request, reply = b"S" * out_bytes, b"F" * back_bytes
-    spin, poll_before = (Emulator.spin_s, SerialRobot.poll_before_s) if baud else (0.0, 0.0)
+    spin = Emulator.spin_s if baud else 0.0
+    poll_before, poll_after = SerialRobot.poll_before_s, SerialRobot.poll_after_s
 
     def server():
         if baud:
@@ -122,13 +124,15 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
             os.write(slave, request)
             t_sent = time.monotonic()
             got = 0
-            while got < back_bytes:
-                wait = t_sent + rtt - poll_before - time.monotonic()
-                if wait > 0:
-                    select.select([slave], [], [], wait)
-                elif poll_before:
-                    while not select.select([slave], [], [], 0)[0]:
-                        pass
+            while got < back_bytes:  # SerialRobot._readable's wait: asleep, polling around the expected reply
+                now = time.monotonic()
+                until = t_sent + rtt - poll_before
+                if now < until:
+                    if not select.select([slave], [], [], until - now)[0]:
+                        continue
+                elif now < t_sent + rtt + poll_after:
+                    if not select.select([slave], [], [], 0)[0]:
+                        continue
                 got += len(os.read(slave, 4096))
             rtt += 0.25 * (time.monotonic() - t_sent - rtt)
             n += 1

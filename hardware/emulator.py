@@ -446,8 +446,11 @@ class Emulator(PtyServer):
 
     def _sleep_for(self, now: float, listen_until: float) -> float:
         """How long the loop may sleep in select from ``now``: until ``spin_s`` before the next frame's last
-        byte is due (with a wire model), 0 while listening, at most until the next heartbeat, at most 5 ms."""
+        byte is due (with a wire model), 0 while listening with no frame queued, at most until the next
+        heartbeat, at most 5 ms; during an injected stall (nothing is read or sent) until it ends."""
         timeout = 0.005
+        if self.stalled_until is not None:
+            return max(0.0, min(timeout, self.stalled_until - now))
         due = self._wire_due()
         if due is not None:
             timeout = max(0.0, min(timeout, due - now - (self.spin_s if self.baud else 0.0)))

@@ -5,8 +5,8 @@ emulate`` pty), ``SerialRobot("socket://host:port")``: the port is opened with
 ``serial.serial_for_url`` and an exclusive lock, so two runs cannot share an
 arm. The control thread reads the port itself while it waits for a reply: it
 sleeps in ``select`` on the port's descriptor until bytes come or the deadline
-passes (polling instead around when the FEEDBACK is expected: see
-``poll_before_s``), reads what is there and feeds a :class:`hardware.protocol.FrameParser`.
+passes (on a tty or pty, polling instead around when the FEEDBACK is
+expected: see ``poll_before_s``), reads what is there and feeds a :class:`hardware.protocol.FrameParser`.
 No reader thread: handing each frame from one over a queue cost a second
 thread wake-up and a GIL hand-off per round trip (``benchmarks/bench_serial.py``
 measures the link). Between ticks the OS buffers what arrives (a tty keeps
@@ -475,7 +475,8 @@ class SerialRobot(Robot):
             self._dispatch(msg)
             got = isinstance(msg, P.FeedbackMsg) and msg.ack_seq == target
         if got:
-            self._rtt += 0.25 * (time.monotonic() - self._t_sent - self._rtt)
+            if target is not None:  # the round trip of this SETPOINT (one slow tick counts at most 4x the mean)
+                self._rtt += 0.25 * (min(time.monotonic() - self._t_sent, 4.0 * self._rtt) - self._rtt)
             self._misses = 0
             self._window = self._window_start()
         else:

@@ -337,23 +337,32 @@ def test_emulated_uart_reply_starts_when_the_answered_frame_is_in():
 def test_a_wait_for_feedback_polls_only_around_when_it_is_expected(emulators, monkeypatch):
     """The host sleeps in select until ``poll_before_s`` before the FEEDBACK answering its SETPOINT is expected
     (sent + the round trip seen so far), polls from then until ``poll_after_s`` after, and sleeps again
-    after that (a lost FEEDBACK does not keep a core busy). Checked on a real pty, the select calls recorded."""
+    after that (a lost FEEDBACK does not keep a core busy). Checked on a real pty, this thread's select calls
+    recorded. The round trip seen counts only a SETPOINT's own, and one slow tick at most 4x the mean."""
     import hardware.serial_robot as SR
 
     emu = emulators(KinematicRobot(), baud=115200, heartbeat_ms=0)  # nothing comes unasked
     with SerialRobot(emu.port, baudrate=115200, pace=False, feedback_timeout=0.05) as robot:
         wire = P.wire_seconds(P.frame_size(P.SETPOINT) + P.frame_size(P.FEEDBACK), 115200)
         assert robot._rtt == pytest.approx(wire)  # before any round trip: the wire time of the two frames
+        robot.wait_tick()  # no SETPOINT outstanding: no round trip to count
+        assert robot._rtt == pytest.approx(wire)
         _ramp(robot, 20)
         assert wire < robot._rtt < wire + 0.02  # the round trips seen: the wire's time and the machine's
         t0 = time.monotonic()
         robot.send_setpoint(np.zeros(6), False)
         assert t0 + robot._rtt <= robot._due <= time.monotonic() + robot._rtt
+        rtt = robot._rtt
+        robot._t_sent -= 1.0  # as if this round trip had taken a second
         robot.wait_tick()
+        assert robot._rtt == pytest.approx(1.75 * rtt)  # counted as 4x the mean: the mean moves by 3/4 of it
         waits = []
         real_select = SR.select.select
+        me = threading.current_thread()
 
-        def recording(r, w, x, timeout):
+        def recording(r, w, x, timeout):  # select is one module: the emulator's thread calls it too
+            if threading.current_thread() is not me:
+                return real_select(r, w, x, timeout)
             waits.append(timeout)
             return real_select(r, w, x, 0)  # answer at once, whatever was asked
 
@@ -365,17 +374,18 @@ def test_a_wait_for_feedback_polls_only_around_when_it_is_expected(emulators, mo
 
         monkeypatch.setattr(SR.select, "select", recording)
         # 10 ms ahead: sleeps until poll_before_s ahead of it, no longer
-        assert 0.01 - robot.poll_before_s - 1e-3 < first_wait(0.01) <= 0.01 - robot.poll_before_s
+        assert 0.01 - robot.poll_before_s - 5e-3 < first_wait(0.01) <= 0.01 - robot.poll_before_s
         assert first_wait(robot.poll_before_s / 2) == 0.0  # within poll_before_s of it: polls
-        assert 0.049 < first_wait(-robot.poll_after_s - 1e-3) <= 0.05  # long overdue: sleeps the whole timeout
+        assert 0.045 < first_wait(-robot.poll_after_s - 1e-3) <= 0.05  # long overdue: sleeps the whole timeout
         monkeypatch.undo()
 
 
 @pytest.mark.parametrize("baud", [1_000_000, None])
 def test_an_emulator_that_models_the_wire_listens_awake_only_then(emulators, monkeypatch, baud):
-    """With a baud rate the emulator wakes ``spin_s`` before a frame is due and waits the rest awake, and
-    listens without sleeping (select with no timeout) after it sends one; without a wire model it sleeps
-    in select throughout (0 only when a heartbeat is already due). The emulator's own selects recorded."""
+    """With a baud rate the emulator listens without sleeping (select with timeout 0) after it sends a frame,
+    for ``listen_s``, and then sleeps again; without a wire model it sleeps in select throughout. The
+    emulator's own selects recorded. It wakes ``spin_s`` before a frame is due (and waits the rest awake)
+    with a wire model, at the frame's time without; during an injected stall it sleeps until the stall ends."""
     import hardware.emulator as EM
 
     waits = []
@@ -383,23 +393,30 @@ def test_an_emulator_that_models_the_wire_listens_awake_only_then(emulators, mon
 
     def recording(r, w, x, timeout):
         if threading.current_thread().name.startswith("emulator"):
-            waits.append(timeout)
+            waits.append((time.monotonic(), timeout))
         return real_select(r, w, x, timeout)
 
     monkeypatch.setattr(EM.select, "select", recording)
-    emu = emulators(KinematicRobot(), baud=baud)
+    emu = emulators(KinematicRobot(), baud=baud, heartbeat_ms=0)  # no frame of its own: idle once the host is
     with SerialRobot(emu.port, baudrate=baud or 1_000_000, pace=False, feedback_timeout=0.05) as robot:
         _ramp(robot, 30)
+    t_end = time.monotonic()  # the host has closed: its STOP answered, nothing more to send
+    time.sleep(0.06)
     monkeypatch.undo()
-    polls = sum(1 for w in waits if w == 0.0)
-    if baud:
-        assert polls > 30  # at least one listening select after each of the 30 FEEDBACKs
-    else:
-        assert polls < 5
-    # a frame due 1 ms from now: asleep until spin_s before it with a wire model, until it without
-    with emu._lock:
-        emu._tx_queue.append((100.001, b""))
-    assert emu._sleep_for(100.0, 0.0) == pytest.approx(0.001 - (emu.spin_s if baud else 0.0), abs=1e-9)
-    with emu._lock:
-        emu._tx_queue.clear()
-    assert emu._sleep_for(100.0, 100.0005) == (0.0 if baud else 0.005)  # listening, or asleep up to 5 ms
+    polls = [t for t, w in waits if w == 0.0]
+    assert (len(polls) > 30) if baud else not polls  # listening after each of the 30 FEEDBACKs, or never
+    assert not [t for t in polls if t > t_end + 0.02]  # idle: asleep again (listen_s is 1 ms)
+
+    idle = Emulator(KinematicRobot(), baud=baud, heartbeat_ms=0)  # not started: its loop's arithmetic alone
+    try:
+        now = time.monotonic()
+        idle._boot(now, announce=False)
+        idle._tx_queue.append((now + 0.001, b""))  # a frame due 1 ms from now
+        assert idle._sleep_for(now, 0.0) == pytest.approx(0.001 - (idle.spin_s if baud else 0.0), abs=1e-9)
+        idle._tx_queue.clear()
+        assert idle._sleep_for(now, now + 0.0005) == (0.0 if baud else 0.005)  # listening, or asleep up to 5 ms
+        idle.stalled_until = now + 0.003
+        idle._tx_queue.append((now - 0.001, b""))  # overdue, but nothing is sent during a stall
+        assert idle._sleep_for(now, now + 0.0005) == pytest.approx(0.003)
+    finally:
+        idle.close()

@@ -173,5 +173,14 @@ def test_the_mass_matrix_is_read_again_once_a_joint_has_moved_and_the_gains_with
     assert not any(held[2].get(k) is g for k, g in held[1].items())  # another: derived again for it
 
 
-def test_the_lead_is_none_at_the_defaults_step():
+def test_only_the_fast_step_reads_the_position_error_ahead():
+    """The lead is the fast step's: none at the default's step, none in the default mode even at a 2 ms step
+    a caller states, and none for the ideal control (PyBullet's position motors have no formula)."""
     assert servo_lead(FULL_PHYSICS_STEP) == 0.0 and servo_lead(FAST_PHYSICS_STEP) > 0.0
+    ahead = f"q0 = q0 + v0 * {servo_lead(FAST_PHYSICS_STEP)!r}"
+    with TwinRobot("nominal", accuracy="fast") as tw:
+        assert ahead in tw._servo.source
+    with TwinRobot("nominal", physics_step=FAST_PHYSICS_STEP) as tw:
+        assert "q0 = q0 + v0" not in tw._servo.source
+    with TwinRobot("ideal", accuracy="fast") as tw:
+        assert "q0 = q0 + v0" not in tw._servo.source
