@@ -4,9 +4,10 @@
 
 What one run prints, each figure with its target (issue 16) beside it:
 
-0. Baseline: a bare pty echo between two Python threads of this process
-   (34 bytes out, 65 back, os.read/os.write, no codec, the client waiting as
-   SerialRobot does): the machine's own floor for a round trip.
+0. Baseline: a bare pty echo between this process and a forked child, as the
+   host and the emulator are two processes (34 bytes out, 65 back,
+   os.read/os.write, no codec, the client waiting as SerialRobot does): the
+   machine's own floor for a round trip.
 1. SerialRobot against ``rig emulate --ideal`` (no baud pacing): unpaced
    round trips/s (target >= 2,000) and its ratio to the echo, plus what the
    rig adds per round trip over the echo.
@@ -27,6 +28,7 @@ and repeat a run before believing one figure. Asserts nothing.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import select
 import subprocess
@@ -81,27 +83,31 @@ def finish(proc):
 
 
 def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
-    """Round trips/s of a bare echo over a raw pty between two threads (no codec, no emulator).
+    """Round trips/s of a bare echo over a raw pty between two processes, as the rig's host and emulator are
+    (no codec, no emulator; the echo is a forked child, so the two share no interpreter lock).
 
     The client waits as SerialRobot does: asleep until ``poll_before_s`` before the reply is expected
     (sent + a running mean of the round trips), polling from then until ``poll_after_s`` after. With
-    ``baud``, the echoing thread waits as the emulator's UART model does: until the request's last byte
+    ``baud``, the echoing process waits as the emulator's UART model does: until the request's last byte
     would be in, then for the reply's byte time, sleeping with 1 us timer slack but awake for the last
-    ``Emulator.spin_s``; so the ratio of this echo to its wire limit is the machine's floor for the
+    ``Emulator.spin_s``, and listening awake for ``Emulator.listen_s`` after it replies; so the ratio of this echo to its wire limit is the machine's floor for the
     lockstep figures. With ``period``, the client paces its round trips with :class:`planner.robot.Pacer`
     (as SerialRobot does) and the overruns are returned too."""
     master, slave = os.openpty()
     tty.setraw(slave)
     request, reply = b"S" * out_bytes, b"F" * back_bytes
-    spin = Emulator.spin_s if baud else 0.0
+    spin, listen = (Emulator.spin_s, Emulator.listen_s) if baud else (0.0, 0.0)
     poll_before, poll_after = SerialRobot.poll_before_s, SerialRobot.poll_after_s
 
     def server():
         if baud:
             fine_timer_slack()
+        listen_until = 0.0
         while True:
             got = 0
             while got < out_bytes:
+                while time.monotonic() < listen_until and not select.select([master], [], [], 0)[0]:
+                    pass  # listening awake after a reply, as the emulator does with a wire model
                 data = os.read(master, 4096)
                 if not data or data.endswith(b"Q"):
                     return
@@ -113,9 +119,13 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
                 while time.monotonic() < due:
                     pass
             os.write(master, reply)
+            if baud:
+                listen_until = time.monotonic() + listen
 
-    th = threading.Thread(target=server, daemon=True)
-    th.start()
+    echo = multiprocessing.get_context("fork").Process(target=server, daemon=True)
+    sys.stdout.flush()  # what is buffered would be written again by the child at its exit
+    sys.stderr.flush()
+    echo.start()
     pacer = Pacer(period) if period else None
     rtt = P.wire_seconds(out_bytes + back_bytes, baud) if baud else 0.0
     n, t0 = 0, time.perf_counter()
@@ -140,8 +150,11 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
                 pacer.wait()
         dt = time.perf_counter() - t0
         os.write(slave, b"Q")
-        th.join(2)
+        echo.join(2)
     finally:
+        if echo.is_alive():
+            echo.kill()
+            echo.join()
         os.close(master)
         os.close(slave)
     return (n / dt, pacer.overruns) if pacer else n / dt
@@ -239,8 +252,8 @@ def main(argv=None):
           f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
 
     echo = pty_echo(a.seconds, sp, fb)
-    figures = [Figure("bare pty echo between two threads (the baseline)", echo, "round trips/s", ratio=False)]
-    print(f"[baseline] bare pty echo, two threads: {echo:8.0f} round trips/s ({1e6 / echo:5.0f} us each)")
+    figures = [Figure("bare pty echo between two processes (the baseline)", echo, "round trips/s", ratio=False)]
+    print(f"[baseline] bare pty echo, two processes: {echo:8.0f} round trips/s ({1e6 / echo:5.0f} us each)")
 
     proc, port = spawn("--ideal")
     try:
