@@ -178,7 +178,8 @@ def main(argv=None) -> None:
         Figure("the twin against the scene stepped with the arm held still, no grip (the first baseline)", still,
                "x", note=still_how),
         Figure("the fast mode (accuracy = \"fast\") against the default, the two-block task", fast, "x", "<= 0.5",
-               note=f"{fast_how}: a 2 ms step, the servo's damping implicit, resting blocks asleep"),
+               note=f"{fast_how}: a 2 ms step, the servo's damping implicit, resting blocks asleep, the mass "
+                    "matrix read again once the arm has moved"),
         Figure("the twin, headless, real-time factor", sim / best_twin, "x real time", ratio=False),
         Figure("raw PyBullet stepping of the scene", steps / min(x["raw"] for x in rounds), "steps/s", ratio=False),
         Figure("the twin's own Python per 10 ms tick beyond the floor (servo formula, suction, probes, feedback)",
