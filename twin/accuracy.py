@@ -4,9 +4,12 @@
 physics step. ``fast`` steps the physics at :data:`FAST_PHYSICS_STEP` and
 takes the servo's damping implicitly (:func:`twin.servo.implicit_torque`):
 the explicit formula is unstable at that step (the elbow's ``h k / m`` is
-2.4 at 2 ms, past the limit of 2). It also lets a block at rest sleep (the
-gripped one is kept awake). ``docs/twin.md`` ("Fast mode") says what it
-changes and how far from ``full`` it was measured.
+2.4 at 2 ms, past the limit of 2). It reads the position error
+:func:`servo_lead` ahead, so the formula answers as late as over the
+default's step, and the arm's mass matrix again only once a joint has moved
+:data:`FAST_MASS_REUSE_RAD`. It also lets a block at rest sleep (the gripped
+one is kept awake). ``docs/twin.md`` ("Fast mode") says what it changes and
+how far from ``full`` it was measured.
 """
 
 #: The accuracy settings, the default first.
