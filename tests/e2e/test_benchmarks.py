@@ -97,3 +97,21 @@ def test_the_twin_benchmarks_raw_baseline_is_every_physics_step_of_the_twins_own
         assert timed.cup.gripped == plain.cup.gripped == 0
         assert timed.read_feedback().q.tolist() == plain.read_feedback().q.tolist()
         assert repr(timed.metrics()) == repr(plain.metrics())  # NaN where no block has been let go yet
+
+
+def test_the_serial_benchmarks_echo_cannot_beat_the_wire_and_leaves_no_process_behind():
+    """bench_serial's floor: a bare echo in a forked child that waits out the byte times of an emulated UART.
+    It may be slower than the wire (the machine's wake-ups), never faster; paced, it also counts overruns;
+    its child is gone when it returns."""
+    import multiprocessing
+
+    import bench_serial
+
+    from hardware import protocol as P
+
+    sp, fb = P.frame_size(P.SETPOINT), P.frame_size(P.FEEDBACK)
+    rate = bench_serial.pty_echo(0.3, sp, fb, 115200)
+    assert 0 < rate <= P.wire_rate(sp + fb, 115200) * 1.001
+    rate, overruns = bench_serial.pty_echo(0.2, sp, fb, period=0.01)
+    assert 0 < rate * 0.2 <= 0.2 / 0.01 + 2 and overruns >= 0  # paced at 10 ms: a tick a period (and the first)
+    assert multiprocessing.active_children() == []
