@@ -134,16 +134,10 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
             os.write(slave, request)
             t_sent = time.monotonic()
             got = 0
-            while got < back_bytes:  # SerialRobot._readable's wait: asleep, polling around the expected reply
-                now = time.monotonic()
-                until = t_sent + rtt - poll_before
-                if now < until:
-                    if not select.select([slave], [], [], until - now)[0]:
-                        continue
-                elif now < t_sent + rtt + poll_after:
-                    if not select.select([slave], [], [], 0)[0]:
-                        continue
-                got += len(os.read(slave, 4096))
+            while got < back_bytes:  # SerialRobot's wait: asleep, polling around the expected reply
+                if select.select([slave], [], [], P.poll_wait(time.monotonic(), t_sent + rtt, poll_before,
+                                                              poll_after, 1.0))[0]:
+                    got += len(os.read(slave, 4096))
             rtt += 0.25 * (time.monotonic() - t_sent - rtt)
             n += 1
             if pacer:

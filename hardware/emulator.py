@@ -431,14 +431,8 @@ class Emulator(PtyServer):
                         f"(watchdog {self.watchdog_ms} ms): holding position, suction unchanged")
 
     # ------------------------------------------------------------------ loop
-    #: With a wire modelled (``baud``), as the bus emulator does: wake this long (s) before a frame's last
-    #: byte is due (in or out) and wait out the rest awake, then listen without sleeping for ``listen_s``
-    #: after a frame is sent, for the host's answer. A firmware sees each byte as it comes and answers on
-    #: time; an emulator asleep in select wakes tens of microseconds late on a shared machine, each time,
-    #: 5 % of a 1 Mbaud round trip (0: sleep throughout).
-    spin_s = 2e-4
-    listen_s = 1e-3
-
+    # (with a wire modelled: awake ``spin_s`` before a frame's last byte is due, in or out, and listening
+    # ``listen_s`` after one is sent: PtyServer)
     def _wire_due(self):
         with self._lock:
             due = [q[0][0] for q in (self._tx_queue, self._rx_queue) if q]
@@ -469,10 +463,7 @@ class Emulator(PtyServer):
             timeout = self._sleep_for(time.monotonic(), listen_until)
             r, _, _ = select.select([self._master, self._wake_r], [], [], timeout)
             if spin and not r:
-                due = self._wire_due()
-                if due is not None and due - time.monotonic() <= spin:  # due within spin_s: awake until it is
-                    while time.monotonic() < due:  # (the lock free meanwhile)
-                        pass
+                self._awake_until(self._wire_due())
             now = time.monotonic()
             with self._lock:
                 if self._master is None:

@@ -532,6 +532,18 @@ def wire_seconds(nbytes: int, baud: int, bits_per_byte: int = 10) -> float:
     return nbytes * bits_per_byte / baud
 
 
+def poll_wait(now: float, due: float, before: float, after: float, longest: float) -> float:
+    """How long (s) a host waiting for a reply expected at ``due`` (time.monotonic) sleeps in select from
+    ``now``: until ``before`` ahead of ``due`` (at most ``longest``), 0 (a poll) from then until ``after`` past
+    it, and ``longest`` again once it is that late (a lost reply does not keep a core busy). A process woken
+    from select runs its first tens of microseconds slow on a shared machine; polling where the reply is
+    due takes that off the round trip."""
+    until = due - before
+    if now < until:
+        return min(longest, until - now)
+    return 0.0 if now < due + after else longest
+
+
 def wire_rate(frame_bytes: int, baud: int, bits_per_byte: int = 10) -> float:
     """Frames per second one way at ``baud`` (8N1: 10 bits per byte)."""
     return baud / bits_per_byte / frame_bytes

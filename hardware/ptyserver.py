@@ -38,6 +38,19 @@ class PtyServer:
     """The pty and thread lifecycle (see the module docstring); ``label`` names the thread and the events."""
 
     label = "emulator"
+    #: With a wire modelled (``baud``): wake this long (s) before a frame is due and wait out the rest awake
+    #: (:meth:`_awake_until`), then listen without sleeping for ``listen_s`` after one is sent, for the host's
+    #: answer. A device sees each byte as it comes and answers on time; an emulator asleep in select wakes
+    #: tens of microseconds late on a shared machine, each time, 5 % of a 1 Mbaud round trip (0: sleep
+    #: throughout).
+    spin_s = 2e-4
+    listen_s = 1e-3
+
+    def _awake_until(self, due) -> None:
+        """Wait, awake, until ``due`` (time.monotonic) if it is within ``spin_s`` (the lock free meanwhile)."""
+        if due is not None and due - time.monotonic() <= self.spin_s:
+            while time.monotonic() < due:
+                pass
 
     def _init_pty(self) -> None:
         self.port: str | None = None

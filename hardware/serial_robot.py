@@ -228,9 +228,9 @@ class SerialRobot(Robot):
         return ser.read(ser.in_waiting or 1)  # readable with nothing waiting is a hang-up: read() raises it
 
     #: From this long (s) before the FEEDBACK that answers a SETPOINT is expected until ``poll_after_s``
-    #: after, a wait for bytes polls instead of sleeping in select (as the servo-bus port does): a process
-    #: woken from select runs its first tens of microseconds slow on a shared machine, 5 % of a 1 Mbaud
-    #: round trip each time. Bytes that come earlier still wake the sleep; 0 and 0: sleep throughout.
+    #: after, a wait for bytes polls instead of sleeping in select (:func:`hardware.protocol.poll_wait`, as
+    #: the servo-bus port does: 5 % of a 1 Mbaud round trip each wake-up). Bytes that come earlier still
+    #: wake the sleep; 0 and 0: sleep throughout.
     poll_before_s = 3e-4
     poll_after_s = 1e-3
 
@@ -242,12 +242,7 @@ class SerialRobot(Robot):
             left = end - now
             if left <= 0:
                 return False
-            until = self._due - self.poll_before_s
-            if now < until:
-                wait = min(left, until - now)
-            else:
-                wait = 0.0 if now < self._due + self.poll_after_s else left
-            if select.select([fd], [], [], wait)[0]:
+            if select.select([fd], [], [], P.poll_wait(now, self._due, self.poll_before_s, self.poll_after_s, left))[0]:
                 return True
 
     def _pull(self, timeout: float) -> None:

@@ -174,7 +174,7 @@ class SuctionCup:
         T_rel[2, 3] -= gap  # the vacuum pulls a block captured from a distance flush to the cup
         T_att = self.T_off @ T_rel
         self._seat, self._target = T_rel[:3, 3].tolist(), T_att[:3, 3].copy()  # the seat: the tear check's floats
-        self._target_f = self._target.tolist()  # follow() moves the seal with the array, the tear check the floats
+        self._target_f = self._target.tolist()  # the same point: follow() takes the array, the tear check floats
         self._R_att = T_att[:3, :3].copy()
         # the block's own point that was at the cup point when it was gripped (its seal point):
         # where the carried block is held, to measure how low it hangs (carried sag)

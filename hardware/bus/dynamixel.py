@@ -36,7 +36,7 @@ import time
 
 import serial
 
-from ..protocol import seek_sync, wire_seconds
+from ..protocol import poll_wait, seek_sync, wire_seconds
 from .emulator import BusCodec, Request, put
 from .robot import BusDriver, BusFailure
 
@@ -347,9 +347,8 @@ def port_class(sdk):
             return sent
 
         def readPort(self, length):
-            fd, now = self.ser.fileno(), time.monotonic()
-            until = self._due - self.poll_before_s
-            wait = min(until - now, 0.001) if now < until else 0.0 if now < self._due + self.poll_after_s else 0.001
+            fd = self.ser.fileno()
+            wait = poll_wait(time.monotonic(), self._due, self.poll_before_s, self.poll_after_s, 0.001)
             if not select.select([fd], [], [], wait)[0]:
                 return b""
             try:

@@ -420,13 +420,6 @@ class BusEmulator(PtyServer):
                 return
             self._tx.pop(0)
 
-    #: With a wire modelled: wake this long (s) before a status packet is due and wait out the rest awake,
-    #: then listen without sleeping for ``listen_s`` after one is sent, for the host's next instruction. A
-    #: servo sees each byte as it comes and answers on time; an emulator asleep in select wakes tens of
-    #: microseconds late on a shared machine, each time (0: sleep throughout).
-    spin_s = 2e-4
-    listen_s = 1e-3
-
     def _loop(self) -> None:
         if self.baud:
             fine_timer_slack()  # the wire's wake-ups on time (the default slack: up to 50 us late each)
@@ -442,9 +435,7 @@ class BusEmulator(PtyServer):
             if spin and not r:
                 with self._lock:
                     due = self._tx[0][0] if self._tx else None
-                if due is not None and due - time.monotonic() <= spin:  # due within spin_s: awake until it is
-                    while time.monotonic() < due:  # (the lock free meanwhile: a fault injected now waits for
-                        pass  # no status packet)
+                self._awake_until(due)  # (a fault injected meanwhile waits for no status packet)
             now = time.monotonic()
             with self._lock:
                 if self._master is None:

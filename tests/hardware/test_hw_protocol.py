@@ -36,6 +36,17 @@ def test_a_byte_takes_ten_bit_times_on_the_wire():
     assert P.wire_seconds(4, 9600, bits_per_byte=11) == pytest.approx(44 / 9600)  # 8E1 or 8N2
 
 
+def test_a_host_sleeps_until_just_before_a_reply_is_due_polls_around_it_and_sleeps_once_it_is_late():
+    """poll_wait, the wait SerialRobot, the Dynamixel port and bench_serial's echo share."""
+    due, before, after = 10.0, 3e-4, 1e-3
+    assert P.poll_wait(9.0, due, before, after, 0.05) == 0.05  # far ahead: as long as the caller allows
+    assert P.poll_wait(9.99, due, before, after, 0.05) == pytest.approx(0.01 - before)  # until before ahead
+    assert P.poll_wait(due - before / 2, due, before, after, 0.05) == 0.0  # around it: a poll
+    assert P.poll_wait(due + after / 2, due, before, after, 0.05) == 0.0
+    assert P.poll_wait(due + 2 * after, due, before, after, 0.05) == 0.05  # late (lost?): asleep again
+    assert P.poll_wait(9.0, due, 0.0, 0.0, 0.05) == 0.05 and P.poll_wait(due, due, 0.0, 0.0, 0.05) == 0.05
+
+
 def test_layout_is_little_endian_with_crc_after_sync():
     f = P.encode_frame(P.SETPOINT, 7, b"\x01\x02\x03")
     assert f[:2] == b"\xAA\x55"
