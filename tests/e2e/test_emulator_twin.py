@@ -23,7 +23,10 @@ JOINT_TOL = 1e-3
 def test_twin_behind_the_emulator_matches_the_twin_direct():
     samples = build_plan().sample(0.01)
     with Emulator(make_backend("twin", "nominal")) as emu:
-        linked = SerialRobot(emu.port, pace=False, feedback_timeout=0.08)
+        # the firmware's 200 ms watchdog is a real-time check this test does not make (the watchdog tests do):
+        # on a loaded CI machine the GIL holder of this one process was once preempted long enough to trip it
+        # (no SETPOINT for 200 ms at tick 123), so the link asks for 2 s and the test stays about the numbers
+        linked = SerialRobot(emu.port, pace=False, feedback_timeout=0.08, watchdog_ms=2000)
         # a FEEDBACK that misses its budget on a loaded machine is read again a tick late (its firmware time
         # repeats): the bound is for the ticks with fresh feedback, and those must be nearly all of them;
         # commands, labels, suction and gripping must agree too
