@@ -18,7 +18,12 @@ the joints, set the motors), against the stepping alone; and the twin
 against the same scene stepped with the arm held still by PyBullet's motors
 (no grip, the blocks at rest: what the target was first measured against).
 The fast mode (``accuracy="fast"``) runs the same task in the same rounds:
-target fast / default <= 0.5.
+target fast / default <= 0.5. As a user meets it, the fast mode is also
+timed on whole runs of the library scenario ``seed_fixed`` (``rig run``
+without plots: the plan, the run with its log written, the log read back,
+the metrics and the verdicts), the two accuracies alternating, the order
+flipping every round: the run's own work beside the twin's is the same in
+both modes, so this ratio is the higher one.
 
 The runs are interleaved: every simulation lives in its own PyBullet client
 of one process, and the task runs on each of them in turn, half a second of
@@ -32,8 +37,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 import types
+from pathlib import Path
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
@@ -132,6 +139,30 @@ def interleaved(lanes: dict, ticks: int) -> dict:
     return spent
 
 
+#: The library scenario the whole runs are timed on (the two-block task with the seed's fixes).
+SCENARIO = "seed_fixed"
+
+
+def scenario_rounds(rounds: int, name: str = SCENARIO) -> list[dict]:
+    """Whole runs of the library scenario ``name`` on the twin, ``full`` and ``fast`` alternating (the order
+    flipping every round), without plots: the wall time of each as ``run_scenario`` measures it."""
+    from scenarios.cli.run import with_accuracy
+    from scenarios.runner import run_scenario
+    from scenarios.schema import load_scenario
+
+    base = load_scenario(name)
+    scns = {"full": base, "fast": with_accuracy(base, "fast", "twin", "the twin")}
+    out = []
+    with tempfile.TemporaryDirectory(prefix="bench_twin_") as tmp:
+        for r in range(rounds):
+            walls = {}
+            for acc in (("full", "fast") if r % 2 == 0 else ("fast", "full")):
+                walls[acc] = run_scenario(scns[acc], backend="twin", out=Path(tmp) / f"{acc}{r}", progress=False,
+                                          plots=False).wall_time
+            out.append(walls)
+    return out
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="nominal")
@@ -167,6 +198,15 @@ def main(argv=None) -> None:
     own_us = float(np.median([(x["twin"] - x["floor"]) / ticks * 1e6 for x in rounds]))
     print(f"twin/raw = {overhead:.2f}, {how} (target <= 1.2); the floor of a Python servo at the physics rate: "
           f"{floor:.2f}; against the arm held still: {still:.2f}; fast/default = {fast:.2f} (target <= 0.5)")
+    runs = scenario_rounds(args.repeat)
+    for r, w in enumerate(runs):
+        print(f"scenario {SCENARIO}, whole run {r + 1}: default {w['full']:.3f} s, fast {w['fast']:.3f} s, "
+              f"fast/default {w['fast'] / w['full']:.2f}")
+    per_run = [w["fast"] / w["full"] for w in runs]
+    whole = float(np.median(per_run))
+    whole_how = (f"median of {len(per_run)} alternating pairs ({min(per_run):.2f}-{max(per_run):.2f}); "
+                 "rig run without plots: the plan, the run writing its log, the log read back, metrics, verdicts")
+    print(f"whole {SCENARIO} runs: fast/default = {whole:.2f}")
     best_twin = min(x["twin"] for x in rounds)
     return finish(args, [
         Figure("twin against raw PyBullet stepping of the same scene, the two-block task", overhead, "x", "<= 1.2",
@@ -180,6 +220,8 @@ def main(argv=None) -> None:
         Figure("the fast mode (accuracy = \"fast\") against the default, the two-block task", fast, "x", "<= 0.5",
                note=f"{fast_how}: a 2 ms step, the servo's damping implicit, resting blocks asleep, the mass "
                     "matrix read again once the arm has moved"),
+        Figure(f"the fast mode against the default, whole runs of the scenario {SCENARIO}", whole, "x",
+               note=whole_how),
         Figure("the twin, headless, real-time factor", sim / best_twin, "x real time", ratio=False),
         Figure("raw PyBullet stepping of the scene", steps / min(x["raw"] for x in rounds), "steps/s", ratio=False),
         Figure("the twin's own Python per 10 ms tick beyond the floor (servo formula, suction, probes, feedback)",
