@@ -29,10 +29,9 @@ def _box(cid, half, pos, yaw=0.0, mass=0.0, rgba=(0.7, 0.7, 0.7, 1)) -> int:
     """A box body; a static one (``mass`` 0) is a rigid body, a moving one a multibody.
 
     A static box made a fixed-base multibody is still stepped on every physics step (its forward
-    dynamics, transforms and bounding box); as a static rigid body Bullet leaves it alone. Every
-    simulated number is the same (the library's metrics, bit for bit); the stepping is 6-8 % cheaper
-    (docs/twin.md, "Contacts and the solver"). A moving block stays a multibody: as a rigid body its
-    contacts are solved differently (drag 10 mm longer in ``drag_no_lift``).
+    dynamics, transforms and bounding box); as a static rigid body Bullet leaves it alone, and every
+    library metric of the default mode is the same bit for bit (docs/twin.md, "Contacts and the
+    solver"). A moving block stays a multibody: as a rigid body its contacts solve differently.
     """
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(half), physicsClientId=cid)
     vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(half), rgbaColor=list(rgba), physicsClientId=cid)
