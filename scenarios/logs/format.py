@@ -138,7 +138,8 @@ class LogWriter:
         # an int 0 is written 0.0)
         joints = np.hstack([q_cmd, np.stack([t.qd_cmd for t in ticks]), q, np.stack([fb.qd for fb in fbs])])
         poses = np.hstack([matrix_to_pose(fk(q)), fk(q_cmd)[:, :3, 3]])
-        fmt, keys, write = _fmt, self._extra_keys, self._csv.writerow
+        fmt, keys, write, put = _fmt, self._extra_keys, self._csv.writerow, self._buf.write
+        commas = len(self._columns) - 1
         nans = itertools.repeat(float("nan"))  # a probe missing from a tick: NaN, written empty
         for tick, fb, js, ps in zip(ticks, fbs, joints.astype(float).tolist(), poses.astype(float).tolist()):
             row = [fmt(tick.t), fmt(tick.index), fmt(tick.block), fmt(tick.segment), fmt(fb.time)]
@@ -146,8 +147,13 @@ class LogWriter:
             row += [fmt(tick.suction_cmd), fmt(fb.suction), fmt(fb.gripping)]
             row += _fmt_floats(ps)  # cup pose, commanded cup position
             row.append(";".join(fb.faults))
-            row += [fmt(v) for v in map(fb.extra.get, keys, nans)]
-            write(row)
+            # the probes are floats but for a few: _fmt's first case inline
+            row += [("%r" % v if v == v else "") if type(v) is float else fmt(v) for v in map(fb.extra.get, keys, nans)]
+            line = ",".join(row)
+            if line.count(",") == commas and '"' not in line and "\n" not in line and "\r" not in line:
+                put(line + "\r\n")  # no field the csv module would quote: the same bytes it writes
+            else:
+                write(row)
         self.rows += len(ticks)
 
     def flush(self) -> None:

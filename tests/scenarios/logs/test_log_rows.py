@@ -2,6 +2,8 @@
 batch's joint and pose columns in blocks; this holds it to the one-value-at-a-time rule). Those columns are
 floats whatever a backend hands over: an int 0 there is written 0.0."""
 import csv
+import dataclasses
+import io
 import math
 
 import numpy as np
@@ -33,6 +35,17 @@ def _ticks(n=40, seed=3):
     return out
 
 
+def _expected_row(tick, keys) -> list:
+    """The row of ``tick``, each value as _fmt writes it alone."""
+    fb = tick.feedback
+    cup = matrix_to_pose(fk(np.asarray(fb.q)[None]))[0]
+    cmd = fk(np.asarray(tick.q_cmd)[None])[0, :3, 3]
+    floats = [float(x) for x in (*tick.q_cmd, *tick.qd_cmd, *fb.q, *fb.qd)]
+    raw = [tick.t, tick.index, tick.block, tick.segment, fb.time, *floats,
+           tick.suction_cmd, fb.suction, fb.gripping, *cup, *cmd, ";".join(fb.faults)]
+    return [_fmt(x) for x in raw + [fb.extra.get(k, math.nan) for k in keys]]
+
+
 def test_every_value_is_written_as_fmt_writes_it_alone(tmp_path):
     ticks = _ticks()
     path = tmp_path / "log.csv"
@@ -46,14 +59,7 @@ def test_every_value_is_written_as_fmt_writes_it_alone(tmp_path):
     keys = sorted(ticks[0].feedback.extra)
     assert rows[0] == BASE_COLUMNS + keys
     for tick, got in zip(ticks, rows[1:], strict=True):
-        fb = tick.feedback
-        cup = matrix_to_pose(fk(np.asarray(fb.q)[None]))[0]
-        cmd = fk(np.asarray(tick.q_cmd)[None])[0, :3, 3]
-        floats = [float(x) for x in (*tick.q_cmd, *tick.qd_cmd, *fb.q, *fb.qd)]
-        raw = [tick.t, tick.index, tick.block, tick.segment, fb.time, *floats,
-               tick.suction_cmd, fb.suction, fb.gripping, *cup, *cmd, ";".join(fb.faults)]
-        raw += [fb.extra.get(k, math.nan) for k in keys]
-        assert got == [_fmt(x) for x in raw], tick.index
+        assert got == _expected_row(tick, keys), tick.index
     assert rows[6][BASE_COLUMNS.index("qd_3")] == "" and rows[5][BASE_COLUMNS.index("fb_time")] == ""
     assert rows[8][len(BASE_COLUMNS)] == ""  # the missing probe
     assert rows[12][BASE_COLUMNS.index("q_cmd_2")] == "1.0"
@@ -64,3 +70,33 @@ def test_fmt_writes_each_type_as_the_format_says():
     assert [_fmt(x) for x in (0.1, np.float64(0.1), np.float32(0.5), float("nan"), np.nan, float("inf"))] == \
         ["0.1", "0.1", "0.5", "", "", "inf"]
     assert [_fmt(x) for x in (True, np.bool_(False), 3, np.int64(-2), None, "x")] == ["1", "0", "3", "-2", "", "x"]
+
+
+def test_the_file_is_the_csv_modules_bytes_and_a_field_it_would_quote_is_quoted(tmp_path):
+    """Rows without a field to quote are joined by the writer itself: the file must still be, byte for byte, what
+    csv.writer writes for the same rows, and a comma, a quote or a line break in a fault, a segment or a text
+    probe must come back whole."""
+    odd = {2: dict(faults=('limit "hit", joint2',)), 3: dict(segment="a,b"), 4: dict(text="two\nlines"),
+           5: dict(text='say "x"'), 6: dict(text="cr\rhere")}
+    ticks = []
+    for i, t in enumerate(_ticks(10)):
+        o = odd.get(i, {})
+        fb = dataclasses.replace(t.feedback, faults=o.get("faults", t.feedback.faults),
+                                 extra={**t.feedback.extra, "text": o.get("text", "plain")})
+        ticks.append(dataclasses.replace(t, segment=o.get("segment", t.segment), feedback=fb))
+    path = tmp_path / "log.csv"
+    with LogWriter(path, parquet=False) as w:
+        for t in ticks:
+            w(t)
+    keys = sorted(ticks[0].feedback.extra)
+    want = io.StringIO()
+    writer = csv.writer(want)
+    writer.writerow(BASE_COLUMNS + keys)
+    for t in ticks:
+        writer.writerow(_expected_row(t, keys))
+    assert path.read_bytes() == want.getvalue().encode()
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[3][BASE_COLUMNS.index("faults")] == 'limit "hit", joint2'
+    assert rows[4][BASE_COLUMNS.index("segment")] == "a,b"
+    assert [r[len(BASE_COLUMNS) + keys.index("text")] for r in rows[5:8]] == ["two\nlines", 'say "x"', "cr\rhere"]
