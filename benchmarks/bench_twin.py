@@ -21,9 +21,9 @@ The fast mode (``accuracy="fast"``) runs the same task in the same rounds:
 target fast / default <= 0.5. As a user meets it, the fast mode is also
 timed on whole runs of the library scenario ``seed_fixed`` (``rig run``
 without plots: the plan, the run with its log written, the log read back,
-the metrics and the verdicts), the two accuracies alternating, the order
-flipping every round: the run's own work beside the twin's is the same in
-both modes, so this ratio is the higher one.
+the metrics and the verdicts), in pairs of runs back to back, the order
+flipping every pair, the median pair standing: the run's own work beside
+the twin's is the same in both modes, so this ratio is the higher one.
 
 The runs are interleaved: every simulation lives in its own PyBullet client
 of one process, and the task runs on each of them in turn, half a second of
@@ -141,11 +141,15 @@ def interleaved(lanes: dict, ticks: int) -> dict:
 
 #: The library scenario the whole runs are timed on (the two-block task with the seed's fixes).
 SCENARIO = "seed_fixed"
+#: Pairs of whole runs per round of ``--repeat``. Whole runs are not interleaved tick by tick (tried, the two runs in
+#: threads taking turns: no steadier, 0.58-0.68 over five rounds), so a pair spreads far more than an interleaved
+#: round (0.53-0.86 over six pairs here) and there are more of them.
+WHOLE_PAIRS_PER_ROUND = 2
 
 
-def scenario_rounds(rounds: int, name: str = SCENARIO) -> list[dict]:
-    """Whole runs of the library scenario ``name`` on the twin, ``full`` and ``fast`` alternating (the order
-    flipping every round), without plots: the wall time of each as ``run_scenario`` measures it."""
+def scenario_pairs(pairs: int, name: str = SCENARIO) -> list[dict]:
+    """``pairs`` pairs of whole runs of the library scenario ``name`` on the twin, ``full`` and ``fast`` back to
+    back (the order flipping every pair), without plots: the wall time of each as ``run_scenario`` measures it."""
     from scenarios.cli.run import with_accuracy
     from scenarios.runner import run_scenario
     from scenarios.schema import load_scenario
@@ -154,7 +158,7 @@ def scenario_rounds(rounds: int, name: str = SCENARIO) -> list[dict]:
     scns = {"full": base, "fast": with_accuracy(base, "fast", "twin", "the twin")}
     out = []
     with tempfile.TemporaryDirectory(prefix="bench_twin_") as tmp:
-        for r in range(rounds):
+        for r in range(pairs):
             walls = {}
             for acc in (("full", "fast") if r % 2 == 0 else ("fast", "full")):
                 walls[acc] = run_scenario(scns[acc], backend="twin", out=Path(tmp) / f"{acc}{r}", progress=False,
@@ -166,7 +170,7 @@ def scenario_rounds(rounds: int, name: str = SCENARIO) -> list[dict]:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="nominal")
-    ap.add_argument("--repeat", type=int, default=3, help="rounds of the interleaved runs (default 3)")
+    ap.add_argument("--repeat", type=int, default=3, help="rounds of the interleaved runs, and twice as many pairs of whole scenario runs (default 3)")
     add_json_flag(ap)
     args = ap.parse_args(argv)
     period = 0.01  # the control tick the plan is sampled at, the twin's default
@@ -198,13 +202,13 @@ def main(argv=None) -> None:
     own_us = float(np.median([(x["twin"] - x["floor"]) / ticks * 1e6 for x in rounds]))
     print(f"twin/raw = {overhead:.2f}, {how} (target <= 1.2); the floor of a Python servo at the physics rate: "
           f"{floor:.2f}; against the arm held still: {still:.2f}; fast/default = {fast:.2f} (target <= 0.5)")
-    runs = scenario_rounds(args.repeat)
-    for r, w in enumerate(runs):
-        print(f"scenario {SCENARIO}, whole run {r + 1}: default {w['full']:.3f} s, fast {w['fast']:.3f} s, "
+    pairs = scenario_pairs(WHOLE_PAIRS_PER_ROUND * args.repeat)
+    for r, w in enumerate(pairs):
+        print(f"scenario {SCENARIO}, pair {r + 1}: default {w['full']:.3f} s, fast {w['fast']:.3f} s, "
               f"fast/default {w['fast'] / w['full']:.2f}")
-    per_run = [w["fast"] / w["full"] for w in runs]
-    whole = float(np.median(per_run))
-    whole_how = (f"median of {len(per_run)} alternating pairs ({min(per_run):.2f}-{max(per_run):.2f}); "
+    per_pair = [w["fast"] / w["full"] for w in pairs]
+    whole = float(np.median(per_pair))
+    whole_how = (f"median of {len(pairs)} pairs of runs back to back ({min(per_pair):.2f}-{max(per_pair):.2f}); "
                  "rig run without plots: the plan, the run writing its log, the log read back, metrics, verdicts")
     print(f"whole {SCENARIO} runs: fast/default = {whole:.2f}")
     best_twin = min(x["twin"] for x in rounds)
