@@ -138,7 +138,7 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
                 if select.select([slave], [], [], P.poll_wait(time.monotonic(), t_sent + rtt, poll_before,
                                                               poll_after, 1.0))[0]:
                     got += len(os.read(slave, 4096))
-            rtt += 0.25 * (time.monotonic() - t_sent - rtt)
+            rtt = P.rtt_mean(rtt, time.monotonic() - t_sent)
             n += 1
             if pacer:
                 pacer.wait()

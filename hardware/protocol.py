@@ -544,6 +544,12 @@ def poll_wait(now: float, due: float, before: float, after: float, longest: floa
     return 0.0 if now < due + after else longest
 
 
+def rtt_mean(mean: float, sample: float) -> float:
+    """The running mean of a link's round trips (s) after one more ``sample``: a quarter of the way towards it,
+    one slow round trip counting at most 4x the mean (a stall does not keep the host polling late for long)."""
+    return mean + 0.25 * (min(sample, 4.0 * mean) - mean)
+
+
 def wire_rate(frame_bytes: int, baud: int, bits_per_byte: int = 10) -> float:
     """Frames per second one way at ``baud`` (8N1: 10 bits per byte)."""
     return baud / bits_per_byte / frame_bytes

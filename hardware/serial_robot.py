@@ -471,7 +471,7 @@ class SerialRobot(Robot):
             got = isinstance(msg, P.FeedbackMsg) and msg.ack_seq == target
         if got:
             if target is not None:  # the round trip of this SETPOINT (one slow tick counts at most 4x the mean)
-                self._rtt += 0.25 * (min(time.monotonic() - self._t_sent, 4.0 * self._rtt) - self._rtt)
+                self._rtt = P.rtt_mean(self._rtt, time.monotonic() - self._t_sent)
             self._misses = 0
             self._window = self._window_start()
         else:

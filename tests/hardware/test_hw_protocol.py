@@ -47,6 +47,13 @@ def test_a_host_sleeps_until_just_before_a_reply_is_due_polls_around_it_and_slee
     assert P.poll_wait(9.0, due, 0.0, 0.0, 0.05) == 0.05 and P.poll_wait(due, due, 0.0, 0.0, 0.05) == 0.05
 
 
+def test_the_round_trip_mean_moves_a_quarter_of_the_way_and_a_stall_counts_at_most_four_times_it():
+    """rtt_mean, the running mean SerialRobot and bench_serial's echo both keep."""
+    assert P.rtt_mean(1e-3, 2e-3) == pytest.approx(1.25e-3)
+    assert P.rtt_mean(1e-3, 0.0) == pytest.approx(0.75e-3)
+    assert P.rtt_mean(1e-3, 1.0) == pytest.approx(1.75e-3)  # a second-long stall counts as 4 ms
+
+
 def test_layout_is_little_endian_with_crc_after_sync():
     f = P.encode_frame(P.SETPOINT, 7, b"\x01\x02\x03")
     assert f[:2] == b"\xAA\x55"
