@@ -35,6 +35,7 @@ examples:
   rig sweep my_sweep.toml --workers 2 --out sweeps/mine
   rig sweep my_sweep.toml --dask tcp://10.0.0.5:8786
   rig sweep my_sweep.toml --backend kinematic --dry-run
+  rig sweep joint_torque_sag --accuracy fast       every run in the twin's fast mode
 """
 
 
@@ -81,7 +82,8 @@ def cmd_sweep(args) -> int:
             bar.update(done)
 
     try:
-        sweep = load_sweep(args.sweep, backend=args.backend, confirmed=args.yes or args.dry_run, progress=progress)
+        sweep = load_sweep(args.sweep, backend=args.backend, accuracy=args.accuracy, confirmed=args.yes or args.dry_run,
+                           progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -90,7 +92,7 @@ def cmd_sweep(args) -> int:
                           timeout=args.timeout, logs=args.logs)
     if args.dry_run and args.json:  # JSON only on stdout, so that `| jq` works
         print(json.dumps({"sweep": sweep.name, "base": sweep.base, "base_path": str(sweep.base_path),
-                          "backend": sweep.backend, "out": str(plan.out),
+                          "backend": sweep.backend, "accuracy": sweep.mode, "out": str(plan.out),
                           "to_run": len(plan.todo), "already_done": plan.skipped,
                           "errored_lost_or_timed_out_done": plan.failed_done, "retry_failed": plan.retry_failed,
                           "workers": plan.n_workers, "dask": plan.dask, "executor": plan.where,
@@ -102,7 +104,7 @@ def cmd_sweep(args) -> int:
                                    for r in sweep.runs]}, indent=1, default=str))
         return EXIT_OK
     if args.dry_run:
-        print(f"sweep {sweep.name}: {len(sweep.runs)} runs of {sweep.base} ({sweep.base_path}) on {sweep.backend}")
+        print(f"sweep {sweep.name}: {len(sweep.runs)} runs of {sweep.base} ({sweep.base_path}) on {sweep.on}")
         for a in sweep.axes:
             what = (f"{len(a.values)} values {list(a.values)[:8]}{' ...' if len(a.values) > 8 else ''}"
                     if a.section == "grid" else f"{sweep.n_random} draws of {a.dist}")
@@ -161,6 +163,11 @@ def register(sub) -> None:
                        help="a Dask scheduler, e.g. tcp://host:8786 (needs the 'distributed' package)")
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: sweeps/<sweep name>)")
     p.add_argument("--backend", choices=["twin", "kinematic"], help="override the sweep's backend")
+    p.add_argument("--accuracy", choices=["full", "fast"],
+                   help="the twin's accuracy for every run (default: the sweep's accuracy key, else each run's "
+                        "scenario's [timing] accuracy, else full). fast: the twin's fast mode, a 2 ms physics "
+                        "step, servo metrics within 0.5 mm of full and every library verdict the same "
+                        "(docs/twin.md, Fast mode); the summary says so, and a run's id includes it")
     p.add_argument("--retry-failed", action="store_true",
                    help="run again the runs that errored, were lost or timed out in an earlier attempt")
     p.add_argument("--timeout", type=_positive_float, metavar="S",

@@ -6,6 +6,7 @@ A sweep file (TOML) names a base scenario and the axes to vary::
     base = "lift_sag_no_lay"          # a library scenario, or a path (relative to this file)
     seed = 7                          # random draws and per-run seeds derive from it
     backend = "twin"                  # twin (default) | kinematic
+    accuracy = "fast"                 # the twin's accuracy for every run (default: each scenario's own)
 
     [grid]                            # every combination of these values
     "profile.joint2.tau_max" = {start = 2.0, stop = 6.0, step = 0.5}

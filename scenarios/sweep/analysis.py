@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from .results import SweepResult
-from .spec import FAULT_KEY, STATUSES, Sweep, _fmt, _plain
+from .spec import FAULT_KEY, STATUSES, Sweep, _fmt, _plain, runs_on
 
 
 def _known(df):
@@ -82,7 +82,7 @@ def summarise(sweep: Sweep, df, *, out: Path | None = None, ran: int = 0, skippe
     counts["done"] = int(len(df))
     exps = [str(e) for e in sweep.expectations()]
     summ = {"sweep": sweep.name, "file": str(sweep.path), "base": sweep.base, "backend": sweep.backend,
-            "seed": sweep.seed, "axes": {a.key: {"section": a.section, "target": a.target,
+            "accuracy": sweep.mode, "seed": sweep.seed, "axes": {a.key: {"section": a.section, "target": a.target,
                                                   **({"values": list(a.values)} if a.section == "grid"
                                                      else {"dist": a.dist})} for a in sweep.axes},
             "n_random": sweep.n_random, "expect": exps, "counts": counts, "ran_now": ran,
@@ -106,7 +106,7 @@ def summarise(sweep: Sweep, df, *, out: Path | None = None, ran: int = 0, skippe
 def summary_text(result: SweepResult) -> str:
     s = result.summary
     c = s["counts"]
-    lines = [f"sweep {s['sweep']}: {c['runs']} runs on {s['backend']} ({result.ran} run now, {result.skipped} "
+    lines = [f"sweep {s['sweep']}: {c['runs']} runs on {runs_on(s['backend'], s.get('accuracy'))} ({result.ran} run now, {result.skipped} "
              f"already done): {c['passed']} passed, {c['failed']} failed, {c['error']} errors, {c['lost']} lost"
              + (f", {c['timeout']} timed out" if c["timeout"] else "")
              + (f"  [{s['elapsed_s']:.1f} s on {s['executor']}]" if result.ran else "")]

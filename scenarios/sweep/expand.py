@@ -9,7 +9,7 @@ import zlib
 import numpy as np
 
 from ..errors import ScenarioError, ScenarioFileError
-from .spec import FAULT_KEY, Axis, Sweep, SweepFileError, SweepRun, _canon, _digest, _File, run_seed
+from .spec import ACCURACY_KEY, FAULT_KEY, Axis, Sweep, SweepFileError, SweepRun, _canon, _digest, _File, run_seed
 
 
 def _draw(axis: Axis, seed: int, n: int) -> list:
@@ -105,6 +105,9 @@ def _axis_error(f: _File, sweep: Sweep, run_params: dict, e: ScenarioError) -> S
         if key and (key == t or key.startswith(t + ".") or t.startswith(key + ".") or key == ax.key):
             culprit = ax
             break
+    if culprit is None and sweep.accuracy is not None and key.startswith("timing."):
+        return f.error(None, "accuracy", f"{sweep.accuracy_source} {sweep.accuracy!r} makes an invalid {sweep.base} "
+                                         f"scenario: {msg}")
     if culprit is None:
         return f.error(None, "base", f"the run with {run_params} is not a valid scenario: {msg}")
     v = run_params[culprit.key]
@@ -133,6 +136,13 @@ def _build_run(sweep: Sweep, f: _File, index: int, params: dict, cache: dict) ->
             indexed.append((ax, v))
         else:
             _set(overrides, ax.path, v)
+    if sweep.accuracy is not None and sweep.accuracy != _base_accuracy(sweep, f, cache):
+        # set only where it changes the base: the same scenario keeps its run id (and its finished run)
+        _set(overrides, tuple(ACCURACY_KEY.split(".")), sweep.accuracy)
+        if sweep.accuracy == "full" and not any(ax.path == ("timing", "physics_step") for ax in sweep.axes):
+            # a fast base may state the fast mode's own step (2 ms): full accuracy is the default's 1 ms
+            from twin.accuracy import FULL_PHYSICS_STEP
+            _set(overrides, ("timing", "physics_step"), FULL_PHYSICS_STEP)
 
     def load(ov):
         try:
@@ -180,6 +190,18 @@ def _build_run(sweep: Sweep, f: _File, index: int, params: dict, cache: dict) ->
     ident = {"data": scn.data, "profile": _profile_dict(scn, cache), "expect": sweep.expect,
              "backend": sweep.backend, "fault": fault, "params": params}
     return SweepRun(index=index, run_id=_digest(ident), params=params, seed=seed, overrides=overrides, fault=fault)
+
+
+def _base_accuracy(sweep: Sweep, f: _File, cache: dict) -> str:
+    """The accuracy the base scenario asks for itself (read once a sweep)."""
+    from ..schema import load_scenario
+
+    if "\0base accuracy" not in cache:
+        try:
+            cache["\0base accuracy"] = load_scenario(sweep.base_path).accuracy
+        except ScenarioError as e:
+            raise f.error(None, "base", f"{sweep.base!r} is not a valid scenario: {e}") from e
+    return cache["\0base accuracy"]
 
 
 def _profile_dict(scn, cache: dict):

@@ -10,8 +10,9 @@ import numpy as np
 
 from ..errors import ExpectationError, ScenarioFileError
 from .expand import _expand
-from .spec import (AXIS_SECTIONS, DISTS, FAULT_KEY, FAULTS, GRID_RANGE_KEYS, REPORT_KEYS, SWEEP_BACKENDS, SWEEP_KEYS,
-                   Axis, Sweep, SweepFileError, _File, sweep_library, sweep_library_dir)
+from .spec import (ACCURACY_KEY, AXIS_SECTIONS, DISTS, FAULT_KEY, FAULTS, GRID_RANGE_KEYS, REPORT_KEYS,
+                   SWEEP_BACKENDS, SWEEP_KEYS, Axis, Sweep, SweepError, SweepFileError, _File, sweep_library,
+                   sweep_library_dir)
 
 #: Sizes a sweep may ask for, checked before anything is expanded: values on one grid axis, runs in
 #: all (refused above), and runs that need the user's yes (``rig sweep --yes``).
@@ -194,10 +195,12 @@ def _dist(f: _File, key: str, spec) -> dict:
     return out
 
 
-def load_sweep(path, *, backend: str | None = None, confirmed: bool = True, progress=None) -> Sweep:
+def load_sweep(path, *, backend: str | None = None, accuracy: str | None = None, confirmed: bool = True,
+               progress=None) -> Sweep:
     """Read and validate a sweep file, expand every run and build each run's scenario once.
 
-    ``backend`` overrides the file's. Raises :class:`SweepFileError` naming
+    ``backend`` and ``accuracy`` (the twin's, ``full`` or ``fast``: ``rig sweep --accuracy``) override the
+    file's; an accuracy, from either, is set in every run's ``[timing]``. Raises :class:`SweepFileError` naming
     the sweep file, the line and the key of anything wrong, before any run.
     The number of runs is bounded before anything is expanded: more than
     :data:`MAX_SWEEP_RUNS` is refused, more than :data:`CONFIRM_RUNS` needs
@@ -211,7 +214,7 @@ def load_sweep(path, *, backend: str | None = None, confirmed: bool = True, prog
     for k in data:
         if k not in SWEEP_KEYS:
             raise f.error(None, k, f"unknown key; expected one of {list(SWEEP_KEYS)}")
-    head = _header(f, data, path, backend)
+    head = _header(f, data, path, backend, accuracy)
     for sec in ("grid", "random", "expect", "report"):
         if sec in data and not isinstance(data[sec], dict):
             raise f.error(None, sec, f"expected a table [{sec}], got {data[sec]!r}")
@@ -224,10 +227,25 @@ def load_sweep(path, *, backend: str | None = None, confirmed: bool = True, prog
 
     sweep = Sweep(path=path.resolve(), **head, axes=axes, n_random=n_random, expect=expect, report=report,
                   text=f.text)
+    _check_accuracy_axis(sweep, f)
     _check_count(f, axes, n_random, confirmed)
     sweep.runs = _expand(sweep, f, progress)
-    _check_metrics(sweep, f)
+    first = _check_metrics(sweep, f)
+    if sweep.backend == "twin":
+        varied = any(a.target == ACCURACY_KEY for a in axes)
+        sweep.mode = "per run" if varied else sweep.accuracy or (first.accuracy if first is not None else None)
     return sweep
+
+
+def _check_accuracy_axis(sweep: Sweep, f: _File) -> None:
+    """Refuse an axis on the accuracy that the sweep sets for every run (which of the two would a run have?)."""
+    if sweep.accuracy is None:
+        return
+    for a in sweep.axes:
+        if a.target == ACCURACY_KEY:
+            by = "--accuracy" if sweep.accuracy_source == "--accuracy" else "the sweep's accuracy key"
+            raise f.error(a.section, a.key, f"sweeps the twin's accuracy, which {by} sets for every run "
+                                            f"({sweep.accuracy!r}): drop one of them")
 
 
 def count_runs(axes: list[Axis], n_random: int) -> int:
@@ -259,8 +277,11 @@ def _find_file(path: Path) -> Path:
     raise SweepFileError(path, "", f"no such sweep file, and no shipped sweep of that name (shipped: {names})")
 
 
-def _header(f: _File, data: dict, path: Path, backend: str | None) -> dict:
-    """The sweep's name, description, base scenario, seed and backend (``backend`` overrides the file's)."""
+def _header(f: _File, data: dict, path: Path, backend: str | None, accuracy: str | None = None) -> dict:
+    """The sweep's name, description, base scenario, seed, backend and accuracy (``backend`` and ``accuracy``
+    override the file's)."""
+    from twin.accuracy import ACCURACY
+
     from ..schema import find_scenario
 
     name = data.get("name", path.stem)
@@ -285,7 +306,22 @@ def _header(f: _File, data: dict, path: Path, backend: str | None) -> dict:
     be = backend or data.get("backend", "twin")
     if be not in SWEEP_BACKENDS:
         raise f.error(None, "backend", f"expected one of {list(SWEEP_BACKENDS)}, got {be!r}")
-    return {"name": name, "description": desc, "base": base, "base_path": base_path, "seed": seed, "backend": be}
+    if accuracy is not None:
+        if accuracy not in ACCURACY:
+            raise SweepError(f"--accuracy: expected one of {list(ACCURACY)}, got {accuracy!r}")
+        if be != "twin":  # as rig run --accuracy: the flag asks for the twin's physics
+            raise SweepError(f"--accuracy sets the twin's physics, and this sweep runs on the {be} backend: drop "
+                             "--accuracy, or run --backend twin")
+        acc, source = accuracy, "--accuracy"
+    else:
+        acc, source = data.get("accuracy"), "accuracy"
+        if acc is not None and acc not in ACCURACY:
+            raise f.error(None, "accuracy", f"expected one of {list(ACCURACY)} (the twin's accuracy for every "
+                                            f"run; docs/twin.md, Fast mode), got {acc!r}")
+        if be != "twin":  # a scenario's [timing] accuracy is the twin's alike: another backend has no physics step
+            acc = None
+    return {"name": name, "description": desc, "base": base, "base_path": base_path, "seed": seed, "backend": be,
+            "accuracy": acc, "accuracy_source": source}
 
 
 def _axes(f: _File, data: dict) -> tuple[list[Axis], int]:
@@ -331,13 +367,14 @@ def _axes(f: _File, data: dict) -> tuple[list[Axis], int]:
     return axes, n_random
 
 
-def _check_metrics(sweep: Sweep, f: _File) -> None:
-    """Refuse an [expect] metric that no backend measures (a typo would otherwise be skipped in every run)."""
+def _check_metrics(sweep: Sweep, f: _File):
+    """Refuse an [expect] metric that no backend measures (a typo would otherwise be skipped in every run); the
+    first run's scenario (None: no runs)."""
     from ..metrics import check_expectations as check
     from ..schema import parse_expectations, load_scenario
 
     if not sweep.runs:
-        return
+        return None
     scn = load_scenario(sweep.base_path, overrides=sweep.runs[0].overrides)
     if scn.backend["gui"]:  # every worker would open a window (and, with no display, every run fail)
         raise f.error(None, "base", f"{sweep.base!r} sets backend.gui = true: a sweep's runs are headless, in "
@@ -360,6 +397,7 @@ def _check_metrics(sweep: Sweep, f: _File) -> None:
             close = difflib.get_close_matches(m, known, n=3)
             raise f.error("report", "metric", f"{m!r} is not a metric of this sweep's runs"
                           + (f"; did you mean {', '.join(close)}?" if close else f"; known: {', '.join(sorted(known))}"))
+    return scn
 
 
 def _report(f: _File, rep: dict, axes: list[Axis]) -> dict:

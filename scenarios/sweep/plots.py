@@ -73,7 +73,7 @@ def plot_heatmap(sweep: Sweep, df, x: str, y: str, metric: str, path: Path) -> P
         _heatmap_scatter(fig, ax, df, x, y, metric)
     ax.set_xlabel(_label(x))
     ax.set_ylabel(_label(y))
-    title = f"{sweep.name}: {metric} over {len(df)} runs on {sweep.backend}"
+    title = f"{sweep.name}: {metric} over {len(df)} runs on {sweep.on}"
     ax.set_title(f"{title}\npass = {cond}" + (f"; threshold {exp}" if exp and exp.metric != metric else ""),
                  fontsize=10)
     fig.tight_layout()

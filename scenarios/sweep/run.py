@@ -47,7 +47,7 @@ def _run_planned(sweep: Sweep, plan, client, *, progress, plots, start_method, t
     todo, records, skipped, n_workers, where = plan.todo, plan.records, plan.skipped, plan.n_workers, plan.where
     stream = stream if stream is not None else sys.stderr
     if progress:
-        stream.write(f"sweep {sweep.name}: {len(sweep.runs)} runs on {sweep.backend}, {skipped} already done in "
+        stream.write(f"sweep {sweep.name}: {len(sweep.runs)} runs on {sweep.on}, {skipped} already done in "
                      f"{out}, {len(todo)} to run on {where}\n")
 
     def execute(payloads, on_result):
@@ -134,7 +134,7 @@ def _prepare(sweep: Sweep, out: Path) -> Path:
     (out / "runs").mkdir(exist_ok=True)
     (out / "sweep.toml").write_text(sweep.text, encoding="utf-8")
     _write_json(out / "plan.json", {"sweep": sweep.name, "file": str(sweep.path), "base": str(sweep.base_path),
-                                    "backend": sweep.backend, "seed": sweep.seed,
+                                    "backend": sweep.backend, "accuracy": sweep.mode, "seed": sweep.seed,
                                     "runs": [{"run": r.index, "run_id": r.run_id, "seed": r.seed,
                                               "params": r.params} for r in sweep.runs]})
     return out

@@ -12,11 +12,13 @@ import numpy as np
 from ..errors import ScenarioError, ScenarioFileError
 from ..tomlfile import TomlFile
 
-SWEEP_KEYS = ("name", "description", "base", "seed", "backend", "grid", "random", "expect", "report")
+SWEEP_KEYS = ("name", "description", "base", "seed", "backend", "accuracy", "grid", "random", "expect", "report")
 REPORT_KEYS = ("metric", "monotonic", "heatmap", "line")
 SWEEP_BACKENDS = ("twin", "kinematic")
 AXIS_SECTIONS = ("scene", "task", "timing", "profile")
 FAULT_KEY = "sweep.fault"
+#: The scenario key the sweep's ``accuracy`` (and ``rig sweep --accuracy``) sets in every run.
+ACCURACY_KEY = "timing.accuracy"
 FAULTS = ("none", "raise", "exit", "kill")
 #: distribution -> (required keys, optional keys); every one also takes ``round``
 DISTS = {"uniform": (("low", "high"), ()), "loguniform": (("low", "high"), ()),
@@ -105,6 +107,19 @@ class Sweep:
     report: dict
     runs: list = field(default_factory=list)
     text: str = ""
+    #: the twin's accuracy every run is set to (the file's ``accuracy``, or ``--accuracy``); None: each run's
+    #: scenario keeps its own ``[timing] accuracy``
+    accuracy: str | None = None
+    #: what set ``accuracy``, as an error names it: the file's key or the command line's flag
+    accuracy_source: str = "accuracy"
+    #: the accuracy the runs are made at, as the summary gives it: ``full``, ``fast``, ``per run`` (an axis sweeps
+    #: it) or None (the kinematic backend, which has no physics to be accurate about)
+    mode: str | None = None
+
+    @property
+    def on(self) -> str:
+        """What the runs run on, as the progress line, the summary and the plots name it: ``twin (fast mode)``."""
+        return runs_on(self.backend, self.mode)
 
     @property
     def param_keys(self) -> list[str]:
@@ -123,6 +138,15 @@ class Sweep:
         if self.expect is not None:
             return parse_expectations(self.expect, lambda k, m: SweepFileError(self.path, k, m))
         return list(load_scenario(self.base_path).expect)
+
+
+def runs_on(backend: str, mode: str | None) -> str:
+    """``backend`` with the accuracy ``mode`` of :attr:`Sweep.mode` (``twin (fast mode)``; full says nothing)."""
+    if mode == "fast":
+        return f"{backend} (fast mode)"
+    if mode == "per run":
+        return f"{backend} (accuracy per run: {ACCURACY_KEY})"
+    return backend
 
 
 class _File(TomlFile):
