@@ -102,6 +102,9 @@ class LogWriter:
         #: set when the run stopped early (a robot fault): the log is then not complete
         self.incomplete = False
         self.rows = 0
+        #: the log as :func:`read_log` reads the finished file, once :meth:`close` has read it back for the Parquet
+        #: copy (None otherwise): a caller that reads the log next takes this instead of parsing the CSV again
+        self.read_back: Log | None = None
         #: ``live()`` -> dict of metadata that changes during the run (a link's counters): merged in at
         #: every flush and at the end, so a run killed at any point leaves counters at most a second old
         self.live = live
@@ -196,11 +199,15 @@ class LogWriter:
         self._file.close()
         final = {"rows": self.rows, **(self.live() if self.live is not None else {}), **final_metadata,
                  "complete": bool(complete)}
+        log = None
         if self.parquet and self.rows and parquet_available():
             log = read_log(self.path)
             log.meta.update(final)  # the copy carries the final metadata
             write_parquet(log, self.path.with_suffix(".parquet"))
         self.write_metadata(**final)
+        if log is not None:  # the metadata as the sidecar now holds it, JSON's types: what read_log would give
+            log.meta = _meta_object(self.meta_path.read_bytes(), str(self.meta_path))
+            self.read_back = log
 
     def __enter__(self):
         return self

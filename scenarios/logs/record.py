@@ -26,6 +26,8 @@ class Recorded:
     files: dict
     events: list = field(default_factory=list)
     error: RobotFault | None = None  # the fault itself (``fault`` is its message)
+    #: the log as the writer read it back for its Parquet copy (None without one): not parsed a second time
+    log: object = None
 
     def read_log(self, log_path):
         """The log written, read back; the fault itself when it stopped the stream before the first row (a
@@ -34,6 +36,8 @@ class Recorded:
         from ..errors import EmptyRunLogError
         from .format import read_log
 
+        if self.log is not None and self.log.path == Path(log_path):
+            return self.log
         try:
             return read_log(log_path)
         except EmptyRunLogError:
@@ -70,4 +74,4 @@ def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: 
         shot = robot.snapshot(snapshot) if snapshot is not None else None  # None: the backend has no picture
         if shot is not None:
             files["snapshot"] = Path(shot)
-    return Recorded(fault, metrics, files, events, error)
+    return Recorded(fault, metrics, files, events, error, writer.read_back)
