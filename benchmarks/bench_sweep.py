@@ -10,6 +10,10 @@ so nothing is skipped:
   the clock), against 2 local workers: the overhead per run of the Dask path,
   with the workers as ``dask worker`` starts them and with their statistical
   profiler off (:data:`DASK_WORKERS`; docs/sweeps.md recommends it);
+- on the twin, the same sweep in the twin's fast mode (``rig sweep
+  --accuracy fast``) on 2 local workers, against the full accuracy's 2
+  workers: what the fast mode is worth to a sweep (the whole run, its log
+  and metrics included, not only the twin's stepping);
 - the same with the kinematic backend (runs ~0.3 s), where fixed per-run
   costs show most.
 
@@ -68,12 +72,13 @@ def make_sweep(tmp: Path, runs: int, backend: str) -> Path:
 REPEAT = [2]
 
 
-def timed(sweep_path: Path, out: Path, **kw) -> tuple[float, float]:
-    """Best of REPEAT: (wall time of the whole sweep, mean wall time of one run inside its worker)."""
+def timed(sweep_path: Path, out: Path, accuracy: str | None = None, **kw) -> tuple[float, float]:
+    """Best of REPEAT: (wall time of the whole sweep, mean wall time of one run inside its worker); ``accuracy``
+    as ``rig sweep --accuracy``."""
     best = None
     for _ in range(REPEAT[0]):
         shutil.rmtree(out, ignore_errors=True)
-        sweep = load_sweep(sweep_path)
+        sweep = load_sweep(sweep_path, accuracy=accuracy)
         t0 = time.perf_counter()
         res = run_sweep(sweep, out=out, progress=False, plots=False, **kw)
         wall = time.perf_counter() - t0
@@ -102,6 +107,13 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
           f"on this machine); the pool's own cost is {(t2 - runs * in2 / 2) / runs * 1000:+.0f} ms per run")
     figures = [Figure(f"sweep scaling, 2 local workers against 1 ({backend} runs)", (r2 / r1) / 2 * 100, "%",
                       ">= 90", note=f"{runs} runs of the two-block task, best of {REPEAT[0]}")]
+    if backend == "twin":
+        tf, inf = timed(p, tmp / f"{backend}_fast", accuracy="fast", workers=2)
+        print(f"  fast mode, 2 local workers: {tf:7.2f} s  {runs / tf * 60:7.1f} runs/min  (one run inside its "
+              f"worker {inf:.2f} s): {tf / t2:.2f}x the wall time at full accuracy")
+        figures.append(Figure(f"sweep in the fast mode (--accuracy fast) against full accuracy, 2 local workers "
+                              f"({backend} runs)", tf / t2, "x", note=f"the same {runs} runs, best of {REPEAT[0]}; "
+                              "each run whole: its log, metrics and verdicts"))
     if not dask:
         return figures
     try:
