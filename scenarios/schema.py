@@ -171,6 +171,12 @@ def _keypaths(d: dict, prefix: str = ""):
             yield from _keypaths(v, kp + ".")
 
 
+def scenario_data(name_or_path) -> dict:
+    """A scenario's keys as its files give them (``extends`` merged), not validated: what a file asks for, for a
+    caller that reads one key before the whole is checked (:func:`load_scenario` checks it)."""
+    return _resolve(find_scenario(name_or_path))[0]
+
+
 def load_scenario(name_or_path, *, overrides: dict | None = None) -> Scenario:
     """Read, merge (``extends``) and validate a scenario file or library name.
 

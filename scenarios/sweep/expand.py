@@ -9,7 +9,8 @@ import zlib
 import numpy as np
 
 from ..errors import ScenarioError, ScenarioFileError
-from .spec import ACCURACY_KEY, FAULT_KEY, Axis, Sweep, SweepFileError, SweepRun, _canon, _digest, _File, run_seed
+from .spec import (ACCURACY_KEY, FAULT_KEY, Axis, Sweep, SweepError, SweepFileError, SweepRun, _canon, _digest, _File,
+                   run_seed)
 
 
 def _draw(axis: Axis, seed: int, n: int) -> list:
@@ -90,6 +91,21 @@ def _current(scn, ax: Axis):
     return copy.deepcopy(cur)
 
 
+#: An error's key -> the other keys whose axis may be what made it: a control period that is no whole number of
+#: physics steps (the fast mode's, or the stated step's) is refused at the accuracy or at the step.
+RELATED = {ACCURACY_KEY: ("timing.control_period",), "timing.physics_step": ("timing.control_period",)}
+
+
+def _accuracy_error(f: _File, sweep: Sweep, run_params: dict, e: ScenarioError) -> SweepError:
+    """The sweep's accuracy made the run with ``run_params`` invalid (the run is valid without it): the error at
+    the sweep file's ``accuracy``, or at ``--accuracy``, which is no key of the file."""
+    msg = e.message if isinstance(e, ScenarioFileError) else str(e)
+    what = f"{sweep.accuracy!r} makes the run with {run_params} an invalid {sweep.base} scenario: {msg}"
+    if sweep.accuracy_source == "--accuracy":
+        return SweepError(f"{f.path}: --accuracy {what}")
+    return f.error(None, "accuracy", what)
+
+
 def _axis_error(f: _File, sweep: Sweep, run_params: dict, e: ScenarioError) -> SweepFileError:
     """A scenario error from building one run, re-worded at the axis whose key it names.
 
@@ -100,14 +116,16 @@ def _axis_error(f: _File, sweep: Sweep, run_params: dict, e: ScenarioError) -> S
     key = (e.key or "") if isinstance(e, ScenarioFileError) else ""
     msg = e.message if isinstance(e, ScenarioFileError) else str(e)
     culprit = None
-    for ax in sweep.axes:
-        t = ".".join(ax.path)
-        if key and (key == t or key.startswith(t + ".") or t.startswith(key + ".") or key == ax.key):
-            culprit = ax
+    # the fast mode's step refuses a control period that is no whole number of its steps: that key's axis
+    keys = (key, *RELATED.get(key, ()))
+    for k in keys:
+        for ax in sweep.axes:
+            t = ".".join(ax.path)
+            if k and (k == t or k.startswith(t + ".") or t.startswith(k + ".") or k == ax.key):
+                culprit = ax
+                break
+        if culprit is not None:
             break
-    if culprit is None and sweep.accuracy is not None and key.startswith("timing."):
-        return f.error(None, "accuracy", f"{sweep.accuracy_source} {sweep.accuracy!r} makes an invalid {sweep.base} "
-                                         f"scenario: {msg}")
     if culprit is None:
         return f.error(None, "base", f"the run with {run_params} is not a valid scenario: {msg}")
     v = run_params[culprit.key]
@@ -136,18 +154,27 @@ def _build_run(sweep: Sweep, f: _File, index: int, params: dict, cache: dict) ->
             indexed.append((ax, v))
         else:
             _set(overrides, ax.path, v)
+    set_by_accuracy = []  # the keys the sweep's accuracy sets in this run
     if sweep.accuracy is not None and sweep.accuracy != _base_accuracy(sweep, f, cache):
         # set only where it changes the base: the same scenario keeps its run id (and its finished run)
-        _set(overrides, tuple(ACCURACY_KEY.split(".")), sweep.accuracy)
+        set_by_accuracy.append(tuple(ACCURACY_KEY.split(".")))
+        _set(overrides, set_by_accuracy[0], sweep.accuracy)
         if sweep.accuracy == "full" and not any(ax.path == ("timing", "physics_step") for ax in sweep.axes):
             # a fast base may state the fast mode's own step (2 ms): full accuracy is the default's 1 ms
             from twin.accuracy import FULL_PHYSICS_STEP
-            _set(overrides, ("timing", "physics_step"), FULL_PHYSICS_STEP)
+            set_by_accuracy.append(("timing", "physics_step"))
+            _set(overrides, set_by_accuracy[1], FULL_PHYSICS_STEP)
 
     def load(ov):
         try:
             return load_scenario(sweep.base_path, overrides=ov)
         except ScenarioError as e:
+            if set_by_accuracy:  # is it the accuracy that makes this run invalid, or the run itself?
+                try:
+                    load_scenario(sweep.base_path, overrides=_without(ov, set_by_accuracy))
+                except ScenarioError as without:
+                    raise _axis_error(f, sweep, params, without) from without
+                raise _accuracy_error(f, sweep, params, e) from e
             raise _axis_error(f, sweep, params, e) from e
 
     scn = load(overrides)
@@ -192,15 +219,29 @@ def _build_run(sweep: Sweep, f: _File, index: int, params: dict, cache: dict) ->
     return SweepRun(index=index, run_id=_digest(ident), params=params, seed=seed, overrides=overrides, fault=fault)
 
 
-def _base_accuracy(sweep: Sweep, f: _File, cache: dict) -> str:
-    """The accuracy the base scenario asks for itself (read once a sweep)."""
-    from ..schema import load_scenario
+def _without(overrides: dict, paths: list) -> dict:
+    """``overrides`` less the keys at ``paths`` (a copy)."""
+    out = copy.deepcopy(overrides)
+    for path in paths:
+        cur = out
+        for k in path[:-1]:
+            cur = cur[k]
+        del cur[path[-1]]
+    return out
+
+
+def _base_accuracy(sweep: Sweep, f: _File, cache: dict):
+    """The accuracy the base scenario's files ask for (read once a sweep, not validated: a base may be valid only
+    with the sweep's values; a bad value is the runs' own error)."""
+    from ..schema import scenario_data
 
     if "\0base accuracy" not in cache:
         try:
-            cache["\0base accuracy"] = load_scenario(sweep.base_path).accuracy
-        except ScenarioError as e:
-            raise f.error(None, "base", f"{sweep.base!r} is not a valid scenario: {e}") from e
+            data = scenario_data(sweep.base_path)
+        except ScenarioFileError as e:
+            raise f.error(None, "base", f"{sweep.base!r}: {e.message}") from e
+        timing = data.get("timing", {})
+        cache["\0base accuracy"] = timing.get("accuracy", "full") if isinstance(timing, dict) else None
     return cache["\0base accuracy"]
 
 

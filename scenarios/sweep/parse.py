@@ -228,13 +228,32 @@ def load_sweep(path, *, backend: str | None = None, accuracy: str | None = None,
     sweep = Sweep(path=path.resolve(), **head, axes=axes, n_random=n_random, expect=expect, report=report,
                   text=f.text)
     _check_accuracy_axis(sweep, f)
+    if sweep.accuracy == "fast":  # known before the runs are built; a fast base is known from the first run
+        _check_no_step_axis(sweep, f)
     _check_count(f, axes, n_random, confirmed)
     sweep.runs = _expand(sweep, f, progress)
     first = _check_metrics(sweep, f)
     if sweep.backend == "twin":
         varied = any(a.target == ACCURACY_KEY for a in axes)
         sweep.mode = "per run" if varied else sweep.accuracy or (first.accuracy if first is not None else None)
+    if sweep.mode == "fast" and sweep.accuracy is None:
+        _check_no_step_axis(sweep, f)
     return sweep
+
+
+def _check_no_step_axis(sweep: Sweep, f: _File) -> None:
+    """Refuse an axis on the physics step of a sweep in the fast mode, which sets the step itself: the axis's
+    values would make the same run under other names (and other run ids)."""
+    from twin.accuracy import FAST_PHYSICS_STEP
+
+    for a in sweep.axes:
+        if a.target == "timing.physics_step":
+            by = {"accuracy": "the sweep's accuracy key", "--accuracy": "--accuracy"}[sweep.accuracy_source] \
+                if sweep.accuracy is not None else "the base scenario's [timing] accuracy"
+            raise f.error(a.section, a.key, f"every run is in the twin's fast mode ({by}), which sets the physics "
+                                            f"step itself ({FAST_PHYSICS_STEP * 1000:g} ms; 1 ms for the ideal "
+                                            "control): each value would make the same run; drop the axis, or "
+                                            "sweep at full accuracy (--accuracy full)")
 
 
 def _check_accuracy_axis(sweep: Sweep, f: _File) -> None:
@@ -306,20 +325,21 @@ def _header(f: _File, data: dict, path: Path, backend: str | None, accuracy: str
     be = backend or data.get("backend", "twin")
     if be not in SWEEP_BACKENDS:
         raise f.error(None, "backend", f"expected one of {list(SWEEP_BACKENDS)}, got {be!r}")
+    acc = data.get("accuracy")
+    if acc is not None and acc not in ACCURACY:  # checked whether or not --accuracy overrides it
+        raise f.error(None, "accuracy", f"expected one of {list(ACCURACY)} (the twin's accuracy for every "
+                                        f"run; docs/twin.md, Fast mode), got {acc!r}")
+    source = "accuracy"
     if accuracy is not None:
         if accuracy not in ACCURACY:
             raise SweepError(f"--accuracy: expected one of {list(ACCURACY)}, got {accuracy!r}")
         if be != "twin":  # as rig run --accuracy: the flag asks for the twin's physics
-            raise SweepError(f"--accuracy sets the twin's physics, and this sweep runs on the {be} backend: drop "
-                             "--accuracy, or run --backend twin")
+            by = f"--backend {be}" if backend else f"the backend key of {path}"
+            raise SweepError(f"--accuracy sets the twin's physics, and this sweep runs on the {be} backend ({by}): "
+                             "drop --accuracy, or run --backend twin")
         acc, source = accuracy, "--accuracy"
-    else:
-        acc, source = data.get("accuracy"), "accuracy"
-        if acc is not None and acc not in ACCURACY:
-            raise f.error(None, "accuracy", f"expected one of {list(ACCURACY)} (the twin's accuracy for every "
-                                            f"run; docs/twin.md, Fast mode), got {acc!r}")
-        if be != "twin":  # a scenario's [timing] accuracy is the twin's alike: another backend has no physics step
-            acc = None
+    elif be != "twin":  # a scenario's [timing] accuracy is the twin's alike: another backend has no physics step
+        acc = None
     return {"name": name, "description": desc, "base": base, "base_path": base_path, "seed": seed, "backend": be,
             "accuracy": acc, "accuracy_source": source}
 

@@ -188,7 +188,7 @@ def plot_metric_vs_axis(sweep: Sweep, df, x: str, metric: str, path: Path) -> Pa
     ax.set_xlabel(_label(x))
     ax.set_ylabel(metric)
     cond = ", ".join(str(e) for e in sweep.expectations()) or "no [expect]"
-    ax.set_title(f"{sweep.name}: {metric} against {_short(x)}\npass = {cond}", fontsize=10)
+    ax.set_title(f"{sweep.name}: {metric} against {_short(x)} on {sweep.on}\npass = {cond}", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()

@@ -65,8 +65,12 @@ def test_on_the_kinematic_backend_there_is_no_accuracy(tmp_path):
     assert s.mode is None and s.on == "kinematic"
     assert all("timing" not in r.overrides for r in s.runs)
     with pytest.raises(SweepError, match=r"--accuracy sets the twin's physics, and this sweep runs on the "
-                                         r"kinematic backend: drop --accuracy, or run --backend twin"):
+                                         r"kinematic backend \(--backend kinematic\): drop --accuracy, or run "
+                                         r"--backend twin"):
         load_sweep(sweep_file(tmp_path), backend="kinematic", accuracy="fast")
+    kin = sweep_file(tmp_path, 'backend = "kinematic"', name="kin")
+    with pytest.raises(SweepError, match=rf"kinematic backend \(the backend key of {kin}\)"):
+        load_sweep(kin, accuracy="full")
 
 
 BAD = [
@@ -75,30 +79,66 @@ BAD = [
      "sweeps the twin's accuracy, which the sweep's accuracy key sets for every run ('fast'): drop one"),
     ("", '[grid]\n"timing.accuracy" = ["full", "fast"]\n', "fast", "grid.timing.accuracy",
      "which --accuracy sets for every run ('fast')"),
-    ('accuracy = "fast"', '[grid]\n"timing.physics_step" = [0.0005]\n', None, "grid.timing.physics_step",
-     "accuracy 'fast' sets the physics step"),
+    ('accuracy = "fast"', '[grid]\n"timing.physics_step" = [0.001, 0.002]\n', None, "grid.timing.physics_step",
+     "every run is in the twin's fast mode (the sweep's accuracy key), which sets the physics step itself (2 ms"),
+    ("", '[grid]\n"timing.physics_step" = [0.001, 0.002]\n', "fast", "grid.timing.physics_step",
+     "fast mode (--accuracy)"),
+    # a file's bad value is named though --accuracy would override it
+    ('accuracy = "FAST"', GRID, "full", "accuracy", "got 'FAST'"),
+    # a fast base refuses a control period of 5 ms (no whole number of 2 ms steps): that axis's value is named
+    ("", '[grid]\n"timing.control_period" = [0.01, 0.005]\n', "fast-base", "grid.timing.control_period",
+     "value 0.005 makes an invalid"),
+    # a run invalid whatever the accuracy is named at the axis that makes it so, not at the accuracy
+    ('accuracy = "fast"', '[grid]\n"timing.control_period" = [0.01, 0.0105]\n', None, "grid.timing.control_period",
+     "value 0.0105 makes an invalid"),
 ]
 
 
 @pytest.mark.parametrize("head,body,flag,key,text", BAD, ids=[f"{b[3]}:{b[4][:16]}" for b in BAD])
 def test_a_bad_accuracy_names_the_file_the_key_and_what_was_expected(tmp_path, head, body, flag, key, text):
-    p = sweep_file(tmp_path, head, body)
+    base = fast_base(tmp_path) if flag == "fast-base" else BASE
+    p = sweep_file(tmp_path, head, body, base=base)
     with pytest.raises(SweepFileError) as ei:
-        load_sweep(p, accuracy=flag)
+        load_sweep(p, accuracy=None if flag == "fast-base" else flag)
     msg = str(ei.value)
     assert isinstance(ei.value, ScenarioError)
     assert msg.startswith(str(p.resolve())) and f": {key}: " in msg and text in msg, msg
 
 
 def test_a_base_that_cannot_run_fast_is_named_at_the_accuracy(tmp_path):
-    """A base with a 0.5 ms step of its own: the accuracy is what makes the run invalid, and the error says so."""
+    """A base with a 0.5 ms step of its own: the accuracy is what makes the run invalid, and the error says so, at
+    the file's key or at the flag (which is no key of the file)."""
     base = tmp_path / "fine.toml"
     base.write_text(f'extends = "{BASE}"\n[timing]\nphysics_step = 0.0005\n')
-    p = sweep_file(tmp_path, base=base)
-    with pytest.raises(SweepFileError) as ei:
+    p = sweep_file(tmp_path, 'description = "the accuracy = fast case"', base=base)
+    with pytest.raises(SweepError) as ei:
         load_sweep(p, accuracy="fast")
     msg = str(ei.value)
-    assert ": accuracy: --accuracy 'fast' makes an invalid" in msg and "physics_step = 0.0005" in msg, msg
+    assert not isinstance(ei.value, SweepFileError), msg
+    assert msg.startswith(f"{p}: --accuracy 'fast' makes the run with {{'profile.joint2.tau_max': 3.0}} an "
+                          "invalid") and "physics_step = 0.0005" in msg, msg
+    q = sweep_file(tmp_path, 'accuracy = "fast"', base=base, name="key")
+    with pytest.raises(SweepFileError, match=r"key.toml:3: accuracy: 'fast' makes the run with .*physics_step = "
+                                             r"0.0005"):
+        load_sweep(q)
+
+
+def test_a_run_the_accuracy_makes_invalid_names_the_flag_and_the_run(tmp_path):
+    """A 5 ms control period is fine at full accuracy and no whole number of the fast mode's 2 ms steps."""
+    p = sweep_file(tmp_path, body='[grid]\n"timing.control_period" = [0.01, 0.005]\n')
+    with pytest.raises(SweepError, match=r"--accuracy 'fast' makes the run with \{'timing.control_period': 0.005\} "
+                                         r"an invalid .* the control period 0.005 s must be a whole number"):
+        load_sweep(p, accuracy="fast")
+
+
+def test_the_base_need_not_be_valid_without_the_sweeps_values(tmp_path):
+    """A base whose 3 ms step only the sweep's axis makes valid: the accuracy reads what the base asks for, it does
+    not validate the base on its own."""
+    base = tmp_path / "three.toml"
+    base.write_text(f'extends = "{BASE}"\n[timing]\nphysics_step = 0.003\n')
+    s = load_sweep(sweep_file(tmp_path, body='[grid]\n"timing.physics_step" = [0.001, 0.002]\n', base=base),
+                   accuracy="full")
+    assert timings(s) == [("full", 0.001), ("full", 0.002)] and s.mode == "full"
 
 
 def test_cli_accuracy(tmp_path, capsys):
