@@ -82,9 +82,10 @@ def summarise(sweep: Sweep, df, *, out: Path | None = None, ran: int = 0, skippe
     counts["done"] = int(len(df))
     exps = [str(e) for e in sweep.expectations()]
     summ = {"sweep": sweep.name, "file": str(sweep.path), "base": sweep.base, "backend": sweep.backend,
-            "accuracy": sweep.mode, "seed": sweep.seed, "axes": {a.key: {"section": a.section, "target": a.target,
-                                                  **({"values": list(a.values)} if a.section == "grid"
-                                                     else {"dist": a.dist})} for a in sweep.axes},
+            "accuracy": sweep.mode, "seed": sweep.seed,
+            "axes": {a.key: {"section": a.section, "target": a.target,
+                             **({"values": list(a.values)} if a.section == "grid" else {"dist": a.dist})}
+                     for a in sweep.axes},
             "n_random": sweep.n_random, "expect": exps, "counts": counts, "ran_now": ran,
             "skipped_done": skipped, "elapsed_s": elapsed, "executor": executor,
             "not_measured": sorted({x for v in (df["skipped"] if len(df) else []) for x in str(v).split("; ") if x})}
@@ -106,8 +107,9 @@ def summarise(sweep: Sweep, df, *, out: Path | None = None, ran: int = 0, skippe
 def summary_text(result: SweepResult) -> str:
     s = result.summary
     c = s["counts"]
-    lines = [f"sweep {s['sweep']}: {c['runs']} runs on {runs_on(s['backend'], s.get('accuracy'))} ({result.ran} run now, {result.skipped} "
-             f"already done): {c['passed']} passed, {c['failed']} failed, {c['error']} errors, {c['lost']} lost"
+    on = runs_on(s["backend"], s.get("accuracy"))
+    lines = [f"sweep {s['sweep']}: {c['runs']} runs on {on} ({result.ran} run now, {result.skipped} already done): "
+             f"{c['passed']} passed, {c['failed']} failed, {c['error']} errors, {c['lost']} lost"
              + (f", {c['timeout']} timed out" if c["timeout"] else "")
              + (f"  [{s['elapsed_s']:.1f} s on {s['executor']}]" if result.ran else "")]
     if s["expect"]:

@@ -116,9 +116,7 @@ def _axis_error(f: _File, sweep: Sweep, run_params: dict, e: ScenarioError) -> S
     key = (e.key or "") if isinstance(e, ScenarioFileError) else ""
     msg = e.message if isinstance(e, ScenarioFileError) else str(e)
     culprit = None
-    # the fast mode's step refuses a control period that is no whole number of its steps: that key's axis
-    keys = (key, *RELATED.get(key, ()))
-    for k in keys:
+    for k in (key, *RELATED.get(key, ())):  # the key's own axis first, then one that may have made the error
         for ax in sweep.axes:
             t = ".".join(ax.path)
             if k and (k == t or k.startswith(t + ".") or t.startswith(k + ".") or k == ax.key):
@@ -235,14 +233,18 @@ def _base_accuracy(sweep: Sweep, f: _File, cache: dict):
     with the sweep's values; a bad value is the runs' own error)."""
     from ..schema import scenario_data
 
-    if "\0base accuracy" not in cache:
+    if _BASE_ACCURACY not in cache:
         try:
             data = scenario_data(sweep.base_path)
         except ScenarioFileError as e:
             raise f.error(None, "base", f"{sweep.base!r}: {e.message}") from e
         timing = data.get("timing", {})
-        cache["\0base accuracy"] = timing.get("accuracy", "full") if isinstance(timing, dict) else None
-    return cache["\0base accuracy"]
+        cache[_BASE_ACCURACY] = timing.get("accuracy", "full") if isinstance(timing, dict) else None
+    return cache[_BASE_ACCURACY]
+
+
+#: The expansion's cache entry for the base's accuracy (beside the profiles, whose keys never start with NUL).
+_BASE_ACCURACY = "\0base accuracy"
 
 
 def _profile_dict(scn, cache: dict):

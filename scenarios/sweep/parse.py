@@ -248,8 +248,8 @@ def _check_no_step_axis(sweep: Sweep, f: _File) -> None:
 
     for a in sweep.axes:
         if a.target == "timing.physics_step":
-            by = {"accuracy": "the sweep's accuracy key", "--accuracy": "--accuracy"}[sweep.accuracy_source] \
-                if sweep.accuracy is not None else "the base scenario's [timing] accuracy"
+            by = "the base scenario's [timing] accuracy" if sweep.accuracy is None else \
+                "--accuracy" if sweep.accuracy_source == "--accuracy" else "the sweep's accuracy key"
             raise f.error(a.section, a.key, f"every run is in the twin's fast mode ({by}), which sets the physics "
                                             f"step itself ({FAST_PHYSICS_STEP * 1000:g} ms; 1 ms for the ideal "
                                             "control): each value would make the same run; drop the axis, or "

@@ -1,4 +1,4 @@
-"""A sweep in the twin's fast mode: the sweep file's ``accuracy``, ``rig sweep --accuracy``, and the summary saying so."""
+"""A sweep in the fast mode: the sweep file's ``accuracy``, ``rig sweep --accuracy``, and the summary saying it."""
 import json
 
 import pytest
