@@ -115,3 +115,20 @@ def test_the_serial_benchmarks_echo_cannot_beat_the_wire_and_leaves_no_process_b
     rate, overruns = bench_serial.pty_echo(0.2, sp, fb, period=0.01)
     assert 0 < rate * 0.2 <= 0.2 / 0.01 + 2 and overruns >= 0  # paced at 10 ms: a tick a period (and the first)
     assert multiprocessing.active_children() == []
+
+
+def test_the_sweep_benchmarks_fast_lane_runs_the_fast_mode(tmp_path, monkeypatch):
+    """bench_sweep's fast-against-full figure times the same sweep with --accuracy fast: its runs were made at the
+    fast mode's step, the full lane's at the default's (one run each)."""
+    import bench_sweep
+
+    monkeypatch.setattr(bench_sweep, "REPEAT", [1])
+    sweep = bench_sweep.make_sweep(tmp_path, 1, "twin")
+    steps = {}
+    for accuracy in ("fast", None):
+        out = tmp_path / f"out_{accuracy}"
+        wall, inside = bench_sweep.timed(sweep, out, accuracy=accuracy, workers=1)
+        assert 0 < inside < wall
+        (meta,) = out.glob("runs/*/log.meta.json")
+        steps[accuracy] = json.loads(meta.read_text())["backend"]["physics_step"]
+    assert steps == {"fast": 0.002, None: 0.001}
