@@ -170,7 +170,8 @@ def scenario_pairs(pairs: int, name: str = SCENARIO) -> list[dict]:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="nominal")
-    ap.add_argument("--repeat", type=int, default=3, help="rounds of the interleaved runs, and twice as many pairs of whole scenario runs (default 3)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="rounds of the interleaved runs, and twice as many pairs of whole scenario runs (default 3)")
     add_json_flag(ap)
     args = ap.parse_args(argv)
     period = 0.01  # the control tick the plan is sampled at, the twin's default

@@ -51,13 +51,16 @@ def _expand(sweep: Sweep, f: _File, progress=None) -> list[SweepRun]:
     combos = list(itertools.product(*(a.values for a in grid))) if grid else [()]
     runs = []
     cache: dict = {}
+    # the sweep's accuracy is set only where it changes the base: the same scenario keeps its run id (and its
+    # finished run)
+    accuracy = sweep.accuracy if sweep.accuracy is not None and sweep.accuracy != _base_accuracy(sweep, f) else None
     for combo in combos:
         for d in range(max(sweep.n_random, 1)):
             params = {a.key: v for a, v in zip(grid, combo)}
             for a in rnd:
                 params[a.key] = draws[a.key][d]
             params = {a.key: params[a.key] for a in sweep.axes}  # file order
-            runs.append(_build_run(sweep, f, len(runs), params, cache))
+            runs.append(_build_run(sweep, f, len(runs), params, cache, accuracy))
             if progress is not None:
                 progress(len(runs), len(combos) * max(sweep.n_random, 1))
     ids = {}
@@ -130,7 +133,10 @@ def _axis_error(f: _File, sweep: Sweep, run_params: dict, e: ScenarioError) -> S
     return f.error(culprit.section, culprit.key, f"value {v!r} makes an invalid {sweep.base} scenario: {msg}")
 
 
-def _build_run(sweep: Sweep, f: _File, index: int, params: dict, cache: dict) -> SweepRun:
+def _build_run(sweep: Sweep, f: _File, index: int, params: dict, cache: dict, accuracy: str | None = None
+               ) -> SweepRun:
+    """One run: its overrides (``accuracy``, the sweep's where it changes the base's, set in its ``[timing]``), its
+    scenario built and checked, its seed and its id."""
     from ..schema import build_profile, load_scenario
 
     seed = run_seed(sweep.seed, params)
@@ -153,11 +159,10 @@ def _build_run(sweep: Sweep, f: _File, index: int, params: dict, cache: dict) ->
         else:
             _set(overrides, ax.path, v)
     set_by_accuracy = []  # the keys the sweep's accuracy sets in this run
-    if sweep.accuracy is not None and sweep.accuracy != _base_accuracy(sweep, f, cache):
-        # set only where it changes the base: the same scenario keeps its run id (and its finished run)
+    if accuracy is not None:
         set_by_accuracy.append(tuple(ACCURACY_KEY.split(".")))
-        _set(overrides, set_by_accuracy[0], sweep.accuracy)
-        if sweep.accuracy == "full" and not any(ax.path == ("timing", "physics_step") for ax in sweep.axes):
+        _set(overrides, set_by_accuracy[0], accuracy)
+        if accuracy == "full" and not any(ax.path == ("timing", "physics_step") for ax in sweep.axes):
             # a fast base may state the fast mode's own step (2 ms): full accuracy is the default's 1 ms
             from twin.accuracy import FULL_PHYSICS_STEP
             set_by_accuracy.append(("timing", "physics_step"))
@@ -228,23 +233,17 @@ def _without(overrides: dict, paths: list) -> dict:
     return out
 
 
-def _base_accuracy(sweep: Sweep, f: _File, cache: dict):
-    """The accuracy the base scenario's files ask for (read once a sweep, not validated: a base may be valid only
-    with the sweep's values; a bad value is the runs' own error)."""
+def _base_accuracy(sweep: Sweep, f: _File):
+    """The accuracy the base scenario's files ask for (not validated: a base may be valid only with the sweep's
+    values; a bad value is the runs' own error)."""
     from ..schema import scenario_data
 
-    if _BASE_ACCURACY not in cache:
-        try:
-            data = scenario_data(sweep.base_path)
-        except ScenarioFileError as e:
-            raise f.error(None, "base", f"{sweep.base!r}: {e.message}") from e
-        timing = data.get("timing", {})
-        cache[_BASE_ACCURACY] = timing.get("accuracy", "full") if isinstance(timing, dict) else None
-    return cache[_BASE_ACCURACY]
-
-
-#: The expansion's cache entry for the base's accuracy (beside the profiles, whose keys never start with NUL).
-_BASE_ACCURACY = "\0base accuracy"
+    try:
+        data = scenario_data(sweep.base_path)
+    except ScenarioFileError as e:
+        raise f.error(None, "base", f"{sweep.base!r}: {e.message}") from e
+    timing = data.get("timing", {})
+    return timing.get("accuracy", "full") if isinstance(timing, dict) else None
 
 
 def _profile_dict(scn, cache: dict):
