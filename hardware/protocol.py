@@ -257,6 +257,14 @@ class FrameParser:
         out.append(frame)
 
     def feed(self, chunk) -> list:
+        if not self._buf and type(chunk) is bytes and chunk.startswith(SYNC) and len(chunk) >= OVERHEAD:
+            # one whole, valid frame and nothing else (a reply read as it came): what the loop below finds
+            length = chunk[5] | (chunk[6] << 8)
+            if len(chunk) == OVERHEAD + length and length <= MAX_PAYLOAD and \
+                    binascii.crc_hqx(chunk[2:-2], 0xFFFF) == (chunk[-2] | (chunk[-1] << 8)):
+                out: list = []
+                self._emit(Frame(chunk[2], chunk[3], chunk[4], chunk[HEADER_SIZE:-2]), out)
+                return out
         self._buf += chunk
         buf = self._buf
         out: list = []
@@ -302,6 +310,7 @@ _I32_MAX = 2**31 - 1
 _TO_URAD = URAD.__rtruediv__     # v -> v / URAD for a number v (NotImplemented for anything else), in C for map()
 _FROM_URAD = (1e6).__rtruediv__  # v -> v / 1e6: a wire integer back to radians (decode), in C for map()
 _STRUCTS: dict = {}
+_FEEDBACK6 = struct.Struct("<IB6i6iBH")  # the FEEDBACK payload of six joints
 
 
 def _struct(fmt: str) -> struct.Struct:
@@ -450,8 +459,23 @@ def encode_payload(msg) -> tuple:
 
 def encode_message(msg, seq: int) -> bytes:
     """Bytes of one frame carrying ``msg`` with sequence number ``seq``."""
+    if type(msg) is Setpoint:
+        return encode_setpoint(msg.q, msg.suction, seq)
     t, payload = encode_payload(msg)
     return encode_frame(t, seq & 0xFF, payload)
+
+
+def encode_setpoint(q, suction: bool, seq: int) -> bytes:
+    """Bytes of one SETPOINT frame, ``encode_message(Setpoint(tuple(q), suction), seq)``, packed in one go
+    (header and payload in one struct, no message object): the host sends one every control tick, and at
+    1 Mbaud its time from a FEEDBACK to the next SETPOINT is part of the round trip."""
+    u = _rad_to_urad(q, "SETPOINT.q")
+    n = len(u)
+    if 4 * n + 1 > MAX_PAYLOAD:
+        raise CodecError(f"encode_frame(SETPOINT): payload is {4 * n + 1} bytes, the maximum is {MAX_PAYLOAD}")
+    body = _struct(f"<BBBH{n}iB").pack(PROTOCOL_VERSION, SETPOINT, seq & 0xFF, 4 * n + 1, *u,
+                                       SP_SUCTION if suction else 0)
+    return SYNC + body + _CRC.pack(binascii.crc_hqx(body, 0xFFFF))
 
 
 #: payload lengths each message type's layout allows: (test of the length, what is expected)
@@ -483,6 +507,10 @@ def decode_message(frame: Frame):
     p, t = frame.payload, frame.type
     if frame.version != PROTOCOL_VERSION:
         raise CodecError(f"{frame.name}: protocol version {frame.version}, this host speaks {PROTOCOL_VERSION}")
+    if t == FEEDBACK and len(p) == _FEEDBACK6.size:  # the host's every tick: six joints, the layout's own size
+        vals = _FEEDBACK6.unpack(p)
+        qqd = tuple(map(_FROM_URAD, vals[2:14]))
+        return FeedbackMsg(vals[0], vals[1], qqd[:6], qqd[6:], vals[14], vals[15])
     if t == SETPOINT:
         _need(frame, PAYLOAD_LENGTHS[t][0](len(p)), PAYLOAD_LENGTHS[t][1])
         n = (len(p) - 1) // 4

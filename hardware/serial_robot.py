@@ -134,11 +134,11 @@ class SerialRobot(Robot):
         """Ticks that came more than a control period late (the pacing restarted from then)."""
         return self._pacer.overruns
 
-    def _window_start(self) -> dict:
+    def _window_start(self) -> tuple:
+        """The link's counters when the last tick got its FEEDBACK, for :meth:`_timeout_fault` (taken every
+        tick: a tuple): ``(time.monotonic, bytes in, frames, CRC and length errors, late frames, gaps)``."""
         p = self._parser
-        return {"bytes": self.bytes_in, "frames": p.frames, "crc": p.crc_errors + p.length_errors,
-                "late": self.late_frames, "gaps": p.gaps, "t": time.monotonic(),
-                "first_seq": self._sp_seq}
+        return time.monotonic(), self.bytes_in, p.frames, p.crc_errors + p.length_errors, self.late_frames, p.gaps
 
     def metadata(self) -> dict:
         p = self._parser
@@ -262,8 +262,11 @@ class SerialRobot(Robot):
         raise self._fault("device_gone", f"the device went away ({type(e).__name__}: {e})") from e
 
     def _write(self, msg, what: str) -> int:
+        return self._write_frame(P.encode_message(msg, self._tx_seq), what)
+
+    def _write_frame(self, data: bytes, what: str) -> int:
+        """Write one frame encoded with sequence number ``_tx_seq``; returns that number."""
         seq = self._tx_seq
-        data = P.encode_message(msg, seq)
         try:
             rest = data
             if self._raw is not None:
@@ -336,7 +339,8 @@ class SerialRobot(Robot):
                 if ahead:
                     self.late_frames += 1
             self._fb, self._fb_time = msg, t
-            self._check_faults(msg.faults, f"FEEDBACK #{msg.ack_seq}")
+            if msg.faults:
+                self._check_faults(msg.faults, f"FEEDBACK #{msg.ack_seq}")
         elif isinstance(msg, P.Heartbeat):
             self._fb_seconds(msg.time_us)
             self._check_faults(msg.faults, "HEARTBEAT")
@@ -437,11 +441,14 @@ class SerialRobot(Robot):
         self._window = self._window_start()
 
     def _drain(self):
+        """Dispatch every frame there is, reading the port once each time none is left, until it has no more."""
+        frames = self._frames
         while True:
-            msg = self._next(0)
-            if msg is None:
-                return
-            self._dispatch(msg)
+            if not frames:
+                self._pull(0)
+                if not frames:
+                    return
+            self._dispatch(self._next(0))
 
     def read_feedback(self) -> Feedback:
         self.require_connected()
@@ -453,8 +460,8 @@ class SerialRobot(Robot):
 
     def send_setpoint(self, q, suction: bool) -> None:
         self.require_connected()
-        vals = check_setpoint(self.arm, q).tolist()
-        self._sp_seq = self._write(P.Setpoint(tuple(vals), bool(suction)), "SETPOINT")
+        self._sp_seq = self._write_frame(P.encode_setpoint(check_setpoint(self.arm, q).tolist(), suction,
+                                                           self._tx_seq), "SETPOINT")
         self._t_sent = t = time.monotonic()
         self._due = t + self._rtt
 
@@ -484,12 +491,12 @@ class SerialRobot(Robot):
             self._pacer.wait()
 
     def _timeout_fault(self) -> HardwareFault:
-        w, p = self._window, self._parser
-        span = time.monotonic() - w["t"]
-        nbytes, frames = self.bytes_in - w["bytes"], p.frames - w["frames"]
-        crc = p.crc_errors + p.length_errors - w["crc"]
-        late = self.late_frames - w["late"]
-        gaps = p.gaps - w["gaps"]
+        (t0, bytes0, frames0, crc0, late0, gaps0), p = self._window, self._parser
+        span = time.monotonic() - t0
+        nbytes, frames = self.bytes_in - bytes0, p.frames - frames0
+        crc = p.crc_errors + p.length_errors - crc0
+        late = self.late_frames - late0
+        gaps = p.gaps - gaps0
         what = (f"{self._misses} consecutive ticks without the FEEDBACK answering them "
                 f"(budget {self.miss_budget}, {self.feedback_timeout * 1000:.0f} ms each, {span:.2f} s, "
                 f"last SETPOINT #{self._sp_seq})")

@@ -68,11 +68,12 @@ class ArmModel:
         return lo, hi
 
     @functools.cached_property
-    def limit_pairs(self) -> tuple:
-        """``((lo, hi), ...)`` per joint, as Python floats: :attr:`limits_with_tolerance` for a check of
-        one setpoint, where numpy's per-call cost on six numbers is larger than Python's comparisons."""
+    def limit_lists(self) -> tuple:
+        """``(lows, highs)``, each a list of Python floats, one a joint: :attr:`limits_with_tolerance` for a
+        check of one setpoint (``map(operator.le, lows, q)``), where numpy's per-call cost on six numbers is
+        larger than the comparisons. Not to be changed."""
         lo, hi = self.limits_with_tolerance
-        return tuple(zip(lo.tolist(), hi.tolist()))
+        return lo.tolist(), hi.tolist()
 
     def within_limits(self, q, tol: float = 1e-9) -> np.ndarray:
         """Boolean mask over the leading axes of ``q`` (``(..., 6)``): inside position limits."""

@@ -42,6 +42,7 @@ can return, known from the class alone).
 from __future__ import annotations
 
 import abc
+import operator
 import time
 from dataclasses import dataclass, field
 
@@ -163,7 +164,9 @@ def check_setpoint(arm: ArmModel, q) -> np.ndarray:
     as it is after comparing each angle with its bounds as Python floats (NaN fails them and takes the full
     check's message)."""
     if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (N_JOINTS,):
-        if all(lo <= v <= hi for v, (lo, hi) in zip(q.tolist(), arm.limit_pairs)):
+        v = q.tolist()
+        lo, hi = arm.limit_lists
+        if all(map(operator.le, lo, v)) and all(map(operator.le, v, hi)):
             return q
     try:
         q = np.asarray(q, dtype=float)

@@ -183,3 +183,56 @@ def test_micro_radians_are_numpys_rounding_on_every_path():
         P._rad_to_urad([0.0, float("nan")], "q")
     with pytest.raises(CodecError, match="overflows int32"):
         P._rad_to_urad(np.array([2147.4837]), "q")
+
+
+@given(st.lists(st.floats(-2000.0, 2000.0), min_size=0, max_size=59), st.booleans(), st.integers(0, 1000))
+def test_the_setpoint_encoder_gives_the_general_encoders_bytes(q, suction, seq):
+    general = P.encode_frame(P.SETPOINT, seq & 0xFF, P.encode_payload(P.Setpoint(tuple(q), suction))[1])
+    assert P.encode_setpoint(q, suction, seq) == general
+    assert P.encode_setpoint(np.array(q), suction, seq) == general
+    assert P.encode_message(P.Setpoint(tuple(q), suction), seq) == general
+
+
+def test_the_setpoint_encoder_refuses_what_the_general_one_refuses():
+    with pytest.raises(CodecError, match="SETPOINT.q: values must be finite"):
+        P.encode_setpoint([0.0, float("inf")], False, 0)
+    with pytest.raises(CodecError, match="SETPOINT.q: .* overflows int32"):
+        P.encode_setpoint([3000.0], False, 0)
+    with pytest.raises(CodecError, match=r"payload is 241 bytes, the maximum is 240"):
+        P.encode_setpoint([0.0] * 60, False, 0)
+
+
+def _parsed(chunks):
+    parser = P.FrameParser()
+    frames = [f for c in chunks for f in parser.feed(c)]
+    return frames, parser.counters()
+
+
+@given(st.sampled_from(sorted(P.TYPE_NAMES)), bytes8, payloads, st.sampled_from(["ok", "crc", "length", "cut"]))
+def test_a_frame_read_whole_parses_as_the_general_loop_parses_it(t, seq, payload, harm):
+    """The parser's shortcut for a chunk that is one whole valid frame finds what its loop finds (the loop
+    takes a bytearray), and a chunk that is not one (a bad CRC, a length over the maximum, a cut frame)
+    goes to the loop."""
+    data = bytearray(P.encode_frame(t, seq, payload))
+    if harm == "crc":
+        data[-1] ^= 0x10
+    elif harm == "length":  # a length over the maximum, the chunk as long as it says, its CRC valid
+        data = bytearray(P.SYNC + bytes([1, t, seq]) + struct.pack("<H", P.MAX_PAYLOAD + 1) + bytes(P.MAX_PAYLOAD + 1))
+        data += struct.pack("<H", P.crc16(bytes(data[2:])))
+    elif harm == "cut":
+        data = data[:-1]
+    whole = _parsed([bytes(data)])
+    assert whole == _parsed([bytearray(data)])
+    assert whole == _parsed([bytes(data[i:i + 1]) for i in range(len(data))])
+    assert [(f.type, f.seq, f.payload) for f in whole[0]] == ([(t, seq, payload)] if harm == "ok" else [])
+
+
+@given(st.integers(1, 9), st.integers(0, 2**32 - 1), bytes8, st.data())
+def test_feedback_decodes_to_micro_radians_over_1e6_for_any_joint_count(n, t_us, ack, data):
+    """Six joints take the decoder's shortcut, other counts its general path: both give ``v / 1e6``."""
+    ints = data.draw(st.lists(st.integers(-2**31, 2**31 - 1), min_size=2 * n, max_size=2 * n))
+    flags, faults = data.draw(bytes8), data.draw(st.integers(0, 0xFFFF))
+    payload = struct.pack(f"<IB{n}i{n}iBH", t_us, ack, *ints, flags, faults)
+    msg = P.decode_message(P.Frame(P.PROTOCOL_VERSION, P.FEEDBACK, 0, payload))
+    assert msg == P.FeedbackMsg(t_us, ack, tuple(v / 1e6 for v in ints[:n]), tuple(v / 1e6 for v in ints[n:]),
+                                flags, faults)
