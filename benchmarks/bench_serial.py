@@ -90,8 +90,9 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
     (sent + a running mean of the round trips), polling from then until ``poll_after_s`` after. With
     ``baud``, the echoing process waits as the emulator's UART model does: until the request's last byte
     would be in, then for the reply's byte time, sleeping with 1 us timer slack but awake for the last
-    ``Emulator.spin_s``, and listening awake for ``Emulator.listen_s`` after it replies; so the ratio of this echo to its wire limit is the machine's floor for the
-    lockstep figures. With ``period``, the client paces its round trips with :class:`planner.robot.Pacer`
+    ``Emulator.spin_s``, and listening awake for ``Emulator.listen_s`` after it replies (once it has given up
+    its core for a moment, as the emulator does); so the ratio of this echo to its wire limit is the machine's
+    floor for the lockstep figures. With ``period``, the client paces its round trips with :class:`planner.robot.Pacer`
     (as SerialRobot does) and the overruns are returned too."""
     master, slave = os.openpty()
     tty.setraw(slave)
@@ -120,6 +121,7 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
                     pass
             os.write(master, reply)
             if baud:
+                os.sched_yield()  # as the emulator does before it listens (PtyServer._listen_after_reply)
                 listen_until = time.monotonic() + listen
 
     echo = multiprocessing.get_context("fork").Process(target=server, daemon=True)

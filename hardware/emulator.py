@@ -507,4 +507,4 @@ class Emulator(PtyServer):
                 waiting = len(self._tx_queue)
                 self._flush_tx(now)
                 if listen and len(self._tx_queue) < waiting:
-                    listen_until = time.monotonic() + listen
+                    listen_until = self._listen_after_reply()

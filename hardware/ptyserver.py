@@ -16,6 +16,7 @@ import threading
 import time
 
 _PR_SET_TIMERSLACK = 29
+_sched_yield = getattr(os, "sched_yield", lambda: None)  # not on Windows
 
 
 def fine_timer_slack() -> None:
@@ -45,6 +46,15 @@ class PtyServer:
     #: throughout).
     spin_s = 2e-4
     listen_s = 1e-3
+
+    def _listen_after_reply(self) -> float:
+        """Until when (time.monotonic) to listen awake after a reply went out: ``listen_s`` from now, once
+        this thread has given up its core for a moment (``os.sched_yield``). The pty hands the reply to the
+        reader from a kernel worker on the writer's core; while this thread spun straight on, the worker
+        waited up to a scheduler tick (1 ms) for 2 % of the replies at 1 Mbaud, 19 us a round trip on
+        average (``benchmarks/bench_serial.py``)."""
+        _sched_yield()
+        return time.monotonic() + self.listen_s
 
     def _awake_until(self, due) -> None:
         """Wait, awake, until ``due`` (time.monotonic) if it is within ``spin_s`` (the lock free meanwhile)."""

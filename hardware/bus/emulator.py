@@ -454,4 +454,4 @@ class BusEmulator(PtyServer):
                 waiting = len(self._tx)
                 self._flush(time.monotonic())
                 if listen and len(self._tx) < waiting:
-                    listen_until = time.monotonic() + listen
+                    listen_until = self._listen_after_reply()
