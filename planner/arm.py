@@ -69,11 +69,11 @@ class ArmModel:
 
     @functools.cached_property
     def limit_lists(self) -> tuple:
-        """``(lows, highs)``, each a list of Python floats, one a joint: :attr:`limits_with_tolerance` for a
+        """``(lows, highs)``, each a tuple of Python floats, one a joint: :attr:`limits_with_tolerance` for a
         check of one setpoint (``map(operator.le, lows, q)``), where numpy's per-call cost on six numbers is
-        larger than the comparisons. Not to be changed."""
+        larger than the comparisons."""
         lo, hi = self.limits_with_tolerance
-        return lo.tolist(), hi.tolist()
+        return tuple(lo.tolist()), tuple(hi.tolist())
 
     def within_limits(self, q, tol: float = 1e-9) -> np.ndarray:
         """Boolean mask over the leading axes of ``q`` (``(..., 6)``): inside position limits."""
