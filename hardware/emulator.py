@@ -506,5 +506,6 @@ class Emulator(PtyServer):
                     self._send(self._heartbeat(now), now)
                 waiting = len(self._tx_queue)
                 self._flush_tx(now)
-                if listen and len(self._tx_queue) < waiting:
-                    listen_until = self._listen_after_reply()
+                replied = listen and len(self._tx_queue) < waiting
+            if replied:  # (the lock free: the yield may hand the core over for a moment)
+                listen_until = self._listen_after_reply()

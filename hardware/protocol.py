@@ -469,6 +469,8 @@ def encode_setpoint(q, suction: bool, seq: int) -> bytes:
     """Bytes of one SETPOINT frame, ``encode_message(Setpoint(tuple(q), suction), seq)``, packed in one go
     (header and payload in one struct, no message object): the host sends one every control tick, and at
     1 Mbaud its time from a FEEDBACK to the next SETPOINT is part of the round trip."""
+    if not hasattr(q, "__len__"):
+        raise CodecError(f"SETPOINT.q: expected a sequence of joint angles, got {q!r}")
     u = _rad_to_urad(q, "SETPOINT.q")
     n = len(u)
     if 4 * n + 1 > MAX_PAYLOAD:

@@ -453,5 +453,6 @@ class BusEmulator(PtyServer):
                             return
                 waiting = len(self._tx)
                 self._flush(time.monotonic())
-                if listen and len(self._tx) < waiting:
-                    listen_until = self._listen_after_reply()
+                replied = listen and len(self._tx) < waiting
+            if replied:  # (the lock free: the yield may hand the core over for a moment)
+                listen_until = self._listen_after_reply()

@@ -200,6 +200,9 @@ def test_the_setpoint_encoder_refuses_what_the_general_one_refuses():
         P.encode_setpoint([3000.0], False, 0)
     with pytest.raises(CodecError, match=r"payload is 241 bytes, the maximum is 240"):
         P.encode_setpoint([0.0] * 60, False, 0)
+    for not_a_sequence in (None, 0.3, (v for v in (0.1, 0.2))):
+        with pytest.raises(CodecError, match="SETPOINT.q: expected a sequence of joint angles"):
+            P.encode_message(P.Setpoint(not_a_sequence, False), 0)
 
 
 def _parsed(chunks):
