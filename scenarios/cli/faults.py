@@ -56,8 +56,9 @@ def register(sub) -> None:
                                    "earlier run, a servo error) and clear them with CLEAR_FAULT, after a "
                                    "confirmation: the firmware then accepts a new run. Torque is not switched on "
                                    "and nothing moves.\n\nExit 0 when no fault is left latched; 1 when one is "
-                                   "(not confirmed, or its cause is still there) or the port cannot be opened or "
-                                   "does not answer (a robot fault, as in rig run); 2 for bad arguments.")
+                                   "(not confirmed, or its cause is still there) or the firmware does not answer "
+                                   "(a robot fault, as in rig run); 2 for bad arguments and for a port that cannot "
+                                   "be opened or that another process holds.")
     p.add_argument("--port", required=True, help="pyserial URL of the arm: /dev/ttyUSB0, a pty path, socket://h:p")
     p.add_argument("--baud", type=positive_baud, default=1_000_000, help="line rate (default %(default)s)")
     p.add_argument("--yes", action="store_true", help="clear without asking (the arm was checked)")

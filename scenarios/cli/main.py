@@ -4,7 +4,8 @@ Exit codes: 0 when everything asked for holds, 1 when an expectation, a
 gate check or a tolerance fails, a plan breaks a limit, or a run stops on a
 robot fault, 2 for bad input (a malformed scenario or log, an impossible plan,
 a bad argument) and for what the operating system refuses (a permission, a
-full disk, a missing display), 3 for a bug of the rig (an unexpected
+full disk, a missing display, a port that cannot be opened or is held by
+another process: :data:`PORT_REFUSED`), 3 for a bug of the rig (an unexpected
 exception: its traceback is printed). Every error but a bug is one ``rig:``
 line; ``--debug`` adds the traceback.
 """
@@ -25,7 +26,8 @@ must hold; `rig list` shows the shipped ones.
 
 exit codes: 0 all expectations hold, 1 something failed (an expectation, a
 limit, a robot fault), 2 bad input or an error of the system (permissions, disk
-full, no display), 3 a bug of the rig (the traceback is printed).
+full, no display, a port that will not open or is in use), 3 a bug of the rig
+(the traceback is printed).
 """
 
 EPILOG = """\
@@ -39,6 +41,11 @@ examples:
   rig emulate --ideal                     a firmware emulator on a pty
   rig clear-faults --port /dev/ttyUSB0    clear a latched watchdog trip, after checking the arm
 """
+
+
+#: The robot-fault kinds that are the system refusing a port before anything moved (a missing device, a bad
+#: URL, another process holding the lock): exit 2 with the setup errors, not 1 with the runs that failed.
+PORT_REFUSED = frozenset({"port_unavailable", "port_busy"})
 
 
 def _bad_input_types():
@@ -117,6 +124,8 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or 0)
     except fault as e:
+        if getattr(e, "kind", None) in PORT_REFUSED:
+            return _report(f"error: {e}", EXIT_BAD_INPUT, debug)
         return _report(f"robot fault: {e}", EXIT_FAIL, debug)
     except LimitError as e:  # a plan that breaks a limit fails, as in `rig plan` and `rig check`
         return _report(f"limit broken: {e}", EXIT_FAIL, debug)

@@ -100,3 +100,23 @@ def test_a_link_fault_mid_run_exits_1_keeps_the_log_and_the_suction(tmp_path, fl
     assert log.meta["fault"]["kind"] == kind
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["passed"] is False and summary["fault"]
+
+
+@pytest.mark.parametrize("backend", ["serial", "dynamixel"])
+def test_a_port_that_will_not_open_or_is_held_exits_2_in_one_line_before_anything_moves(tmp_path, backend):
+    """A missing device and a port another process holds are setup errors (exit 2, `rig: error:`), not a run
+    that failed (exit 1, `robot fault`), so a CI job tells a rig that was never reached from a bad
+    trajectory; the lock holder's run is left alone."""
+    from hardware import SerialRobot
+
+    missing = tmp_path / "ttyUSB9"
+    r = rig("run", "seed_fixed", "--backend", backend, "--port", missing, "--out", tmp_path / "a", "--quiet")
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("rig: error: ") and str(missing) in r.stderr
+    assert "Traceback" not in r.stderr
+    with emulated("--kinematic") as port:
+        with SerialRobot(port, pace=False) as holder:  # holds the exclusive lock, as a running `rig run` does
+            r = rig("run", "seed_fixed", "--backend", backend, "--port", port, "--out", tmp_path / "b", "--quiet")
+            assert r.returncode == 2, r.stdout + r.stderr
+            assert r.stderr.startswith("rig: error: ") and "the port is in use" in r.stderr
+            assert holder.connected  # the other run's link is untouched
