@@ -167,6 +167,7 @@ def test_clear_faults_asks_then_clears_and_the_next_run_connects(emulators, caps
 
 
 def test_clear_faults_on_a_port_that_is_not_there(capsys):
-    assert main(["clear-faults", "--port", "/dev/rig-no-such-port"]) == 1
+    """The system refuses the port: a setup error (exit 2), not a fault of the arm (exit 1)."""
+    assert main(["clear-faults", "--port", "/dev/rig-no-such-port"]) == 2
     err = capsys.readouterr().err
-    assert "Traceback" not in err and err.startswith("rig: robot fault:") and "/dev/rig-no-such-port" in err
+    assert "Traceback" not in err and err.startswith("rig: error:") and "/dev/rig-no-such-port" in err
