@@ -193,6 +193,23 @@ def seek_sync(buf: bytearray, sync: bytes) -> tuple[int, bool]:
     return i, True
 
 
+def _frame_at(buf, start: int):
+    """The candidate frame at ``start`` of ``buf`` (a sync found there): a :class:`Frame`, ``"short"`` (more
+    bytes needed), ``"badlen"`` (a length over :data:`MAX_PAYLOAD`) or ``"bad"`` (its CRC fails)."""
+    if len(buf) - start < HEADER_SIZE:
+        return "short"
+    length = buf[start + 5] | (buf[start + 6] << 8)
+    if length > MAX_PAYLOAD:
+        return "badlen"
+    end = start + OVERHEAD + length
+    if len(buf) < end:
+        return "short"
+    body = bytes(buf[start + 2:end - 2])
+    if binascii.crc_hqx(body, 0xFFFF) != (buf[end - 2] | (buf[end - 1] << 8)):
+        return "bad"
+    return Frame(body[0], body[1], body[2], body[5:])
+
+
 class FrameParser:
     """Streaming frame parser over arbitrary byte chunks.
 
@@ -231,20 +248,8 @@ class FrameParser:
                 "bytes_skipped": self.bytes_skipped, "gaps": self.gaps, "gap_events": self.gap_events}
 
     def _check(self, start: int):
-        """Candidate at ``start`` (sync found there): a Frame, 'short', or 'bad'."""
-        buf = self._buf
-        if len(buf) - start < HEADER_SIZE:
-            return "short"
-        length = buf[start + 5] | (buf[start + 6] << 8)
-        if length > MAX_PAYLOAD:
-            return "badlen"
-        end = start + OVERHEAD + length
-        if len(buf) < end:
-            return "short"
-        body = bytes(buf[start + 2:end - 2])
-        if binascii.crc_hqx(body, 0xFFFF) != (buf[end - 2] | (buf[end - 1] << 8)):
-            return "bad"
-        return Frame(body[0], body[1], body[2], body[5:])
+        """Candidate at ``start`` of the buffer (sync found there): see :func:`_frame_at`."""
+        return _frame_at(self._buf, start)
 
     def _emit(self, frame: Frame, out: list) -> None:
         if self.last_seq is not None:
@@ -257,13 +262,13 @@ class FrameParser:
         out.append(frame)
 
     def feed(self, chunk) -> list:
-        if not self._buf and type(chunk) is bytes and chunk.startswith(SYNC) and len(chunk) >= OVERHEAD:
-            # one whole, valid frame and nothing else (a reply read as it came): what the loop below finds
-            length = chunk[5] | (chunk[6] << 8)
-            if len(chunk) == OVERHEAD + length and length <= MAX_PAYLOAD and \
-                    binascii.crc_hqx(chunk[2:-2], 0xFFFF) == (chunk[-2] | (chunk[-1] << 8)):
+        if not self._buf and type(chunk) is bytes and chunk.startswith(SYNC):
+            # one whole, valid frame and nothing else (a reply read as it came): what the loop below finds,
+            # without copying it into the buffer and out again
+            res = _frame_at(chunk, 0)
+            if type(res) is Frame and res.size == len(chunk):
                 out: list = []
-                self._emit(Frame(chunk[2], chunk[3], chunk[4], chunk[HEADER_SIZE:-2]), out)
+                self._emit(res, out)
                 return out
         self._buf += chunk
         buf = self._buf

@@ -248,8 +248,7 @@ def _check_no_step_axis(sweep: Sweep, f: _File) -> None:
 
     for a in sweep.axes:
         if a.target == "timing.physics_step":
-            by = "the base scenario's [timing] accuracy" if sweep.accuracy is None else \
-                "--accuracy" if sweep.accuracy_source == "--accuracy" else "the sweep's accuracy key"
+            by = "the base scenario's [timing] accuracy" if sweep.accuracy is None else sweep.accuracy_by
             raise f.error(a.section, a.key, f"every run is in the twin's fast mode ({by}), which sets the physics "
                                             f"step itself ({FAST_PHYSICS_STEP * 1000:g} ms; 1 ms for the ideal "
                                             "control): each value would make the same run; drop the axis, or "
@@ -262,9 +261,8 @@ def _check_accuracy_axis(sweep: Sweep, f: _File) -> None:
         return
     for a in sweep.axes:
         if a.target == ACCURACY_KEY:
-            by = "--accuracy" if sweep.accuracy_source == "--accuracy" else "the sweep's accuracy key"
-            raise f.error(a.section, a.key, f"sweeps the twin's accuracy, which {by} sets for every run "
-                                            f"({sweep.accuracy!r}): drop one of them")
+            raise f.error(a.section, a.key, f"sweeps the twin's accuracy, which {sweep.accuracy_by} sets for "
+                                            f"every run ({sweep.accuracy!r}): drop one of them")
 
 
 def count_runs(axes: list[Axis], n_random: int) -> int:

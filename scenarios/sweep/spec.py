@@ -117,6 +117,11 @@ class Sweep:
     mode: str | None = None
 
     @property
+    def accuracy_by(self) -> str:
+        """What set :attr:`accuracy`, as an error names it: the flag or the sweep file's key."""
+        return "--accuracy" if self.accuracy_source == "--accuracy" else "the sweep's accuracy key"
+
+    @property
     def on(self) -> str:
         """What the runs run on, as the progress line, the summary and the plots name it: ``twin (fast mode)``."""
         return runs_on(self.backend, self.mode)
