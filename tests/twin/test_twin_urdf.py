@@ -7,7 +7,7 @@ import pytest
 
 from planner import DEFAULT_ARM, fk
 from twin import TwinRobot, load_profile
-from twin.fastfk import FastFK
+from twin.fastfk import FastFK, chained
 from twin.urdf import CUP_LINK, arm_urdf, joint_origins
 
 
@@ -62,6 +62,27 @@ def test_fast_fk_agrees_with_planner_fk():
     for q in rng.uniform(-np.pi, np.pi, size=(200, 6)):
         T = fk(q)
         assert np.allclose(f(q.tolist()), [*T[:3, 3], *T[:3, 2]], atol=1e-12)
+
+
+#: DH tables whose exact zeros and ones fall elsewhere than the default arm's: every a, d and offset set, and
+#: alphas of 0, pi and a general angle, so the terms the straight-line source leaves out are others.
+OTHER_DH = (
+    {"a": np.array([0.03, 0.2, 0.15, 0.01, 0.02, 0.005]), "d": np.array([0.2, 0.01, -0.02, 0.1, 0.05, 0.07]),
+     "alpha": np.array([0.3, np.pi, 0.0, -np.pi / 2, 1.1, -0.4]), "offset": np.array([0.1, -0.2, 0.3, 0, 0.5, -0.6])},
+    {"a": np.zeros(6), "d": np.zeros(6), "alpha": np.zeros(6), "offset": np.zeros(6)},
+)
+
+
+@pytest.mark.parametrize("change", [{}, *OTHER_DH], ids=["default", "general", "all zero"])
+def test_fast_fk_is_the_chained_transforms_bit_for_bit(change):
+    """The straight-line FK leaves out only exact zeros and ones, so it is the loop's result to the last bit
+    (a term dropped that was not an exact zero, or a product taken in another order, shows here)."""
+    arm = dataclasses.replace(DEFAULT_ARM, **change)
+    f = FastFK(arm)
+    for q in np.random.default_rng(4).uniform(-np.pi, np.pi, size=(2000, 6)).tolist():
+        assert f(q) == chained(arm, q)
+    T = fk(np.array(q), arm)
+    assert np.allclose(f(q), [*T[:3, 3], *T[:3, 2]], atol=1e-12)
 
 
 def test_two_twins_in_one_process_are_independent():
