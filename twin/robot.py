@@ -284,9 +284,10 @@ class TwinRobot(Robot):
             self._cmd = ql
         self._cmd_suction = bool(suction)
 
-    def _hang(self, k: int) -> float:
-        """How far (m) the seal point of carried block ``k`` is below the commanded suction point."""
-        pos, orn = p.getBasePositionAndOrientation(self.bodies.blocks[k], physicsClientId=self.cid)
+    def _hang(self, pose) -> float:
+        """How far (m) the seal point of the carried block, at ``pose`` (position, quaternion), is below the
+        commanded suction point."""
+        pos, orn = pose
         R = p.getMatrixFromQuaternion(orn)
         g = self.cup.grip_point
         z = pos[2] + R[6] * g[0] + R[7] * g[1] + R[8] * g[2]
@@ -350,20 +351,25 @@ class TwinRobot(Robot):
             if not (abs(v) < QD_BLOWUP):
                 raise TwinFault(f"twin: physics blew up at t={self.t:.3f} s (joint speeds {qd}); lower "
                                 "physics_step or the servo gains", kind="physics")
-        extra = self._probe_cup(q)
+        cid = self.cid
+        # every block's pose, read once: nothing moves until the next step (the grip and the bellows move
+        # constraints, not bodies)
+        poses = [p.getBasePositionAndOrientation(b, physicsClientId=cid) for b in self.bodies.blocks]
+        extra = self._probe_cup(q, poses)
         carried = self.cup.gripped
         for k, b in enumerate(self.bodies.blocks):
-            self._probe_block(k, b, carried == k, extra)
+            self._probe_block(k, b, poses[k][0], carried == k, extra)
         if carried is not None:  # the bellows follow a block that friction holds (see SuctionCup.follow)
             sup, _, bb, _, _ = self._flags[carried]
-            self.cup.follow(bool(sup or bb), self._cup_pos, self._cup_R, self.control_period)
+            self.cup.follow(bool(sup or bb), self._cup_pos, self._cup_R, self.control_period, poses[carried])
         # a block that touches nothing but the cup hangs in free air: how low it hangs is carried sag
-        self._rest_cand = (carried, self._hang(carried)) \
+        self._rest_cand = (carried, self._hang(poses[carried])) \
             if carried is not None and not any(self._flags[carried]) else None
         self._push_feedback(q, qd, carried, extra)
 
-    def _probe_cup(self, q) -> dict:
-        """Update the suction cup and the cup-error statistics; the tick's extra probes of the cup and servos."""
+    def _probe_cup(self, q, poses) -> dict:
+        """Update the suction cup (the blocks at ``poses``) and the cup-error statistics; the tick's extra probes
+        of the cup and servos."""
         ls = p.getLinkState(self.arm_id, CUP_LINK, computeForwardKinematics=1, physicsClientId=self.cid)
         cx, cy, cz = ls[4]
         Rm = p.getMatrixFromQuaternion(ls[5])  # row-major 3x3
@@ -373,7 +379,7 @@ class TwinRobot(Robot):
         cup = self.cup
         if self._cmd_suction or cup.vacuum or cup.commanded:
             self._cup_pos, self._cup_R = np.array((cx, cy, cz)), np.array(Rm).reshape(3, 3)
-            cup.update(t, self._cmd_suction, self._cup_pos, self._cup_R)
+            cup.update(t, self._cmd_suction, self._cup_pos, self._cup_R, poses)
         err, sag, tilt = self._cup_error(cx, cy, cz, Rm)
         if self._prev_gripped is not None and cup.gripped is None and self.events[-1]["kind"] == "release":
             self._release_sag[self._prev_gripped] = sag  # where the cup was when it let go
@@ -408,10 +414,10 @@ class TwinRobot(Robot):
                 self._sag_steady_max = sag
         return err, sag, tilt
 
-    def _probe_block(self, k: int, b: int, is_carried: bool, extra: dict) -> None:
-        """Block ``k`` (body ``b``): its contacts, drag and knock tracking, and its extra probes."""
+    def _probe_block(self, k: int, b: int, pos, is_carried: bool, extra: dict) -> None:
+        """Block ``k`` (body ``b``, its centre at ``pos``): its contacts, drag and knock tracking, and its extra
+        probes."""
         t = self.t
-        pos = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)[0]
         px, py, pz = pos
         last = self._last_pos[k]
         before = self._flags[k]

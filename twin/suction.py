@@ -113,7 +113,9 @@ class SuctionCup:
         self.grip_time = {}
 
     # -- per tick --------------------------------------------------------------------------
-    def update(self, t: float, cmd: bool, cup_pos, cup_R) -> None:
+    def update(self, t: float, cmd: bool, cup_pos, cup_R, poses) -> None:
+        """The vacuum after its delays, then a grip or the tear check; ``poses``: every block's (position,
+        quaternion) this tick."""
         if cmd != self.commanded:
             self.commanded, self._cmd_since = cmd, t
         if cmd != self.vacuum:
@@ -133,9 +135,9 @@ class SuctionCup:
         if not self.vacuum:
             return
         if self.gripped is None:
-            self._try_grip(t, cup_pos, cup_R)
+            self._try_grip(t, cup_pos, cup_R, poses)
         else:
-            self._check_tear(t, cup_pos, cup_R)
+            self._check_tear(t, cup_pos, cup_R, poses[self.gripped][0])
 
     def vacuum_on_over_nothing(self, t, cup_pos) -> None:
         """Log (once per suction-on period) that the cup has nothing under it."""
@@ -143,7 +145,7 @@ class SuctionCup:
                  f"suction on at cup point {np.round(np.asarray(cup_pos) * 1000, 1).tolist()} mm: no block face "
                  f"within {self.p.capture_distance_mm} mm and {self.p.capture_angle_deg} deg")
 
-    def _try_grip(self, t, cup_pos, cup_R):
+    def _try_grip(self, t, cup_pos, cup_R, poses):
         zc = cup_R[:, 2]
         best = None
         for k, b in enumerate(self.blocks):
@@ -160,12 +162,12 @@ class SuctionCup:
                 self._empty_logged = True
                 self.vacuum_on_over_nothing(t, cup_pos)
             return None
-        self._grip(t, best[0], cup_pos, cup_R, max(best[1], 0.0))
+        self._grip(t, best[0], cup_pos, cup_R, poses[best[0]], max(best[1], 0.0))
         return best[0]
 
-    def _grip(self, t, k, cup_pos, cup_R, gap=0.0):
+    def _grip(self, t, k, cup_pos, cup_R, pose, gap=0.0):
         b = self.blocks[k]
-        pos, orn = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
+        pos, orn = pose
         T_cup = np.eye(4)
         T_cup[:3, :3], T_cup[:3, 3] = cup_R, cup_pos
         T_blk = np.eye(4)
@@ -204,7 +206,7 @@ class SuctionCup:
         self.grip_time[k] = t
         self.log(t, "grip", k, f"gripped block{k + 1}, cup {off:.1f} mm off the face centre")
 
-    def follow(self, touching: bool, cup_pos, cup_R, dt: float) -> None:
+    def follow(self, touching: bool, cup_pos, cup_R, dt: float, pose) -> None:
         """The bellows, once a tick while a block is gripped.
 
         A real cup's bellows give: while the gripped block touches a surface
@@ -219,14 +221,13 @@ class SuctionCup:
 
         The fixed constraint is moved, not loosened: its frame on the block is
         put where the held block is, so it pulls the block to where friction
-        holds it (and not to the rigid seat).
+        holds it (and not to the rigid seat). ``pose``: the gripped block's (position, quaternion).
         """
         if self.gripped is None or self.play <= 0.0:
             return
-        b = self.blocks[self.gripped]
         if touching:
             self._recentred = False
-            pos, orn = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
+            pos, orn = pose
             seat = cup_pos + cup_R @ self._target  # where the rigid seal would put the block's centre
             if self._held_at is None:  # friction holds the block where, and as, this contact began
                 self._held_at, self._held_R = np.asarray(pos, float), _mat(orn)
@@ -254,9 +255,7 @@ class SuctionCup:
                            jointChildFrameOrientation=_quat_of(R_child), maxForce=self.p.hold_force,
                            physicsClientId=self.cid)
 
-    def _check_tear(self, t, cup_pos, cup_R):
-        b = self.blocks[self.gripped]
-        pos, _ = p.getBasePositionAndOrientation(b, physicsClientId=self.cid)
+    def _check_tear(self, t, cup_pos, cup_R, pos):
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = cup_R.tolist()
         v0, v1, v2 = pos[0] - float(cup_pos[0]), pos[1] - float(cup_pos[1]), pos[2] - float(cup_pos[2])
         x = (r00 * v0 + r10 * v1 + r20 * v2, r01 * v0 + r11 * v1 + r21 * v2, r02 * v0 + r12 * v1 + r22 * v2)
