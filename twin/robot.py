@@ -23,6 +23,7 @@ from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from planner.errors import InputError
 from planner.robot import Feedback, Robot, check_setpoint
 
+from . import native
 from .accuracy import (ACCURACY, FAST_MASS_REUSE_RAD, FAST_PHYSICS_STEP, FULL_PHYSICS_STEP, STATED_WITH_FAST,
                        fast_physics_step, servo_lead)
 from .bodies import build_scene
@@ -78,8 +79,11 @@ class TwinRobot(Robot):
 
     def __init__(self, profile="nominal", scene: SceneDescription | None = None, arm: ArmModel = DEFAULT_ARM,
                  *, physics_step: float | None = None, control_period: float = 0.01, q0=None, gui: bool = False,
-                 check_rates: bool = True, rate_tolerance: float = 0.02, accuracy: str = "full"):
+                 check_rates: bool = True, rate_tolerance: float = 0.02, accuracy: str = "full",
+                 servo_engine: str | None = None):
         self.profile: ArmProfile = load_profile(profile)
+        self.servo_engine, self._engine_asked = native.engine_for(servo_engine)
+        self._native, self._native_why = None, "the twin is not connected"  # connect() decides
         if accuracy not in ACCURACY:
             raise ConfigError(f"TwinRobot(accuracy): expected one of {list(ACCURACY)}, got {accuracy!r}",
                               key="accuracy")
@@ -198,6 +202,22 @@ class TwinRobot(Robot):
                                     mass=self._mass if self._implicit else None,
                                     lead=servo_lead(self.physics_step) if self._implicit else 0.0)
         self._mode = p.POSITION_CONTROL if self._servo.position_control else p.TORQUE_CONTROL
+        self._native = None
+        self._native_why = self._engine_asked
+        if self.servo_engine != "python":
+            self._native_why = native.unavailable(sm, gui=self.gui, control_period=self.control_period,
+                                                  substeps=self.substeps, physics_step=self.physics_step)
+            if self._native_why is None:
+                try:
+                    self._native = native.NativeServo(
+                        self.cid, self.arm_id, sm, control_period=self.control_period, substeps=self.substeps,
+                        physics_step=self.physics_step, implicit=self._implicit,
+                        lead=servo_lead(self.physics_step) if self._implicit else 0.0)
+                except native.NativeUnavailable as e:
+                    self._native_why = e.detail
+            if self._native is None and self.servo_engine == "native":
+                raise native.NativeUnavailable(f"{self._engine_asked}: {self._native_why}",
+                                               key="servo_engine")
         self._nosat = [0] * N_JOINTS
         self.t = 0.0
         self.ticks = 0
@@ -306,10 +326,13 @@ class TwinRobot(Robot):
 
     def wait_tick(self) -> None:
         self.require_connected()
-        st, self._tau, sat = self._servo(self.substeps, self._st, self._cmd, p.getJointStates,
-                                         p.setJointMotorControlArray, p.stepSimulation, self.arm_id,
-                                         self._jidx, self._mode, self.cid)
-        self._st = st
+        if self._native is not None:  # the servo in the engine: one call steps the tick
+            self._tau, sat = self._native.tick(self._cmd, self._mass(self._st) if self._implicit else None)
+            self._st = p.getJointStates(self.arm_id, self._jidx, physicsClientId=self.cid)
+        else:
+            self._st, self._tau, sat = self._servo(self.substeps, self._st, self._cmd, p.getJointStates,
+                                                   p.setJointMotorControlArray, p.stepSimulation, self.arm_id,
+                                                   self._jidx, self._mode, self.cid)
         self._sat = [(sat >> j) & 1 for j in range(N_JOINTS)] if sat else self._nosat
         self.steps += self.substeps
         self.ticks += 1
@@ -332,6 +355,8 @@ class TwinRobot(Robot):
         pr = self.profile
         return {"backend": self.name, "control_period": self.control_period, "physics_step": self.physics_step,
                 "accuracy": self.accuracy,
+                "servo_engine": "python" if self._native is None else "native",
+                **({} if self._native is not None else {"servo_engine_why_python": self._native_why}),
                 "profile": pr.name, "profile_source": pr.source, "profile_values": pr.to_dict(),
                 "scene": {k: v for k, v in vars(self.scene).items()}, "arm": self.arm.name,
                 "pybullet_api_version": p.getAPIVersion(), "numpy": np.__version__}

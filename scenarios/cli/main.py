@@ -40,6 +40,12 @@ examples:
   rig sweep joint_torque_sag --workers 2  where weak motors start to fail
   rig emulate --ideal                     a firmware emulator on a pty
   rig clear-faults --port /dev/ttyUSB0    clear a latched watchdog trip, after checking the arm
+
+environment:
+  ARM_TWIN_SERVO=auto|native|python       where the twin's servo runs: in the engine, built on first
+                                          use with $CXX (default c++; auto: where it can), or in
+                                          Python; the run is the same (docs/twin.md)
+  ARM_TWIN_CACHE=DIR                      where the built servo is kept (default ~/.cache/arm-twin-rig)
 """
 
 

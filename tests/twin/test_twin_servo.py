@@ -81,12 +81,17 @@ def test_deadband_adds_to_the_steady_error():
     assert errs[1] - errs[0] == pytest.approx(1.0, abs=0.1)
 
 
-def test_physics_step_and_control_tick_are_separate():
-    with TwinRobot("nominal", physics_step=0.002, control_period=0.02) as tw:
+@pytest.mark.parametrize("engine", ["python", None])
+def test_physics_step_and_control_tick_are_separate(engine):
+    """The engine steps the physics step: one stepSimulation a step (the Python servo), or the tick in one call
+    split into its physics steps (the servo in the engine, by default)."""
+    with TwinRobot("nominal", physics_step=0.002, control_period=0.02, servo_engine=engine) as tw:
         assert tw.substeps == 10
         hold(tw, np.zeros(6), 0.2)
         assert tw.steps == 100 and tw.ticks == 10 and tw.read_feedback().time == pytest.approx(0.2)
-        assert p.getPhysicsEngineParameters(physicsClientId=tw.cid)["fixedTimeStep"] == pytest.approx(0.002)
+        params = p.getPhysicsEngineParameters(physicsClientId=tw.cid)
+        assert params["fixedTimeStep"] / max(params["numSubSteps"], 1) == pytest.approx(0.002)
+        assert params["numSubSteps"] == (0 if tw.metadata()["servo_engine"] == "python" else 10)
     with pytest.raises(ConfigError, match="whole number of physics steps"):
         TwinRobot("nominal", physics_step=0.003, control_period=0.01)
 

@@ -1,0 +1,276 @@
+"""The servo in the engine: ``twin/servo_plugin.cpp``, built on first use and run by PyBullet before every physics step.
+
+The Python servo (:func:`twin.servo.compile_servo`) costs a Python call
+into PyBullet to read the joints, one to set the torques and one to step,
+on every physics step. The plugin computes the same formula in PyBullet's
+pre-tick callback, so one ``stepSimulation`` call runs a whole control tick
+(PyBullet's time step is the control period, ``numSubSteps`` the physics
+steps in it, each still the twin's physics step). It gives the Python
+servo's torques to the last bit, and so the same run
+(``tests/twin/test_native.py``).
+
+It covers the ``motor`` and ``pd_clip`` models with deadband and
+friction, at either accuracy (the fast mode's implicit step too), in DIRECT
+mode. The twin runs the Python servo where it does not: the ``ideal``
+control, backlash, the GUI, a control period that PyBullet cannot split
+into exactly its physics steps, and a machine with no C++ compiler (see
+:func:`unavailable`). Either way the run is the same; the metadata's
+``servo_engine`` says which ran.
+
+The plugin is compiled once per source, PyBullet build and compiler, with
+``$CXX`` (default ``c++``), into ``$ARM_TWIN_CACHE`` (default
+``~/.cache/arm-twin-rig``), and linked against PyBullet's own module, whose
+C API it calls; it needs no Bullet sources. ``ARM_TWIN_SERVO=python`` turns
+it off.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+
+from .bullet import p
+from .errors import ConfigError, TwinFault
+
+#: The plugin's source, shipped with the package.
+SOURCE = Path(__file__).with_name("servo_plugin.cpp")
+#: PyBullet looks up ``initPlugin`` + this, ``executePluginCommand`` + this, ...
+POSTFIX = "_twinServo"
+#: The compiler's flags: no contraction into fused multiply-adds and no fast-math, so the arithmetic is Python's.
+FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-std=c++11", "-Wall")
+#: The servo models the plugin computes (twin/servo.py's, but "ideal").
+MODELS = {"motor": 0, "pd_clip": 1}
+#: What ``servo_engine`` may be: ``auto`` runs the plugin where it can (the default), ``python`` never, ``native``
+#: always (a ConfigError where it cannot).
+ENGINES = ("auto", "native", "python")
+#: The environment variable that picks the engine for every twin of the process (overridden by an explicit one).
+ENGINE_ENV = "ARM_TWIN_SERVO"
+
+N = 6
+#: Gains the plugin keeps per mass matrix (servo_plugin.cpp's NCACHE).
+NCACHE = 16
+_D6 = ctypes.c_double * N
+_I6 = ctypes.c_int * N
+
+
+class Slot(ctypes.Structure):
+    """``Slot`` of servo_plugin.cpp, field for field."""
+
+    _fields_ = [("in_use", ctypes.c_int), ("enabled", ctypes.c_int), ("arm", ctypes.c_int), ("model", ctypes.c_int),
+                ("torque_mode", ctypes.c_int), ("qidx", _I6), ("uidx", _I6),
+                ("g1", _D6), ("g2", _D6), ("S", _D6), ("B", _D6), ("visc", _D6), ("coul", _D6), ("db", _D6),
+                ("cmd", _D6), ("u", _D6), ("sat", ctypes.c_int), ("sub", ctypes.c_int), ("failed", ctypes.c_int),
+                ("inexact", ctypes.c_int), ("acc", _D6),
+                ("implicit", ctypes.c_int), ("first", ctypes.c_int), ("mass_new", ctypes.c_int),
+                ("gain_failed", ctypes.c_int), ("h", ctypes.c_double), ("lead", ctypes.c_double),
+                ("kband", _D6), ("kclip", _D6), ("M", ctypes.c_double * (N * N)), ("p", _D6), ("r", _D6),
+                ("ncache", ctypes.c_int), ("cnext", ctypes.c_int), ("ckey", _D6 * NCACHE),
+                ("cG", (ctypes.c_double * (N * N)) * NCACHE)]
+
+
+class NativeUnavailable(ConfigError):
+    """The plugin cannot be built or loaded here; ``detail`` says why (the compiler's own words included)."""
+
+
+_lock = threading.Lock()
+_lib: dict = {}      # path -> ctypes.CDLL
+_failed: dict = {}   # the plugin path a build failed to write -> the NativeUnavailable it raised
+
+
+def cache_dir() -> Path:
+    """Where the built plugin is kept: ``$ARM_TWIN_CACHE``, else ``$XDG_CACHE_HOME/arm-twin-rig``, else
+    ``~/.cache/arm-twin-rig``."""
+    if os.environ.get("ARM_TWIN_CACHE"):
+        return Path(os.environ["ARM_TWIN_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "arm-twin-rig"
+
+
+def _compiler() -> str:
+    return os.environ.get("CXX") or "c++"
+
+
+def _build_key(compiler: str) -> str:
+    """The plugin's identity: its source, the PyBullet module it links against (path, size, time) and the compiler."""
+    module = Path(p.__file__).resolve()
+    st = module.stat()
+    h = hashlib.sha256(SOURCE.read_bytes())
+    h.update(f"{module}\0{st.st_size}\0{st.st_mtime_ns}\0{p.getAPIVersion()}\0{compiler}\0{FLAGS}".encode())
+    return h.hexdigest()[:16]
+
+
+def build() -> Path:
+    """The plugin's path, compiled first if this source, PyBullet and compiler have not been built yet.
+
+    Raises :class:`NativeUnavailable` (naming the compiler, the command and its error output) when it cannot be
+    built; the failure is remembered for the process, so a sweep does not retry it on every run."""
+    compiler = _compiler()
+    out = cache_dir() / f"twin_servo_{_build_key(compiler)}.so"
+    if out.exists():
+        return out
+    if out in _failed:
+        raise _failed[out]
+    key = out
+    module = Path(p.__file__).resolve()
+    exe = shutil.which(compiler)
+    if exe is None:
+        err = NativeUnavailable(f"no C++ compiler {compiler!r} on PATH (set CXX to one, or install g++ or clang++)",
+                                key="servo_engine")
+        _failed[key] = err
+        raise err
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
+        os.close(fd)
+    except OSError as e:
+        err = NativeUnavailable(f"cannot write the built servo plugin into {out.parent}: {e.strerror}; set "
+                                "ARM_TWIN_CACHE to a writable folder", key="servo_engine")
+        _failed[key] = err
+        raise err from e
+    cmd = [exe, *FLAGS, f"-DTWIN_API_VERSION={p.getAPIVersion()}", str(SOURCE), "-o", tmp,
+           f"-L{module.parent}", f"-l:{module.name}", f"-Wl,-rpath,{module.parent}"]
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        r = None
+        why = str(e)
+    if r is None or r.returncode != 0:
+        os.unlink(tmp)
+        why = why if r is None else (r.stderr.strip() or f"exit {r.returncode}")
+        err = NativeUnavailable(f"building the servo plugin failed: {' '.join(cmd)}: {why}", key="servo_engine")
+        _failed[key] = err
+        raise err
+    os.replace(tmp, out)  # atomic: workers building at once each put a whole file there
+    return out
+
+
+def _open(path: Path):
+    """The plugin through ctypes: the file PyBullet loads, so the same handle and the same slots."""
+    with _lock:
+        lib = _lib.get(path)
+        if lib is None:
+            lib = ctypes.CDLL(str(path))
+            lib.slot_at.restype = ctypes.POINTER(Slot)
+            lib.slot_at.argtypes = [ctypes.c_int]
+            lib.servo_torques.restype = ctypes.c_int
+            lib.servo_torques.argtypes = [ctypes.POINTER(Slot), _D6, _D6, _D6, _D6, _D6]
+            if lib.slot_size() != ctypes.sizeof(Slot):
+                raise NativeUnavailable(f"{path}: the plugin's Slot is {lib.slot_size()} bytes, twin/native.py's "
+                                        f"{ctypes.sizeof(Slot)}: the two are out of step", key="servo_engine")
+            _lib[path] = lib
+        return lib
+
+
+def unavailable(servo: dict, *, gui: bool, control_period: float, substeps: int,
+                physics_step: float) -> str | None:
+    """Why the plugin cannot run this twin's servo (``servo``: the profile's ``servo_model()``), or None when it can.
+
+    Not for the ``ideal`` control, backlash or the GUI, and not where PyBullet
+    would not split one ``stepSimulation`` of ``control_period`` into exactly ``substeps`` steps of
+    ``physics_step``: it steps ``int(t / h)`` sub-steps of ``h = period / numSubSteps`` and keeps the rest of ``t``
+    for the next call, so ``h`` must be the physics step and ``period - substeps h`` exactly 0."""
+    if servo["model"] not in MODELS:
+        return f"the {servo['model']!r} control is PyBullet's position motor, not a servo formula"
+    if any(b > 0 for b in servo["backlash"]):
+        return "backlash (the gears' state) is the Python servo's only"
+    if gui:
+        return "the GUI steps on its own thread"
+    h = control_period / substeps
+    if h != physics_step or int(control_period / h) != substeps or control_period - substeps * h != 0.0:
+        return (f"PyBullet cannot split the {control_period} s control period into exactly {substeps} steps of "
+                f"{physics_step} s")
+    return None
+
+
+class NativeServo:
+    """The plugin running one twin's servo: ``NativeServo(cid, arm_id, servo)`` loads it into the client and sets
+    its constants and PyBullet's time step; ``tick(cmd)`` runs a control tick and returns ``(u, sat)``.
+    ``implicit``: the fast mode's step (:func:`twin.servo.implicit_torque`) at ``physics_step``, the position error
+    ``lead`` seconds ahead; ``tick`` then takes the arm's mass matrix too."""
+
+    def __init__(self, cid: int, arm_id: int, servo: dict, *, control_period: float, substeps: int,
+                 physics_step: float, implicit: bool = False, lead: float = 0.0):
+        from .servo import motor_constants
+
+        path = build()
+        lib = _open(path)
+        pid = p.loadPlugin(str(path), POSTFIX, physicsClientId=cid)
+        if pid < 0:
+            raise NativeUnavailable(f"PyBullet would not load the servo plugin {path} (every one of its slots "
+                                    "taken, or a PyBullet it was not built for)", key="servo_engine")
+        slot = p.executePluginCommand(pid, "slot", physicsClientId=cid)
+        sl = lib.slot_at(slot)
+        if not sl:
+            p.unloadPlugin(pid, physicsClientId=cid)
+            raise NativeUnavailable(f"the servo plugin {path} gave no slot (answered {slot})", key="servo_engine")
+        self.slot, self.pid, self.cid, self.substeps = sl.contents, pid, cid, substeps
+        self._ptr = sl
+        self._lib = lib
+        s = self.slot
+        info = [p.getJointInfo(arm_id, j, physicsClientId=cid) for j in range(N)]
+        s.arm, s.model, s.torque_mode = arm_id, MODELS[servo["model"]], p.TORQUE_CONTROL
+        s.qidx[:] = [i[3] for i in info]
+        s.uidx[:] = [i[4] for i in info]
+        if servo["model"] == "motor":
+            mc = motor_constants(servo["kp"], servo["kd"], servo["tau_max"], servo["tau_ref"], servo["supply"],
+                                 servo["no_load_speed"])
+            s.g1[:], s.g2[:], s.S[:], s.B[:] = mc["gp"], mc["gd"], mc["S"], mc["B"]
+        else:
+            s.g1[:], s.g2[:], s.S[:] = ([float(x) for x in servo[k]] for k in ("kp", "kd", "tau_max"))
+            s.B[:] = [0.0] * N
+        s.visc[:] = [float(x) for x in servo["viscous"]]
+        s.coul[:] = [float(x) for x in servo["coulomb"]]
+        s.db[:] = [float(x) for x in servo["deadband"]]
+        if servo["model"] == "motor":  # the slopes compile_servo writes in: S gd + B in the band, B with the duty clipped
+            s.kband[:] = [S * gd + B for S, gd, B in zip(mc["S"], mc["gd"], mc["B"])]
+            s.kclip[:] = mc["B"]
+        else:
+            s.kband[:] = [float(x) for x in servo["kd"]]
+        s.implicit, s.first, s.h, s.lead = int(implicit), 1, float(physics_step), float(lead)
+        self._M = None
+        p.setPhysicsEngineParameter(fixedTimeStep=control_period, numSubSteps=substeps, physicsClientId=cid)
+        s.enabled = 1
+
+    def tick(self, cmd, mass=None) -> tuple:
+        """Step one control tick with the servo on ``cmd`` (six angles): ``(u, sat)`` of its last step, its
+        saturation bits over the tick. ``mass``: the implicit step's mass matrix (36 numbers), the same object
+        while it holds (a new one clears the gains kept for the last)."""
+        s = self.slot
+        if mass is not self._M:
+            s.M[:] = mass
+            s.mass_new = 1
+            self._M = mass
+        s.cmd[:] = cmd
+        s.sat = 0
+        s.sub = 0
+        p.stepSimulation(physicsClientId=self.cid)
+        if s.sub != self.substeps or s.failed or s.gain_failed:
+            raise TwinFault(f"twin: the servo plugin ran {s.sub} of the tick's {self.substeps} physics steps "
+                            f"({s.failed} without the joints, {s.gain_failed} without the implicit step's gain); run "
+                            f"with {ENGINE_ENV}=python and report this", kind="physics")
+        return s.u[:], s.sat
+
+    def torques(self, cmd, q, v) -> tuple:
+        """The plugin's formula on given joint states (for tests): ``(tau, u, sat, k)``, ``k`` its slopes."""
+        s = self.slot
+        s.cmd[:] = cmd
+        tau, u, k = _D6(), _D6(), _D6()
+        sat = self._lib.servo_torques(self._ptr, _D6(*q), _D6(*v), tau, u, k)
+        return tau[:], u[:], sat, k[:]
+
+
+def engine_for(requested: str | None) -> tuple[str, str]:
+    """The engine asked for, and who asked: ``requested`` (``TwinRobot(servo_engine=...)``), else
+    ``$ARM_TWIN_SERVO``, else ``auto``; ConfigError if not one of :data:`ENGINES`."""
+    if requested is not None:
+        how, where = requested, "TwinRobot(servo_engine)"
+    else:
+        how, where = os.environ.get(ENGINE_ENV) or "auto", f"${ENGINE_ENV}"
+    if how not in ENGINES:
+        raise ConfigError(f"{where}: expected one of {list(ENGINES)}, got {how!r}", key="servo_engine")
+    return how, f"{where} = {how!r}"
