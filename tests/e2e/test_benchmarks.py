@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -67,9 +68,10 @@ def test_a_benchmark_that_fails_stops_the_run_with_its_output_and_writes_nothing
 
 
 def test_the_twin_benchmarks_raw_baseline_is_every_physics_step_of_the_twins_own_run():
-    """bench_twin's raw stepping is the twin's own stepSimulation calls, timed: all of them (none bypass the
-    timer, or raw would be part of the physics and twin / raw too high), with the reads and sets of every step,
-    and the timing changes nothing the twin does."""
+    """bench_twin's raw stepping is the Python servo's twin's own stepSimulation calls, timed: all of them (none
+    bypass the timer, or raw would be part of the physics and twin / raw too high), one a physics step, with the
+    reads and sets of every step; the timing changes nothing the twin does, and the default twin (the servo in
+    the engine) does the same."""
     import bench_twin
     from planner.task import build_plan, default_task
     from twin import TwinRobot
@@ -77,26 +79,29 @@ def test_the_twin_benchmarks_raw_baseline_is_every_physics_step_of_the_twins_own
     samples = build_plan(default_task()).sample(0.01)
     ticks = 500  # past the first grip (tick 300 of the plan)
     calls: dict = {}
-    lanes = {"timed": bench_twin.twin_lane("nominal", samples, spent=calls),
+    lanes = {"timed": bench_twin.twin_lane("nominal", samples, spent=calls, servo_engine="python"),
              "plain": bench_twin.twin_lane("nominal", samples), "still": bench_twin.still_lane("nominal", ticks)}
     spent = bench_twin.interleaved(lanes, ticks)  # a lane with fewer ticks would stop it (StopIteration)
     assert set(spent) == set(lanes)
     assert [calls[n][1] for n in bench_twin.PER_STEP] == [ticks * 10] * 3
     assert 0 < calls["stepSimulation"][0] < spent["timed"]
     assert bench_twin.twin_robot.p is bench_twin.p  # the timed view is gone once the lane has run
-    with TwinRobot("nominal") as plain, TwinRobot("nominal") as timed:
+    with TwinRobot("nominal", servo_engine="python") as plain, TwinRobot("nominal", servo_engine="python") as timed, \
+            TwinRobot("nominal") as default:
         view = bench_twin._timed_pybullet({})
         try:
             for k in range(ticks):
-                for tw in (plain, timed):
+                for tw in (plain, timed, default):
                     bench_twin.twin_robot.p = view if tw is timed else bench_twin.p
                     tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
                     tw.wait_tick()
         finally:
             bench_twin.twin_robot.p = bench_twin.p
-        assert timed.cup.gripped == plain.cup.gripped == 0
-        assert timed.read_feedback().q.tolist() == plain.read_feedback().q.tolist()
-        assert repr(timed.metrics()) == repr(plain.metrics())  # NaN where no block has been let go yet
+        assert timed.cup.gripped == plain.cup.gripped == default.cup.gripped == 0
+        assert timed.read_feedback().q.tolist() == plain.read_feedback().q.tolist() == default.read_feedback().q.tolist()
+        assert repr(timed.metrics()) == repr(plain.metrics()) == repr(default.metrics())  # NaN: no block let go yet
+        assert default.metadata()["servo_engine"] == ("native" if shutil.which(os.environ.get("CXX") or "c++")
+                                                      else "python")
 
 
 def test_the_serial_benchmarks_echo_cannot_beat_the_wire_and_leaves_no_process_behind():
