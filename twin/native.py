@@ -68,6 +68,7 @@ class Slot(ctypes.Structure):
                 ("inexact", ctypes.c_int), ("acc", _D6),
                 ("implicit", ctypes.c_int), ("first", ctypes.c_int), ("mass_new", ctypes.c_int),
                 ("gain_failed", ctypes.c_int), ("h", ctypes.c_double), ("lead", ctypes.c_double),
+                ("reuse", ctypes.c_double), ("have_mq", ctypes.c_int), ("mass_reads", ctypes.c_int), ("mq", _D6),
                 ("kband", _D6), ("kclip", _D6), ("M", ctypes.c_double * (N * N)), ("p", _D6), ("r", _D6),
                 ("ncache", ctypes.c_int), ("cnext", ctypes.c_int), ("ckey", _D6 * NCACHE),
                 ("cG", (ctypes.c_double * (N * N)) * NCACHE)]
@@ -191,10 +192,11 @@ class NativeServo:
     """The plugin running one twin's servo: ``NativeServo(cid, arm_id, servo)`` loads it into the client and sets
     its constants and PyBullet's time step; ``tick(cmd)`` runs a control tick and returns ``(u, sat)``.
     ``implicit``: the fast mode's step (:func:`twin.servo.implicit_torque`) at ``physics_step``, the position error
-    ``lead`` seconds ahead; ``tick`` then takes the arm's mass matrix too."""
+    ``lead`` seconds ahead; the plugin reads the arm's mass matrix itself, at a tick's start once a joint has moved
+    ``mass_reuse`` (rad) from where it read it last, as ``TwinRobot._mass`` does for the Python servo."""
 
     def __init__(self, cid: int, arm_id: int, servo: dict, *, control_period: float, substeps: int,
-                 physics_step: float, implicit: bool = False, lead: float = 0.0):
+                 physics_step: float, implicit: bool = False, lead: float = 0.0, mass_reuse: float = 0.0):
         from .servo import motor_constants
 
         path = build()
@@ -231,28 +233,22 @@ class NativeServo:
             s.kclip[:] = mc["B"]
         else:
             s.kband[:] = [float(x) for x in servo["kd"]]
-        s.implicit, s.first, s.h, s.lead = int(implicit), 1, float(physics_step), float(lead)
-        self._M = None
+        s.implicit, s.first, s.h, s.lead, s.reuse = int(implicit), 1, float(physics_step), float(lead), float(mass_reuse)
         p.setPhysicsEngineParameter(fixedTimeStep=control_period, numSubSteps=substeps, physicsClientId=cid)
         s.enabled = 1
 
-    def tick(self, cmd, mass=None) -> tuple:
+    def tick(self, cmd) -> tuple:
         """Step one control tick with the servo on ``cmd`` (six angles): ``(u, sat)`` of its last step, its
-        saturation bits over the tick. ``mass``: the implicit step's mass matrix (36 numbers), the same object
-        while it holds (a new one clears the gains kept for the last)."""
+        saturation bits over the tick."""
         s = self.slot
-        if mass is not self._M:
-            s.M[:] = mass
-            s.mass_new = 1
-            self._M = mass
         s.cmd[:] = cmd
         s.sat = 0
         s.sub = 0
         p.stepSimulation(physicsClientId=self.cid)
         if s.sub != self.substeps or s.failed or s.gain_failed:
             raise TwinFault(f"twin: the servo plugin ran {s.sub} of the tick's {self.substeps} physics steps "
-                            f"({s.failed} without the joints, {s.gain_failed} without the implicit step's gain); run "
-                            f"with {ENGINE_ENV}=python and report this", kind="physics")
+                            f"({s.failed} without the joints or the mass matrix, {s.gain_failed} without the implicit "
+                            f"step's gain); run with {ENGINE_ENV}=python and report this", kind="physics")
         return s.u[:], s.sat
 
     def torques(self, cmd, q, v) -> tuple:

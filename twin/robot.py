@@ -212,7 +212,7 @@ class TwinRobot(Robot):
                     self._native = native.NativeServo(
                         self.cid, self.arm_id, sm, control_period=self.control_period, substeps=self.substeps,
                         physics_step=self.physics_step, implicit=self._implicit,
-                        lead=servo_lead(self.physics_step) if self._implicit else 0.0)
+                        lead=servo_lead(self.physics_step) if self._implicit else 0.0, mass_reuse=FAST_MASS_REUSE_RAD)
                 except native.NativeUnavailable as e:
                     self._native_why = e.detail
             if self._native is None and self.servo_engine == "native":
@@ -327,7 +327,7 @@ class TwinRobot(Robot):
     def wait_tick(self) -> None:
         self.require_connected()
         if self._native is not None:  # the servo in the engine: one call steps the tick
-            self._tau, sat = self._native.tick(self._cmd, self._mass(self._st) if self._implicit else None)
+            self._tau, sat = self._native.tick(self._cmd)
             self._st = p.getJointStates(self.arm_id, self._jidx, physicsClientId=self.cid)
         else:
             self._st, self._tau, sat = self._servo(self.substeps, self._st, self._cmd, p.getJointStates,

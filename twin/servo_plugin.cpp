@@ -38,6 +38,11 @@ int b3GetStatusActualState(b3SharedMemoryStatusHandle status, int* bodyUniqueId,
 b3SharedMemoryCommandHandle b3JointControlCommandInit2(b3PhysicsClientHandle client, int bodyUniqueId,
                                                        int controlMode);
 int b3JointControlSetDesiredForceTorque(b3SharedMemoryCommandHandle command, int dofIndex, double value);
+b3SharedMemoryCommandHandle b3CalculateMassMatrixCommandInit(b3PhysicsClientHandle client, int bodyUniqueId,
+                                                             const double* jointPositionsQ, int dofCountQ);
+void b3CalculateMassMatrixSetFlags(b3SharedMemoryCommandHandle command, int flags);
+int b3GetStatusMassMatrix(b3PhysicsClientHandle client, b3SharedMemoryStatusHandle status, int* dofCount,
+                          double* massMatrix);
 
 // The plugin context (plugins/b3PluginContext.h): its first two fields, all this plugin uses; PyBullet passes a
 // pointer to the whole struct. The plugin arguments' first field is the text, read through a char pointer.
@@ -82,10 +87,14 @@ struct Slot {  // mirrored by twin/native.py's Slot: keep in step
     // the fast mode's implicit step (twin.servo.implicit_torque), set once by Python but for M
     int implicit;        // take the damping implicitly
     int first;           // no step yet: the first applies the formula's torque
-    int mass_new;        // in: Python has put a new mass matrix in M (the gains of the last one no longer hold)
+    int mass_new;        // the mass matrix in M is new: the gains of the last one no longer hold
     int gain_failed;     // out: steps whose (M + h diag(k)) had no Cholesky factor (the formula's torque applied)
     double h;            // the physics step (s)
     double lead;         // the position error is taken this far ahead along the speed (s)
+    double reuse;        // M is read again at a tick's start once a joint is this far (rad) from where it was read
+    int have_mq;         // M has been read, at mq
+    int mass_reads;      // out: the times M was read
+    double mq[NJ];
     double kband[NJ];    // the slope -d tau / d qd in the proportional band (motor: S gd + B; pd_clip: kd)
     double kclip[NJ];    // motor: the slope with the duty clipped, the back-EMF's B (pd_clip: unused)
     double M[NJ * NJ];   // in: the arm's mass matrix, row-major
@@ -229,6 +238,32 @@ static void implicit_step(Slot* s, const double* v, const double* t, const doubl
     for (int j = 0; j < NJ; j++) s->r[j] = out[j];
 }
 
+// At a tick's start (its first physics step, joints at q): the arm's mass matrix into M where no M has been read
+// yet or a joint has moved `reuse` from where it was (TwinRobot._mass, the Python servo's rule); 0 if PyBullet
+// gave none.
+static int read_mass(Slot* s, b3PhysicsClientHandle cl, const double* q)
+{
+    if (s->have_mq) {
+        double most = 0.0;
+        for (int j = 0; j < NJ; j++) {
+            const double d = q[j] > s->mq[j] ? q[j] - s->mq[j] : s->mq[j] - q[j];
+            if (d > most) most = d;
+        }
+        if (most < s->reuse) return 1;
+    }
+    b3SharedMemoryCommandHandle cmd = b3CalculateMassMatrixCommandInit(cl, s->arm, q, NJ);
+    b3CalculateMassMatrixSetFlags(cmd, 0);
+    b3SharedMemoryStatusHandle st = b3SubmitClientCommandAndWaitStatus(cl, cmd);
+    int n = 0;
+    if (!st || !b3GetStatusMassMatrix(cl, st, &n, 0) || n != NJ) return 0;
+    b3GetStatusMassMatrix(cl, st, 0, s->M);
+    for (int j = 0; j < NJ; j++) s->mq[j] = q[j];
+    s->have_mq = 1;
+    s->mass_new = 1;
+    s->mass_reads++;
+    return 1;
+}
+
 __attribute__((visibility("default"))) int initPlugin_twinServo(struct b3PluginContext* context)
 {
     for (int i = 0; i < MAX_SLOTS; i++) {
@@ -284,6 +319,10 @@ __attribute__((visibility("default"))) int preTickPluginCallback_twinServo(struc
         v[j] = QD[s->uidx[j]];
     }
     s->sat |= servo_torques(s, q, v, t, s->u, k);
+    if (s->implicit && s->sub == 1 && !read_mass(s, cl, q)) {
+        s->failed++;
+        return 0;
+    }
     if (s->implicit)
         implicit_step(s, v, t, k, tau);
     else

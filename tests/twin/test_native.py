@@ -138,8 +138,12 @@ def test_a_mass_matrix_the_plugin_cannot_factor_is_a_fault_not_another_torque():
     with TwinRobot("nominal", accuracy="fast", servo_engine="native") as tw:
         tw.send_setpoint(np.zeros(6), False)
         tw.wait_tick()
+        sl = tw._native.slot  # a mass matrix with no Cholesky factor, read where the arm is: reused next tick
+        sl.M[:] = (-np.eye(6)).ravel().tolist()
+        sl.mq[:] = [s[0] for s in tw._st]
+        sl.mass_new = 1
         with pytest.raises(TwinFault, match="without the implicit step's gain") as e:
-            tw._native.tick([0.0] * 6, tuple(-np.eye(6).ravel()))
+            tw.wait_tick()
     assert e.value.kind == "physics"
 
 
