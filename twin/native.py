@@ -28,6 +28,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -52,6 +53,8 @@ ENGINES = ("auto", "native", "python")
 ENGINE_ENV = "ARM_TWIN_SERVO"
 
 N = 6
+#: Twins with the plugin a process can hold at once (servo_plugin.cpp's MAX_SLOTS).
+MAX_SLOTS = 1024
 #: Gains the plugin keeps per mass matrix (servo_plugin.cpp's NCACHE).
 NCACHE = 16
 _D6 = ctypes.c_double * N
@@ -92,11 +95,12 @@ def cache_dir() -> Path:
     return Path(base) / "arm-twin-rig"
 
 
-def _compiler() -> str:
-    return os.environ.get("CXX") or "c++"
+def _compiler() -> list:
+    """The compiler's command: ``$CXX`` split as a shell would (``ccache g++``), default ``c++``."""
+    return shlex.split(os.environ.get("CXX") or "c++") or ["c++"]
 
 
-def _build_key(compiler: str) -> str:
+def _build_key(compiler: list) -> str:
     """The plugin's identity: its source, the PyBullet module it links against (path, size, time) and the compiler."""
     module = Path(p.__file__).resolve()
     st = module.stat()
@@ -109,60 +113,75 @@ def build() -> Path:
     """The plugin's path, compiled first if this source, PyBullet and compiler have not been built yet.
 
     Raises :class:`NativeUnavailable` (naming the compiler, the command and its error output) when it cannot be
-    built; the failure is remembered for the process, so a sweep does not retry it on every run."""
+    built; the failure is remembered for the process, so a sweep does not retry it on every run. The first whole
+    build to arrive is the one kept: a file there is never replaced (a process that has loaded it would load
+    another copy, with other slots, from the same path)."""
     compiler = _compiler()
     out = cache_dir() / f"twin_servo_{_build_key(compiler)}.so"
     if out.exists():
         return out
     if out in _failed:
         raise _failed[out]
-    key = out
+
+    def fail(detail, cause=None):
+        _failed[out] = NativeUnavailable(detail, key="servo_engine")
+        raise _failed[out] from cause
+
     module = Path(p.__file__).resolve()
-    exe = shutil.which(compiler)
+    exe = shutil.which(compiler[0])
     if exe is None:
-        err = NativeUnavailable(f"no C++ compiler {compiler!r} on PATH (set CXX to one, or install g++ or clang++)",
-                                key="servo_engine")
-        _failed[key] = err
-        raise err
+        fail(f"no C++ compiler {compiler[0]!r} on PATH (set CXX to one, or install g++ or clang++)")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
+        fd, tmp = tempfile.mkstemp(suffix=".so.part", dir=out.parent)
         os.close(fd)
     except OSError as e:
-        err = NativeUnavailable(f"cannot write the built servo plugin into {out.parent}: {e.strerror}; set "
-                                "ARM_TWIN_CACHE to a writable folder", key="servo_engine")
-        _failed[key] = err
-        raise err from e
-    cmd = [exe, *FLAGS, f"-DTWIN_API_VERSION={p.getAPIVersion()}", str(SOURCE), "-o", tmp,
+        fail(f"cannot write the built servo plugin into {out.parent}: {e.strerror}; set ARM_TWIN_CACHE to a "
+             "writable folder", e)
+    cmd = [exe, *compiler[1:], *FLAGS, f"-DTWIN_API_VERSION={p.getAPIVersion()}", str(SOURCE), "-o", tmp,
            f"-L{module.parent}", f"-l:{module.name}", f"-Wl,-rpath,{module.parent}"]
     try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        r = None
-        why = str(e)
-    if r is None or r.returncode != 0:
-        os.unlink(tmp)
-        why = why if r is None else (r.stderr.strip() or f"exit {r.returncode}")
-        err = NativeUnavailable(f"building the servo plugin failed: {' '.join(cmd)}: {why}", key="servo_engine")
-        _failed[key] = err
-        raise err
-    os.replace(tmp, out)  # atomic: workers building at once each put a whole file there
+        try:
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        except (OSError, subprocess.TimeoutExpired) as e:
+            fail(f"building the servo plugin failed: {' '.join(cmd)}: {e}", e)
+        if r.returncode != 0:
+            fail(f"building the servo plugin failed: {' '.join(cmd)}: {r.stderr.strip() or f'exit {r.returncode}'}")
+        if os.path.getsize(tmp) == 0:
+            fail(f"building the servo plugin failed: {' '.join(cmd)} exited 0 and wrote nothing")
+        os.chmod(tmp, 0o755)  # others may load it from a shared cache
+        try:
+            os.link(tmp, out)  # never over a file someone has built (and maybe loaded) already
+        except FileExistsError:
+            pass
+        except OSError:  # a file system without hard links
+            os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
     return out
 
 
 def _open(path: Path):
-    """The plugin through ctypes: the file PyBullet loads, so the same handle and the same slots."""
+    """The plugin through ctypes: the file PyBullet loads, so the same handle and the same slots.
+    NativeUnavailable if it will not load (a damaged file in the cache: it names it)."""
     with _lock:
         lib = _lib.get(path)
         if lib is None:
-            lib = ctypes.CDLL(str(path))
-            lib.slot_at.restype = ctypes.POINTER(Slot)
-            lib.slot_at.argtypes = [ctypes.c_int]
-            lib.servo_torques.restype = ctypes.c_int
-            lib.servo_torques.argtypes = [ctypes.POINTER(Slot), _D6, _D6, _D6, _D6, _D6]
-            if lib.slot_size() != ctypes.sizeof(Slot):
-                raise NativeUnavailable(f"{path}: the plugin's Slot is {lib.slot_size()} bytes, twin/native.py's "
+            try:
+                lib = ctypes.CDLL(str(path))
+                lib.slot_at.restype = ctypes.POINTER(Slot)
+                lib.slot_at.argtypes = [ctypes.c_int]
+                lib.servo_torques.restype = ctypes.c_int
+                lib.servo_torques.argtypes = [ctypes.POINTER(Slot), _D6, _D6, _D6, _D6, _D6]
+                size, free = lib.slot_size(), lib.slots_free
+            except (OSError, AttributeError) as e:
+                raise NativeUnavailable(f"the built servo plugin {path} will not load ({e}); delete it and the twin "
+                                        "builds it again", key="servo_engine") from e
+            if size != ctypes.sizeof(Slot):
+                raise NativeUnavailable(f"{path}: the plugin's Slot is {size} bytes, twin/native.py's "
                                         f"{ctypes.sizeof(Slot)}: the two are out of step", key="servo_engine")
+            free.restype = ctypes.c_int
             _lib[path] = lib
         return lib
 
@@ -201,6 +220,9 @@ class NativeServo:
 
         path = build()
         lib = _open(path)
+        if lib.slots_free() == 0:  # refused here: PyBullet would print its own warning on stdout
+            raise NativeUnavailable(f"every one of the servo plugin's {MAX_SLOTS} slots "
+                                    "is held by a twin in this process (are twins left unclosed?)", key="servo_engine")
         pid = p.loadPlugin(str(path), POSTFIX, physicsClientId=cid)
         if pid < 0:
             raise NativeUnavailable(f"PyBullet would not load the servo plugin {path} (every one of its slots "
@@ -235,6 +257,9 @@ class NativeServo:
             s.kband[:] = [float(x) for x in servo["kd"]]
         s.implicit, s.first, s.h, s.lead, s.reuse = int(implicit), 1, float(physics_step), float(lead), float(mass_reuse)
         p.setPhysicsEngineParameter(fixedTimeStep=control_period, numSubSteps=substeps, physicsClientId=cid)
+        #: joint torques the engine held an ulp off the formula's after three commands, so far (none expected;
+        #: the run is then not the Python servo's to the bit, and the metadata says so)
+        self.inexact = 0
         s.enabled = 1
 
     def tick(self, cmd) -> tuple:
@@ -242,13 +267,13 @@ class NativeServo:
         saturation bits over the tick."""
         s = self.slot
         s.cmd[:] = cmd
-        s.sat = 0
-        s.sub = 0
+        s.sat = s.sub = s.failed = s.gain_failed = 0
         p.stepSimulation(physicsClientId=self.cid)
         if s.sub != self.substeps or s.failed or s.gain_failed:
             raise TwinFault(f"twin: the servo plugin ran {s.sub} of the tick's {self.substeps} physics steps "
                             f"({s.failed} without the joints or the mass matrix, {s.gain_failed} without the implicit "
                             f"step's gain); run with {ENGINE_ENV}=python and report this", kind="physics")
+        self.inexact = s.inexact
         return s.u[:], s.sat
 
     def torques(self, cmd, q, v) -> tuple:

@@ -357,6 +357,8 @@ class TwinRobot(Robot):
                 "accuracy": self.accuracy,
                 "servo_engine": "python" if self._native is None else "native",
                 **({} if self._native is not None else {"servo_engine_why_python": self._native_why}),
+                **({"servo_engine_inexact_torques": self._native.inexact} if self._native and self._native.inexact
+                   else {}),
                 "profile": pr.name, "profile_source": pr.source, "profile_values": pr.to_dict(),
                 "scene": {k: v for k, v in vars(self.scene).items()}, "arm": self.arm.name,
                 "pybullet_api_version": p.getAPIVersion(), "numpy": np.__version__}

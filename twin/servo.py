@@ -34,7 +34,10 @@ a joint is saturated when it needs all of ``tau_max``.
 :func:`compile_servo` returns a function that runs ``n`` physics steps with
 the formula unrolled over the six joints and the profile's numbers written
 in as constants (no loops, no per-joint tuples), because the loop runs at
-the physics rate (1 kHz) in Python and is most of the twin's own cost.
+the physics rate (1 kHz) in Python. By default the twin runs the same
+formula in the engine instead (``twin/servo_plugin.cpp``, :mod:`twin.native`),
+to the last bit; this one where the plugin does not run (the ``ideal``
+control, backlash, the GUI, no compiler).
 """
 from __future__ import annotations
 

@@ -54,7 +54,7 @@ struct b3PluginArguments;
 
 // --- the servo
 #define NJ 6
-#define MAX_SLOTS 256
+#define MAX_SLOTS 1024  // twin/native.py's MAX_SLOTS
 #define QD_EPS 0.01  // twin.servo.QD_EPS
 #define MODEL_MOTOR 0
 #define MODEL_PD_CLIP 1
@@ -109,6 +109,12 @@ static Slot g_slots[MAX_SLOTS];
 
 __attribute__((visibility("default"))) Slot* slot_at(int i) { return (i >= 0 && i < MAX_SLOTS) ? &g_slots[i] : 0; }
 __attribute__((visibility("default"))) int slot_size(void) { return (int)sizeof(Slot); }
+__attribute__((visibility("default"))) int slots_free(void)
+{
+    int n = 0;
+    for (int i = 0; i < MAX_SLOTS; i++) n += !g_slots[i].in_use;
+    return n;
+}
 
 // The servo's torques for joint states q, v (indexed by joint) and the slot's command; u, the servo output, and
 // k, its slopes -d tau / d qd less the Coulomb friction's (for the implicit step); returns the saturation bits.
@@ -209,13 +215,15 @@ static void implicit_step(Slot* s, const double* v, const double* t, const doubl
             if (memcmp(s->ckey[c], k, sizeof(double) * NJ) == 0) G = s->cG[c];
         if (!G) {
             const int c = s->cnext;
-            if (!implicit_gain(s->M, k, s->h, s->cG[c])) {
+            double g[NJ * NJ];
+            if (!implicit_gain(s->M, k, s->h, g)) {  // kept nowhere: the cache holds only gains that are
                 s->gain_failed++;
                 for (int j = 0; j < NJ; j++) out[j] = t[j];
                 for (int j = 0; j < NJ; j++) s->p[j] = v[j];
                 for (int j = 0; j < NJ; j++) s->r[j] = out[j];
                 return;
             }
+            memcpy(s->cG[c], g, sizeof(g));
             memcpy(s->ckey[c], k, sizeof(double) * NJ);
             G = s->cG[c];
             s->cnext = (c + 1) % NCACHE;

@@ -248,3 +248,84 @@ def test_a_stale_cache_folder_that_cannot_be_written_is_named(monkeypatch, tmp_p
     monkeypatch.setenv("ARM_TWIN_CACHE", str(where))
     with pytest.raises(native.NativeUnavailable, match=f"cannot write the built servo plugin into {where}"):
         native.build()
+
+
+def _cached_path():
+    return native.cache_dir() / f"twin_servo_{native._build_key(native._compiler())}.so"
+
+
+@needs_compiler
+@pytest.mark.parametrize("content", [b"", b"\x7fELF\x01\x01\x01" + b"\0" * 57], ids=["empty", "not a library"])
+def test_a_damaged_plugin_in_the_cache_is_named_and_the_python_servo_runs(monkeypatch, tmp_path, content):
+    monkeypatch.setenv("ARM_TWIN_CACHE", str(tmp_path))
+    _cached_path().write_bytes(content)
+    with TwinRobot("nominal") as tw:
+        meta = tw.metadata()
+    assert meta["servo_engine"] == "python"
+    assert f"the built servo plugin {_cached_path()} will not load" in meta["servo_engine_why_python"]
+    assert "delete it and the twin builds it again" in meta["servo_engine_why_python"]
+    _cached_path().unlink()
+    with TwinRobot("nominal", servo_engine="native") as tw:  # built afresh
+        assert tw.metadata()["servo_engine"] == "native"
+
+
+def test_a_compiler_that_writes_nothing_leaves_nothing(monkeypatch, tmp_path):
+    monkeypatch.setenv("ARM_TWIN_CACHE", str(tmp_path))
+    monkeypatch.setenv("CXX", "true")  # exits 0 and writes no file
+    with pytest.raises(native.NativeUnavailable, match="exited 0 and wrote nothing"):
+        native.build()
+    assert list(tmp_path.iterdir()) == []
+
+
+@needs_compiler
+def test_cxx_may_be_a_command_with_arguments_and_the_build_is_readable_by_all(monkeypatch, tmp_path):
+    monkeypatch.setenv("ARM_TWIN_CACHE", str(tmp_path))
+    monkeypatch.setenv("CXX", "env " + (os.environ.get("CXX") or "c++"))  # a wrapper, as ccache g++ is
+    path = native.build()
+    assert path.exists() and stat.S_IMODE(path.stat().st_mode) == 0o755
+    assert [f.name for f in tmp_path.iterdir()] == [path.name]  # no part-built file left beside it
+
+
+@needs_compiler
+def test_a_plugin_another_process_built_first_is_kept_not_replaced(monkeypatch, tmp_path):
+    """Two processes building at once: the first whole file stays, so a process that has loaded it keeps loading
+    the same one (another file at that path would be another copy of the library, with other slots)."""
+    monkeypatch.setenv("ARM_TWIN_CACHE", str(tmp_path))
+    real_link = os.link
+
+    def other_process_first(src, dst):
+        with open(dst, "wb") as f:
+            f.write(b"the other process's build")
+        real_link(src, dst)
+
+    monkeypatch.setattr(native.os, "link", other_process_first)
+    path = native.build()
+    assert path.read_bytes() == b"the other process's build"
+    assert [f.name for f in tmp_path.iterdir()] == [path.name]
+
+
+@needs_compiler
+def test_when_every_slot_is_taken_the_python_servo_runs_and_says_why():
+    lib = native._open(native.build())
+    taken = [i for i in range(native.MAX_SLOTS) if not lib.slot_at(i).contents.in_use]
+    for i in taken:
+        lib.slot_at(i).contents.in_use = 1
+    try:
+        with TwinRobot("nominal") as tw:
+            meta = tw.metadata()
+    finally:
+        for i in taken:
+            lib.slot_at(i).contents.in_use = 0
+    assert meta["servo_engine"] == "python"
+    assert f"every one of the servo plugin's {native.MAX_SLOTS} slots" in meta["servo_engine_why_python"]
+
+
+@needs_compiler
+def test_a_torque_left_an_ulp_off_is_in_the_metadata():
+    with TwinRobot("nominal", servo_engine="native") as tw:
+        tw.send_setpoint(np.zeros(6), False)
+        tw.wait_tick()
+        assert "servo_engine_inexact_torques" not in tw.metadata()
+        tw._native.slot.inexact = 3  # as if three joint torques had stayed an ulp off
+        tw.wait_tick()
+        assert tw.metadata()["servo_engine_inexact_torques"] == 3
