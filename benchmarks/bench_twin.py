@@ -57,7 +57,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import numpy as np  # noqa: E402
 import pybullet as p  # noqa: E402
 
-import twin.robot as twin_robot  # noqa: E402
+import twin.engine as twin_engine  # noqa: E402  (the servo's PyBullet calls are made there)
 from planner.task import build_plan, default_task  # noqa: E402
 from twin import TwinRobot  # noqa: E402
 
@@ -68,7 +68,7 @@ PER_STEP = ("stepSimulation", "getJointStates", "setJointMotorControlArray")
 
 
 def _timed_pybullet(spent: dict):
-    """PyBullet as the twin module sees it, with each PER_STEP call adding its seconds and one call to
+    """PyBullet as the twin's servo (twin.engine) sees it, with each PER_STEP call adding its seconds and one call to
     ``spent[name]`` (``[seconds, calls]``)."""
     clock = time.perf_counter
     view = types.SimpleNamespace(**{k: getattr(p, k) for k in dir(p) if not k.startswith("__")})
@@ -98,14 +98,14 @@ def twin_lane(profile: str, samples, accuracy: str = "full", spent: dict | None 
     with TwinRobot(profile, accuracy=accuracy, servo_engine=servo_engine) as tw:
         yield
         for k in range(len(samples)):
-            twin_robot.p = view
+            twin_engine.p = view
             try:
                 if k:
                     tw.read_feedback()
                 tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
                 tw.wait_tick()
             finally:
-                twin_robot.p = p
+                twin_engine.p = p
             yield
 
 

@@ -212,7 +212,7 @@ class NativeServo:
     its constants and PyBullet's time step; ``tick(cmd)`` runs a control tick and returns ``(u, sat)``.
     ``implicit``: the fast mode's step (:func:`twin.servo.implicit_torque`) at ``physics_step``, the position error
     ``lead`` seconds ahead; the plugin reads the arm's mass matrix itself, at a tick's start once a joint has moved
-    ``mass_reuse`` (rad) from where it read it last, as ``TwinRobot._mass`` does for the Python servo."""
+    ``mass_reuse`` (rad) from where it read it last, as ``ServoEngine.mass`` does for the Python servo."""
 
     def __init__(self, cid: int, arm_id: int, servo: dict, *, control_period: float, substeps: int,
                  physics_step: float, implicit: bool = False, lead: float = 0.0, mass_reuse: float = 0.0):
@@ -225,8 +225,8 @@ class NativeServo:
                                     "is held by a twin in this process (are twins left unclosed?)", key="servo_engine")
         pid = p.loadPlugin(str(path), POSTFIX, physicsClientId=cid)
         if pid < 0:
-            raise NativeUnavailable(f"PyBullet would not load the servo plugin {path} (every one of its slots "
-                                    "taken, or a PyBullet it was not built for)", key="servo_engine")
+            raise NativeUnavailable(f"PyBullet would not load the servo plugin {path} (a PyBullet it was not "
+                                    "built for?)", key="servo_engine")
         slot = p.executePluginCommand(pid, "slot", physicsClientId=cid)
         sl = lib.slot_at(slot)
         if not sl:
@@ -244,17 +244,15 @@ class NativeServo:
             mc = motor_constants(servo["kp"], servo["kd"], servo["tau_max"], servo["tau_ref"], servo["supply"],
                                  servo["no_load_speed"])
             s.g1[:], s.g2[:], s.S[:], s.B[:] = mc["gp"], mc["gd"], mc["S"], mc["B"]
-        else:
-            s.g1[:], s.g2[:], s.S[:] = ([float(x) for x in servo[k]] for k in ("kp", "kd", "tau_max"))
-            s.B[:] = [0.0] * N
-        s.visc[:] = [float(x) for x in servo["viscous"]]
-        s.coul[:] = [float(x) for x in servo["coulomb"]]
-        s.db[:] = [float(x) for x in servo["deadband"]]
-        if servo["model"] == "motor":  # the slopes compile_servo writes in: S gd + B in the band, B with the duty clipped
+            # the slopes compile_servo writes in: S gd + B in the band, B with the duty clipped
             s.kband[:] = [S * gd + B for S, gd, B in zip(mc["S"], mc["gd"], mc["B"])]
             s.kclip[:] = mc["B"]
         else:
-            s.kband[:] = [float(x) for x in servo["kd"]]
+            s.g1[:], s.g2[:], s.S[:] = ([float(x) for x in servo[k]] for k in ("kp", "kd", "tau_max"))
+            s.kband[:] = s.g2[:]  # pd_clip's slope in the band is kd
+        s.visc[:] = [float(x) for x in servo["viscous"]]
+        s.coul[:] = [float(x) for x in servo["coulomb"]]
+        s.db[:] = [float(x) for x in servo["deadband"]]
         s.implicit, s.first, s.h, s.lead, s.reuse = int(implicit), 1, float(physics_step), float(lead), float(mass_reuse)
         p.setPhysicsEngineParameter(fixedTimeStep=control_period, numSubSteps=substeps, physicsClientId=cid)
         #: joint torques the engine held an ulp off the formula's after three commands, so far (none expected;

@@ -15,7 +15,6 @@ import math
 import os
 import tempfile
 from collections import deque
-from itertools import chain
 
 import numpy as np
 
@@ -24,6 +23,7 @@ from planner.errors import InputError
 from planner.robot import Feedback, Robot, check_setpoint
 
 from . import native
+from .engine import ServoEngine
 from .accuracy import (ACCURACY, FAST_MASS_REUSE_RAD, FAST_PHYSICS_STEP, FULL_PHYSICS_STEP, STATED_WITH_FAST,
                        fast_physics_step, servo_lead)
 from .bodies import build_scene
@@ -34,7 +34,6 @@ from .gui import connect_gui, display_problem
 from .metric_names import BLOCK_METRICS, RUN_METRICS, SUMMED_BLOCK_METRICS, metric_names  # noqa: F401
 from .profile import ArmProfile, load_profile
 from .scene import SceneDescription
-from .servo import compile_servo
 from .suction import SuctionCup
 from .urdf import CUP_LINK, arm_urdf
 
@@ -83,7 +82,7 @@ class TwinRobot(Robot):
                  servo_engine: str | None = None):
         self.profile: ArmProfile = load_profile(profile)
         self.servo_engine, self._engine_asked = native.engine_for(servo_engine)
-        self._native, self._native_why = None, "the twin is not connected"  # connect() decides
+        self._engine = None  # connect() builds it
         if accuracy not in ACCURACY:
             raise ConfigError(f"TwinRobot(accuracy): expected one of {list(ACCURACY)}, got {accuracy!r}",
                               key="accuracy")
@@ -179,17 +178,6 @@ class TwinRobot(Robot):
             finally:
                 self.cid = None
 
-    def _mass(self, st) -> tuple:
-        """The arm's mass matrix at the joint states ``st``, row-major (the fast mode's servo step): the one
-        computed last (the same object) while no joint has moved FAST_MASS_REUSE_RAD from where it was computed."""
-        q = [s[0] for s in st]
-        mq = self._mass_q
-        if mq is not None and max(abs(a - b) for a, b in zip(q, mq)) < FAST_MASS_REUSE_RAD:
-            return self._mass_M
-        self._mass_q = q
-        self._mass_M = tuple(chain.from_iterable(p.calculateMassMatrix(self.arm_id, q, physicsClientId=self.cid)))
-        return self._mass_M
-
     def _fault(self, kind: str, text: str) -> TwinFault:
         return TwinFault(f"twin: {text}", kind=kind)
 
@@ -197,27 +185,11 @@ class TwinRobot(Robot):
         prof = self.profile
         sm = prof.servo_model()
         self._tm = sm["tau_max"]
-        self._mass_q = self._mass_M = None
-        self._servo = compile_servo(**sm, physics_step=self.physics_step,
-                                    mass=self._mass if self._implicit else None,
-                                    lead=servo_lead(self.physics_step) if self._implicit else 0.0)
-        self._mode = p.POSITION_CONTROL if self._servo.position_control else p.TORQUE_CONTROL
-        self._native = None
-        self._native_why = self._engine_asked
-        if self.servo_engine != "python":
-            self._native_why = native.unavailable(sm, gui=self.gui, control_period=self.control_period,
-                                                  substeps=self.substeps, physics_step=self.physics_step)
-            if self._native_why is None:
-                try:
-                    self._native = native.NativeServo(
-                        self.cid, self.arm_id, sm, control_period=self.control_period, substeps=self.substeps,
-                        physics_step=self.physics_step, implicit=self._implicit,
-                        lead=servo_lead(self.physics_step) if self._implicit else 0.0, mass_reuse=FAST_MASS_REUSE_RAD)
-                except native.NativeUnavailable as e:
-                    self._native_why = e.detail
-            if self._native is None and self.servo_engine == "native":
-                raise native.NativeUnavailable(f"{self._engine_asked}: {self._native_why}",
-                                               key="servo_engine")
+        self._engine = ServoEngine(self.cid, self.arm_id, sm, engine=self.servo_engine, asked=self._engine_asked,
+                                   gui=self.gui, physics_step=self.physics_step, control_period=self.control_period,
+                                   substeps=self.substeps, implicit=self._implicit,
+                                   lead=servo_lead(self.physics_step) if self._implicit else 0.0,
+                                   mass_reuse=FAST_MASS_REUSE_RAD)
         self._nosat = [0] * N_JOINTS
         self.t = 0.0
         self.ticks = 0
@@ -326,13 +298,7 @@ class TwinRobot(Robot):
 
     def wait_tick(self) -> None:
         self.require_connected()
-        if self._native is not None:  # the servo in the engine: one call steps the tick
-            self._tau, sat = self._native.tick(self._cmd)
-            self._st = p.getJointStates(self.arm_id, self._jidx, physicsClientId=self.cid)
-        else:
-            self._st, self._tau, sat = self._servo(self.substeps, self._st, self._cmd, p.getJointStates,
-                                                   p.setJointMotorControlArray, p.stepSimulation, self.arm_id,
-                                                   self._jidx, self._mode, self.cid)
+        self._st, self._tau, sat = self._engine.tick(self._st, self._cmd)
         self._sat = [(sat >> j) & 1 for j in range(N_JOINTS)] if sat else self._nosat
         self.steps += self.substeps
         self.ticks += 1
@@ -346,19 +312,15 @@ class TwinRobot(Robot):
         q = np.array([s[0] for s in self._st])
         self._cmd = np.clip(q, self.arm.q_min, self.arm.q_max).tolist()
         self._cmd_changed = True
-        reset = getattr(self._servo, "reset", None)
-        if reset is not None:  # the ideal model ramps from the last command: hold from here instead
-            reset()
+        self._engine.hold()
         self._log(self.t, "stop", None, "stop: holding the measured position, suction unchanged")
 
     def metadata(self) -> dict:
         pr = self.profile
         return {"backend": self.name, "control_period": self.control_period, "physics_step": self.physics_step,
                 "accuracy": self.accuracy,
-                "servo_engine": "python" if self._native is None else "native",
-                **({} if self._native is not None else {"servo_engine_why_python": self._native_why}),
-                **({"servo_engine_inexact_torques": self._native.inexact} if self._native and self._native.inexact
-                   else {}),
+                **(self._engine.metadata() if self._engine is not None else
+                   {"servo_engine": "python", "servo_engine_why_python": "the twin is not connected"}),
                 "profile": pr.name, "profile_source": pr.source, "profile_values": pr.to_dict(),
                 "scene": {k: v for k, v in vars(self.scene).items()}, "arm": self.arm.name,
                 "pybullet_api_version": p.getAPIVersion(), "numpy": np.__version__}

@@ -247,7 +247,7 @@ static void implicit_step(Slot* s, const double* v, const double* t, const doubl
 }
 
 // At a tick's start (its first physics step, joints at q): the arm's mass matrix into M where no M has been read
-// yet or a joint has moved `reuse` from where it was (TwinRobot._mass, the Python servo's rule); 0 if PyBullet
+// yet or a joint has moved `reuse` from where it was (twin.engine.ServoEngine.mass, the Python servo's rule); 0 if PyBullet
 // gave none.
 static int read_mass(Slot* s, b3PhysicsClientHandle cl, const double* q)
 {

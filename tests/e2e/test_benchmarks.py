@@ -85,18 +85,18 @@ def test_the_twin_benchmarks_raw_baseline_is_every_physics_step_of_the_twins_own
     assert set(spent) == set(lanes)
     assert [calls[n][1] for n in bench_twin.PER_STEP] == [ticks * 10] * 3
     assert 0 < calls["stepSimulation"][0] < spent["timed"]
-    assert bench_twin.twin_robot.p is bench_twin.p  # the timed view is gone once the lane has run
+    assert bench_twin.twin_engine.p is bench_twin.p  # the timed view is gone once the lane has run
     with TwinRobot("nominal", servo_engine="python") as plain, TwinRobot("nominal", servo_engine="python") as timed, \
             TwinRobot("nominal") as default:
         view = bench_twin._timed_pybullet({})
         try:
             for k in range(ticks):
                 for tw in (plain, timed, default):
-                    bench_twin.twin_robot.p = view if tw is timed else bench_twin.p
+                    bench_twin.twin_engine.p = view if tw is timed else bench_twin.p
                     tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
                     tw.wait_tick()
         finally:
-            bench_twin.twin_robot.p = bench_twin.p
+            bench_twin.twin_engine.p = bench_twin.p
         assert timed.cup.gripped == plain.cup.gripped == default.cup.gripped == 0
         assert timed.read_feedback().q.tolist() == plain.read_feedback().q.tolist() == default.read_feedback().q.tolist()
         assert repr(timed.metrics()) == repr(plain.metrics()) == repr(default.metrics())  # NaN: no block let go yet

@@ -30,7 +30,7 @@ def _slope(params, q, qd, qc, d=1e-7):
 def test_the_fast_step_is_the_implicit_formula_on_recorded_states(model):
     states, cmds = recorded_states(0.8, accuracy="fast")
     with TwinRobot("nominal") as tw:
-        M = tw._mass([(q, 0.0) for q in cmds[len(cmds) // 2]])  # the mass matrix midway through the move
+        M = tw._engine.mass([(q, 0.0) for q in cmds[len(cmds) // 2]])  # the mass matrix midway through the move
     params = load_profile("nominal").with_overrides({"servo": {
         "model": model, "deadband_deg": [0, 0.3, 0, 0.5, 0, 0], "supply": [1, 0.8, 0.6, 1, 1, 0.9],
         "tau_max": [25, 3.0, 1.0, 3, 3, 1.5], "tau_ref": [25, 40, 20, 3, 3, 1.5]}}).servo_model()
@@ -147,14 +147,14 @@ def test_the_mass_matrix_is_read_again_once_a_joint_has_moved_and_the_gains_with
     matrix until it is given another (a stale gain on a new matrix would be the old arm's)."""
     with TwinRobot("nominal", accuracy="fast") as tw:
         q = [0.1, -0.4, 0.6, 0.0, 0.3, 0.0]
-        first = tw._mass([(a, 0.0) for a in q])
+        first = tw._engine.mass([(a, 0.0) for a in q])
         near = [a + 0.9 * FAST_MASS_REUSE_RAD for a in q]
-        assert tw._mass([(a, 0.0) for a in near]) is first
+        assert tw._engine.mass([(a, 0.0) for a in near]) is first
         far = list(near)
         far[1] += 0.2 * FAST_MASS_REUSE_RAD  # joint 2 now 1.1 x the distance from where the matrix was read
-        moved = tw._mass([(a, 0.0) for a in far])
+        moved = tw._engine.mass([(a, 0.0) for a in far])
         assert moved is not first and not np.allclose(moved, first, rtol=1e-6, atol=0)
-        assert tw._mass([(a, 0.0) for a in far]) is moved  # and kept from there
+        assert tw._engine.mass([(a, 0.0) for a in far]) is moved  # and kept from there
     from twin.servo import implicit_gain
 
     params = load_profile("nominal").servo_model()
@@ -179,8 +179,8 @@ def test_only_the_fast_step_reads_the_position_error_ahead():
     assert servo_lead(FULL_PHYSICS_STEP) == 0.0 and servo_lead(FAST_PHYSICS_STEP) > 0.0
     ahead = f"q0 = q0 + v0 * {servo_lead(FAST_PHYSICS_STEP)!r}"
     with TwinRobot("nominal", accuracy="fast") as tw:
-        assert ahead in tw._servo.source
+        assert ahead in tw._engine.python.source
     with TwinRobot("nominal", physics_step=FAST_PHYSICS_STEP) as tw:
-        assert "q0 = q0 + v0" not in tw._servo.source
+        assert "q0 = q0 + v0" not in tw._engine.python.source
     with TwinRobot("ideal", accuracy="fast") as tw:
-        assert "q0 = q0 + v0" not in tw._servo.source
+        assert "q0 = q0 + v0" not in tw._engine.python.source

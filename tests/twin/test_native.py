@@ -80,7 +80,7 @@ def test_the_plugins_formula_is_the_reference_formula_on_recorded_states(overrid
     with TwinRobot(prof, servo_engine="native") as tw:
         for st, qc in [(st, qc + d) for st, qc in zip(states, cmds) for d in (0.0, offset)]:
             q, qd = [s[0] for s in st], [s[1] for s in st]
-            tau, u, sat, _ = tw._native.torques(qc.tolist(), q, qd)
+            tau, u, sat, _ = tw._engine.native.torques(qc.tolist(), q, qd)
             tau_ref, u_ref, sat_ref, _ = servo_reference(np.array(q), np.array(qd), qc, **params)
             assert tau == tau_ref.tolist() and u == u_ref.tolist()
             assert [(sat >> j) & 1 for j in range(6)] == sat_ref.astype(int).tolist()
@@ -138,7 +138,7 @@ def test_a_mass_matrix_the_plugin_cannot_factor_is_a_fault_not_another_torque():
     with TwinRobot("nominal", accuracy="fast", servo_engine="native") as tw:
         tw.send_setpoint(np.zeros(6), False)
         tw.wait_tick()
-        sl = tw._native.slot  # a mass matrix with no Cholesky factor, read where the arm is: reused next tick
+        sl = tw._engine.native.slot  # a mass matrix with no Cholesky factor, read where the arm is: reused next tick
         sl.M[:] = (-np.eye(6)).ravel().tolist()
         sl.mq[:] = [s[0] for s in tw._st]
         sl.mass_new = 1
@@ -326,6 +326,6 @@ def test_a_torque_left_an_ulp_off_is_in_the_metadata():
         tw.send_setpoint(np.zeros(6), False)
         tw.wait_tick()
         assert "servo_engine_inexact_torques" not in tw.metadata()
-        tw._native.slot.inexact = 3  # as if three joint torques had stayed an ulp off
+        tw._engine.native.slot.inexact = 3  # as if three joint torques had stayed an ulp off
         tw.wait_tick()
         assert tw.metadata()["servo_engine_inexact_torques"] == 3
