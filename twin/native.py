@@ -35,6 +35,8 @@ import tempfile
 import threading
 from pathlib import Path
 
+import numpy as np
+
 from .bullet import p
 from .errors import ConfigError, TwinFault
 
@@ -57,6 +59,11 @@ N = 6
 MAX_SLOTS = 1024
 #: Gains the plugin keeps per mass matrix (servo_plugin.cpp's NCACHE).
 NCACHE = 16
+#: Blocks whose poses the plugin reads after a tick (servo_plugin.cpp's MAX_BLOCKS: planner.task's MAX_BLOCKS, the most
+#: a task picks); a scene with more runs the Python servo.
+MAX_BLOCKS = 20
+#: What the plugin reads after a tick: q and qdot, the cup link's frame (position, quaternion), each block's pose.
+NOUT = 2 * N + 7 + 7 * MAX_BLOCKS
 _D6 = ctypes.c_double * N
 _I6 = ctypes.c_int * N
 
@@ -74,7 +81,9 @@ class Slot(ctypes.Structure):
                 ("reuse", ctypes.c_double), ("have_mq", ctypes.c_int), ("mass_reads", ctypes.c_int), ("mq", _D6),
                 ("kband", _D6), ("kclip", _D6), ("M", ctypes.c_double * (N * N)), ("p", _D6), ("r", _D6),
                 ("ncache", ctypes.c_int), ("cnext", ctypes.c_int), ("ckey", _D6 * NCACHE),
-                ("cG", (ctypes.c_double * (N * N)) * NCACHE)]
+                ("cG", (ctypes.c_double * (N * N)) * NCACHE),
+                ("substeps", ctypes.c_int), ("cup_link", ctypes.c_int), ("nblocks", ctypes.c_int),
+                ("blocks", ctypes.c_int * MAX_BLOCKS), ("read", ctypes.c_int), ("out", ctypes.c_double * NOUT)]
 
 
 class NativeUnavailable(ConfigError):
@@ -186,20 +195,23 @@ def _open(path: Path):
         return lib
 
 
-def unavailable(servo: dict, *, gui: bool, control_period: float, substeps: int,
-                physics_step: float) -> str | None:
+def unavailable(servo: dict, *, gui: bool, control_period: float, substeps: int, physics_step: float,
+                n_blocks: int = 0) -> str | None:
     """Why the plugin cannot run this twin's servo (``servo``: the profile's ``servo_model()``), or None when it can.
 
     Not for the ``ideal`` control, backlash or the GUI, and not where PyBullet
     would not split one ``stepSimulation`` of ``control_period`` into exactly ``substeps`` steps of
     ``physics_step``: it steps ``int(t / h)`` sub-steps of ``h = period / numSubSteps`` and keeps the rest of ``t``
-    for the next call, so ``h`` must be the physics step and ``period - substeps h`` exactly 0."""
+    for the next call, so ``h`` must be the physics step and ``period - substeps h`` exactly 0. Nor for a scene of
+    more than MAX_BLOCKS blocks (``n_blocks``), whose poses it reads after a tick."""
     if servo["model"] not in MODELS:
         return f"the {servo['model']!r} control is PyBullet's position motor, not a servo formula"
     if any(b > 0 for b in servo["backlash"]):
         return "backlash (the gears' state) is the Python servo's only"
     if gui:
         return "the GUI steps on its own thread"
+    if n_blocks > MAX_BLOCKS:
+        return f"the plugin reads at most {MAX_BLOCKS} blocks' poses after a tick, and the scene has {n_blocks}"
     h = control_period / substeps
     if h != physics_step or int(control_period / h) != substeps or control_period - substeps * h != 0.0:
         return (f"PyBullet cannot split the {control_period} s control period into exactly {substeps} steps of "
@@ -209,13 +221,16 @@ def unavailable(servo: dict, *, gui: bool, control_period: float, substeps: int,
 
 class NativeServo:
     """The plugin running one twin's servo: ``NativeServo(cid, arm_id, servo)`` loads it into the client and sets
-    its constants and PyBullet's time step; ``tick(cmd)`` runs a control tick and returns ``(u, sat)``.
+    its constants and PyBullet's time step; ``tick(cmd)`` runs a control tick and returns ``(state, u, sat)``,
+    ``state`` the joints, the frame of the arm's link ``cup_link`` and the poses of the bodies ``blocks`` after it
+    (:data:`NOUT`'s layout, as one list of floats: PyBullet's own calls would give the same numbers).
     ``implicit``: the fast mode's step (:func:`twin.servo.implicit_torque`) at ``physics_step``, the position error
     ``lead`` seconds ahead; the plugin reads the arm's mass matrix itself, at a tick's start once a joint has moved
     ``mass_reuse`` (rad) from where it read it last, as ``ServoEngine.mass`` does for the Python servo."""
 
     def __init__(self, cid: int, arm_id: int, servo: dict, *, control_period: float, substeps: int,
-                 physics_step: float, implicit: bool = False, lead: float = 0.0, mass_reuse: float = 0.0):
+                 physics_step: float, cup_link: int, blocks=(), implicit: bool = False, lead: float = 0.0,
+                 mass_reuse: float = 0.0):
         from .servo import motor_constants
 
         path = build()
@@ -254,6 +269,9 @@ class NativeServo:
         s.coul[:] = [float(x) for x in servo["coulomb"]]
         s.db[:] = [float(x) for x in servo["deadband"]]
         s.implicit, s.first, s.h, s.lead, s.reuse = int(implicit), 1, float(physics_step), float(lead), float(mass_reuse)
+        s.substeps, s.cup_link, s.nblocks = substeps, cup_link, len(blocks)
+        s.blocks[:len(blocks)] = list(blocks)
+        self._out = np.ctypeslib.as_array(s.out)[:2 * N + 7 + 7 * len(blocks)]  # a view: read as one list
         p.setPhysicsEngineParameter(fixedTimeStep=control_period, numSubSteps=substeps, physicsClientId=cid)
         #: joint torques the engine held an ulp off the formula's after three commands, so far (none expected;
         #: the run is then not the Python servo's to the bit, and the metadata says so)
@@ -265,14 +283,15 @@ class NativeServo:
         saturation bits over the tick."""
         s = self.slot
         s.cmd[:] = cmd
-        s.sat = s.sub = s.failed = s.gain_failed = 0
+        s.sat = s.sub = s.failed = s.gain_failed = s.read = 0
         p.stepSimulation(physicsClientId=self.cid)
-        if s.sub != self.substeps or s.failed or s.gain_failed:
+        if s.sub != self.substeps or s.failed or s.gain_failed or not s.read:
             raise TwinFault(f"twin: the servo plugin ran {s.sub} of the tick's {self.substeps} physics steps "
                             f"({s.failed} without the joints or the mass matrix, {s.gain_failed} without the implicit "
-                            f"step's gain); run with {ENGINE_ENV}=python and report this", kind="physics")
+                            f"step's gain{'' if s.read else '; the state after it not read'}); run with "
+                            f"{ENGINE_ENV}=python and report this", kind="physics")
         self.inexact = s.inexact
-        return s.u[:], s.sat
+        return self._out.tolist(), s.u[:], s.sat
 
     def torques(self, cmd, q, v) -> tuple:
         """The plugin's formula on given joint states (for tests): ``(tau, u, sat, k)``, ``k`` its slopes."""

@@ -185,7 +185,8 @@ class TwinRobot(Robot):
         prof = self.profile
         sm = prof.servo_model()
         self._tm = sm["tau_max"]
-        self._engine = ServoEngine(self.cid, self.arm_id, sm, engine=self.servo_engine, asked=self._engine_asked,
+        self._engine = ServoEngine(self.cid, self.arm_id, sm, cup_link=CUP_LINK, blocks=self.bodies.blocks,
+                                   engine=self.servo_engine, asked=self._engine_asked,
                                    gui=self.gui, physics_step=self.physics_step, control_period=self.control_period,
                                    substeps=self.substeps, implicit=self._implicit,
                                    lead=servo_lead(self.physics_step) if self._implicit else 0.0,
@@ -201,7 +202,7 @@ class TwinRobot(Robot):
         self._dq_max = (self.arm.v_max * (1 + self.rate_tolerance) * self.control_period).tolist()
         self._tau = [0.0] * N_JOINTS
         self._sat = [0] * N_JOINTS
-        self._st = p.getJointStates(self.arm_id, self._jidx, physicsClientId=self.cid)
+        self._state = self._engine.state()  # (q, qd, cup frame, block poses): what the probes read
         self.events: list[dict] = []
         nb = len(self.bodies.blocks)
         self.cup = SuctionCup(self.cid, self.arm_id, CUP_LINK, self.bodies.blocks, prof.suction,
@@ -298,7 +299,7 @@ class TwinRobot(Robot):
 
     def wait_tick(self) -> None:
         self.require_connected()
-        self._st, self._tau, sat = self._engine.tick(self._st, self._cmd)
+        *self._state, self._tau, sat = self._engine.tick(self._cmd)
         self._sat = [(sat >> j) & 1 for j in range(N_JOINTS)] if sat else self._nosat
         self.steps += self.substeps
         self.ticks += 1
@@ -309,7 +310,7 @@ class TwinRobot(Robot):
         """Hold where the arm is now (the measured joints); the suction is left as it is. No-op when closed."""
         if self.cid is None:
             return
-        q = np.array([s[0] for s in self._st])
+        q = np.array(self._state[0])
         self._cmd = np.clip(q, self.arm.q_min, self.arm.q_max).tolist()
         self._cmd_changed = True
         self._engine.hold()
@@ -333,18 +334,14 @@ class TwinRobot(Robot):
         saturation), each block (contacts, drag, knocks), then the feedback
         (noise, latency). Called once per control tick, so it is kept lean.
         """
-        st = self._st
-        q = [s[0] for s in st]
-        qd = [s[1] for s in st]
+        q, qd, frame, poses = self._state
         for v in qd:
             if not (abs(v) < QD_BLOWUP):
                 raise TwinFault(f"twin: physics blew up at t={self.t:.3f} s (joint speeds {qd}); lower "
                                 "physics_step or the servo gains", kind="physics")
-        cid = self.cid
-        # every block's pose, read once: nothing moves until the next step (the grip and the bellows move
-        # constraints, not bodies)
-        poses = [p.getBasePositionAndOrientation(b, physicsClientId=cid) for b in self.bodies.blocks]
-        extra = self._probe_cup(q, poses)
+        # every block's pose, read once (by the engine): nothing moves until the next step (the grip and the bellows
+        # move constraints, not bodies)
+        extra = self._probe_cup(q, frame, poses)
         carried = self.cup.gripped
         for k, b in enumerate(self.bodies.blocks):
             self._probe_block(k, b, poses[k][0], carried == k, extra)
@@ -356,12 +353,11 @@ class TwinRobot(Robot):
             if carried is not None and not any(self._flags[carried]) else None
         self._push_feedback(q, qd, carried, extra)
 
-    def _probe_cup(self, q, poses) -> dict:
-        """Update the suction cup (the blocks at ``poses``) and the cup-error statistics; the tick's extra probes
-        of the cup and servos."""
-        ls = p.getLinkState(self.arm_id, CUP_LINK, computeForwardKinematics=1, physicsClientId=self.cid)
-        cx, cy, cz = ls[4]
-        Rm = p.getMatrixFromQuaternion(ls[5])  # row-major 3x3
+    def _probe_cup(self, q, frame, poses) -> dict:
+        """Update the suction cup (its link's frame ``(position, quaternion)``, the blocks at ``poses``) and the
+        cup-error statistics; the tick's extra probes of the cup and servos."""
+        cx, cy, cz = frame[0]
+        Rm = p.getMatrixFromQuaternion(frame[1])  # row-major 3x3
         if self._cmd_changed:
             self._cmd_pose = self._fk(self._cmd)
         t = self.t

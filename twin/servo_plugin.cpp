@@ -9,8 +9,10 @@
 // One plugin instance per physics client (loadPlugin) takes a Slot from a static table; Python opens the same
 // library with ctypes (the same file: the same handle, the same table) and reads and writes its slot directly
 // (twin/native.py's Slot mirrors the struct: keep them in step; slot_size() lets Python check). Per control tick
-// Python writes the command, zeroes `sat` and `sub`, calls stepSimulation once (PyBullet's time step is the
-// control period, numSubSteps the physics steps in it), and reads `u`, `sat` and `sub` back.
+// Python writes the command, zeroes `sat`, `sub` and `read`, calls stepSimulation once (PyBullet's time step is the
+// control period, numSubSteps the physics steps in it), and reads `u`, `sat` and `sub` back, with the state after
+// the tick that the post-tick callback read into `out` (the joints, the cup's frame, the blocks' poses), which
+// Python would otherwise ask PyBullet for in three kinds of call.
 //
 // Built with -ffp-contract=off and without fast-math, and every expression is written in the order the compiled
 // Python evaluates it, so the torques are the Python servo's to the last bit (tests/twin/test_native.py).
@@ -43,6 +45,22 @@ b3SharedMemoryCommandHandle b3CalculateMassMatrixCommandInit(b3PhysicsClientHand
 void b3CalculateMassMatrixSetFlags(b3SharedMemoryCommandHandle command, int flags);
 int b3GetStatusMassMatrix(b3PhysicsClientHandle client, b3SharedMemoryStatusHandle status, int* dofCount,
                           double* massMatrix);
+int b3RequestActualStateCommandComputeForwardKinematics(b3SharedMemoryCommandHandle command,
+                                                        int computeForwardKinematics);
+struct b3LinkState {  // SharedMemoryPublic.h
+    double m_worldPosition[3];
+    double m_worldOrientation[4];
+    double m_localInertialPosition[3];
+    double m_localInertialOrientation[4];
+    double m_worldLinkFramePosition[3];
+    double m_worldLinkFrameOrientation[4];
+    double m_worldLinearVelocity[3];
+    double m_worldAngularVelocity[3];
+    double m_worldAABBMin[3];
+    double m_worldAABBMax[3];
+};
+int b3GetLinkState(b3PhysicsClientHandle client, b3SharedMemoryStatusHandle status, int linkIndex,
+                   struct b3LinkState* state);
 
 // The plugin context (plugins/b3PluginContext.h): its first two fields, all this plugin uses; PyBullet passes a
 // pointer to the whole struct. The plugin arguments' first field is the text, read through a char pointer.
@@ -59,6 +77,8 @@ struct b3PluginArguments;
 #define MODEL_MOTOR 0
 #define MODEL_PD_CLIP 1
 #define NCACHE 16  // gains kept per mass matrix, by the set of slopes they were computed for
+#define MAX_BLOCKS 20  // twin/native.py's MAX_BLOCKS: the block poses read after a tick
+#define NOUT (2 * NJ + 7 + 7 * MAX_BLOCKS)
 
 struct Slot {  // mirrored by twin/native.py's Slot: keep in step
     // set once, by Python
@@ -103,6 +123,14 @@ struct Slot {  // mirrored by twin/native.py's Slot: keep in step
     int ncache, cnext;   // gains kept, and where the next goes
     double ckey[NCACHE][NJ];
     double cG[NCACHE][NJ * NJ];
+    // the state after a tick, read after its last sub-step (postTick) with the calls PyBullet's own getJointStates,
+    // getLinkState(computeForwardKinematics=1) and getBasePositionAndOrientation make, set once by Python but for out
+    int substeps;        // the sub-steps of a tick: the state is read after the last
+    int cup_link;        // the link whose frame is read
+    int nblocks;         // the blocks whose poses are read (at most MAX_BLOCKS)
+    int blocks[MAX_BLOCKS];
+    int read;            // out: 1 once the state after the tick's last sub-step is in `out` (Python zeroes it)
+    double out[NOUT];    // out: q, qdot (by joint), the cup link frame (x, y, z, qx, qy, qz, qw), each block's pose
 };
 
 static Slot g_slots[MAX_SLOTS];
@@ -355,6 +383,42 @@ __attribute__((visibility("default"))) int preTickPluginCallback_twinServo(struc
         b3SubmitClientCommandAndWaitStatus(cl, cmd);
     }
     for (int j = 0; j < NJ; j++) s->inexact += s->acc[j] != tau[j];
+    return 0;
+}
+
+// After the tick's last sub-step: the arm's joints and its cup link's frame from one state request (with forward
+// kinematics, as getLinkState(computeForwardKinematics=1) asks), then each block's base pose, into `out`.
+static int read_after_tick(Slot* s, b3PhysicsClientHandle cl)
+{
+    b3SharedMemoryCommandHandle cmd = b3RequestActualStateCommandInit(cl, s->arm);
+    b3RequestActualStateCommandComputeForwardKinematics(cmd, 1);
+    b3SharedMemoryStatusHandle st = b3SubmitClientCommandAndWaitStatus(cl, cmd);
+    const double* Q = 0;
+    const double* QD = 0;
+    struct b3LinkState ls;
+    if (!st || !b3GetStatusActualState(st, 0, 0, 0, 0, &Q, &QD, 0) || !Q || !QD) return 0;
+    double* o = s->out;
+    for (int j = 0; j < NJ; j++) {
+        o[j] = Q[s->qidx[j]];
+        o[NJ + j] = QD[s->uidx[j]];
+    }
+    if (!b3GetLinkState(cl, st, s->cup_link, &ls)) return 0;
+    o += 2 * NJ;
+    memcpy(o, ls.m_worldLinkFramePosition, 3 * sizeof(double));
+    memcpy(o + 3, ls.m_worldLinkFrameOrientation, 4 * sizeof(double));
+    for (int b = 0; b < s->nblocks; b++) {
+        o += 7;
+        st = b3SubmitClientCommandAndWaitStatus(cl, b3RequestActualStateCommandInit(cl, s->blocks[b]));
+        if (!st || !b3GetStatusActualState(st, 0, 0, 0, 0, &Q, 0, 0) || !Q) return 0;
+        memcpy(o, Q, 7 * sizeof(double));  // the base position and orientation, as getBasePositionAndOrientation
+    }
+    return 1;
+}
+
+__attribute__((visibility("default"))) int postTickPluginCallback_twinServo(struct b3PluginContext* context)
+{
+    Slot* s = (Slot*)context->m_userPointer;
+    if (s && s->enabled && s->sub == s->substeps) s->read = read_after_tick(s, context->m_physClient);
     return 0;
 }
 

@@ -84,8 +84,8 @@ def _hold_speed(**kw):
             tw.send_setpoint(np.zeros(6), False)
             tw.wait_tick()
             if k >= 40:
-                worst = max(worst, max(abs(s[1]) for s in tw._st))
-        return worst, np.array([s[0] for s in tw._st])
+                worst = max(worst, max(abs(v) for v in tw._state[1]))
+        return worst, np.array(tw._state[0])
 
 
 def test_the_explicit_servo_shakes_at_the_fast_step_and_the_fast_mode_holds():

@@ -140,7 +140,7 @@ def test_a_mass_matrix_the_plugin_cannot_factor_is_a_fault_not_another_torque():
         tw.wait_tick()
         sl = tw._engine.native.slot  # a mass matrix with no Cholesky factor, read where the arm is: reused next tick
         sl.M[:] = (-np.eye(6)).ravel().tolist()
-        sl.mq[:] = [s[0] for s in tw._st]
+        sl.mq[:] = tw._state[0]
         sl.mass_new = 1
         with pytest.raises(TwinFault, match="without the implicit step's gain") as e:
             tw.wait_tick()
@@ -175,6 +175,50 @@ def test_a_tick_the_engine_did_not_step_in_full_is_a_fault():
         with pytest.raises(TwinFault, match="ran 5 of the tick's 10 physics steps") as e:
             tw.wait_tick()
     assert e.value.kind == "physics"
+
+
+@needs_compiler
+@pytest.mark.parametrize("accuracy", ["full", "fast"])
+def test_the_state_the_plugin_reads_after_a_tick_is_what_pybullets_own_calls_give(samples, accuracy):
+    """The joints, the cup link's frame and the blocks' poses the plugin reads after a tick's last step are the
+    numbers getJointStates, getLinkState and getBasePositionAndOrientation give after stepSimulation returns: over
+    the task's first grip, lift and drag (both blocks, one carried), every tick, exactly."""
+    with TwinRobot("nominal", accuracy=accuracy, servo_engine="native") as tw:
+        for k in range(0, 1200):
+            tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
+            tw.wait_tick()
+            q, qd, frame, poses = tw._state
+            pq, pqd, pframe, pposes = tw._engine.state()  # PyBullet's calls, after the tick
+            assert (q, qd) == (pq, pqd), f"tick {k}: the joints"
+            assert (list(frame[0]), list(frame[1])) == (list(pframe[0]), list(pframe[1])), f"tick {k}: the cup frame"
+            assert [(list(a), list(b)) for a, b in poses] == [(list(a), list(b)) for a, b in pposes], f"tick {k}"
+        assert tw.cup.grips >= 1, "the run should have gripped a block"
+
+
+@needs_compiler
+def test_a_state_the_plugin_could_not_read_after_a_tick_is_a_fault():
+    with TwinRobot("nominal", servo_engine="native") as tw:
+        tw.send_setpoint(np.zeros(6), False)
+        tw.wait_tick()
+        tw._engine.native.slot.blocks[1] = 999  # no such body
+        with pytest.raises(TwinFault, match="the state after it not read") as e:
+            tw.wait_tick()
+    assert e.value.kind == "physics"
+
+
+def test_a_scene_with_more_blocks_than_the_plugin_reads_runs_the_python_servo():
+    servo = load_profile("nominal").servo_model()
+    kw = {"gui": False, "control_period": 0.01, "substeps": 10, "physics_step": 0.001}
+    assert native.unavailable(servo, n_blocks=native.MAX_BLOCKS, **kw) is None
+    assert "at most 20 blocks" in native.unavailable(servo, n_blocks=native.MAX_BLOCKS + 1, **kw)
+
+
+def test_the_plugin_reads_as_many_blocks_as_a_task_may_pick():
+    from planner.task import MAX_BLOCKS
+
+    assert native.MAX_BLOCKS == MAX_BLOCKS
+    src = native.SOURCE.read_text()
+    assert f"#define MAX_BLOCKS {MAX_BLOCKS} " in src
 
 
 def test_engine_choice_is_checked():

@@ -40,7 +40,7 @@ def recorded_states(seconds=0.6, accuracy="full"):
             q = q + np.clip(q1 - q, -0.017, 0.017)
             tw.send_setpoint(q, False)
             tw.wait_tick()
-            states.append(tw._st)
+            states.append(p.getJointStates(tw.arm_id, range(6), physicsClientId=tw.cid))  # the servo's input
             cmds.append(q.copy())
     return states, cmds
 
