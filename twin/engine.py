@@ -17,6 +17,12 @@ from . import native
 from .bullet import p
 from .servo import compile_servo
 
+#: Where the plugin's list (:data:`twin.native.NOUT`) has the joints and the cup link's frame.
+_Q = slice(native.STATE, native.STATE + N_JOINTS)
+_QD = slice(native.STATE + N_JOINTS, native.STATE + 2 * N_JOINTS)
+_CUP_XYZ = slice(native.STATE + 2 * N_JOINTS, native.STATE + 2 * N_JOINTS + 3)
+_CUP_QUAT = slice(native.STATE + 2 * N_JOINTS + 3, native.STATE + 2 * N_JOINTS + 7)
+
 
 class ServoEngine:
     """The servo of the arm ``arm_id`` in client ``cid`` (``servo``: the profile's ``servo_model()``), and the state
@@ -48,7 +54,8 @@ class ServoEngine:
                 self.native = native.NativeServo(cid, arm_id, servo, control_period=control_period, substeps=substeps,
                                                  physics_step=physics_step, cup_link=cup_link, blocks=self.blocks,
                                                  implicit=implicit, lead=lead, mass_reuse=mass_reuse)
-                self._at = [(i, i + 3, i + 7) for i in range(2 * N_JOINTS + 7, 2 * N_JOINTS + 7 + 7 * len(blocks), 7)]
+                i = native.STATE + 2 * N_JOINTS + 7  # the first block's pose in the plugin's list
+                self._at = [(a, a + 3, a + 7) for a in range(i, i + 7 * len(self.blocks), 7)]
             except native.NativeUnavailable as e:
                 self.why_python = e.detail
         if self.native is None and engine == "native":
@@ -68,8 +75,9 @@ class ServoEngine:
     def tick(self, cmd) -> tuple:
         """One control tick on the command ``cmd``: ``(q, qd, cup, poses, u, sat)`` after it (see :meth:`state`)."""
         if self.native is not None:  # the servo in the engine: one call steps the tick and reads the state after it
-            v, u, sat = self.native.tick(cmd)
-            return v[:6], v[6:12], (v[12:15], v[15:19]), [(v[a:b], v[b:c]) for a, b, c in self._at], u, sat
+            v = self.native.tick(cmd)  # u, sat, the tick, q, qd, the cup's frame, the poses (native.NOUT)
+            return v[_Q], v[_QD], (v[_CUP_XYZ], v[_CUP_QUAT]), [(v[a:b], v[b:c]) for a, b, c in self._at], v[:N_JOINTS], \
+                int(v[N_JOINTS])
         self._st, u, sat = self.python(self.substeps, self._st, cmd, p.getJointStates, p.setJointMotorControlArray,
                                        p.stepSimulation, self.arm_id, self._joints, self._mode, self.cid)
         return (*self._read(self._st), u, sat)

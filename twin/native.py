@@ -62,8 +62,12 @@ NCACHE = 16
 #: Blocks whose poses the plugin reads after a tick (servo_plugin.cpp's MAX_BLOCKS: planner.task's MAX_BLOCKS, the most
 #: a task picks); a scene with more runs the Python servo.
 MAX_BLOCKS = 20
-#: What the plugin reads after a tick: q and qdot, the cup link's frame (position, quaternion), each block's pose.
-NOUT = 2 * N + 7 + 7 * MAX_BLOCKS
+#: What the plugin gives after a tick, as one list: the servo's output ``u`` and saturation bits, the tick's number
+#: (-1 if a sub-step did not run or was not read), then the state: q and qdot, the cup link's frame (position,
+#: quaternion), each block's pose.
+NOUT = N + 2 + 2 * N + 7 + 7 * MAX_BLOCKS
+#: Where the state starts in it.
+STATE = N + 2
 _D6 = ctypes.c_double * N
 _I6 = ctypes.c_int * N
 
@@ -74,7 +78,7 @@ class Slot(ctypes.Structure):
     _fields_ = [("in_use", ctypes.c_int), ("enabled", ctypes.c_int), ("arm", ctypes.c_int), ("model", ctypes.c_int),
                 ("torque_mode", ctypes.c_int), ("qidx", _I6), ("uidx", _I6),
                 ("g1", _D6), ("g2", _D6), ("S", _D6), ("B", _D6), ("visc", _D6), ("coul", _D6), ("db", _D6),
-                ("cmd", _D6), ("u", _D6), ("sat", ctypes.c_int), ("sub", ctypes.c_int), ("failed", ctypes.c_int),
+                ("cmd", _D6), ("tick", ctypes.c_int), ("last_tick", ctypes.c_int), ("u", _D6), ("sat", ctypes.c_int), ("sub", ctypes.c_int), ("failed", ctypes.c_int),
                 ("inexact", ctypes.c_int), ("acc", _D6),
                 ("implicit", ctypes.c_int), ("first", ctypes.c_int), ("mass_new", ctypes.c_int),
                 ("gain_failed", ctypes.c_int), ("h", ctypes.c_double), ("lead", ctypes.c_double),
@@ -221,9 +225,9 @@ def unavailable(servo: dict, *, gui: bool, control_period: float, substeps: int,
 
 class NativeServo:
     """The plugin running one twin's servo: ``NativeServo(cid, arm_id, servo)`` loads it into the client and sets
-    its constants and PyBullet's time step; ``tick(cmd)`` runs a control tick and returns ``(state, u, sat)``,
-    ``state`` the joints, the frame of the arm's link ``cup_link`` and the poses of the bodies ``blocks`` after it
-    (:data:`NOUT`'s layout, as one list of floats: PyBullet's own calls would give the same numbers).
+    its constants and PyBullet's time step; ``tick(cmd)`` runs a control tick and returns, as one list of floats in
+    :data:`NOUT`'s layout, the servo's output and saturation bits and the state after it: the joints, the frame of
+    the arm's link ``cup_link`` and the poses of the bodies ``blocks`` (the numbers PyBullet's own calls give).
     ``implicit``: the fast mode's step (:func:`twin.servo.implicit_torque`) at ``physics_step``, the position error
     ``lead`` seconds ahead; the plugin reads the arm's mass matrix itself, at a tick's start once a joint has moved
     ``mass_reuse`` (rad) from where it read it last, as ``ServoEngine.mass`` does for the Python servo."""
@@ -271,27 +275,31 @@ class NativeServo:
         s.implicit, s.first, s.h, s.lead, s.reuse = int(implicit), 1, float(physics_step), float(lead), float(mass_reuse)
         s.substeps, s.cup_link, s.nblocks = substeps, cup_link, len(blocks)
         s.blocks[:len(blocks)] = list(blocks)
-        self._out = np.ctypeslib.as_array(s.out)[:2 * N + 7 + 7 * len(blocks)]  # a view: read as one list
+        self._out = np.ctypeslib.as_array(s.out)[:STATE + 2 * N + 7 + 7 * len(blocks)]  # a view: read as one list
+        self._tick = 0
         p.setPhysicsEngineParameter(fixedTimeStep=control_period, numSubSteps=substeps, physicsClientId=cid)
-        #: joint torques the engine held an ulp off the formula's after three commands, so far (none expected;
-        #: the run is then not the Python servo's to the bit, and the metadata says so)
-        self.inexact = 0
         s.enabled = 1
 
-    def tick(self, cmd) -> tuple:
-        """Step one control tick with the servo on ``cmd`` (six angles): ``(u, sat)`` of its last step, its
-        saturation bits over the tick."""
+    @property
+    def inexact(self) -> int:
+        """Joint torques the engine held an ulp off the formula's after three commands, so far (none expected; the
+        run is then not the Python servo's to the bit, and the metadata says so)."""
+        return self.slot.inexact
+
+    def tick(self, cmd) -> list:
+        """Step one control tick with the servo on ``cmd`` (six angles): the :data:`NOUT` list after it, ``u`` of its
+        last step, its saturation bits over the tick and the state."""
         s = self.slot
         s.cmd[:] = cmd
-        s.sat = s.sub = s.failed = s.gain_failed = s.read = 0
+        self._tick = s.tick = (self._tick + 1) & 0x3FFFFFFF
         p.stepSimulation(physicsClientId=self.cid)
-        if s.sub != self.substeps or s.failed or s.gain_failed or not s.read:
+        v = self._out.tolist()
+        if v[N + 1] != self._tick:
             raise TwinFault(f"twin: the servo plugin ran {s.sub} of the tick's {self.substeps} physics steps "
                             f"({s.failed} without the joints or the mass matrix, {s.gain_failed} without the implicit "
                             f"step's gain{'' if s.read else '; the state after it not read'}); run with "
                             f"{ENGINE_ENV}=python and report this", kind="physics")
-        self.inexact = s.inexact
-        return self._out.tolist(), s.u[:], s.sat
+        return v
 
     def torques(self, cmd, q, v) -> tuple:
         """The plugin's formula on given joint states (for tests): ``(tau, u, sat, k)``, ``k`` its slopes."""

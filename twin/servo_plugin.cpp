@@ -9,9 +9,10 @@
 // One plugin instance per physics client (loadPlugin) takes a Slot from a static table; Python opens the same
 // library with ctypes (the same file: the same handle, the same table) and reads and writes its slot directly
 // (twin/native.py's Slot mirrors the struct: keep them in step; slot_size() lets Python check). Per control tick
-// Python writes the command, zeroes `sat`, `sub` and `read`, calls stepSimulation once (PyBullet's time step is the
-// control period, numSubSteps the physics steps in it), and reads `u`, `sat` and `sub` back, with the state after
-// the tick that the post-tick callback read into `out` (the joints, the cup's frame, the blocks' poses), which
+// Python writes the command and a new `tick` number, and calls stepSimulation once (PyBullet's time step is the
+// control period, numSubSteps the physics steps in it). After the tick's last sub-step the post-tick callback
+// puts in `out` what Python reads back as one list: the servo's output and saturation bits, the tick's number if
+// every sub-step ran and was read, and the state after it (the joints, the cup's frame, the blocks' poses), which
 // Python would otherwise ask PyBullet for in three kinds of call.
 //
 // Built with -ffp-contract=off and without fast-math, and every expression is written in the order the compiled
@@ -78,7 +79,7 @@ struct b3PluginArguments;
 #define MODEL_PD_CLIP 1
 #define NCACHE 16  // gains kept per mass matrix, by the set of slopes they were computed for
 #define MAX_BLOCKS 20  // twin/native.py's MAX_BLOCKS: the block poses read after a tick
-#define NOUT (2 * NJ + 7 + 7 * MAX_BLOCKS)
+#define NOUT (NJ + 2 + 2 * NJ + 7 + 7 * MAX_BLOCKS)
 
 struct Slot {  // mirrored by twin/native.py's Slot: keep in step
     // set once, by Python
@@ -98,9 +99,11 @@ struct Slot {  // mirrored by twin/native.py's Slot: keep in step
     double db[NJ];       // deadband (rad)
     // per tick
     double cmd[NJ];      // in: the commanded angles
+    int tick;            // in: the tick's number (Python's count): a new one starts a tick
+    int last_tick;       // the tick the counts below are of
     double u[NJ];        // out: the servo's output on the last sub-step (the tau<j> probe)
-    int sat;             // out: bit j set if joint j saturated on a sub-step since Python zeroed it
-    int sub;             // out: sub-steps run since Python zeroed it (before each stepSimulation)
+    int sat;             // out: bit j set if joint j saturated on a sub-step of the tick
+    int sub;             // out: sub-steps run in the tick
     int failed;          // out: sub-steps on which the joints could not be read (the servo did nothing)
     int inexact;         // out: joint torques left an ulp off after three commands (none expected)
     double acc[NJ];      // the torques in the engine's accumulator this stepSimulation call (see preTick)
@@ -129,8 +132,9 @@ struct Slot {  // mirrored by twin/native.py's Slot: keep in step
     int cup_link;        // the link whose frame is read
     int nblocks;         // the blocks whose poses are read (at most MAX_BLOCKS)
     int blocks[MAX_BLOCKS];
-    int read;            // out: 1 once the state after the tick's last sub-step is in `out` (Python zeroes it)
-    double out[NOUT];    // out: q, qdot (by joint), the cup link frame (x, y, z, qx, qy, qz, qw), each block's pose
+    int read;            // out: 1 once the state after the tick's last sub-step is in `out`
+    double out[NOUT];    // out: u, sat, the tick's number if whole (else -1), q, qdot (by joint), the cup link's
+                         // frame (x, y, z, qx, qy, qz, qw), each block's pose
 };
 
 static Slot g_slots[MAX_SLOTS];
@@ -338,8 +342,12 @@ __attribute__((visibility("default"))) int preTickPluginCallback_twinServo(struc
     Slot* s = (Slot*)context->m_userPointer;
     if (!s || !s->enabled) return 0;
     b3PhysicsClientHandle cl = context->m_physClient;
-    if (s->sub == 0)  // the engine cleared its accumulator after the last stepSimulation call
+    if (s->tick != s->last_tick) {  // a new stepSimulation call: the engine cleared its accumulator after the last
+        s->last_tick = s->tick;
+        s->sub = s->sat = s->failed = s->gain_failed = s->read = 0;
+        s->out[NJ + 1] = -1.0;
         for (int j = 0; j < NJ; j++) s->acc[j] = 0.0;
+    }
     s->sub++;
 
     b3SharedMemoryStatusHandle st = b3SubmitClientCommandAndWaitStatus(cl, b3RequestActualStateCommandInit(cl, s->arm));
@@ -397,7 +405,7 @@ static int read_after_tick(Slot* s, b3PhysicsClientHandle cl)
     const double* QD = 0;
     struct b3LinkState ls;
     if (!st || !b3GetStatusActualState(st, 0, 0, 0, 0, &Q, &QD, 0) || !Q || !QD) return 0;
-    double* o = s->out;
+    double* o = s->out + NJ + 2;
     for (int j = 0; j < NJ; j++) {
         o[j] = Q[s->qidx[j]];
         o[NJ + j] = QD[s->uidx[j]];
@@ -418,7 +426,11 @@ static int read_after_tick(Slot* s, b3PhysicsClientHandle cl)
 __attribute__((visibility("default"))) int postTickPluginCallback_twinServo(struct b3PluginContext* context)
 {
     Slot* s = (Slot*)context->m_userPointer;
-    if (s && s->enabled && s->sub == s->substeps) s->read = read_after_tick(s, context->m_physClient);
+    if (!s || !s->enabled || s->sub != s->substeps) return 0;
+    s->read = read_after_tick(s, context->m_physClient);
+    for (int j = 0; j < NJ; j++) s->out[j] = s->u[j];
+    s->out[NJ] = s->sat;
+    if (s->read && !s->failed && !s->gain_failed) s->out[NJ + 1] = s->tick;
     return 0;
 }
 
