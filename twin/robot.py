@@ -217,6 +217,7 @@ class TwinRobot(Robot):
         self._knock_ref_time = [0.0] * nb
         self._last_pos = [(math.inf,) * 3] * nb
         self._flags = [(0, 0, 0, 0, 0)] * nb
+        self._still = [None] * nb  # a block at rest: (its pose's position, its probes) while neither changes
         self._knocked = [0.0] * nb
         self._drag_done = [0.0] * nb
         self._drag_open = [None] * nb     # [start_x, start_y, max_so_far] of an open episode on a support
@@ -402,6 +403,21 @@ class TwinRobot(Robot):
     def _probe_block(self, k: int, b: int, pos, is_carried: bool, extra: dict) -> None:
         """Block ``k`` (body ``b``, its centre at ``pos``): its contacts, drag and knock tracking, and its extra
         probes."""
+        still = self._still[k]
+        if still is not None and not is_carried and pos == still[0]:
+            # where it was last tick, not carried, its knock reference settled: the same contacts, knock and probes
+            # as then (PyBullet has it asleep: the fast mode); only the contact tick counts go on
+            _, wall, bb, side, armc = self._flags[k]
+            if wall:
+                self._wall_ticks[k] += 1
+            if bb:
+                self._bb_ticks[k] += 1
+                if side:
+                    self._bb_side_ticks[k] += 1
+            if armc:
+                self._arm_knock_ticks[k] += 1
+            extra.update(still[1])
+            return
         t = self.t
         px, py, pz = pos
         last = self._last_pos[k]
@@ -430,15 +446,11 @@ class TwinRobot(Robot):
             if side:
                 self._bb_side_ticks[k] += 1
         kx_, ky_, kz_, kc, ks, kw, kb, kd_, kk = self._bkeys[k]
-        extra[kx_] = px
-        extra[ky_] = py
-        extra[kz_] = pz
-        extra[kc] = 1.0 if is_carried else 0.0
-        extra[ks] = 1.0 if (sup and is_carried) else 0.0
-        extra[kw] = float(wall)
-        extra[kb] = float(bb)
-        extra[kd_] = self._drag_mm(k) * 1000
-        extra[kk] = self._knocked[k] * 1000
+        mine = {kx_: px, ky_: py, kz_: pz, kc: 1.0 if is_carried else 0.0, ks: 1.0 if (sup and is_carried) else 0.0,
+                kw: float(wall), kb: float(bb), kd_: self._drag_mm(k) * 1000, kk: self._knocked[k] * 1000}
+        extra.update(mine)
+        # the next tick takes the short way above if the block is still here: nothing below would change then
+        self._still[k] = None if is_carried or t <= self._knock_ref_time[k] else (pos, mine)
 
     def _block_contacts(self, b: int) -> tuple:
         """Contact flags of body ``b``: (support, wall, block, block side strike, arm other than the cup)."""

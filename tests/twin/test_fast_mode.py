@@ -8,6 +8,7 @@ verdicts in both modes are compared in ``tests/e2e/test_library.py``.
 import numpy as np
 import pytest
 
+from planner.task import build_plan, default_task
 from twin import ConfigError, TwinRobot, load_profile
 from twin.accuracy import FAST_MASS_REUSE_RAD, FAST_PHYSICS_STEP, FULL_PHYSICS_STEP, servo_lead
 from twin.servo import compile_servo, implicit_torque, servo_reference
@@ -184,3 +185,60 @@ def test_only_the_fast_step_reads_the_position_error_ahead():
         assert "q0 = q0 + v0" not in tw._engine.python.source
     with TwinRobot("ideal", accuracy="fast") as tw:
         assert "q0 = q0 + v0" not in tw._engine.python.source
+
+
+def test_a_block_asleep_where_it_was_takes_the_short_way_and_the_run_is_the_same(monkeypatch):
+    """A block at rest that PyBullet has asleep (the fast mode) is where it was last tick: its probes are the last
+    tick's and only its contact tick counts go on. Every tick's probes, the metrics and the events are those of the
+    same run that works each block out in full every tick."""
+    samples = build_plan(default_task()).sample(0.01)
+
+    def run():
+        rows, short = [], [0]
+        with TwinRobot("nominal", accuracy="fast") as tw:
+            for k in range(len(samples)):
+                fb = tw.read_feedback()
+                rows.append(sorted(fb.extra.items()))
+                tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
+                tw.wait_tick()
+                short[0] += sum(s is not None for s in tw._still)
+            return rows, repr(sorted(tw.metrics().items())), tw.events, short[0]
+
+    quick = run()
+    full_probe = TwinRobot._probe_block
+
+    def always_in_full(self, k, *a):
+        self._still[k] = None
+        return full_probe(self, k, *a)
+
+    monkeypatch.setattr(TwinRobot, "_probe_block", always_in_full)
+    slow = run()
+    assert quick[3] > len(samples) // 2, "the blocks at rest should mostly take the short way"
+    first = next((k for k, (a, b) in enumerate(zip(quick[0], slow[0])) if a != b), None)
+    assert first is None, f"the probes part at tick {first}"
+    assert quick[1:3] == slow[1:3]
+
+
+def test_the_short_way_counts_every_contact_a_block_at_rest_has():
+    """Wall, block (side strike too) and arm contacts of a block at rest go on counting on the short way, as they do
+    in full (the task's blocks at rest touch only each other, so the run above cannot tell)."""
+    counts = []
+    for short in (True, False):
+        with TwinRobot("nominal", accuracy="fast") as tw:
+            for _ in range(60):  # the blocks settle and sleep
+                tw.send_setpoint(tw.q0, False)
+                tw.wait_tick()
+            k, b = 0, tw.bodies.blocks[0]
+            pos = tw._state[3][k][0]
+            assert tw._still[k] is not None and tw._still[k][0] == pos, "block1 should be asleep where it was"
+            tw._flags[k] = (0, 1, 1, 1, 1)  # as if it touched a wall, a block from the side and the arm
+            extra = {}
+            for n in range(3):  # the first in full (the flags are new), then the short way or in full again
+                if n == 0 or not short:
+                    tw._still[k] = None
+                tw._probe_block(k, b, pos, False, extra)
+            counts.append((tw._wall_ticks[k], tw._bb_ticks[k], tw._bb_side_ticks[k], tw._arm_knock_ticks[k],
+                           sorted(extra.items())))
+    assert counts[0][:4] == (3, 3, 3, 3)
+    assert counts[0][4] == counts[1][4]
+    assert counts[0][:4] == counts[1][:4]
