@@ -8,7 +8,8 @@ the explicit formula is unstable at that step (the elbow's ``h k / m`` is
 :func:`servo_lead` ahead, so the formula answers as late as over the
 default's step, and the arm's mass matrix again only once a joint has moved
 :data:`FAST_MASS_REUSE_RAD`. It also lets a block at rest sleep (the gripped
-one is kept awake). ``docs/twin.md`` ("Fast mode") says what it changes and
+one is kept awake), and stops the contact solver at a residual of
+:data:`FAST_SOLVER_RESIDUAL`. ``docs/twin.md`` ("Fast mode") says what it changes and
 how far from ``full`` it was measured.
 """
 
@@ -25,6 +26,9 @@ STATED_WITH_FAST = (FULL_PHYSICS_STEP, FAST_PHYSICS_STEP)
 #: The fast mode's servo reads the position this far (rad) from where it read the arm's mass matrix last
 #: before it reads the matrix again (``docs/twin.md``, "Fast mode").
 FAST_MASS_REUSE_RAD = 0.01
+#: The fast mode's contact solver stops iterating once its residual is under this (PyBullet's default, kept by
+#: the default mode: 1e-7); ``docs/twin.md`` ("Contacts and the solver") gives what it moved.
+FAST_SOLVER_RESIDUAL = 1e-5
 
 
 def fast_physics_step(model: str) -> float:

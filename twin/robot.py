@@ -24,8 +24,8 @@ from planner.robot import Feedback, Robot, check_setpoint
 
 from . import native
 from .engine import ServoEngine
-from .accuracy import (ACCURACY, FAST_MASS_REUSE_RAD, FAST_PHYSICS_STEP, FULL_PHYSICS_STEP, STATED_WITH_FAST,
-                       fast_physics_step, servo_lead)
+from .accuracy import (ACCURACY, FAST_MASS_REUSE_RAD, FAST_PHYSICS_STEP, FAST_SOLVER_RESIDUAL, FULL_PHYSICS_STEP,
+                       STATED_WITH_FAST, fast_physics_step, servo_lead)
 from .bodies import build_scene
 from .bullet import p
 from .errors import ConfigError, TwinFault
@@ -156,9 +156,10 @@ class TwinRobot(Robot):
         finally:
             os.unlink(path)
         self.bodies = build_scene(cid, self.scene)
-        if self._implicit:  # the fast mode: a block at rest sleeps until it is touched or gripped
+        if self._implicit:  # the fast mode: a block at rest sleeps until it is touched or gripped; a looser solver
             for b in self.bodies.blocks:
                 p.changeDynamics(b, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, physicsClientId=cid)
+            p.setPhysicsEngineParameter(solverResidualThreshold=FAST_SOLVER_RESIDUAL, physicsClientId=cid)
         self._jidx = list(range(N_JOINTS))
         p.setJointMotorControlArray(self.arm_id, self._jidx, p.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS,
                                     physicsClientId=cid)
@@ -200,6 +201,7 @@ class TwinRobot(Robot):
         self._cmd_changed = True
         self._fk = FastFK(self.arm)
         self._dq_max = (self.arm.v_max * (1 + self.rate_tolerance) * self.control_period).tolist()
+        self._dq_least = min(self._dq_max)  # a tick that moves no joint further is within every joint's rate
         self._tau = [0.0] * N_JOINTS
         self._sat = [0] * N_JOINTS
         self._state = self._engine.state()  # (q, qd, cup frame, block poses): what the probes read
@@ -266,7 +268,7 @@ class TwinRobot(Robot):
         adq = [abs(a - b) for a, b in zip(ql, self._cmd)]
         top = max(adq)  # once per tick: the rest-point probe and the rate check share it
         self._rest_point(top / self.control_period)
-        if self.check_rates:
+        if self.check_rates and top > self._dq_least:
             for j, (d, most) in enumerate(zip(adq, self._dq_max)):
                 if d > most:
                     raise TwinFault(f"twin: setpoint moves joint{j + 1} at {math.degrees(d / self.control_period):.1f} "
@@ -407,15 +409,11 @@ class TwinRobot(Robot):
         if still is not None and not is_carried and pos == still[0]:
             # where it was last tick, not carried, its knock reference settled: the same contacts, knock and probes
             # as then (PyBullet has it asleep: the fast mode); only the contact tick counts go on
-            _, wall, bb, side, armc = self._flags[k]
-            if wall:
-                self._wall_ticks[k] += 1
-            if bb:
-                self._bb_ticks[k] += 1
-                if side:
-                    self._bb_side_ticks[k] += 1
-            if armc:
-                self._arm_knock_ticks[k] += 1
+            _, wall, bb, side, armc = self._flags[k]  # each 0 or 1
+            self._wall_ticks[k] += wall
+            self._bb_ticks[k] += bb
+            self._bb_side_ticks[k] += bb & side
+            self._arm_knock_ticks[k] += armc
             extra.update(still[1])
             return
         t = self.t
