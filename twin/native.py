@@ -5,7 +5,10 @@ into PyBullet to read the joints, one to set the torques and one to step,
 on every physics step. The plugin computes the same formula in PyBullet's
 pre-tick callback, so one ``stepSimulation`` call runs a whole control tick
 (PyBullet's time step is the control period, ``numSubSteps`` the physics
-steps in it, each still the twin's physics step). It gives the Python
+steps in it, each still the twin's physics step), and in its post-tick
+callback reads the state the probes need after the tick (the joints, the
+cup link's frame, the blocks' poses), which Python then reads as one
+list. It gives the Python
 servo's torques to the last bit, and so the same run
 (``tests/twin/test_native.py``).
 
