@@ -16,8 +16,8 @@ It covers the ``motor`` and ``pd_clip`` models with deadband and
 friction, at either accuracy (the fast mode's implicit step too), in DIRECT
 mode. The twin runs the Python servo where it does not: the ``ideal``
 control, backlash, the GUI, a control period that PyBullet cannot split
-into exactly its physics steps, and a machine with no C++ compiler (see
-:func:`unavailable`). Either way the run is the same; the metadata's
+into exactly its physics steps, a scene of more than :data:`MAX_BLOCKS`
+blocks and a machine with no C++ compiler (see :func:`unavailable`). Either way the run is the same; the metadata's
 ``servo_engine`` says which ran.
 
 The plugin is compiled once per source, PyBullet build and compiler, with
@@ -66,8 +66,8 @@ NCACHE = 16
 #: a task picks); a scene with more runs the Python servo.
 MAX_BLOCKS = 20
 #: What the plugin gives after a tick, as one list: the servo's output ``u`` and saturation bits, the tick's number
-#: (-1 if a sub-step did not run or was not read), then the state: q and qdot, the cup link's frame (position,
-#: quaternion), each block's pose.
+#: (only once the tick ran exactly its sub-steps, each with the joints read, and the state after it was read), then
+#: the state: q and qdot, the cup link's frame (position, quaternion), each block's pose.
 NOUT = N + 2 + 2 * N + 7 + 7 * MAX_BLOCKS
 #: Where the state starts in it.
 STATE = N + 2
@@ -281,13 +281,11 @@ class NativeServo:
         self._out = np.ctypeslib.as_array(s.out)[:STATE + 2 * N + 7 + 7 * len(blocks)]  # a view: read as one list
         self._tick = 0
         p.setPhysicsEngineParameter(fixedTimeStep=control_period, numSubSteps=substeps, physicsClientId=cid)
+        #: joint torques the engine held an ulp off the formula's after three commands, so far (none expected;
+        #: the run is then not the Python servo's to the bit, and the metadata says so)
+        self.inexact = 0
         s.enabled = 1
 
-    @property
-    def inexact(self) -> int:
-        """Joint torques the engine held an ulp off the formula's after three commands, so far (none expected; the
-        run is then not the Python servo's to the bit, and the metadata says so)."""
-        return self.slot.inexact
 
     def tick(self, cmd) -> list:
         """Step one control tick with the servo on ``cmd`` (six angles): the :data:`NOUT` list after it, ``u`` of its
@@ -297,8 +295,10 @@ class NativeServo:
         self._tick = s.tick = (self._tick + 1) & 0x3FFFFFFF
         p.stepSimulation(physicsClientId=self.cid)
         v = self._out.tolist()
+        self.inexact = s.inexact  # kept here: the slot is another twin's once this one is closed
         if v[N + 1] != self._tick:
-            raise TwinFault(f"twin: the servo plugin ran {s.sub} of the tick's {self.substeps} physics steps "
+            ran = s.sub if s.last_tick == self._tick else 0  # no step at all: the counts are the last tick's
+            raise TwinFault(f"twin: the servo plugin ran {ran} of the tick's {self.substeps} physics steps "
                             f"({s.failed} without the joints or the mass matrix, {s.gain_failed} without the implicit "
                             f"step's gain{'' if s.read else '; the state after it not read'}); run with "
                             f"{ENGINE_ENV}=python and report this", kind="physics")

@@ -133,7 +133,8 @@ struct Slot {  // mirrored by twin/native.py's Slot: keep in step
     int nblocks;         // the blocks whose poses are read (at most MAX_BLOCKS)
     int blocks[MAX_BLOCKS];
     int read;            // out: 1 once the state after the tick's last sub-step is in `out`
-    double out[NOUT];    // out: u, sat, the tick's number if whole (else -1), q, qdot (by joint), the cup link's
+    double out[NOUT];    // out: u, sat, the tick's number once it ran exactly `substeps` sub-steps and each was
+                         // read (else -1, or an older tick's if none ran), q, qdot (by joint), the cup link's
                          // frame (x, y, z, qx, qy, qz, qw), each block's pose
 };
 
@@ -426,7 +427,11 @@ static int read_after_tick(Slot* s, b3PhysicsClientHandle cl)
 __attribute__((visibility("default"))) int postTickPluginCallback_twinServo(struct b3PluginContext* context)
 {
     Slot* s = (Slot*)context->m_userPointer;
-    if (!s || !s->enabled || s->sub != s->substeps) return 0;
+    if (!s || !s->enabled || s->sub < s->substeps) return 0;
+    if (s->sub > s->substeps) {  // PyBullet stepped past the tick's last step: the tick is not the twin's
+        s->out[NJ + 1] = -1.0;
+        return 0;
+    }
     s->read = read_after_tick(s, context->m_physClient);
     for (int j = 0; j < NJ; j++) s->out[j] = s->u[j];
     s->out[NJ] = s->sat;

@@ -193,30 +193,35 @@ def test_a_block_asleep_where_it_was_takes_the_short_way_and_the_run_is_the_same
     same run that works each block out in full every tick."""
     samples = build_plan(default_task()).sample(0.01)
 
+    full_probe, short = TwinRobot._probe_block, [0]
+
     def run():
-        rows, short = [], [0]
+        rows = []
         with TwinRobot("nominal", accuracy="fast") as tw:
             for k in range(len(samples)):
                 fb = tw.read_feedback()
                 rows.append(sorted(fb.extra.items()))
                 tw.send_setpoint(samples.q[k], bool(samples.suction[k]))
                 tw.wait_tick()
-                short[0] += sum(s is not None for s in tw._still)
-            return rows, repr(sorted(tw.metrics().items())), tw.events, short[0]
+            return rows, repr(sorted(tw.metrics().items())), tw.events
 
-    quick = run()
-    full_probe = TwinRobot._probe_block
+    def counting(self, k, b, pos, is_carried, extra):
+        still = self._still[k]
+        short[0] += still is not None and not is_carried and pos == still[0]  # the short way's own test
+        return full_probe(self, k, b, pos, is_carried, extra)
 
     def always_in_full(self, k, *a):
         self._still[k] = None
         return full_probe(self, k, *a)
 
+    monkeypatch.setattr(TwinRobot, "_probe_block", counting)
+    quick = run()
     monkeypatch.setattr(TwinRobot, "_probe_block", always_in_full)
     slow = run()
-    assert quick[3] > len(samples) // 2, "the blocks at rest should mostly take the short way"
+    assert short[0] > len(samples) // 2, "the blocks at rest should mostly take the short way"
     first = next((k for k, (a, b) in enumerate(zip(quick[0], slow[0])) if a != b), None)
     assert first is None, f"the probes part at tick {first}"
-    assert quick[1:3] == slow[1:3]
+    assert quick[1:] == slow[1:]
 
 
 def test_the_short_way_counts_every_contact_a_block_at_rest_has():

@@ -178,6 +178,29 @@ def test_a_tick_the_engine_did_not_step_in_full_is_a_fault():
 
 
 @needs_compiler
+@pytest.mark.parametrize("steps, ran", [(20, 20), (11, 11)])
+def test_a_tick_the_engine_stepped_past_its_last_step_is_a_fault(steps, ran):
+    """More physics steps than the tick's (each shorter than the twin's) are no success either: the state after
+    the tenth would be read in the middle of PyBullet's call."""
+    with TwinRobot("nominal", servo_engine="native") as tw:
+        tw.send_setpoint(np.zeros(6), False)
+        tw.wait_tick()
+        p.setPhysicsEngineParameter(numSubSteps=steps, physicsClientId=tw.cid)
+        with pytest.raises(TwinFault, match=f"ran {ran} of the tick's 10 physics steps"):
+            tw.wait_tick()
+
+
+@needs_compiler
+def test_a_tick_in_which_pybullet_ran_no_step_is_a_fault_naming_none():
+    with TwinRobot("nominal", servo_engine="native") as tw:
+        tw.send_setpoint(np.zeros(6), False)
+        tw.wait_tick()
+        p.setPhysicsEngineParameter(fixedTimeStep=0.0, physicsClientId=tw.cid)  # a call that steps nothing
+        with pytest.raises(TwinFault, match="ran 0 of the tick's 10 physics steps"):
+            tw.wait_tick()
+
+
+@needs_compiler
 @pytest.mark.parametrize("accuracy", ["full", "fast"])
 def test_the_state_the_plugin_reads_after_a_tick_is_what_pybullets_own_calls_give(samples, accuracy):
     """The joints, the cup link's frame and the blocks' poses the plugin reads after a tick's last step are the
@@ -373,3 +396,7 @@ def test_a_torque_left_an_ulp_off_is_in_the_metadata():
         tw._engine.native.slot.inexact = 3  # as if three joint torques had stayed an ulp off
         tw.wait_tick()
         assert tw.metadata()["servo_engine_inexact_torques"] == 3
+    with TwinRobot("nominal", servo_engine="native") as other:  # the slot the first one held, likely
+        other.send_setpoint(np.zeros(6), False)
+        other.wait_tick()
+        assert tw.metadata()["servo_engine_inexact_torques"] == 3  # the log's metadata is written after close
