@@ -6,10 +6,14 @@ so nothing is skipped:
 
 - 1 local worker process, then 2: runs per minute and the scaling
   efficiency ``(rate_2 / rate_1) / 2`` (target: >= 90 %);
-- a Dask ``LocalCluster`` of 2 worker processes x 1 thread (started before
-  the clock), against 2 local workers: the overhead per run of the Dask path,
-  with the workers as ``dask worker`` starts them and with their statistical
-  profiler off (:data:`DASK_WORKERS`; docs/sweeps.md recommends it);
+- a Dask ``LocalCluster`` of 2 worker processes x 1 thread (started and
+  warmed before the clock), against 2 local workers: the overhead per run of
+  the Dask path, with the workers as ``dask worker`` starts them and with
+  their statistical profiler off (:data:`DASK_WORKERS`; docs/sweeps.md
+  recommends it). The machine's speed drifts by more than the 5 % measured
+  here over a minute, so this is ``--dask-rounds`` rounds of the 2 local
+  workers and each cluster back to back (the order rotating), and the figure
+  the median of the rounds' ratios;
 - on the twin, the same sweep in the twin's fast mode (``rig sweep
   --accuracy fast``) on 2 local workers, against the full accuracy's 2
   workers: what the fast mode is worth to a sweep (the whole run, its log
@@ -17,14 +21,15 @@ so nothing is skipped:
 - the same with the kinematic backend (runs ~0.3 s), where fixed per-run
   costs show most.
 
-Every figure is the best of ``--repeat`` wall times of
+Every other figure is the best of ``--repeat`` wall times of
 :func:`scenarios.sweep.run_sweep` (plots off), so the pool's start-up is
 included. The mean time of one run inside its worker is printed too: when it
 grows with two workers busy, the machine (other load, shared caches) is what
 limits the scaling, not the pool. Prints ratios measured in this run; no
 asserts.
 
-    python benchmarks/bench_sweep.py [--runs 8] [--backend twin|kinematic|both] [--repeat 2] [--no-dask]
+    python benchmarks/bench_sweep.py [--runs 8] [--backend twin|kinematic|both] [--repeat 2] [--dask-rounds 3]
+                                     [--no-dask]
 """
 from __future__ import annotations
 
@@ -35,6 +40,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
@@ -70,13 +77,16 @@ def make_sweep(tmp: Path, runs: int, backend: str) -> Path:
 
 
 REPEAT = [2]
+#: Rounds of the Dask comparison (set by --dask-rounds).
+DASK_ROUNDS = [3]
 
 
-def timed(sweep_path: Path, out: Path, accuracy: str | None = None, **kw) -> tuple[float, float]:
-    """Best of REPEAT: (wall time of the whole sweep, mean wall time of one run inside its worker); ``accuracy``
-    as ``rig sweep --accuracy``."""
+def timed(sweep_path: Path, out: Path, accuracy: str | None = None, repeat: int | None = None,
+          **kw) -> tuple[float, float]:
+    """Best of ``repeat`` (default REPEAT): (wall time of the whole sweep, mean wall time of one run inside its
+    worker); ``accuracy`` as ``rig sweep --accuracy``."""
     best = None
-    for _ in range(REPEAT[0]):
+    for _ in range(REPEAT[0] if repeat is None else repeat):
         shutil.rmtree(out, ignore_errors=True)
         sweep = load_sweep(sweep_path, accuracy=accuracy)
         t0 = time.perf_counter()
@@ -123,22 +133,43 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
         return figures
     import dask
 
-    for label, config in DASK_WORKERS:
+    def on_dask(config: dict) -> tuple[float, float, set]:
+        """One pass of the sweep on a fresh, warmed cluster: its times (as :func:`timed`) and whether the workers
+        say their profiler is on."""
         with dask.config.set(config), \
                 LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as c:
             profiling = set(c.get_client().run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks)
                             .values())
             # one warm-up run on each worker imports the rig there, as a long-lived cluster would have done
-            timed(make_warm(tmp, backend), tmp / f"{backend}_warm", dask=c.scheduler_address)
-            td, ind = timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address)
-        rd = runs / td * 60
+            timed(make_warm(tmp, backend), tmp / f"{backend}_warm", dask=c.scheduler_address, repeat=1)
+            return (*timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address, repeat=1), profiling)
+
+    lanes = ["local", *(label for label, _ in DASK_WORKERS)]
+    config = dict(DASK_WORKERS)
+    rounds = []
+    for r in range(DASK_ROUNDS[0]):
+        got = {}
+        for lane in lanes[r % len(lanes):] + lanes[:r % len(lanes)]:  # the order rotates round by round
+            got[lane] = timed(p, tmp / f"{backend}_w2", workers=2, repeat=1) if lane == "local" \
+                else on_dask(config[lane])
+        rounds.append(got)
+        print(f"  Dask round {r + 1}: 2 local workers {got['local'][0]:.2f} s; "
+              + "; ".join(f"{label} {got[label][0]:.2f} s ({got[label][0] / got['local'][0]:.2f}x)"
+                          for label, _ in DASK_WORKERS))
+    for label, _ in DASK_WORKERS:
+        ratios = sorted(g[label][0] / g["local"][0] for g in rounds)
+        ratio = float(np.median(ratios))
+        profiling = set().union(*(g[label][2] for g in rounds))
+        inside = float(np.median([g[label][1] for g in rounds]))
+        local_inside = float(np.median([g["local"][1] for g in rounds]))
         print(f"  Dask LocalCluster 2 x 1 thread, {label} (as the workers report it: the profiler "
-              f"{'on' if profiling == {True} else 'off' if profiling == {False} else profiling}): {td:7.2f} s  "
-              f"{rd:7.1f} runs/min  (one run inside its worker {ind:.2f} s)")
-        print(f"    against 2 local workers: {td / t2:.2f}x the wall time; overhead per run "
-              f"{(td - t2) / runs * 1000:+.0f} ms ({(td - t2) / t2 * 100:+.1f} %)")
+              f"{'on' if profiling == {True} else 'off' if profiling == {False} else profiling}): {ratio:.2f}x the "
+              f"wall time of 2 local workers, median of {len(rounds)} rounds ({ratios[0]:.2f}-{ratios[-1]:.2f}); "
+              f"one run inside its worker {inside:.2f} s, against {local_inside:.2f} s in a local one")
         figures.append(Figure(f"sweep on a Dask LocalCluster (2 x 1 thread), {label}, against 2 local workers "
-                              f"({backend} runs)", td / t2, "x", "<= 1.05", note="wall time of the same runs"))
+                              f"({backend} runs)", ratio, "x", "<= 1.05",
+                              note=f"wall time of the same runs, median of {len(rounds)} rounds of the local "
+                                   f"workers and the clusters back to back ({ratios[0]:.2f}-{ratios[-1]:.2f})"))
     return figures
 
 
@@ -163,9 +194,13 @@ def main(argv=None) -> None:
     ap.add_argument("--backend", choices=["twin", "kinematic", "both"], default="both")
     ap.add_argument("--no-dask", action="store_true", help="skip the Dask measurement")
     ap.add_argument("--repeat", type=int, default=2, help="take the best of this many (default 2)")
+    ap.add_argument("--dask-rounds", type=int, default=3,
+                    help="rounds of 2 local workers and each Dask cluster back to back; the Dask figures are the "
+                         "medians of their ratios (default 3)")
     add_json_flag(ap)
     args = ap.parse_args(argv)
     REPEAT[0] = max(1, args.repeat)
+    DASK_ROUNDS[0] = max(1, args.dask_rounds)
     print(f"sweep benchmark on {os.cpu_count()} cores (python {sys.version.split()[0]}), base scenario "
           f"{base_scenario()}; load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as d:
