@@ -22,7 +22,7 @@ def execute_run(payload: dict) -> dict:
     is recorded with ``error_kind`` ``expect`` and its facts in
     ``expect_error`` (``metric``, ``reason``, ``known``): the sweep stops on it.
     """
-    t0 = time.monotonic()
+    t0, cpu0 = time.monotonic(), time.thread_time()
     rec = {"index": payload["index"], "run_id": payload["run_id"], "params": payload["params"],
            "seed": payload["seed"], "status": "error", "passed": False, "failed": "", "fault": None, "error": None,
            "error_kind": None, "expect_error": None, "log": "", "metrics": {}, "expectations": [], "host": socket.gethostname(),
@@ -72,6 +72,7 @@ def execute_run(payload: dict) -> dict:
         except OSError:
             pass
     rec["wall_time_s"] = time.monotonic() - t0
+    rec["cpu_time_s"] = time.thread_time() - cpu0  # the run's own thread: less than the wall time by its waits
     return rec
 
 
@@ -79,4 +80,4 @@ def _lost_record(payload: dict, status: str, message: str) -> dict:
     return {"index": payload["index"], "run_id": payload["run_id"], "params": payload["params"],
             "seed": payload["seed"], "status": status, "passed": False, "failed": "", "fault": None,
             "error": message, "error_kind": None, "expect_error": None, "log": "", "metrics": {}, "expectations": [],
-            "host": None, "pid": None, "wall_time_s": float("nan")}
+            "host": None, "pid": None, "wall_time_s": float("nan"), "cpu_time_s": float("nan")}

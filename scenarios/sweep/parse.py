@@ -409,7 +409,7 @@ def _check_metrics(sweep: Sweep, f: _File):
 
     from ..metrics import known_metrics
 
-    known = known_metrics(len(scn.task.picks)) | {"wall_time_s", "failed", "skipped"}
+    known = known_metrics(len(scn.task.picks)) | {"wall_time_s", "cpu_time_s", "failed", "skipped"}
     for m in sweep.report.get("metric", []):  # a typo here drew no plot and said nothing
         if m not in known:
             close = difflib.get_close_matches(m, known, n=3)

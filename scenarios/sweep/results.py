@@ -76,7 +76,7 @@ def results_table(sweep: Sweep, records: dict):
                     "failed": rec.get("failed") or "", "skipped": rec.get("skipped") or "",
                     "fault": rec.get("fault") or "",
                     "error": rec.get("error") or "", "log": rec.get("log") or "",
-                    "wall_time_s": rec.get("wall_time_s")})
+                    "wall_time_s": rec.get("wall_time_s"), "cpu_time_s": rec.get("cpu_time_s")})
         for k, v in (rec.get("metrics") or {}).items():
             col = f"metric.{k}" if k in reserved else k
             row[col] = v
@@ -85,7 +85,7 @@ def results_table(sweep: Sweep, records: dict):
                 metric_names.append(col)
         rows.append(row)
     cols = ["run", "run_id", *sweep.param_keys, "seed", "status", "passed", "failed", "skipped", "fault", "error",
-            "log", "wall_time_s", *sorted(metric_names)]
+            "log", "wall_time_s", "cpu_time_s", *sorted(metric_names)]
     df = pd.DataFrame(rows, columns=cols)
     for c in sorted(metric_names):
         vals = [v for v in df[c] if v is not None and not (isinstance(v, float) and math.isnan(v))]
@@ -93,7 +93,8 @@ def results_table(sweep: Sweep, records: dict):
             df[c] = df[c].astype("boolean")
         elif vals and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
             df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
-    df["wall_time_s"] = pd.to_numeric(df["wall_time_s"], errors="coerce").astype(float)
+    for c in NONDETERMINISTIC_COLUMNS:
+        df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
     return df.reset_index(drop=True)
 
 

@@ -27,9 +27,9 @@ GRID_RANGE_KEYS = {"start", "stop", "step", "num"}
 STATUSES = ("passed", "failed", "error", "lost", "timeout")
 #: columns of the result table besides the parameters and the metrics
 RUN_COLUMNS = ("run", "run_id", "seed", "status", "passed", "failed", "skipped", "fault", "error", "log",
-               "wall_time_s")
+               "wall_time_s", "cpu_time_s")
 #: columns that differ between two executions of the same sweep (timing); everything else is reproducible
-NONDETERMINISTIC_COLUMNS = ("wall_time_s",)
+NONDETERMINISTIC_COLUMNS = ("wall_time_s", "cpu_time_s")
 LOG_POLICIES = ("all", "failed", "none")
 
 

@@ -295,6 +295,9 @@ def test_local_run_writes_the_table_summary_and_plots(local_run):
         assert col in df.columns
     for log in df["log"]:
         assert (res.out / log).is_file()
+    # a run's own CPU time, read back from the file: some, and no more than the run's wall time
+    assert (df["cpu_time_s"] > 0).all() and (df["cpu_time_s"] <= df["wall_time_s"] + 1e-3).all()
+    assert "cpu_time_s" not in comparable(df).columns
     summ = json.loads((res.out / "summary.json").read_text())
     assert summ["counts"]["passed"] == 4 and summ["expect"] == ["tracking_max_deg < 100"]
     for p in res.plots:
