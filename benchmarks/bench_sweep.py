@@ -9,8 +9,9 @@ so nothing is skipped:
 - a Dask ``LocalCluster`` of 2 worker processes x 1 thread (started and
   warmed before the clock), against 2 local workers: the overhead per run of
   the Dask path, with the workers as ``dask worker`` starts them and with
-  their statistical profiler off (:data:`DASK_WORKERS`; docs/sweeps.md
-  recommends it). The machine's speed drifts by more than the 5 % measured
+  the quieter settings docs/sweeps.md recommends for twin sweeps
+  (:data:`scenarios.sweep.cluster.QUIET_WORKERS`: the profiler off, the
+  other periodic work less often). The machine's speed drifts by more than the 5 % measured
   here over a minute, so this is ``--dask-rounds`` rounds of the 2 local
   workers and each cluster back to back (the order rotating), and the figure
   the median of the rounds' ratios;
@@ -46,6 +47,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from scenarios.sweep import load_sweep, run_sweep  # noqa: E402
+from scenarios.sweep.cluster import QUIET_WORKERS  # noqa: E402
 
 from figures import Figure, add_json_flag, finish  # noqa: E402
 
@@ -82,9 +84,10 @@ DASK_ROUNDS = [3]
 
 
 def timed(sweep_path: Path, out: Path, accuracy: str | None = None, repeat: int | None = None,
-          **kw) -> tuple[float, float]:
+          **kw) -> tuple[float, float, float]:
     """Best of ``repeat`` (default REPEAT): (wall time of the whole sweep, mean wall time of one run inside its
-    worker); ``accuracy`` as ``rig sweep --accuracy``."""
+    worker, the runs' CPU time over their wall time: their own threads'); ``accuracy`` as ``rig sweep --accuracy``."""
+
     best = None
     for _ in range(REPEAT[0] if repeat is None else repeat):
         shutil.rmtree(out, ignore_errors=True)
@@ -95,7 +98,8 @@ def timed(sweep_path: Path, out: Path, accuracy: str | None = None, repeat: int 
         bad = res.counts["error"] + res.counts["lost"]
         if bad:
             print(f"  warning: {bad} runs errored or were lost: {res.table['error'].unique()[:3]}")
-        got = (wall, float(res.table["wall_time_s"].mean()))
+        got = (wall, float(res.table["wall_time_s"].mean()),
+               float(res.table["cpu_time_s"].sum() / res.table["wall_time_s"].sum()))
         best = got if best is None or got[0] < best[0] else best
     return best
 
@@ -103,8 +107,8 @@ def timed(sweep_path: Path, out: Path, accuracy: str | None = None, repeat: int 
 def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
     """Time the sweep on 1 and 2 local workers and on Dask; print the report, return the figures."""
     p = make_sweep(tmp, runs, backend)
-    t1, in1 = timed(p, tmp / f"{backend}_w1", workers=1)
-    t2, in2 = timed(p, tmp / f"{backend}_w2", workers=2)
+    t1, in1, _ = timed(p, tmp / f"{backend}_w1", workers=1)
+    t2, in2, _ = timed(p, tmp / f"{backend}_w2", workers=2)
     r1, r2 = runs / t1 * 60, runs / t2 * 60
     print(f"\n{backend} backend, {runs} runs of the two-block task:")
     print(f"  1 local worker : {t1:7.2f} s  {r1:7.1f} runs/min  ({t1 / runs:.2f} s/run; one run inside its "
@@ -118,7 +122,7 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
     figures = [Figure(f"sweep scaling, 2 local workers against 1 ({backend} runs)", (r2 / r1) / 2 * 100, "%",
                       ">= 90", note=f"{runs} runs of the two-block task, best of {REPEAT[0]}")]
     if backend == "twin":
-        tf, inf = timed(p, tmp / f"{backend}_fast", accuracy="fast", workers=2)
+        tf, inf, _ = timed(p, tmp / f"{backend}_fast", accuracy="fast", workers=2)
         print(f"  fast mode, 2 local workers: {tf:7.2f} s  {runs / tf * 60:7.1f} runs/min  (one run inside its "
               f"worker {inf:.2f} s): {tf / t2:.2f}x the wall time at full accuracy")
         figures.append(Figure(f"sweep in the fast mode (--accuracy fast) against full accuracy, 2 local workers "
@@ -133,7 +137,7 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
         return figures
     import dask
 
-    def on_dask(config: dict) -> tuple[float, float, set]:
+    def on_dask(config: dict) -> tuple[float, float, float, set]:
         """One pass of the sweep on a fresh, warmed cluster: its times (as :func:`timed`) and whether the workers
         say their profiler is on."""
         with dask.config.set(config), \
@@ -159,13 +163,15 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
     for label, _ in DASK_WORKERS:
         ratios = sorted(g[label][0] / g["local"][0] for g in rounds)
         ratio = float(np.median(ratios))
-        profiling = set().union(*(g[label][2] for g in rounds))
+        profiling = set().union(*(g[label][3] for g in rounds))
         inside = float(np.median([g[label][1] for g in rounds]))
         local_inside = float(np.median([g["local"][1] for g in rounds]))
+        cpu, local_cpu = (float(np.median([g[lane][2] for g in rounds])) for lane in (label, "local"))
         print(f"  Dask LocalCluster 2 x 1 thread, {label} (as the workers report it: the profiler "
               f"{'on' if profiling == {True} else 'off' if profiling == {False} else profiling}): {ratio:.2f}x the "
               f"wall time of 2 local workers, median of {len(rounds)} rounds ({ratios[0]:.2f}-{ratios[-1]:.2f}); "
-              f"one run inside its worker {inside:.2f} s, against {local_inside:.2f} s in a local one")
+              f"one run inside its worker {inside:.2f} s, against {local_inside:.2f} s in a local one; its thread "
+              f"ran {cpu * 100:.1f} % of that time, in a local worker {local_cpu * 100:.1f} %")
         figures.append(Figure(f"sweep on a Dask LocalCluster (2 x 1 thread), {label}, against 2 local workers "
                               f"({backend} runs)", ratio, "x", "<= 1.05",
                               note=f"wall time of the same runs, median of {len(rounds)} rounds of the local "
@@ -174,10 +180,8 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
 
 
 #: The Dask workers measured: as ``dask worker`` starts them, and as docs/sweeps.md recommends for twin
-#: runs (the statistical profiler samples every worker thread's stack every 10 ms; its cost is CPU the
-#: runs do not get on a small machine).
-DASK_WORKERS = [("default workers", {}),
-                ("the profiler off", {"distributed.worker.profile.enabled": False})]
+#: runs (each periodic task of a worker takes the GIL from the run while it works).
+DASK_WORKERS = [("default workers", {}), ("quiet workers (docs/sweeps.md)", QUIET_WORKERS)]
 
 
 def make_warm(tmp: Path, backend: str) -> Path:

@@ -17,6 +17,14 @@ def _distributed():
     return distributed
 
 
+#: Dask settings for the workers of a twin sweep (docs/sweeps.md recommends them; benchmarks/bench_sweep.py measures
+#: them against the defaults). A twin run is one busy Python thread, and each of the worker's own periodic tasks (the
+#: statistical profiler every 10 ms, the event loop's tick every 20 ms, the memory monitor every 100 ms, the system
+#: monitor every 500 ms) takes the GIL from it while it works. Here the profiler is off and the others run every
+#: second or two; a worker past its memory limit is then paused or restarted within a second, not 0.1 s.
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                 "distributed.admin.system-monitor.interval": "2s", "distributed.worker.memory.monitor-interval": "1s"}
+
 #: A scheduler address as ``--dask`` takes it: ``[PROTOCOL://]HOST:PORT`` (or an in-process cluster's ``inproc://...``).
 ADDRESS = re.compile(r"^(?:inproc://\S+|(?:[a-z][a-z0-9+]*://)?(?:\[[0-9a-fA-F:.]+\]|[^\s:/\[\]]+):\d{1,5})$")
 

@@ -132,8 +132,9 @@ def test_the_sweep_benchmarks_fast_lane_runs_the_fast_mode(tmp_path, monkeypatch
     steps = {}
     for accuracy in ("fast", None):
         out = tmp_path / f"out_{accuracy}"
-        wall, inside = bench_sweep.timed(sweep, out, accuracy=accuracy, workers=1)
+        wall, inside, cpu = bench_sweep.timed(sweep, out, accuracy=accuracy, workers=1)
         assert 0 < inside < wall
+        assert 0.2 < cpu <= 1.0 + 1e-3, "a twin run is its thread's own CPU, but for its waits"
         (meta,) = out.glob("runs/*/log.meta.json")
         steps[accuracy] = json.loads(meta.read_text())["backend"]["physics_step"]
     assert steps == {"fast": 0.002, None: 0.001}
