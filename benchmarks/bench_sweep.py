@@ -144,7 +144,9 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
                 LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as c:
             profiling = set(c.get_client().run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks)
                             .values())
-            # one warm-up run on each worker imports the rig there, as a long-lived cluster would have done
+            # every worker imports what a local worker has before its first run, and a warm-up sweep runs on the
+            # cluster: as a long-lived cluster would have done
+            c.get_client().run(_preload)
             timed(make_warm(tmp, backend), tmp / f"{backend}_warm", dask=c.scheduler_address, repeat=1)
             return (*timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address, repeat=1), profiling)
 
@@ -184,10 +186,21 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
 DASK_WORKERS = [("default workers", {}), ("quiet workers (docs/sweeps.md)", QUIET_WORKERS)]
 
 
+def _preload() -> None:
+    """On a Dask worker: import what a local worker has imported before its first run."""
+    import importlib
+
+    from scenarios.sweep.pool import PRELOAD
+
+    for name in PRELOAD:
+        importlib.import_module(name)
+
+
 def make_warm(tmp: Path, backend: str) -> Path:
+    """A two-run sweep on ``backend`` (the benchmark's own), run on a cluster before the clock."""
     p = tmp / f"warm_{backend}.toml"
     base = base_scenario()
-    p.write_text(f'name = "warm"\nbase = "{base}"\nbackend = "kinematic"\n'
+    p.write_text(f'name = "warm"\nbase = "{base}"\nbackend = "{backend}"\n'
                  f'[grid]\n"task.lift_height" = [0.05, 0.051]\n[expect]\nsmooth = true\n')
     return p
 

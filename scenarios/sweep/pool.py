@@ -19,6 +19,10 @@ def _worker_main(conn, fn) -> None:
         conn.send(fn(msg))
 
 
+#: What every local worker has imported before its first run (forkserver's preload).
+PRELOAD = ("scenarios.sweep", "scenarios.runner", "twin")
+
+
 class LocalPool:
     """``n`` long-lived worker processes, each fed one run at a time over its own pipe.
 
@@ -38,7 +42,7 @@ class LocalPool:
             start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         self.ctx = mp.get_context(start_method)
         if start_method == "forkserver":
-            self.ctx.set_forkserver_preload(["scenarios.sweep", "scenarios.runner", "twin"])
+            self.ctx.set_forkserver_preload(list(PRELOAD))
         self.timeout = timeout
         self.started = 0
 
