@@ -6,15 +6,19 @@ so nothing is skipped:
 
 - 1 local worker process, then 2: runs per minute and the scaling
   efficiency ``(rate_2 / rate_1) / 2`` (target: >= 90 %);
-- a Dask ``LocalCluster`` of 2 worker processes x 1 thread (started and
-  warmed before the clock), against 2 local workers: the overhead per run of
-  the Dask path, with the workers as ``dask worker`` starts them and with
-  the quieter settings docs/sweeps.md recommends for twin sweeps
+- a Dask ``LocalCluster`` of 2 worker processes x 1 thread (started before
+  the clock), against 2 local workers: the overhead per run of the Dask
+  path, with the workers as ``dask worker`` starts them and with the quieter
+  settings docs/sweeps.md recommends for twin sweeps
   (:data:`scenarios.sweep.cluster.QUIET_WORKERS`: the profiler off, the
-  other periodic work less often). The machine's speed drifts by more than the 5 % measured
-  here over a minute, so this is ``--dask-rounds`` rounds of the 2 local
-  workers and each cluster back to back (the order rotating), and the figure
-  the median of the rounds' ratios;
+  other periodic work less often). Each cluster's workers import what a
+  local worker's forkserver preloads (:data:`scenarios.sweep.pool.PRELOAD`)
+  before the clock, and nothing else: the first run on a worker pays the
+  rest (the plugin, the log writer's imports) in either lane. The machine's
+  speed drifts by more than the 5 % measured here over a minute, so this is
+  ``--dask-rounds`` rounds of the 2 local workers and each cluster back to
+  back (the order rotating), and the figure the median of the rounds'
+  ratios;
 - on the twin, the same sweep in the twin's fast mode (``rig sweep
   --accuracy fast``) on 2 local workers, against the full accuracy's 2
   workers: what the fast mode is worth to a sweep (the whole run, its log
@@ -138,16 +142,24 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
     import dask
 
     def on_dask(config: dict) -> tuple[float, float, float, set]:
-        """One pass of the sweep on a fresh, warmed cluster: its times (as :func:`timed`) and whether the workers
-        say their profiler is on."""
-        with dask.config.set(config), \
-                LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as c:
-            profiling = set(c.get_client().run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks)
-                            .values())
-            # every worker imports what a local worker has before its first run, and a warm-up sweep runs on the
-            # cluster: as a long-lived cluster would have done
-            c.get_client().run(_preload)
-            timed(make_warm(tmp, backend), tmp / f"{backend}_warm", dask=c.scheduler_address, repeat=1)
+        """One pass of the sweep on a fresh cluster whose workers have ``config`` (the workers only, as
+        docs/sweeps.md sets it) and the imports a local worker starts with: its times (as :func:`timed`) and
+        whether the workers say their profiler is on."""
+        nested = {}
+        for key, value in config.items():  # dotted keys, as dask.config.set takes them, nested for the nannies
+            *path, last = key.split(".")
+            d = nested
+            for part in path:
+                d = d.setdefault(part, {})
+            d[last] = value
+        with LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None,
+                          config=nested) as c:
+            client = c.get_client()
+            got = client.run(lambda: {k: dask.config.get(k) for k in config})
+            if any(v != config for v in got.values()):
+                raise SystemExit(f"the Dask workers did not take the settings {config}: {got}")
+            profiling = set(client.run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks).values())
+            client.run(_preload)  # what a local worker has imported before its first run, no more: both lanes pay
             return (*timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address, repeat=1), profiling)
 
     lanes = ["local", *(label for label, _ in DASK_WORKERS)]
@@ -194,15 +206,6 @@ def _preload() -> None:
 
     for name in PRELOAD:
         importlib.import_module(name)
-
-
-def make_warm(tmp: Path, backend: str) -> Path:
-    """A two-run sweep on ``backend`` (the benchmark's own), run on a cluster before the clock."""
-    p = tmp / f"warm_{backend}.toml"
-    base = base_scenario()
-    p.write_text(f'name = "warm"\nbase = "{base}"\nbackend = "{backend}"\n'
-                 f'[grid]\n"task.lift_height" = [0.05, 0.051]\n[expect]\nsmooth = true\n')
-    return p
 
 
 def main(argv=None) -> None:
