@@ -152,8 +152,9 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
             for part in path:
                 d = d.setdefault(part, {})
             d[last] = value
+        # the whole of this process's config with them: a Nanny merges its config over Dask's one level deep only
         with LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None,
-                          config=nested) as c:
+                          config=dask.config.merge(dask.config.config, nested)) as c:
             client = c.get_client()
             got = client.run(lambda: {k: dask.config.get(k) for k in config})
             if any(v != config for v in got.values()):
@@ -195,7 +196,7 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
 
 #: The Dask workers measured: as ``dask worker`` starts them, and as docs/sweeps.md recommends for twin
 #: runs (each periodic task of a worker takes the GIL from the run while it works).
-DASK_WORKERS = [("default workers", {}), ("quiet workers (docs/sweeps.md)", QUIET_WORKERS)]
+DASK_WORKERS = [("default workers", {}), ("quiet workers, as docs/sweeps.md starts them", QUIET_WORKERS)]
 
 
 def _preload() -> None:
