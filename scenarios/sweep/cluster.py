@@ -48,7 +48,8 @@ def dask_client(address):
         return distributed.Client(address, timeout="10s"), True
     except (OSError, TimeoutError) as e:
         raise SweepError(f"--dask {address}: cannot reach a Dask scheduler there ({e}); start one with "
-                         "`dask scheduler` and workers with `dask worker ADDRESS --nthreads 1`") from e
+                         "`dask scheduler` and workers with `dask worker ADDRESS --nworkers auto --nthreads 1` "
+                         "(docs/sweeps.md gives the settings to start them with)") from e
     except Exception as e:  # noqa: BLE001 - whatever answered there, read as Dask's protocol, made no sense
         raise SweepError(f"--dask {address}: something answers there, but not as a Dask scheduler (reading its "
                          f"answer as Dask's protocol: {type(e).__name__}: {str(e)[:120]}); is that the "
