@@ -39,6 +39,7 @@ asserts.
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import shutil
 import sys
@@ -145,16 +146,12 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
         """One pass of the sweep on a fresh cluster whose workers have ``config`` (the workers only, as
         docs/sweeps.md sets it) and the imports a local worker starts with: its times (as :func:`timed`) and
         whether the workers say their profiler is on."""
-        nested = {}
-        for key, value in config.items():  # dotted keys, as dask.config.set takes them, nested for the nannies
-            *path, last = key.split(".")
-            d = nested
-            for part in path:
-                d = d.setdefault(part, {})
-            d[last] = value
-        # the whole of this process's config with them: a Nanny merges its config over Dask's one level deep only
+        # the whole of this process's config with them in it (a Nanny merges its config over Dask's one level deep
+        # only), taken out of the `with` so that the in-process scheduler keeps Dask's own
+        with dask.config.set(config):
+            workers = copy.deepcopy(dask.config.config)
         with LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None,
-                          config=dask.config.merge(dask.config.config, nested)) as c:
+                          config=workers) as c:
             client = c.get_client()
             got = client.run(lambda: {k: dask.config.get(k) for k in config})
             if any(v != config for v in got.values()):

@@ -15,13 +15,8 @@ from planner.arm import N_JOINTS
 
 from . import native
 from .bullet import p
+from .native import CUP_QUAT, CUP_XYZ, POSES, QD, SAT, Q
 from .servo import compile_servo
-
-#: Where the plugin's list (:data:`twin.native.NOUT`) has the joints and the cup link's frame.
-_Q = slice(native.STATE, native.STATE + N_JOINTS)
-_QD = slice(native.STATE + N_JOINTS, native.STATE + 2 * N_JOINTS)
-_CUP_XYZ = slice(native.STATE + 2 * N_JOINTS, native.STATE + 2 * N_JOINTS + 3)
-_CUP_QUAT = slice(native.STATE + 2 * N_JOINTS + 3, native.STATE + 2 * N_JOINTS + 7)
 
 
 class ServoEngine:
@@ -54,8 +49,7 @@ class ServoEngine:
                 self.native = native.NativeServo(cid, arm_id, servo, control_period=control_period, substeps=substeps,
                                                  physics_step=physics_step, cup_link=cup_link, blocks=self.blocks,
                                                  implicit=implicit, lead=lead, mass_reuse=mass_reuse)
-                i = native.STATE + 2 * N_JOINTS + 7  # the first block's pose in the plugin's list
-                self._at = [(a, a + 3, a + 7) for a in range(i, i + 7 * len(self.blocks), 7)]
+                self._at = [(a, a + 3, a + 7) for a in range(POSES, POSES + 7 * len(self.blocks), 7)]
             except native.NativeUnavailable as e:
                 self.why_python = e.detail
         if self.native is None and engine == "native":
@@ -76,8 +70,8 @@ class ServoEngine:
         """One control tick on the command ``cmd``: ``(q, qd, cup, poses, u, sat)`` after it (see :meth:`state`)."""
         if self.native is not None:  # the servo in the engine: one call steps the tick and reads the state after it
             v = self.native.tick(cmd)  # u, sat, the tick, q, qd, the cup's frame, the poses (native.NOUT)
-            return v[_Q], v[_QD], (v[_CUP_XYZ], v[_CUP_QUAT]), [(v[a:b], v[b:c]) for a, b, c in self._at], v[:N_JOINTS], \
-                int(v[N_JOINTS])
+            return v[Q], v[QD], (v[CUP_XYZ], v[CUP_QUAT]), [(v[a:b], v[b:c]) for a, b, c in self._at], v[:SAT], \
+                int(v[SAT])
         self._st, u, sat = self.python(self.substeps, self._st, cmd, p.getJointStates, p.setJointMotorControlArray,
                                        p.stepSimulation, self.arm_id, self._joints, self._mode, self.cid)
         return (*self._read(self._st), u, sat)

@@ -69,8 +69,11 @@ MAX_BLOCKS = 20
 #: (only once the tick ran exactly its sub-steps, each with the joints read, and the state after it was read), then
 #: the state: q and qdot, the cup link's frame (position, quaternion), each block's pose.
 NOUT = N + 2 + 2 * N + 7 + 7 * MAX_BLOCKS
-#: Where the state starts in it.
-STATE = N + 2
+#: Where each part is in it: the saturation bits, the tick's number, the joints, the cup's frame, the first pose.
+SAT, TICK = N, N + 1
+Q, QD = slice(N + 2, 2 * N + 2), slice(2 * N + 2, 3 * N + 2)
+CUP_XYZ, CUP_QUAT = slice(3 * N + 2, 3 * N + 5), slice(3 * N + 5, 3 * N + 9)
+POSES = 3 * N + 9
 _D6 = ctypes.c_double * N
 _I6 = ctypes.c_int * N
 
@@ -278,14 +281,13 @@ class NativeServo:
         s.implicit, s.first, s.h, s.lead, s.reuse = int(implicit), 1, float(physics_step), float(lead), float(mass_reuse)
         s.substeps, s.cup_link, s.nblocks = substeps, cup_link, len(blocks)
         s.blocks[:len(blocks)] = list(blocks)
-        self._out = np.ctypeslib.as_array(s.out)[:STATE + 2 * N + 7 + 7 * len(blocks)]  # a view: read as one list
+        self._out = np.ctypeslib.as_array(s.out)[:POSES + 7 * len(blocks)]  # a view: read as one list
         self._tick = 0
         p.setPhysicsEngineParameter(fixedTimeStep=control_period, numSubSteps=substeps, physicsClientId=cid)
         #: joint torques the engine held an ulp off the formula's after three commands, so far (none expected;
         #: the run is then not the Python servo's to the bit, and the metadata says so)
         self.inexact = 0
         s.enabled = 1
-
 
     def tick(self, cmd) -> list:
         """Step one control tick with the servo on ``cmd`` (six angles): the :data:`NOUT` list after it, ``u`` of its
@@ -296,7 +298,7 @@ class NativeServo:
         p.stepSimulation(physicsClientId=self.cid)
         v = self._out.tolist()
         self.inexact = s.inexact  # kept here: the slot is another twin's once this one is closed
-        if v[N + 1] != self._tick:
+        if v[TICK] != self._tick:
             ran = s.sub if s.last_tick == self._tick else 0  # no step at all: the counts are the last tick's
             raise TwinFault(f"twin: the servo plugin ran {ran} of the tick's {self.substeps} physics steps "
                             f"({s.failed} without the joints or the mass matrix, {s.gain_failed} without the implicit "

@@ -409,11 +409,9 @@ class TwinRobot(Robot):
         if still is not None and not is_carried and pos == still[0]:
             # where it was last tick, not carried, its knock reference settled: the same contacts, knock and probes
             # as then (PyBullet has it asleep: the fast mode); only the contact tick counts go on
-            _, wall, bb, side, armc = self._flags[k]  # each 0 or 1
-            self._wall_ticks[k] += wall
-            self._bb_ticks[k] += bb
-            self._bb_side_ticks[k] += bb & side
-            self._arm_knock_ticks[k] += armc
+            _, wall, bb, side, armc = self._flags[k]
+            self._count_contacts(k, wall, bb, side)
+            self._arm_knock_ticks[k] += armc  # what _track_resting counts
             extra.update(still[1])
             return
         t = self.t
@@ -437,18 +435,19 @@ class TwinRobot(Robot):
             self._track_carried(k, px, py, sup)
         else:
             self._track_resting(k, pos, armc)
-        if wall:
-            self._wall_ticks[k] += 1
-        if bb:
-            self._bb_ticks[k] += 1
-            if side:
-                self._bb_side_ticks[k] += 1
+        self._count_contacts(k, wall, bb, side)
         kx_, ky_, kz_, kc, ks, kw, kb, kd_, kk = self._bkeys[k]
         mine = {kx_: px, ky_: py, kz_: pz, kc: 1.0 if is_carried else 0.0, ks: 1.0 if (sup and is_carried) else 0.0,
                 kw: float(wall), kb: float(bb), kd_: self._drag_mm(k) * 1000, kk: self._knocked[k] * 1000}
         extra.update(mine)
         # the next tick takes the short way above if the block is still here: nothing below would change then
         self._still[k] = None if is_carried or t <= self._knock_ref_time[k] else (pos, mine)
+
+    def _count_contacts(self, k: int, wall: int, bb: int, side: int) -> None:
+        """One tick of block ``k``'s contact counts (flags 0 or 1): a wall, a block, a block from the side."""
+        self._wall_ticks[k] += wall
+        self._bb_ticks[k] += bb
+        self._bb_side_ticks[k] += bb & side
 
     def _block_contacts(self, b: int) -> tuple:
         """Contact flags of body ``b``: (support, wall, block, block side strike, arm other than the cup)."""
