@@ -11,7 +11,9 @@ so nothing is skipped:
   path, with the workers as ``dask worker`` starts them and with the quieter
   settings docs/sweeps.md recommends for twin sweeps
   (:data:`scenarios.sweep.cluster.QUIET_WORKERS`: the profiler off, the
-  other periodic work less often). Each cluster's workers import what a
+  other periodic work less often, and no ``MALLOC_TRIM_THRESHOLD_`` from
+  the nanny; what that variable alone costs a twin run is measured too, in
+  plain processes, runs alternating). Each cluster's workers import what a
   local worker's forkserver preloads (:data:`scenarios.sweep.pool.PRELOAD`)
   before the clock, and nothing else: the first run on a worker pays the
   rest (the plugin, the log writer's imports) in either lane. The machine's
@@ -39,7 +41,6 @@ asserts.
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import shutil
 import sys
@@ -143,23 +144,36 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
     import dask
 
     def on_dask(config: dict) -> tuple[float, float, float, set]:
-        """One pass of the sweep on a fresh cluster whose workers have ``config`` (the workers only, as
-        docs/sweeps.md sets it) and the imports a local worker starts with: its times (as :func:`timed`) and
-        whether the workers say their profiler is on."""
-        # the whole of this process's config with them in it (a Nanny merges its config over Dask's one level deep
-        # only), taken out of the `with` so that the in-process scheduler keeps Dask's own
+        """One pass of the sweep on a fresh cluster whose nannies and workers have ``config`` (as ``dask worker``
+        has it from the environment docs/sweeps.md gives; the in-process scheduler keeps Dask's own) and the
+        imports a local worker starts with: its times (as :func:`timed`) and whether the workers say their
+        profiler is on."""
         with dask.config.set(config):
-            workers = copy.deepcopy(dask.config.config)
-        with LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None,
-                          config=workers) as c:
-            client = c.get_client()
-            got = client.run(lambda: {k: dask.config.get(k) for k in config})
-            if any(v != config for v in got.values()):
-                raise SystemExit(f"the Dask workers did not take the settings {config}: {got}")
-            profiling = set(client.run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks).values())
-            client.run(_preload)  # what a local worker has imported before its first run, no more: both lanes pay
-            return (*timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address, repeat=1), profiling)
+            spawn_env = {k: None if v is None else str(v)
+                         for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()}
+            tick = dask.utils.parse_timedelta(dask.config.get("distributed.admin.tick.interval"))
+        saved = dict(os.environ)  # each nanny (in this process) sets its worker's pre-spawn variables here too
+        try:
+            with LocalCluster(processes=True, n_workers=0, threads_per_worker=1, dashboard_address=None) as c:
+                client = c.get_client()
+                with dask.config.set(config):  # read by each nanny as it starts, and handed to its worker
+                    c.scale(2)
+                    client.wait_for_workers(2, timeout=120)
+                got = client.run(lambda: ({k: dask.config.get(k) for k in config},
+                                          {k: os.environ.get(k) for k in spawn_env}))
+                nannies = client.run(lambda dask_worker: dask_worker._tick_interval, nanny=True)
+                if any(v != (config, spawn_env) for v in got.values()) or set(nannies.values()) != {tick}:
+                    raise SystemExit(f"the Dask nannies and workers did not take the settings {config} and the "
+                                     f"environment {spawn_env}: workers {got}, the nannies' ticks {nannies}")
+                profiling = set(client.run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks).values())
+                client.run(_preload)  # what a local worker has imported before its first run, no more: both lanes pay
+                return (*timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address, repeat=1), profiling)
+        finally:
+            os.environ.clear()
+            os.environ.update(saved)
 
+    if backend == "twin":
+        figures += malloc_trim(DASK_ROUNDS[0] * 2)
     lanes = ["local", *(label for label, _ in DASK_WORKERS)]
     config = dict(DASK_WORKERS)
     rounds = []
@@ -194,6 +208,62 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
 #: The Dask workers measured: as ``dask worker`` starts them, and as docs/sweeps.md recommends for twin
 #: runs (each periodic task of a worker takes the GIL from the run while it works).
 DASK_WORKERS = [("default workers", {}), ("quiet workers, as docs/sweeps.md starts them", QUIET_WORKERS)]
+
+
+def _one_run(scenario: str) -> tuple[float, float, int]:
+    """In a worker process: one twin run of ``scenario`` (no plots): its wall time, its thread's CPU time and the
+    minor page faults it took."""
+    import resource
+
+    from scenarios.runner import run_scenario
+    from scenarios.schema import load_scenario
+
+    scn = load_scenario(scenario)
+    with tempfile.TemporaryDirectory(prefix="bench_sweep_run_") as d:
+        faults = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
+        t0, c0 = time.perf_counter(), time.thread_time()
+        run_scenario(scn, backend="twin", out=Path(d) / "run", progress=False, plots=False)
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+        return wall, cpu, resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - faults
+
+
+#: What a Dask nanny starts its worker with unless told otherwise (distributed.nanny.pre-spawn-environ).
+DASK_TRIM = ("MALLOC_TRIM_THRESHOLD_", "65536")
+
+
+def malloc_trim(rounds: int) -> list[Figure]:
+    """A twin run in a process started with Dask's ``MALLOC_TRIM_THRESHOLD_`` against one started without it (as
+    the quiet workers are), ``rounds`` runs each, alternating: the ratio of the medians of their threads' CPU time."""
+    import multiprocessing as mp
+
+    name, value = DASK_TRIM
+    saved = os.environ.pop(name, None)
+    ctx = mp.get_context("spawn")  # glibc reads the variable as the process starts
+    try:
+        plain = ctx.Pool(1)
+        os.environ[name] = value
+        trimmed = ctx.Pool(1)
+    finally:
+        os.environ.pop(name, None)
+        if saved is not None:
+            os.environ[name] = saved
+    scenario = base_scenario()
+    with plain, trimmed:
+        plain.apply(_one_run, (scenario,))  # imports, the plugin and the caches, outside the figure
+        trimmed.apply(_one_run, (scenario,))
+        got = {"plain": [], "trimmed": []}
+        for r in range(rounds):
+            for lane in (("plain", "trimmed") if r % 2 == 0 else ("trimmed", "plain")):
+                got[lane].append((plain if lane == "plain" else trimmed).apply(_one_run, (scenario,)))
+    med = {lane: np.median(np.array(v), axis=0) for lane, v in got.items()}
+    ratio = med["trimmed"][1] / med["plain"][1]
+    print(f"  a twin run with Dask's {name}={value} (its nanny's default): thread CPU {med['trimmed'][1]:.2f} s "
+          f"against {med['plain'][1]:.2f} s without ({ratio:.3f}x), wall {med['trimmed'][0]:.2f} against "
+          f"{med['plain'][0]:.2f} s; {med['trimmed'][2]:.0f} minor page faults against {med['plain'][2]:.0f} "
+          f"(medians of {rounds} runs each, alternating)")
+    return [Figure(f"a twin run with Dask's {name}={value} against without it (the quiet workers), thread CPU time",
+                   ratio, "x", note=f"medians of {rounds} runs each, alternating; {med['trimmed'][2]:.0f} minor page "
+                                    f"faults a run against {med['plain'][2]:.0f}")]
 
 
 def _preload() -> None:

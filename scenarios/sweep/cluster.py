@@ -21,9 +21,35 @@ def _distributed():
 #: them against the defaults). A twin run is one busy Python thread, and each of the worker's own periodic tasks (the
 #: statistical profiler every 10 ms, the event loop's tick every 20 ms, the memory monitor every 100 ms, the system
 #: monitor every 500 ms) takes the GIL from it while it works. Here the profiler is off and the others run every
-#: second or two; a worker past its memory limit is then paused or restarted within a second, not 0.1 s.
+#: second or two; a worker past its memory limit is then paused or restarted within a second, not 0.1 s. The nanny
+#: also starts its worker without Dask's ``MALLOC_TRIM_THRESHOLD_=65536``: with it glibc hands freed memory back at
+#: once and maps every large block afresh, and a twin run takes several times the page faults (bench_sweep measures
+#: what that costs); without it, memory a run freed stays with the worker for the next.
 QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
-                 "distributed.admin.system-monitor.interval": "2s", "distributed.worker.memory.monitor-interval": "1s"}
+                 "distributed.admin.system-monitor.interval": "2s", "distributed.worker.memory.monitor-interval": "1s",
+                 "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
+
+def worker_environment(settings: dict) -> dict:
+    """``settings`` (dotted Dask keys) as the environment variables ``dask worker`` reads them from: ``DASK_`` and the
+    key, ``__`` for each dot. Dask lower-cases those names, so a setting inside a mapping of environment variables
+    (``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_``) is given as the mapping's own variable, holding
+    a Python literal of the names inside it (None: not set)."""
+    env, inner = {}, {}
+    for key, value in settings.items():
+        parent, _, last = key.rpartition(".")
+        if last != last.lower():
+            inner.setdefault(parent, {})[last] = value
+        else:
+            env[_env_name(key)] = str(value)
+    for parent, values in inner.items():
+        env[_env_name(parent)] = repr(values)
+    return env
+
+
+def _env_name(key: str) -> str:
+    return "DASK_" + key.upper().replace(".", "__").replace("-", "_")
+
 
 #: A scheduler address as ``--dask`` takes it: ``[PROTOCOL://]HOST:PORT`` (or an in-process cluster's ``inproc://...``).
 ADDRESS = re.compile(r"^(?:inproc://\S+|(?:[a-z][a-z0-9+]*://)?(?:\[[0-9a-fA-F:.]+\]|[^\s:/\[\]]+):\d{1,5})$")

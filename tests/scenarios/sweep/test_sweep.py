@@ -591,19 +591,3 @@ def test_a_dask_cluster_that_cannot_be_reached_leaves_no_sweep_folder(tmp_path, 
     with pytest.raises(SweepError, match="not as a Dask scheduler"):
         run_sweep(load_sweep(sweep_file(tmp_path, KIN_BODY)), out=out, dask=not_a_scheduler, progress=False)
     assert not out.exists()
-
-
-def test_the_quiet_worker_settings_are_dasks_own_keys_and_the_docs_give_each_as_an_environment_variable():
-    """dask.config.set takes a key it does not know without a word: a misspelt one would quieten nothing."""
-    import dask
-    import distributed  # noqa: F401 - loads the distributed defaults into dask.config
-
-    from scenarios.sweep.cluster import QUIET_WORKERS
-
-    docs = (ROOT / "docs" / "sweeps.md").read_text()
-    for key, value in QUIET_WORKERS.items():
-        dask.config.get(key)  # KeyError if Dask has no such setting
-        env = "DASK_" + key.upper().replace(".", "__").replace("-", "_")
-        assert f"{env}={value}" in docs, f"docs/sweeps.md should give {key} as {env}={value}"
-        with dask.config.set(dask.config.collect_env({env: str(value)})):
-            assert dask.config.get(key) == value, env

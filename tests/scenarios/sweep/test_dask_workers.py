@@ -1,0 +1,100 @@
+"""The Dask worker settings docs/sweeps.md recommends for twin sweeps: Dask's own keys, the docs' command gives
+each, and a real ``dask worker`` started with that command has them (and no malloc trimming)."""
+import copy
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from helpers import ROOT
+
+distributed = pytest.importorskip("distributed")
+import dask  # noqa: E402 - with distributed loaded, dask.config holds its defaults
+
+from scenarios.sweep.cluster import QUIET_WORKERS, worker_environment  # noqa: E402
+
+TRIM = "MALLOC_TRIM_THRESHOLD_"
+
+
+def docs_worker_command() -> str:
+    """The shell command docs/sweeps.md gives for quiet workers (the code block after "Start the workers quieter")."""
+    docs = (ROOT / "docs" / "sweeps.md").read_text()
+    tail = docs[docs.index("Start the workers quieter"):]
+    block = re.search(r"```\n(.*?)```", tail, re.S)
+    assert block, "docs/sweeps.md: no code block after 'Start the workers quieter'"
+    return block.group(1).replace("\\\n", " ").strip()
+
+
+def test_the_quiet_worker_settings_are_dasks_own_keys():
+    """dask.config.set takes a key it does not know without a word: a misspelt one would quieten nothing."""
+    for key in QUIET_WORKERS:
+        dask.config.get(key)  # KeyError if Dask has no such setting
+    assert dask.config.get(f"distributed.nanny.pre-spawn-environ.{TRIM}") is not None  # what the settings undo
+
+
+def test_the_docs_command_sets_exactly_the_quiet_settings_as_dask_reads_them():
+    words = shlex.split(docs_worker_command())
+    env = dict(w.split("=", 1) for w in words[:words.index("dask")])
+    assert env == worker_environment(QUIET_WORKERS)
+    # as Dask reads its environment at start-up: merged into the defaults, key by key
+    config = dask.config.update(copy.deepcopy(dask.config.config), dask.config.collect_env(env))
+    for key, value in QUIET_WORKERS.items():
+        assert dask.config.get(key, config=config) == value, key
+    spawn = dask.config.get("distributed.nanny.pre-spawn-environ", config=config)
+    assert spawn[TRIM] is None and spawn["OMP_NUM_THREADS"] == 1  # the nanny's other variables kept
+
+
+def test_worker_environment_gives_a_mapping_entry_as_the_mappings_variable():
+    env = worker_environment({"distributed.admin.tick.interval": "1s",
+                              "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                              "distributed.nanny.pre-spawn-environ.OMP_NUM_THREADS": 2})
+    assert env == {"DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL": "1s",
+                   "DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON": "{'MALLOC_TRIM_THRESHOLD_': None, 'OMP_NUM_THREADS': 2}"}
+
+
+def _worker_facts(command: str) -> list:
+    """Start ``command`` (a ``dask worker`` line, SCHEDULER for the address) against a fresh scheduler and return, for
+    each worker it starts, its settings and its malloc trim variable, and each nanny's event loop tick (s)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_") and k != TRIM}
+    env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")  # this environment's `dask`
+    with distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        address = cluster.scheduler_address.split("://", 1)[1]
+        proc = subprocess.Popen(["bash", "-c", command.replace("SCHEDULER:8786", address)], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+        try:
+            deadline = time.monotonic() + 120
+            while not client.scheduler_info()["workers"]:
+                assert proc.poll() is None, f"dask worker exited: {proc.stderr.read().decode()[-2000:]}"
+                assert time.monotonic() < deadline, "no dask worker came up in 120 s"
+                time.sleep(0.2)
+            workers = client.run(lambda: ({k: dask.config.get(k) for k in QUIET_WORKERS}, os.environ.get(TRIM)))
+            ticks = client.run(lambda dask_worker: dask_worker._tick_interval, nanny=True)
+            return [(*w, ticks.get(a)) for a, w in workers.items()]
+        finally:
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+            proc.stderr.close()
+
+
+def test_a_dask_worker_started_as_the_docs_say_has_the_settings_and_no_malloc_trim():
+    command = docs_worker_command()
+    plain = command[command.index("dask worker"):]
+    got = _worker_facts(command)
+    assert got and all(settings == QUIET_WORKERS for settings, _, _ in got), got
+    assert all(trim is None for _, trim, _ in got), got
+    tick = dask.utils.parse_timedelta(QUIET_WORKERS["distributed.admin.tick.interval"])
+    assert {t for _, _, t in got} == {tick}, got  # the nannies took them too
+    # the same command without the variables: Dask's nanny trims, its loop ticks every 20 ms
+    defaults = _worker_facts(plain)
+    assert defaults and all(trim == "65536" for _, trim, _ in defaults), defaults
+    assert all(settings != QUIET_WORKERS for settings, _, _ in defaults)
