@@ -25,6 +25,7 @@ from __future__ import annotations
 import binascii
 import struct
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -119,9 +120,9 @@ def crc16(data) -> int:
 
 # --------------------------------------------------------------------------- frames
 
-@dataclass(frozen=True)
-class Frame:
-    """One decoded frame: header fields and the raw payload."""
+class Frame(NamedTuple):
+    """One decoded frame: header fields and the raw payload. A named tuple, as :class:`FeedbackMsg` is: a host at
+    1 Mbaud parses one of each per round trip, and a frozen dataclass is several times slower to build."""
 
     version: int
     type: int
@@ -252,14 +253,32 @@ class FrameParser:
         return _frame_at(self._buf, start)
 
     def _emit(self, frame: Frame, out: list) -> None:
+        self._count(frame.seq)
+        out.append(frame)
+
+    def _count(self, seq: int) -> None:
         if self.last_seq is not None:
-            missing = (frame.seq - self.last_seq - 1) & 0xFF
+            missing = (seq - self.last_seq - 1) & 0xFF
             if missing:
                 self.gaps += missing
                 self.gap_events += 1
-        self.last_seq = frame.seq
+        self.last_seq = seq
         self.frames += 1
-        out.append(frame)
+
+    def feedback6(self, chunk):
+        """``chunk`` decoded, when it is one whole, valid FEEDBACK of six joints in this protocol version and
+        nothing else, with nothing buffered: what a host reads every tick, counted as :meth:`feed` counts it and
+        the :class:`FeedbackMsg` ``decode_message`` gives, in one unpack. None otherwise (nothing counted):
+        :meth:`feed` it."""
+        if self._buf or type(chunk) is not bytes or len(chunk) != _FEEDBACK6_FRAME.size:
+            return None
+        v = _FEEDBACK6_FRAME.unpack(chunk)
+        if v[0] != SYNC or v[1] != PROTOCOL_VERSION or v[2] != FEEDBACK or v[4] != _FEEDBACK6.size \
+                or binascii.crc_hqx(chunk[2:-2], 0xFFFF) != v[21]:
+            return None
+        self._count(v[3])
+        qqd = tuple(map(_FROM_URAD, v[7:19]))
+        return FeedbackMsg(v[5], v[6], qqd[:6], qqd[6:], v[19], v[20])
 
     def feed(self, chunk) -> list:
         if not self._buf and type(chunk) is bytes and chunk.startswith(SYNC):
@@ -316,6 +335,8 @@ _TO_URAD = URAD.__rtruediv__     # v -> v / URAD for a number v (NotImplemented 
 _FROM_URAD = (1e6).__rtruediv__  # v -> v / 1e6: a wire integer back to radians (decode), in C for map()
 _STRUCTS: dict = {}
 _FEEDBACK6 = struct.Struct("<IB6i6iBH")  # the FEEDBACK payload of six joints
+_FEEDBACK6_FRAME = struct.Struct("<2sBBBH" + _FEEDBACK6.format[1:] + "H")  # the whole frame: sync, header, payload, CRC
+_SETPOINT6 = struct.Struct("<BBBH6iB")  # a SETPOINT frame of six joints from its version byte to its flags
 
 
 def _struct(fmt: str) -> struct.Struct:
@@ -380,8 +401,10 @@ class Setpoint:
     suction: bool
 
 
-@dataclass(frozen=True)
-class FeedbackMsg:
+class FeedbackMsg(NamedTuple):
+    """FEEDBACK (firmware -> host): the firmware's clock (us), the SETPOINT it answers, joints (rad, rad/s), flags
+    and latched fault bits. A named tuple (see :class:`Frame`)."""
+
     time_us: int
     ack_seq: int
     q: tuple
@@ -480,8 +503,8 @@ def encode_setpoint(q, suction: bool, seq: int) -> bytes:
     n = len(u)
     if 4 * n + 1 > MAX_PAYLOAD:
         raise CodecError(f"encode_frame(SETPOINT): payload is {4 * n + 1} bytes, the maximum is {MAX_PAYLOAD}")
-    body = _struct(f"<BBBH{n}iB").pack(PROTOCOL_VERSION, SETPOINT, seq & 0xFF, 4 * n + 1, *u,
-                                       SP_SUCTION if suction else 0)
+    body = (_SETPOINT6 if n == 6 else _struct(f"<BBBH{n}iB")).pack(PROTOCOL_VERSION, SETPOINT, seq & 0xFF, 4 * n + 1,
+                                                                   *u, SP_SUCTION if suction else 0)
     return SYNC + body + _CRC.pack(binascii.crc_hqx(body, 0xFFFF))
 
 

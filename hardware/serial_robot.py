@@ -19,7 +19,8 @@ error is kept and reported by every later call. Framing stays in
 
 One control tick, as the state machine drives it::
 
-    read_feedback()     latest FEEDBACK (raises a pending fault)
+    read_feedback()     latest FEEDBACK (raises a pending fault); right after wait_tick, the one it took
+                        (bytes that came since are read at the next wait, not with a read of their own)
     send_setpoint(q,s)  one SETPOINT frame
     wait_tick()         wait for the FEEDBACK that answers it, then pace to the control period
 
@@ -44,7 +45,7 @@ except ImportError:  # not a POSIX system
     _PosixSerial = None
 
 from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
-from planner.robot import Feedback, Pacer, Robot, check_setpoint
+from planner.robot import Feedback, Pacer, Robot, setpoint_list
 
 from . import protocol as P
 from .errors import ConfigError, HardwareFault
@@ -106,7 +107,7 @@ class SerialRobot(Robot):
     # ------------------------------------------------------------------ counters
     def _reset_counters(self):
         self._parser = P.FrameParser()
-        self._frames: collections.deque = collections.deque()  # parsed, not yet taken by _next
+        self._frames: collections.deque = collections.deque()  # parsed (Frames, or FeedbackMsgs decoded as read), not yet taken by _next
         self._lost: BaseException | None = None  # the read error that ended the link
         self._tx_seq = 0
         self._sp_seq = None
@@ -127,6 +128,7 @@ class SerialRobot(Robot):
         self._t_wrap = 0
         self._last_t_us = None
         self._window = self._window_start()
+        self._fresh = False  # whether wait_tick took its FEEDBACK since the last read_feedback
         self.stop_acked = None
 
     @property
@@ -256,7 +258,11 @@ class SerialRobot(Robot):
             else:
                 if data:
                     self.bytes_in += len(data)
-                    self._frames.extend(self._parser.feed(data))
+                    msg = self._parser.feedback6(data)  # this tick's FEEDBACK read as it came: decoded at once
+                    if msg is None:
+                        self._frames.extend(self._parser.feed(data))
+                    else:
+                        self._frames.append(msg)
                 return
         e = self._lost
         raise self._fault("device_gone", f"the device went away ({type(e).__name__}: {e})") from e
@@ -296,6 +302,8 @@ class SerialRobot(Robot):
                     return None
                 self._pull(left)
         frame = frames.popleft()
+        if type(frame) is P.FeedbackMsg:  # decoded as it was read (FrameParser.feedback6)
+            return frame
         if frame.version != P.PROTOCOL_VERSION:
             if frame.type == P.HELLO_REPLY:
                 raise self._fault("handshake", f"the firmware speaks protocol version {frame.version}, "
@@ -370,7 +378,7 @@ class SerialRobot(Robot):
                 seen.append(reply)
                 if isinstance(reply, P.FeedbackMsg):
                     self._fb, self._fb_time = reply, self._fb_seconds(reply.time_us)
-        names = sorted({type(r).__name__ if not isinstance(r, tuple) else r[0] for r in seen})
+        names = sorted({r[0] if type(r) is tuple else type(r).__name__ for r in seen})  # (a message is a named tuple)
         hint = ""
         if any(isinstance(r, P.Hello) for r in seen):
             hint = "; it echoed our own HELLO back: the port is a loopback (loop://), not a firmware"
@@ -452,7 +460,12 @@ class SerialRobot(Robot):
 
     def read_feedback(self) -> Feedback:
         self.require_connected()
-        self._drain()
+        if self._fresh:  # wait_tick has just read the port for this tick's FEEDBACK: what comes later, next tick
+            self._fresh = False
+            while self._frames:
+                self._dispatch(self._next(0))
+        else:
+            self._drain()
         fb = self._fb
         return Feedback(time=self._fb_time, q=np.array(fb.q), qd=np.array(fb.qd), suction=fb.suction,
                         gripping=fb.gripping, faults=P.fault_names(fb.faults),
@@ -460,7 +473,7 @@ class SerialRobot(Robot):
 
     def send_setpoint(self, q, suction: bool) -> None:
         self.require_connected()
-        self._sp_seq = self._write_frame(P.encode_setpoint(check_setpoint(self.arm, q).tolist(), suction,
+        self._sp_seq = self._write_frame(P.encode_setpoint(setpoint_list(self.arm, q), suction,
                                                            self._tx_seq), "SETPOINT")
         self._t_sent = t = time.monotonic()
         self._due = t + self._rtt
@@ -481,6 +494,7 @@ class SerialRobot(Robot):
                 self._rtt = P.rtt_mean(self._rtt, time.monotonic() - self._t_sent)
             self._misses = 0
             self._window = self._window_start()
+            self._fresh = True
         else:
             self.timeouts += 1
             self._misses += 1

@@ -163,11 +163,8 @@ def check_setpoint(arm: ArmModel, q) -> np.ndarray:
     ``q`` an array of six float64 inside the limits (what the state machine sends every tick) is returned
     as it is after comparing each angle with its bounds as Python floats (NaN fails them and takes the full
     check's message)."""
-    if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (N_JOINTS,):
-        v = q.tolist()
-        lo, hi = arm.limit_lists
-        if all(map(operator.le, lo, v)) and all(map(operator.le, v, hi)):
-            return q
+    if _inside(arm, q) is not None:
+        return q
     try:
         q = np.asarray(q, dtype=float)
     except (TypeError, ValueError) as e:
@@ -181,6 +178,23 @@ def check_setpoint(arm: ArmModel, q) -> np.ndarray:
         raise InputError(f"setpoint: joint{j + 1} = {np.degrees(q[j]):.2f} deg is outside "
                          f"[{np.degrees(arm.q_min[j]):.0f}, {np.degrees(arm.q_max[j]):.0f}] deg")
     return q
+
+
+def setpoint_list(arm: ArmModel, q) -> list:
+    """:func:`check_setpoint` of ``q`` as a list of six Python floats (what a wire codec packs)."""
+    v = _inside(arm, q)
+    return check_setpoint(arm, q).tolist() if v is None else v
+
+
+def _inside(arm: ArmModel, q) -> list | None:
+    """``q`` as a list when it is an array of six float64 inside the limits (compared as Python floats; NaN fails
+    them), else None: the full check decides."""
+    if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (N_JOINTS,):
+        v = q.tolist()
+        lo, hi = arm.limit_lists
+        if all(map(operator.le, lo, v)) and all(map(operator.le, v, hi)):
+            return v
+    return None
 
 
 class Pacer:

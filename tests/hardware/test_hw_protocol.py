@@ -239,3 +239,47 @@ def test_feedback_decodes_to_micro_radians_over_1e6_for_any_joint_count(n, t_us,
     msg = P.decode_message(P.Frame(P.PROTOCOL_VERSION, P.FEEDBACK, 0, payload))
     assert msg == P.FeedbackMsg(t_us, ack, tuple(v / 1e6 for v in ints[:n]), tuple(v / 1e6 for v in ints[n:]),
                                 flags, faults)
+
+
+def _feedback_frame(seq, t_us=5, ack=3, ints=tuple(range(-6, 6)), flags=1, faults=0, version=P.PROTOCOL_VERSION):
+    payload = struct.pack("<IB6i6iBH", t_us, ack, *ints, flags, faults)
+    return P.encode_frame(P.FEEDBACK, seq, payload, version=version)
+
+
+@given(st.lists(st.integers(0, 255), min_size=1, max_size=6), st.integers(0, 2**32 - 1), bytes8, st.data())
+def test_the_whole_feedback_shortcut_decodes_and_counts_as_feed_and_decode_do(seqs, t_us, ack, data):
+    """What a host reads every tick, one FEEDBACK of six joints, decoded in one unpack: the message decode_message
+    gives and the counters (frames, gaps) feed gives, frame after frame."""
+    fast, slow = P.FrameParser(), P.FrameParser()
+    for seq in seqs:
+        ints = data.draw(st.lists(st.integers(-2**31, 2**31 - 1), min_size=12, max_size=12))
+        flags, faults = data.draw(bytes8), data.draw(st.integers(0, 0xFFFF))
+        frame = _feedback_frame(seq, t_us, ack, ints, flags, faults)
+        got = fast.feedback6(frame)
+        assert got == P.decode_message(slow.feed(frame)[0]) and type(got) is P.FeedbackMsg
+        assert fast.counters() == slow.counters() and fast.last_seq == slow.last_seq
+
+
+@pytest.mark.parametrize("harm", ["crc", "version", "type", "short", "long", "buffered", "bytearray", "joints"])
+def test_the_whole_feedback_shortcut_declines_anything_else_and_counts_nothing(harm):
+    """Anything but one whole, valid six-joint FEEDBACK of this version, alone, goes to feed (None), untouched."""
+    frame = bytearray(_feedback_frame(7))
+    parser = P.FrameParser()
+    if harm == "crc":
+        frame[20] ^= 0x10
+    elif harm == "version":
+        frame = bytearray(_feedback_frame(7, version=P.PROTOCOL_VERSION + 1))
+    elif harm == "type":  # a frame of the same size that is not a FEEDBACK
+        frame = bytearray(P.encode_frame(P.HELLO_REPLY, 7, bytes(len(frame) - P.OVERHEAD)))
+    elif harm == "short":
+        frame = frame[:-1]
+    elif harm == "long":
+        frame += P.encode_message(P.Empty(P.STOP), 8)
+    elif harm == "buffered":
+        assert parser.feed(b"\xAA") == []  # half a sync waits in the buffer
+    elif harm == "joints":  # five joints: a valid FEEDBACK of another size
+        frame = bytearray(P.encode_frame(P.FEEDBACK, 7, struct.pack("<IB5i5iBH", 1, 2, *range(10), 0, 0)))
+    chunk = frame if harm == "bytearray" else bytes(frame)
+    before = (parser.counters(), parser.last_seq)
+    assert parser.feedback6(chunk) is None
+    assert (parser.counters(), parser.last_seq) == before

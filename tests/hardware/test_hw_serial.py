@@ -1,10 +1,12 @@
 """SerialRobot against the firmware emulator over real pseudo-terminals (no pyserial mocks)."""
 import os
+import select
 import subprocess
 import sys
 import textwrap
 import threading
 import time
+import tty
 
 import numpy as np
 import pytest
@@ -192,6 +194,52 @@ def test_watchdog_holds_after_host_dies_and_refuses_a_new_run(emulators):
         assert robot.read_feedback().faults == ()
         _ramp(robot, 10, amp=0.05)
     assert emu.snapshot()["fault_bits"] == 0
+
+
+def test_read_feedback_right_after_a_tick_gives_its_feedback_and_leaves_what_came_later_to_the_next_wait(emulators):
+    """After wait_tick has read this tick's FEEDBACK, read_feedback gives it without a read of its own (at 1 Mbaud
+    that read is part of the round trip); a frame that came meanwhile is read by the next wait, or by a
+    read_feedback with no tick between."""
+    emu = emulators(IdealServo(), heartbeat_ms=0)
+    with SerialRobot(emu.port, control_period=0.005) as robot:
+        _ramp(robot, 3)
+        took = robot._fb
+        with emu._lock:  # the firmware sends a HEARTBEAT now, on its own
+            emu._send(emu._heartbeat(time.monotonic()), time.monotonic())
+        time.sleep(0.05)
+        bytes_in = robot.bytes_in
+        fb = robot.read_feedback()
+        assert robot.bytes_in == bytes_in and fb.extra["ack_seq"] == took.ack_seq
+        robot.read_feedback()  # no tick since: it reads the port
+        assert robot.bytes_in == bytes_in + P.frame_size(P.HEARTBEAT)
+        _ramp(robot, 2)  # and ticks go on
+        assert robot.timeouts == 0
+
+
+def test_a_handshake_answered_with_other_frames_names_what_came():
+    """The handshake's error lists the messages that did come (here FEEDBACKs, a named tuple each) by name."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    frame = P.encode_message(P.FeedbackMsg(0, 0, (0.0,) * 6, (0.0,) * 6, 0, 0), 0)
+    stop = threading.Event()
+
+    def firmware():  # answers every write with a FEEDBACK
+        while not stop.is_set():
+            if select.select([master], [], [], 0.02)[0]:
+                os.read(master, 4096)
+                os.write(master, frame)
+
+    th = threading.Thread(target=firmware, daemon=True)
+    th.start()
+    try:
+        with pytest.raises(HardwareFault, match=r"frames received: \['FeedbackMsg'\]") as e:
+            SerialRobot(os.ttyname(slave), handshake_timeout=0.2).connect()
+        assert e.value.kind == "handshake"
+    finally:
+        stop.set()
+        th.join()
+        os.close(master)
+        os.close(slave)
 
 
 def test_loopback_url_gives_a_clear_handshake_error():
