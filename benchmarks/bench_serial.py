@@ -13,7 +13,10 @@ What one run prints, each figure with its target (issue 16) beside it:
    rig adds per round trip over the echo.
 2. The same paced at a 2 ms control period for --tick-seconds (default 10):
    overruns (ticks more than a period late; target 0) and feedback misses,
-   next to the overruns of the bare echo paced alike (the machine's floor).
+   next to the overruns of the bare echo paced alike (the machine's floor);
+   then again with a busy process on every core, at the normal policy and
+   with ``realtime=50`` (SCHED_FIFO for the control thread, ``rig run
+   --realtime``), where this user may use it.
 3. At emulated 115200 baud: FEEDBACK frames/s when the host keeps the
    firmware's transmit side saturated, against the one-way wire limit.
 4. Lockstep round trips (SETPOINT, wait for its FEEDBACK, next) at emulated
@@ -46,6 +49,7 @@ sys.path.insert(0, ROOT)
 from hardware import protocol as P  # noqa: E402
 from hardware.emulator import Emulator  # noqa: E402
 from hardware.ptyserver import fine_timer_slack  # noqa: E402
+from hardware.realtime import RealtimeError, RealtimeThread  # noqa: E402
 from hardware.serial_robot import SerialRobot  # noqa: E402
 from planner.robot import Pacer  # noqa: E402
 
@@ -56,6 +60,7 @@ TARGET_RATE = 2000      # round trips/s unpaced on a pty
 TARGET_OVERRUNS = 0     # at a 2 ms tick
 TARGET_LOCKSTEP = 0.9   # of the lockstep wire limit, at 115200 and 1,000,000 baud
 LOCKSTEP_BAUDS = (115200, 1_000_000)
+REALTIME = 50           # the SCHED_FIFO priority of the loaded 2 ms run (ros2_control's)
 
 
 def verdict(ok: bool) -> str:
@@ -156,9 +161,10 @@ def pty_echo(seconds, out_bytes, back_bytes, baud=None, period=None):
     return (n / dt, pacer.overruns) if pacer else n / dt
 
 
-def round_trips(port, seconds, period=None, baud=1_000_000):
+def round_trips(port, seconds, period=None, baud=1_000_000, realtime=0):
     pace = period is not None
-    with SerialRobot(port, control_period=period or 0.002, baudrate=baud, pace=pace, feedback_timeout=0.05) as robot:
+    with SerialRobot(port, control_period=period or 0.002, baudrate=baud, pace=pace, feedback_timeout=0.05,
+                     realtime=realtime) as robot:
         n, t0 = 0, time.monotonic()
         while time.monotonic() - t0 < seconds:
             robot.read_feedback()
@@ -170,6 +176,49 @@ def round_trips(port, seconds, period=None, baud=1_000_000):
         dt = time.monotonic() - t0
         meta = robot.metadata()
     return n / dt, meta
+
+
+def _busy() -> None:
+    while True:
+        pass
+
+
+def under_load(seconds) -> list:
+    """The 2 ms tick with a busy process on every core, the host at the normal policy and with ``realtime=REALTIME``
+    (SCHED_FIFO for its control thread): the overruns of each. The emulator stands in for a firmware on its own
+    MCU, out of this machine's scheduler's hands: its threads run under SCHED_FIFO in both. Skipped where this
+    user may not use SCHED_FIFO."""
+    probe = RealtimeThread(REALTIME)
+    try:
+        probe.enter()
+    except RealtimeError as e:
+        print(f"[pty, 2 ms tick, a busy process per core]  skipped: {e}")
+        return []
+    probe.leave()
+    proc, port = spawn("--ideal")
+    hogs = [multiprocessing.get_context("spawn").Process(target=_busy, daemon=True) for _ in range(os.cpu_count() or 1)]
+    try:
+        for tid in os.listdir(f"/proc/{proc.pid}/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(REALTIME))
+        for h in hogs:
+            h.start()
+        time.sleep(0.5)  # the hogs up and spinning
+        got = {rt: round_trips(port, seconds, period=0.002, realtime=rt)[1] for rt in (0, REALTIME)}
+    finally:
+        for h in hogs:
+            if h.pid is not None:
+                h.kill()
+                h.join()
+        finish(proc)
+    plain, fifo = got[0], got[REALTIME]
+    print(f"[pty, 2 ms tick, {seconds:g} s, a busy process per core]  overruns {plain['overruns']} at the normal "
+          f"policy; {fifo['overruns']} with realtime={REALTIME} (SCHED_FIFO)   target {TARGET_OVERRUNS}: "
+          f"{verdict(fifo['overruns'] <= TARGET_OVERRUNS)};  timeouts {plain['timeouts']} and {fifo['timeouts']}")
+    return [Figure(f"serial at a 2 ms tick for {seconds:g} s, a busy process per core: overruns at the normal policy",
+                   plain["overruns"], "overruns", ratio=False),
+            Figure(f"serial at a 2 ms tick for {seconds:g} s, a busy process per core: overruns with "
+                   f"realtime={REALTIME} (SCHED_FIFO)", fifo["overruns"], "overruns", f"<= {TARGET_OVERRUNS}",
+                   ratio=False, note="rig run --realtime, backend.realtime")]
 
 
 def saturated_feedback(port, seconds, baud):
@@ -271,6 +320,7 @@ def main(argv=None):
                            note=f"the bare echo paced alike: {echo_overruns}")]
     finally:
         finish(proc)
+    figures += under_load(a.tick_seconds)
 
     for baud in LOCKSTEP_BAUDS:
         lock_limit = P.wire_rate(fb + sp, baud)

@@ -49,6 +49,7 @@ from planner.robot import Feedback, Pacer, Robot, setpoint_list
 
 from . import protocol as P
 from .errors import ConfigError, HardwareFault
+from .realtime import RealtimeThread, check_priority
 
 #: seconds a read waits on a port without a descriptor to ``select`` on (loop://, rfc2217://)
 _POLL = 0.005
@@ -66,7 +67,9 @@ class SerialRobot(Robot):
     firmware latched (e.g. a watchdog trip of an earlier run); otherwise such a
     firmware refuses the run. ``pace``: sleep to the control period after each
     feedback (False: as fast as the link answers, for benchmarks).
-    ``exclusive``: lock the port (default True).
+    ``exclusive``: lock the port (default True). ``realtime``: a SCHED_FIFO
+    priority (1-99) for the thread that connects, until close (0: off; see
+    :mod:`hardware.realtime`).
     """
 
     name = "serial"
@@ -74,7 +77,7 @@ class SerialRobot(Robot):
     def __init__(self, url: str, arm: ArmModel = DEFAULT_ARM, control_period: float = 0.01, *,
                  baudrate: int = 1_000_000, feedback_timeout: float | None = None, miss_budget: int = 10,
                  watchdog_ms: int = 0, handshake_timeout: float = 1.0, clear_faults: bool = False,
-                 pace: bool = True, exclusive: bool = True):
+                 pace: bool = True, exclusive: bool = True, realtime: int = 0):
         if not isinstance(url, str) or not url:
             raise ConfigError(f"SerialRobot(url): expected a device path or pyserial URL, got {url!r}")
         if not (isinstance(control_period, (int, float)) and control_period > 0):
@@ -98,6 +101,8 @@ class SerialRobot(Robot):
         self.clear_faults = bool(clear_faults)
         self.pace = bool(pace)
         self.exclusive = bool(exclusive)
+        self.realtime = check_priority(realtime, "SerialRobot(realtime)")
+        self._rt = RealtimeThread(self.realtime)
         self._ser = None
         self._fd = self._raw = None
         self._running = False
@@ -153,7 +158,7 @@ class SerialRobot(Robot):
                 "length_errors": p.length_errors, "gaps": p.gaps, "gap_events": p.gap_events,
                 "timeouts": self.timeouts, "late_frames": self.late_frames, "bytes_out": self.bytes_out,
                 "bytes_in": self.bytes_in, "bytes_skipped": p.bytes_skipped, "overruns": self.overruns,
-                "max_consecutive_misses": self.max_consecutive_misses}
+                "max_consecutive_misses": self.max_consecutive_misses, "realtime": self.realtime}
 
     @classmethod
     def metric_names(cls, n_blocks: int) -> frozenset:
@@ -398,7 +403,12 @@ class SerialRobot(Robot):
         """Open the port and handshake (HELLO, limits, faults, ENABLE); does nothing while the port is open."""
         if self._ser is not None:
             return
-        self._start_port()
+        self._rt.enter()  # before the port: a priority the system refuses touches nothing
+        try:
+            self._start_port()
+        except BaseException:
+            self._rt.leave()
+            raise
         try:
             self._ser.reset_input_buffer()
             self._handshake()
@@ -577,3 +587,4 @@ class SerialRobot(Robot):
             pass
         self._ser = None
         self._fd = self._raw = None
+        self._rt.leave()

@@ -64,7 +64,10 @@ def versions() -> dict:
 
 def make_robot(scn: Scenario, kind: str, *, port: str | None = None, gui: bool = False):
     """The backend a scenario runs on: ``twin``, ``kinematic``, ``serial`` (needs ``port``) or a servo bus,
-    ``dynamixel`` / ``feetech`` (its ``[backend.bus]``, else the rig's arm's description; needs ``port``)."""
+    ``dynamixel`` / ``feetech`` (its ``[backend.bus]``, else the rig's arm's description; needs ``port``). The
+    serial and bus backends take ``backend.realtime`` (a SCHED_FIFO priority for the control thread, 0: off);
+    the simulated ones run in simulated time and have no use for it."""
+    rt = scn.backend.get("realtime", 0)
     if kind == "kinematic":
         return KinematicRobot(DEFAULT_ARM, scn.control_period, q0=scn.task.q0)
     if kind == "twin":
@@ -83,7 +86,7 @@ def make_robot(scn: Scenario, kind: str, *, port: str | None = None, gui: bool =
         # feedback_timeout None: the adapter's default (twice the control period, at least 20 ms),
         # well inside the firmware watchdog
         return SerialRobot(url, DEFAULT_ARM, control_period=scn.control_period, baudrate=scn.backend["baud"],
-                           feedback_timeout=scn.backend.get("timeout"))
+                           feedback_timeout=scn.backend.get("timeout"), realtime=rt)
     if kind in BUS_BACKENDS:
         from hardware.bus.robot import BusRobot
 
@@ -91,7 +94,7 @@ def make_robot(scn: Scenario, kind: str, *, port: str | None = None, gui: bool =
         if not bus.port:
             raise ScenarioError(f"{scn.path}: backend {kind!r} needs a port: pass --port URL (a device path or "
                                 "a pty) or set backend.port")
-        return BusRobot(bus, DEFAULT_ARM, control_period=scn.control_period)
+        return BusRobot(bus, DEFAULT_ARM, control_period=scn.control_period, realtime=rt)
     raise ScenarioError(f"unknown backend {kind!r}; expected one of {list(BACKENDS)}")
 
 

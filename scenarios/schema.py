@@ -46,7 +46,7 @@ from .tomlfile import TomlFile, line_of
 TOP_KEYS = {"name", "description", "extends", "profile", "scene", "task", "timing", "backend", "expect", "reproduces"}
 BUS_BACKENDS = ("dynamixel", "feetech")
 BACKENDS = ("twin", "kinematic", "serial", *BUS_BACKENDS)
-BACKEND_KEYS = {"kind", "port", "gui", "baud", "timeout", "bus"}
+BACKEND_KEYS = {"kind", "port", "gui", "baud", "timeout", "bus", "realtime"}
 TIMING_KEYS = {"control_period", "physics_step", "accuracy"}
 #: Task fields that may be given in degrees with a ``_deg`` suffix instead.
 DEG_FIELDS = {"q0": "q0_deg", "cup_rpy": "cup_rpy_deg", "place_yaw": "place_yaw_deg"}
@@ -305,7 +305,7 @@ def _backend(b: dict, err) -> dict:
     if kind not in BACKENDS:
         raise err("backend.kind", f"expected one of {list(BACKENDS)}, got {kind!r}")
     out = {"kind": kind, "port": b.get("port"), "gui": b.get("gui", False), "baud": b.get("baud", 1_000_000),
-           "timeout": b.get("timeout")}
+           "timeout": b.get("timeout"), "realtime": b.get("realtime", 0)}
     if out["port"] is not None and not isinstance(out["port"], str):
         raise err("backend.port", f"expected a pyserial URL or device path (a string), got {out['port']!r}")
     if not isinstance(out["gui"], bool):
@@ -314,6 +314,13 @@ def _backend(b: dict, err) -> dict:
         raise err("backend.baud", f"expected a positive whole number of baud, got {out['baud']!r}")
     if out["timeout"] is not None:
         _positive(out["timeout"], "backend.timeout", err)
+    from hardware.realtime import PRIORITIES
+
+    rt = out["realtime"]
+    if type(rt) is not int or not (rt == 0 or rt in PRIORITIES):
+        raise err("backend.realtime", f"expected 0 (off) or a SCHED_FIFO priority {PRIORITIES.start}.."
+                  f"{PRIORITIES.stop - 1} for the control thread of a serial or bus run (50 is what ros2_control "
+                  f"asks), got {rt!r}")
     return out
 
 

@@ -39,6 +39,7 @@ from planner.arm import DEFAULT_ARM, N_JOINTS, ArmModel
 from planner.robot import Feedback, Pacer, Robot, check_setpoint
 
 from ..errors import ConfigError, HardwareFault, SdkFault
+from ..realtime import RealtimeThread, check_priority
 from .description import BusDescription, default_bus
 
 try:
@@ -270,11 +271,12 @@ class BusRobot(Robot):
     own arm's description); ``port`` overrides its port; ``driver``: a
     :class:`BusDriver` (default: the family's, from :data:`DRIVERS`);
     ``pace``: sleep to the control period each tick (False: as fast as the
-    bus answers, for benchmarks).
+    bus answers, for benchmarks); ``realtime``: a SCHED_FIFO priority (1-99)
+    for the thread that connects, until close (0: off; see :mod:`hardware.realtime`).
     """
 
     def __init__(self, description, arm: ArmModel = DEFAULT_ARM, control_period: float = 0.01, *,
-                 port: str | None = None, driver: BusDriver | None = None, pace: bool = True):
+                 port: str | None = None, driver: BusDriver | None = None, pace: bool = True, realtime: int = 0):
         if isinstance(description, str):
             description = default_bus(description)
         if not isinstance(description, BusDescription):
@@ -290,6 +292,8 @@ class BusRobot(Robot):
         self.arm = arm
         self.control_period = float(control_period)
         self.pace = bool(pace)
+        self.realtime = check_priority(realtime, "BusRobot(realtime)")
+        self._rt = RealtimeThread(self.realtime)
         self.driver = driver if driver is not None else load_class(DRIVERS[description.family])(
             description.port, description.baud)
         if description.timeout_ms is not None:
@@ -343,7 +347,12 @@ class BusRobot(Robot):
         self.reads = self.writes = self.misses = self.max_consecutive_misses = 0
         self._misses = 0
         self._pacer = Pacer(self.control_period)
-        self.driver.open()
+        self._rt.enter()  # before the port: a priority the system refuses touches nothing
+        try:
+            self.driver.open()
+        except BaseException:
+            self._rt.leave()
+            raise
         self._open = True
         try:
             self._bring_up()
@@ -511,7 +520,10 @@ class BusRobot(Robot):
                 except Exception:  # noqa: BLE001 - closing a dead port
                     pass
         self._relay = None
-        self.driver.close()
+        try:
+            self.driver.close()
+        finally:
+            self._rt.leave()
 
     # ------------------------------------------------------------------ reporting
     def metadata(self) -> dict:
@@ -520,7 +532,7 @@ class BusRobot(Robot):
                 "ids": b.ids, "models": dict(self.models), "suction": b.suction.kind, "reads": self.reads,
                 "writes": self.writes, "read_misses": self.misses,
                 "max_consecutive_misses": self.max_consecutive_misses, "overruns": self._pacer.overruns,
-                **self.driver.metadata()}
+                "realtime": self.realtime, **self.driver.metadata()}
 
     @classmethod
     def metric_names(cls, n_blocks: int) -> frozenset:

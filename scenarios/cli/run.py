@@ -1,6 +1,8 @@
 """``rig plan``, ``rig list`` and ``rig run``: the plan of a scenario, the shipped scenarios, and a run."""
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -151,6 +153,20 @@ def link_summary(metrics: dict) -> str | None:
     return text
 
 
+def realtime_priority(text: str) -> int:
+    """--realtime: 0 (off) or a SCHED_FIFO priority."""
+    from hardware.realtime import PRIORITIES
+
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if not (v == 0 or v in PRIORITIES):
+        raise argparse.ArgumentTypeError(f"expected 0 (off) or a SCHED_FIFO priority {PRIORITIES.start}.."
+                                         f"{PRIORITIES.stop - 1}, got {text!r}")
+    return v
+
+
 def cmd_run(args) -> int:
     from ..runner import run_scenario
 
@@ -172,6 +188,8 @@ def cmd_run(args) -> int:
         given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk else \
             f"the scenario's backend {kind!r} ({scn.path}: backend.kind)"
         scn = with_accuracy(scn, args.accuracy, kind, given)
+    if args.realtime is not None:
+        scn = dataclasses.replace(scn, backend={**scn.backend, "realtime": args.realtime})
     if kind == "vendor":
         robot, backend = vendor_robot(args, scn), "vendor"
     outcome = run_scenario(scn, backend=backend, port=args.port, out=args.out, gui=args.gui,
@@ -185,8 +203,6 @@ def cmd_run(args) -> int:
 def with_accuracy(scn, accuracy: str, kind: str, given: str):
     """``scn`` run at the twin's ``accuracy`` (``--accuracy``); refused on a backend other than the twin, and
     where the file asks for a physics step of its own."""
-    import dataclasses
-
     from twin.accuracy import FAST_PHYSICS_STEP, STATED_WITH_FAST
 
     from ..schema import fast_timing
@@ -360,6 +376,11 @@ def register(sub) -> None:
                    help="do not pace ticks to the control period (the SDK paces itself, or is a simulation)")
     p.add_argument("--port", help="pyserial URL for --backend serial: /dev/ttyUSB0, a pty path, socket://h:p; "
                                   "the bus's device for --backend dynamixel/feetech (/dev/ttyUSB0, a pty path)")
+    p.add_argument("--realtime", type=realtime_priority, metavar="PRIORITY",
+                   help="run the control thread of a serial or bus run under SCHED_FIFO at PRIORITY (1-99; 50 is "
+                        "ros2_control's; 0: off), so other work on the machine cannot make its ticks late; needs "
+                        "CAP_SYS_NICE or an rtprio limit (default: the scenario's backend.realtime, else 0; "
+                        "docs/serial-protocol.md)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<backend>-<UTC time>)")
     p.add_argument("--gui", action="store_true",
                    help="open the PyBullet GUI (the twin backend only; needs a display)")

@@ -639,3 +639,31 @@ def test_a_vendor_sdk_raising_on_the_first_tick_is_the_fault_it_is(tmp_path, cap
     assert_one_line(err, "robot fault", f"{sdk_name} raised {exc.__name__} in {call}(): unsupported operand",
                     "the port is still open", "during segment")
     assert "the device went away" not in err and "no rows" not in err
+
+
+def test_realtime_is_a_priority_in_the_scenario_and_on_the_command_line(tmp_path, capsys):
+    """backend.realtime and --realtime take 0 (off) or a SCHED_FIFO priority 1..99, and reach the robot."""
+    import json
+
+    from scenarios.runner import make_robot
+    from scenarios.schema import load_scenario
+
+    for k, (bad, shown) in enumerate((("100", "100"), ("true", "True"), ('"50"', "'50'"), ("-3", "-3"),
+                                      ("2.5", "2.5"))):
+        p = scenario(tmp_path, f"[backend]\nrealtime = {bad}\n", name=f"bad{k}.toml")
+        code, _, err = rig_main(capsys, "plan", p)
+        assert code == 2, bad
+        assert_one_line(err, f"{p}:3: backend.realtime: expected 0 (off) or a SCHED_FIFO priority 1..99",
+                        f"got {shown}")
+    with pytest.raises(SystemExit) as exit_:
+        rig_main(capsys, "run", "seed_fixed", "--realtime", "120")
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and "--realtime: expected 0 (off) or a SCHED_FIFO priority 1..99, got '120'" in err
+    serial = scenario(tmp_path, '[backend]\nkind = "serial"\nport = "loop://"\nrealtime = 40\n', name="rt.toml")
+    assert make_robot(load_scenario(serial), "serial").realtime == 40
+    assert make_robot(load_scenario(serial), "dynamixel", port="/dev/null").realtime == 40
+    # the flag over the file's, as the run's log records it (a loopback: the handshake fails, the log stays)
+    code, _, err = rig_main(capsys, "run", serial, "--realtime", "50", "--out", tmp_path / "run", "--quiet",
+                            "--no-plots")
+    assert code in (1, 2) and "Traceback" not in err
+    assert json.loads((tmp_path / "run" / "log.meta.json").read_text())["backend"]["realtime"] == 50
