@@ -277,8 +277,7 @@ class FrameParser:
                 or binascii.crc_hqx(chunk[2:-2], 0xFFFF) != v[21]:
             return None
         self._count(v[3])
-        qqd = tuple(map(_FROM_URAD, v[7:19]))
-        return FeedbackMsg(v[5], v[6], qqd[:6], qqd[6:], v[19], v[20])
+        return _feedback6(v, 5)
 
     def feed(self, chunk) -> list:
         if not self._buf and type(chunk) is bytes and chunk.startswith(SYNC):
@@ -337,6 +336,12 @@ _STRUCTS: dict = {}
 _FEEDBACK6 = struct.Struct("<IB6i6iBH")  # the FEEDBACK payload of six joints
 _FEEDBACK6_FRAME = struct.Struct("<2sBBBH" + _FEEDBACK6.format[1:] + "H")  # the whole frame: sync, header, payload, CRC
 _SETPOINT6 = struct.Struct("<BBBH6iB")  # a SETPOINT frame of six joints from its version byte to its flags
+
+
+def _feedback6(vals: tuple, i: int) -> FeedbackMsg:
+    """The FeedbackMsg of six joints whose payload fields (``_FEEDBACK6``'s) start at ``vals[i]``."""
+    qqd = tuple(map(_FROM_URAD, vals[i + 2:i + 14]))
+    return FeedbackMsg(vals[i], vals[i + 1], qqd[:6], qqd[6:], vals[i + 14], vals[i + 15])
 
 
 def _struct(fmt: str) -> struct.Struct:
@@ -538,9 +543,7 @@ def decode_message(frame: Frame):
     if frame.version != PROTOCOL_VERSION:
         raise CodecError(f"{frame.name}: protocol version {frame.version}, this host speaks {PROTOCOL_VERSION}")
     if t == FEEDBACK and len(p) == _FEEDBACK6.size:  # the host's every tick: six joints, the layout's own size
-        vals = _FEEDBACK6.unpack(p)
-        qqd = tuple(map(_FROM_URAD, vals[2:14]))
-        return FeedbackMsg(vals[0], vals[1], qqd[:6], qqd[6:], vals[14], vals[15])
+        return _feedback6(_FEEDBACK6.unpack(p), 0)
     if t == SETPOINT:
         _need(frame, PAYLOAD_LENGTHS[t][0](len(p)), PAYLOAD_LENGTHS[t][1])
         n = (len(p) - 1) // 4

@@ -19,8 +19,9 @@ error is kept and reported by every later call. Framing stays in
 
 One control tick, as the state machine drives it::
 
-    read_feedback()     latest FEEDBACK (raises a pending fault); right after wait_tick, the one it took
-                        (bytes that came since are read at the next wait, not with a read of their own)
+    read_feedback()     latest FEEDBACK (raises a pending fault); right after an unpaced wait_tick, the
+                        one it took (bytes that came since are read at the next wait, not with a read
+                        of their own: at 1 Mbaud that read is part of the round trip)
     send_setpoint(q,s)  one SETPOINT frame
     wait_tick()         wait for the FEEDBACK that answers it, then pace to the control period
 
@@ -133,7 +134,7 @@ class SerialRobot(Robot):
         self._t_wrap = 0
         self._last_t_us = None
         self._window = self._window_start()
-        self._fresh = False  # whether wait_tick took its FEEDBACK since the last read_feedback
+        self._fresh = False  # whether an unpaced wait_tick took its FEEDBACK just now (nothing written since)
         self.stop_acked = None
 
     @property
@@ -290,6 +291,7 @@ class SerialRobot(Robot):
         except (serial.SerialException, OSError) as e:
             raise self._fault("device_gone", f"the device went away: writing {what} failed: {e}") from e
         self._tx_seq = (seq + 1) & 0xFF
+        self._fresh = False
         self.frames_sent += 1
         self.bytes_out += len(data)
         return seq
@@ -470,7 +472,7 @@ class SerialRobot(Robot):
 
     def read_feedback(self) -> Feedback:
         self.require_connected()
-        if self._fresh:  # wait_tick has just read the port for this tick's FEEDBACK: what comes later, next tick
+        if self._fresh:  # an unpaced wait_tick has just read the port for this tick's FEEDBACK: what came since, next tick
             self._fresh = False
             while self._frames:
                 self._dispatch(self._next(0))
@@ -504,7 +506,7 @@ class SerialRobot(Robot):
                 self._rtt = P.rtt_mean(self._rtt, time.monotonic() - self._t_sent)
             self._misses = 0
             self._window = self._window_start()
-            self._fresh = True
+            self._fresh = not self.pace  # paced, the pacer's sleep lets frames come: read_feedback reads them
         else:
             self.timeouts += 1
             self._misses += 1
@@ -578,13 +580,15 @@ class SerialRobot(Robot):
     def close(self) -> None:
         if self._ser is None:
             return
-        if self._running:
-            self.stop()
-        self._running = False
         try:
-            self._ser.close()
-        except Exception:  # noqa: BLE001 - closing a dead port
-            pass
-        self._ser = None
-        self._fd = self._raw = None
-        self._rt.leave()
+            if self._running:
+                self.stop()
+        finally:
+            self._running = False
+            try:
+                self._ser.close()
+            except Exception:  # noqa: BLE001 - closing a dead port
+                pass
+            self._ser = None
+            self._fd = self._raw = None
+            self._rt.leave()

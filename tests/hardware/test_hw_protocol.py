@@ -260,7 +260,8 @@ def test_the_whole_feedback_shortcut_decodes_and_counts_as_feed_and_decode_do(se
         assert fast.counters() == slow.counters() and fast.last_seq == slow.last_seq
 
 
-@pytest.mark.parametrize("harm", ["crc", "version", "type", "short", "long", "buffered", "bytearray", "joints"])
+@pytest.mark.parametrize("harm", ["crc", "version", "type", "length", "short", "long", "buffered", "bytearray",
+                                  "joints"])
 def test_the_whole_feedback_shortcut_declines_anything_else_and_counts_nothing(harm):
     """Anything but one whole, valid six-joint FEEDBACK of this version, alone, goes to feed (None), untouched."""
     frame = bytearray(_feedback_frame(7))
@@ -271,6 +272,9 @@ def test_the_whole_feedback_shortcut_declines_anything_else_and_counts_nothing(h
         frame = bytearray(_feedback_frame(7, version=P.PROTOCOL_VERSION + 1))
     elif harm == "type":  # a frame of the same size that is not a FEEDBACK
         frame = bytearray(P.encode_frame(P.HELLO_REPLY, 7, bytes(len(frame) - P.OVERHEAD)))
+    elif harm == "length":  # 65 bytes with a valid CRC, but a length field that says otherwise
+        frame[5] -= 8
+        frame[-2:] = struct.pack("<H", P.crc16(bytes(frame[2:-2])))
     elif harm == "short":
         frame = frame[:-1]
     elif harm == "long":

@@ -196,17 +196,22 @@ def test_watchdog_holds_after_host_dies_and_refuses_a_new_run(emulators):
     assert emu.snapshot()["fault_bits"] == 0
 
 
-def test_read_feedback_right_after_a_tick_gives_its_feedback_and_leaves_what_came_later_to_the_next_wait(emulators):
-    """After wait_tick has read this tick's FEEDBACK, read_feedback gives it without a read of its own (at 1 Mbaud
-    that read is part of the round trip); a frame that came meanwhile is read by the next wait, or by a
+def _heartbeat_now(emu):
+    with emu._lock:  # the firmware sends a HEARTBEAT now, on its own
+        emu._send(emu._heartbeat(time.monotonic()), time.monotonic())
+    time.sleep(0.05)
+
+
+def test_read_feedback_right_after_an_unpaced_tick_gives_its_feedback_and_leaves_what_came_later_to_the_next_wait(
+        emulators):
+    """After an unpaced wait_tick has read this tick's FEEDBACK, read_feedback gives it without a read of its own (at
+    1 Mbaud that read is part of the round trip); a frame that came meanwhile is read by the next wait, or by a
     read_feedback with no tick between."""
     emu = emulators(IdealServo(), heartbeat_ms=0)
-    with SerialRobot(emu.port, control_period=0.005) as robot:
+    with SerialRobot(emu.port, control_period=0.005, pace=False) as robot:
         _ramp(robot, 3)
         took = robot._fb
-        with emu._lock:  # the firmware sends a HEARTBEAT now, on its own
-            emu._send(emu._heartbeat(time.monotonic()), time.monotonic())
-        time.sleep(0.05)
+        _heartbeat_now(emu)
         bytes_in = robot.bytes_in
         fb = robot.read_feedback()
         assert robot.bytes_in == bytes_in and fb.extra["ack_seq"] == took.ack_seq
@@ -214,6 +219,27 @@ def test_read_feedback_right_after_a_tick_gives_its_feedback_and_leaves_what_cam
         assert robot.bytes_in == bytes_in + P.frame_size(P.HEARTBEAT)
         _ramp(robot, 2)  # and ticks go on
         assert robot.timeouts == 0
+
+
+def test_read_feedback_after_a_paced_tick_reads_what_came_while_the_tick_slept(emulators):
+    """Paced, wait_tick sleeps to the control period after its FEEDBACK: what the firmware sent meanwhile (here
+    a fault it latched) is read by the next read_feedback, before another SETPOINT goes out."""
+    emu = emulators(IdealServo(), heartbeat_ms=0)
+    with SerialRobot(emu.port, control_period=0.005) as robot:
+        _ramp(robot, 3)
+        _heartbeat_now(emu)
+        bytes_in = robot.bytes_in
+        robot.read_feedback()
+        assert robot.bytes_in == bytes_in + P.frame_size(P.HEARTBEAT)
+        robot.send_setpoint(np.zeros(6), True)
+        robot.wait_tick()
+        with emu._lock:
+            emu._latch(P.FAULT_OVERHEAT, time.monotonic(), "injected by the test")
+        time.sleep(0.05)
+        sent = robot.frames_sent
+        with pytest.raises(HardwareFault, match="overheat") as e:
+            robot.read_feedback()
+        assert e.value.kind == "fault_bits" and robot.frames_sent == sent
 
 
 def test_a_handshake_answered_with_other_frames_names_what_came():
