@@ -14,9 +14,9 @@ What one run prints, each figure with its target (issue 16) beside it:
 2. The same paced at a 2 ms control period for --tick-seconds (default 10):
    overruns (ticks more than a period late; target 0) and feedback misses,
    next to the overruns of the bare echo paced alike (the machine's floor);
-   then again with a busy process on every core, at the normal policy and
-   with ``realtime=50`` (SCHED_FIFO for the control thread, ``rig run
-   --realtime``), where this user may use it.
+   and, last of all, with ``realtime=50`` (SCHED_FIFO for the control
+   thread, ``rig run --realtime``), then with a busy process on every core
+   at the normal policy and with ``realtime=50``, where this user may use it.
 3. At emulated 115200 baud: FEEDBACK frames/s when the host keeps the
    firmware's transmit side saturated, against the one-way wire limit.
 4. Lockstep round trips (SETPOINT, wait for its FEEDBACK, next) at emulated
@@ -183,16 +183,16 @@ def _busy() -> None:
         pass
 
 
-def under_load(seconds) -> list:
-    """The 2 ms tick with a busy process on every core, the host at the normal policy and with ``realtime=REALTIME``
-    (SCHED_FIFO for its control thread): the overruns of each. The emulator stands in for a firmware on its own
-    MCU, out of this machine's scheduler's hands: its threads run under SCHED_FIFO in both. Skipped where this
-    user may not use SCHED_FIFO."""
+def realtime_lanes(seconds) -> list:
+    """The 2 ms tick with the host's control thread under SCHED_FIFO (``realtime=REALTIME``), then with a busy
+    process on every core at the normal policy and under SCHED_FIFO: the overruns of each. The emulator stands in
+    for a firmware on its own MCU, out of this machine's scheduler's hands: its threads run under SCHED_FIFO in
+    all three. Skipped where this user may not use SCHED_FIFO."""
     probe = RealtimeThread(REALTIME)
     try:
         probe.enter()
     except RealtimeError as e:
-        print(f"[pty, 2 ms tick, a busy process per core]  skipped: {e}")
+        print(f"[pty, 2 ms tick, realtime={REALTIME}]  skipped: {e}")
         return []
     probe.leave()
     proc, port = spawn("--ideal")
@@ -200,25 +200,31 @@ def under_load(seconds) -> list:
     try:
         for tid in os.listdir(f"/proc/{proc.pid}/task"):
             os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(REALTIME))
+        quiet = round_trips(port, seconds, period=0.002, realtime=REALTIME)[1]
         for h in hogs:
             h.start()
         time.sleep(0.5)  # the hogs up and spinning
-        got = {rt: round_trips(port, seconds, period=0.002, realtime=rt)[1] for rt in (0, REALTIME)}
+        loaded = {rt: round_trips(port, seconds, period=0.002, realtime=rt)[1] for rt in (0, REALTIME)}
     finally:
         for h in hogs:
             if h.pid is not None:
                 h.kill()
                 h.join()
         finish(proc)
-    plain, fifo = got[0], got[REALTIME]
+    plain, fifo = loaded[0], loaded[REALTIME]
+    print(f"[pty, 2 ms tick, {seconds:g} s, realtime={REALTIME} (SCHED_FIFO)]  overruns {quiet['overruns']}   target "
+          f"{TARGET_OVERRUNS}: {verdict(quiet['overruns'] <= TARGET_OVERRUNS)};  timeouts {quiet['timeouts']}")
     print(f"[pty, 2 ms tick, {seconds:g} s, a busy process per core]  overruns {plain['overruns']} at the normal "
-          f"policy; {fifo['overruns']} with realtime={REALTIME} (SCHED_FIFO)   target {TARGET_OVERRUNS}: "
+          f"policy; {fifo['overruns']} with realtime={REALTIME}   target {TARGET_OVERRUNS}: "
           f"{verdict(fifo['overruns'] <= TARGET_OVERRUNS)};  timeouts {plain['timeouts']} and {fifo['timeouts']}")
-    return [Figure(f"serial at a 2 ms tick for {seconds:g} s, a busy process per core: overruns at the normal policy",
-                   plain["overruns"], "overruns", ratio=False),
-            Figure(f"serial at a 2 ms tick for {seconds:g} s, a busy process per core: overruns with "
-                   f"realtime={REALTIME} (SCHED_FIFO)", fifo["overruns"], "overruns", f"<= {TARGET_OVERRUNS}",
-                   ratio=False, note="rig run --realtime, backend.realtime")]
+    what = f"serial at a 2 ms tick for {seconds:g} s"
+    how = f"with realtime={REALTIME} (SCHED_FIFO)"
+    return [Figure(f"{what}: overruns {how}", quiet["overruns"], "overruns", f"<= {TARGET_OVERRUNS}", ratio=False,
+                   note="rig run --realtime, backend.realtime"),
+            Figure(f"{what}, a busy process per core: overruns at the normal policy", plain["overruns"], "overruns",
+                   ratio=False),
+            Figure(f"{what}, a busy process per core: overruns {how}", fifo["overruns"], "overruns",
+                   f"<= {TARGET_OVERRUNS}", ratio=False)]
 
 
 def saturated_feedback(port, seconds, baud):
@@ -320,7 +326,6 @@ def main(argv=None):
                            note=f"the bare echo paced alike: {echo_overruns}")]
     finally:
         finish(proc)
-    figures += under_load(a.tick_seconds)
 
     for baud in LOCKSTEP_BAUDS:
         lock_limit = P.wire_rate(fb + sp, baud)
@@ -347,6 +352,7 @@ def main(argv=None):
                                f">= {TARGET_LOCKSTEP}", note=f"the bare echo with the same byte times: {floor:.3f}")]
         finally:
             finish(proc)
+    figures += realtime_lanes(a.tick_seconds)  # last: its busy processes cannot disturb the other lanes
     return finish_figures(a, figures)
 
 

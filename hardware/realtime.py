@@ -4,19 +4,22 @@ A 2 ms control loop on a desktop shares its cores with whatever else the
 machine runs (a build, a browser, a simulation). Under Linux's default policy
 such work can hold the core the loop needs for longer than a tick, and the
 tick overruns. A thread under ``SCHED_FIFO`` runs ahead of every normal
-thread; only real-time work of a higher priority and the kernel itself can
-hold it up. ros2_control asks the same for its control loop (priority 50).
+thread; only real-time work of a higher priority, the kernel (and the
+hypervisor, on a virtual machine) can hold it up. ros2_control asks the same
+for its control loop (priority 50).
 
 - Linux only. It needs ``CAP_SYS_NICE`` or an ``rtprio`` limit at least the
   priority: a line such as ``@robot - rtprio 95`` in
   ``/etc/security/limits.conf`` (then log in again; ``ulimit -r`` shows it).
-  Without either, connecting refuses with :class:`RealtimeError`.
+  In a container, root needs ``--cap-add SYS_NICE`` (or ``--ulimit
+  rtprio=95``). Without either, connecting refuses with
+  :class:`RealtimeError`.
 - The kernel keeps a share of each second for normal threads
-  (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % real time by default), so
-  a real-time loop gone wrong cannot lock the machine up.
+  (``/proc/sys/kernel/sched_rt_runtime_us``; by default 5 %), so a
+  real-time loop gone wrong cannot lock the machine up.
 - Only the thread that connects is raised, and its children start at the
   normal policy (``SCHED_RESET_ON_FORK``). It goes back to its old policy when
-  the robot closes, before the run's log is written.
+  the robot closes: at the end of the run, before its evaluation and plots.
 """
 from __future__ import annotations
 
@@ -35,17 +38,24 @@ class RealtimeError(ConfigError):
 
     def __init__(self, priority: int, reason: str, hint: str):
         self.priority, self.reason, self.hint = priority, reason, hint
-        super().__init__(f"realtime = {priority}: {reason}; {hint}")
+        super().__init__(f"realtime = {priority} (rig run --realtime, the scenario's backend.realtime or the robot's "
+                         f"realtime=): {reason}; {hint}")
+
+
+def priority_problem(priority) -> str | None:
+    """What is wrong with ``priority`` as the SCHED_FIFO priority to ask (0, None or False: off); None if nothing."""
+    if priority is None or priority is False or (type(priority) is int and (priority == 0 or priority in PRIORITIES)):
+        return None
+    return (f"expected 0 (off) or a SCHED_FIFO priority {PRIORITIES.start}..{PRIORITIES.stop - 1} for the control "
+            f"thread of a serial or bus run (50 is what ros2_control asks), got {priority!r}")
 
 
 def check_priority(priority, where: str) -> int:
     """``priority`` as the SCHED_FIFO priority to ask (0: off); :class:`ConfigError` naming ``where`` if it is none."""
-    if priority is None or priority is False:
-        return 0
-    if type(priority) is not int or not (priority == 0 or priority in PRIORITIES):
-        raise ConfigError(f"{where}: expected 0 (off) or a SCHED_FIFO priority {PRIORITIES.start}..{PRIORITIES.stop - 1} "
-                          f"(50 is what ros2_control asks), got {priority!r}")
-    return priority
+    problem = priority_problem(priority)
+    if problem is not None:
+        raise ConfigError(f"{where}: {problem}")
+    return priority or 0
 
 
 class RealtimeThread:
@@ -75,7 +85,7 @@ class RealtimeThread:
         except PermissionError:
             raise RealtimeError(self.priority, f"this user may not ({_rtprio_limit()}, and no CAP_SYS_NICE)",
                                 "allow it (a line '@GROUP - rtprio 95' in /etc/security/limits.conf, then log in "
-                                "again; or setcap cap_sys_nice+ep on the Python binary) or leave realtime at 0") from None
+                                "again; in a container, --cap-add SYS_NICE) or leave realtime at 0") from None
         except OSError as e:  # EINVAL: a kernel without real-time scheduling, or a priority it does not take
             raise RealtimeError(self.priority, f"the kernel refused SCHED_FIFO ({e.strerror or e})",
                                 "leave realtime at 0 on this system") from None

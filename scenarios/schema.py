@@ -46,6 +46,7 @@ from .tomlfile import TomlFile, line_of
 TOP_KEYS = {"name", "description", "extends", "profile", "scene", "task", "timing", "backend", "expect", "reproduces"}
 BUS_BACKENDS = ("dynamixel", "feetech")
 BACKENDS = ("twin", "kinematic", "serial", *BUS_BACKENDS)
+REALTIME_BACKENDS = ("serial", *BUS_BACKENDS)  # the ones whose control thread backend.realtime raises
 BACKEND_KEYS = {"kind", "port", "gui", "baud", "timeout", "bus", "realtime"}
 TIMING_KEYS = {"control_period", "physics_step", "accuracy"}
 #: Task fields that may be given in degrees with a ``_deg`` suffix instead.
@@ -314,13 +315,11 @@ def _backend(b: dict, err) -> dict:
         raise err("backend.baud", f"expected a positive whole number of baud, got {out['baud']!r}")
     if out["timeout"] is not None:
         _positive(out["timeout"], "backend.timeout", err)
-    from hardware.realtime import PRIORITIES
+    from hardware.realtime import priority_problem
 
-    rt = out["realtime"]
-    if type(rt) is not int or not (rt == 0 or rt in PRIORITIES):
-        raise err("backend.realtime", f"expected 0 (off) or a SCHED_FIFO priority {PRIORITIES.start}.."
-                  f"{PRIORITIES.stop - 1} for the control thread of a serial or bus run (50 is what ros2_control "
-                  f"asks), got {rt!r}")
+    problem = priority_problem(out["realtime"])
+    if problem is not None:
+        raise err("backend.realtime", problem)
     return out
 
 

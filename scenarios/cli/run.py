@@ -155,20 +155,21 @@ def link_summary(metrics: dict) -> str | None:
 
 def realtime_priority(text: str) -> int:
     """--realtime: 0 (off) or a SCHED_FIFO priority."""
-    from hardware.realtime import PRIORITIES
+    from hardware.realtime import priority_problem
 
     try:
-        v = int(text)
+        value = int(text)
     except ValueError:
-        v = -1
-    if not (v == 0 or v in PRIORITIES):
-        raise argparse.ArgumentTypeError(f"expected 0 (off) or a SCHED_FIFO priority {PRIORITIES.start}.."
-                                         f"{PRIORITIES.stop - 1}, got {text!r}")
-    return v
+        value = text
+    problem = priority_problem(value)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
+    return value
 
 
 def cmd_run(args) -> int:
     from ..runner import run_scenario
+    from ..schema import REALTIME_BACKENDS
 
     output_file(args.junit, "--junit")
     scn = load_scenario(args.scenario or "seed_fixed")
@@ -188,6 +189,13 @@ def cmd_run(args) -> int:
         given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk else \
             f"the scenario's backend {kind!r} ({scn.path}: backend.kind)"
         scn = with_accuracy(scn, args.accuracy, kind, given)
+    if args.realtime:
+        if kind not in REALTIME_BACKENDS:
+            given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk \
+                else f"the scenario's backend {kind!r} ({scn.path}: backend.kind)"
+            raise ScenarioError(f"--realtime {args.realtime} raises the control thread of a serial or bus run, and "
+                                f"{given} has none (it keeps {'simulated' if kind in ('twin', 'kinematic') else 'its own'} "
+                                "time): drop --realtime, or run --backend serial, dynamixel or feetech")
     if args.realtime is not None:
         scn = dataclasses.replace(scn, backend={**scn.backend, "realtime": args.realtime})
     if kind == "vendor":
@@ -378,7 +386,8 @@ def register(sub) -> None:
                                   "the bus's device for --backend dynamixel/feetech (/dev/ttyUSB0, a pty path)")
     p.add_argument("--realtime", type=realtime_priority, metavar="PRIORITY",
                    help="run the control thread of a serial or bus run under SCHED_FIFO at PRIORITY (1-99; 50 is "
-                        "ros2_control's; 0: off), so other work on the machine cannot make its ticks late; needs "
+                        "ros2_control's; 0: off), ahead of the machine's other work, so that work does not make its "
+                        "ticks late; needs "
                         "CAP_SYS_NICE or an rtprio limit (default: the scenario's backend.realtime, else 0; "
                         "docs/serial-protocol.md)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<backend>-<UTC time>)")

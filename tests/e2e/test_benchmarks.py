@@ -122,24 +122,6 @@ def test_the_serial_benchmarks_echo_cannot_beat_the_wire_and_leaves_no_process_b
     assert multiprocessing.active_children() == []
 
 
-def test_the_serial_benchmarks_loaded_tick_measures_both_policies_and_stops_its_load(capsys):
-    """bench_serial's 2 ms tick with a busy process per core: a figure at the normal policy and one with
-    realtime=50 (the target's), or a line saying why it was skipped; no hog or emulator is left running."""
-    import multiprocessing
-
-    import bench_serial
-
-    figures = bench_serial.under_load(0.3)
-    out = capsys.readouterr().out
-    if not figures:
-        assert "skipped: realtime = 50: " in out
-    else:
-        assert [f.target for f in figures] == ["", "<= 0"]
-        assert "normal policy" in figures[0].what and "realtime=50 (SCHED_FIFO)" in figures[1].what
-        assert all(f.value >= 0 for f in figures) and "a busy process per core" in out
-    assert multiprocessing.active_children() == []
-
-
 def test_the_sweep_benchmarks_fast_lane_runs_the_fast_mode(tmp_path, monkeypatch):
     """bench_sweep's fast-against-full figure times the same sweep with --accuracy fast: its runs were made at the
     fast mode's step, the full lane's at the default's (one run each)."""

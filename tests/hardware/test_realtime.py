@@ -129,8 +129,10 @@ def test_a_user_who_may_not_is_refused_before_the_port_opens_with_what_to_do():
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert lines[0] == "refused 50 True False", r.stdout
-    assert lines[1].startswith("realtime = 50: this user may not (its rtprio limit is 0, and no CAP_SYS_NICE)")
-    assert "rtprio" in lines[1] and "leave realtime at 0" in lines[1]
+    assert lines[1].startswith("realtime = 50 (rig run --realtime, the scenario's backend.realtime or the robot's "
+                               "realtime=): this user may not (its rtprio limit is 0, and no CAP_SYS_NICE)")
+    assert "/etc/security/limits.conf" in lines[1] and "--cap-add SYS_NICE" in lines[1]
+    assert lines[1].endswith("or leave realtime at 0")
     assert lines[2] == f"policy {os.SCHED_OTHER}"
 
 

@@ -658,7 +658,16 @@ def test_realtime_is_a_priority_in_the_scenario_and_on_the_command_line(tmp_path
     with pytest.raises(SystemExit) as exit_:
         rig_main(capsys, "run", "seed_fixed", "--realtime", "120")
     err = capsys.readouterr().err
-    assert exit_.value.code == 2 and "--realtime: expected 0 (off) or a SCHED_FIFO priority 1..99, got '120'" in err
+    assert exit_.value.code == 2 and "--realtime: expected 0 (off) or a SCHED_FIFO priority 1..99" in err and "got 120" in err
+    for flags, given in ((["--backend", "twin"], "--backend twin has none (it keeps simulated time)"),
+                         (["--backend", "kinematic"], "--backend kinematic has none"),
+                         (["--sdk", "lab_sdk:connect"], "--sdk lab_sdk:connect (the vendor backend) has none (it "
+                                                        "keeps its own time)")):
+        code, _, err = rig_main(capsys, "run", "seed_fixed", "--realtime", "50", *flags, "--out", tmp_path / "t")
+        assert code == 2, flags
+        assert_one_line(err, "--realtime 50 raises the control thread of a serial or bus run, and", given,
+                        "drop --realtime")
+    assert not (tmp_path / "t").exists()
     serial = scenario(tmp_path, '[backend]\nkind = "serial"\nport = "loop://"\nrealtime = 40\n', name="rt.toml")
     assert make_robot(load_scenario(serial), "serial").realtime == 40
     assert make_robot(load_scenario(serial), "dynamixel", port="/dev/null").realtime == 40
