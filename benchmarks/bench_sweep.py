@@ -227,34 +227,43 @@ def _one_run(scenario: str) -> tuple[float, float, int]:
         return wall, cpu, resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - faults
 
 
-#: What a Dask nanny starts its worker with unless told otherwise (distributed.nanny.pre-spawn-environ).
-DASK_TRIM = ("MALLOC_TRIM_THRESHOLD_", "65536")
+def _alternate(plain, trimmed, rounds: int) -> dict:
+    """``rounds`` runs of the base scenario in each pool, alternating which goes first, after one each outside the
+    figure (imports, the plugin and the caches): {"plain": [...], "trimmed": [...]} of :func:`_one_run`'s."""
+    scenario = base_scenario()
+    plain.apply(_one_run, (scenario,))
+    trimmed.apply(_one_run, (scenario,))
+    got = {"plain": [], "trimmed": []}
+    for r in range(rounds):
+        for lane in (("plain", "trimmed") if r % 2 == 0 else ("trimmed", "plain")):
+            got[lane].append((plain if lane == "plain" else trimmed).apply(_one_run, (scenario,)))
+    return got
 
 
 def malloc_trim(rounds: int) -> list[Figure]:
-    """A twin run in a process started with Dask's ``MALLOC_TRIM_THRESHOLD_`` against one started without it (as
-    the quiet workers are), ``rounds`` runs each, alternating: the ratio of the medians of their threads' CPU time."""
+    """A twin run in a process started with Dask's ``MALLOC_TRIM_THRESHOLD_`` (what its nanny gives a worker unless
+    told otherwise) against one started without it (as the quiet workers are), ``rounds`` runs each, alternating:
+    the ratio of the medians of their threads' CPU time."""
+    import contextlib
     import multiprocessing as mp
 
-    name, value = DASK_TRIM
+    import dask
+    import distributed  # noqa: F401 - its defaults into dask.config
+
+    name = "MALLOC_TRIM_THRESHOLD_"
+    value = str(dask.config.get(f"distributed.nanny.pre-spawn-environ.{name}"))
     saved = os.environ.pop(name, None)
     ctx = mp.get_context("spawn")  # glibc reads the variable as the process starts
-    try:
-        plain = ctx.Pool(1)
-        os.environ[name] = value
-        trimmed = ctx.Pool(1)
-    finally:
-        os.environ.pop(name, None)
-        if saved is not None:
-            os.environ[name] = saved
-    scenario = base_scenario()
-    with plain, trimmed:
-        plain.apply(_one_run, (scenario,))  # imports, the plugin and the caches, outside the figure
-        trimmed.apply(_one_run, (scenario,))
-        got = {"plain": [], "trimmed": []}
-        for r in range(rounds):
-            for lane in (("plain", "trimmed") if r % 2 == 0 else ("trimmed", "plain")):
-                got[lane].append((plain if lane == "plain" else trimmed).apply(_one_run, (scenario,)))
+    with contextlib.ExitStack() as pools:
+        try:
+            plain = pools.enter_context(ctx.Pool(1))
+            os.environ[name] = value
+            trimmed = pools.enter_context(ctx.Pool(1))
+        finally:
+            os.environ.pop(name, None)
+            if saved is not None:
+                os.environ[name] = saved
+        got = _alternate(plain, trimmed, rounds)
     med = {lane: np.median(np.array(v), axis=0) for lane, v in got.items()}
     ratio = med["trimmed"][1] / med["plain"][1]
     print(f"  a twin run with Dask's {name}={value} (its nanny's default): thread CPU {med['trimmed'][1]:.2f} s "

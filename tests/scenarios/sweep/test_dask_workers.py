@@ -7,6 +7,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -65,12 +66,15 @@ def _worker_facts(command: str) -> list:
     with distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
         address = cluster.scheduler_address.split("://", 1)[1]
+        log = tempfile.TemporaryFile()  # (a file, not a pipe: a chatty worker never blocks on it)
         proc = subprocess.Popen(["bash", "-c", command.replace("SCHEDULER:8786", address)], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+                                stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
         try:
             deadline = time.monotonic() + 120
             while not client.scheduler_info()["workers"]:
-                assert proc.poll() is None, f"dask worker exited: {proc.stderr.read().decode()[-2000:]}"
+                if proc.poll() is not None:
+                    log.seek(0)
+                    raise AssertionError(f"dask worker exited: {log.read().decode()[-2000:]}")
                 assert time.monotonic() < deadline, "no dask worker came up in 120 s"
                 time.sleep(0.2)
             workers = client.run(lambda: ({k: dask.config.get(k) for k in QUIET_WORKERS}, os.environ.get(TRIM)))
@@ -83,7 +87,7 @@ def _worker_facts(command: str) -> list:
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
-            proc.stderr.close()
+            log.close()
 
 
 def test_a_dask_worker_started_as_the_docs_say_has_the_settings_and_no_malloc_trim():
