@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import CodecError
+from .wire import poll_wait, rtt_mean, wire_rate, wire_seconds  # noqa: F401 - the link's timing, as before
 
 SYNC = b"\xAA\x55"
 PROTOCOL_VERSION = 1
@@ -586,31 +587,3 @@ def frame_size(msg_type: int, n_joints: int = 6, firmware_id_len: int = 16) -> i
     payload = {SETPOINT: 4 * n_joints + 1, FEEDBACK: 8 * n_joints + 8, HELLO: 3, ACK: 3, HEARTBEAT: 7,
                HELLO_REPLY: 9 + 8 * n_joints + firmware_id_len}.get(msg_type, 0)
     return OVERHEAD + payload
-
-
-def wire_seconds(nbytes: int, baud: int, bits_per_byte: int = 10) -> float:
-    """Seconds ``nbytes`` take to cross a UART at ``baud`` (8N1: 10 bits per byte, start and stop bit included)."""
-    return nbytes * bits_per_byte / baud
-
-
-def poll_wait(now: float, due: float, before: float, after: float, longest: float) -> float:
-    """How long (s) a host waiting for a reply expected at ``due`` (time.monotonic) sleeps in select from
-    ``now``: until ``before`` ahead of ``due`` (at most ``longest``), 0 (a poll) from then until ``after`` past
-    it, and ``longest`` again once it is that late (a lost reply does not keep a core busy). A process woken
-    from select runs its first tens of microseconds slow on a shared machine; polling where the reply is
-    due takes that off the round trip."""
-    until = due - before
-    if now < until:
-        return min(longest, until - now)
-    return 0.0 if now < due + after else longest
-
-
-def rtt_mean(mean: float, sample: float) -> float:
-    """The running mean of a link's round trips (s) after one more ``sample``: a quarter of the way towards it,
-    one slow round trip counting at most 4x the mean (a stall does not keep the host polling late for long)."""
-    return mean + 0.25 * (min(sample, 4.0 * mean) - mean)
-
-
-def wire_rate(frame_bytes: int, baud: int, bits_per_byte: int = 10) -> float:
-    """Frames per second one way at ``baud`` (8N1: 10 bits per byte)."""
-    return baud / bits_per_byte / frame_bytes

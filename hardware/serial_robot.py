@@ -236,7 +236,7 @@ class SerialRobot(Robot):
         return ser.read(ser.in_waiting or 1)  # readable with nothing waiting is a hang-up: read() raises it
 
     #: From this long (s) before the FEEDBACK that answers a SETPOINT is expected until ``poll_after_s``
-    #: after, a wait for bytes polls instead of sleeping in select (:func:`hardware.protocol.poll_wait`, as
+    #: after, a wait for bytes polls instead of sleeping in select (:func:`hardware.wire.poll_wait`, as
     #: the servo-bus port does: 5 % of a 1 Mbaud round trip each wake-up). Bytes that come earlier still
     #: wake the sleep; 0 and 0: sleep throughout.
     poll_before_s = 3e-4

@@ -36,7 +36,8 @@ import time
 
 import serial
 
-from ..protocol import poll_wait, seek_sync, wire_seconds
+from ..protocol import seek_sync
+from ..wire import poll_wait, wire_seconds
 from .emulator import BusCodec, Request, put
 from .robot import BusDriver, BusFailure
 

@@ -45,7 +45,7 @@ from planner.arm import ArmModel
 from ..backends import BackendError
 from ..emulator import check_fault_fields
 from ..errors import ConfigError, UnknownServoIdError
-from ..protocol import wire_seconds
+from ..wire import wire_seconds
 from ..ptyserver import PtyServer, fine_timer_slack
 from .description import BusDescription, default_bus
 from .robot import load_class
