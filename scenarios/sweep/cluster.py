@@ -29,6 +29,12 @@ QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin
                  "distributed.admin.system-monitor.interval": "2s", "distributed.worker.memory.monitor-interval": "1s",
                  "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 
+#: The same for a scheduler whose machine runs workers too (one machine's cluster, a ``LocalCluster``): its event
+#: loop ticks every 20 ms and its system monitor runs every 500 ms by default, each time taking a core from a run.
+#: Keys of :data:`QUIET_WORKERS`, so a ``LocalCluster`` made inside ``dask.config.set(QUIET_WORKERS)`` has both.
+QUIET_SCHEDULER = {key: QUIET_WORKERS[key] for key in ("distributed.admin.tick.interval",
+                                                       "distributed.admin.system-monitor.interval")}
+
 
 def worker_environment(settings: dict) -> dict:
     """``settings`` (dotted Dask keys) as the environment variables ``dask worker`` reads them from: ``DASK_`` and the

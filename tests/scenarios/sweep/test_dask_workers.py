@@ -1,6 +1,8 @@
-"""The Dask worker settings docs/sweeps.md recommends for twin sweeps: Dask's own keys, the docs' command gives
-each, and a real ``dask worker`` started with that command has them (and no malloc trimming)."""
+"""The Dask worker and scheduler settings docs/sweeps.md recommends for twin sweeps: Dask's own keys, the docs'
+commands give each, and a real ``dask worker`` (``dask scheduler``) started with that command has them (the worker no
+malloc trimming)."""
 import copy
+import json
 import os
 import re
 import shlex
@@ -17,18 +19,28 @@ from helpers import ROOT
 distributed = pytest.importorskip("distributed")
 import dask  # noqa: E402 - with distributed loaded, dask.config holds its defaults
 
-from scenarios.sweep.cluster import QUIET_WORKERS, worker_environment  # noqa: E402
+from scenarios.sweep.cluster import QUIET_SCHEDULER, QUIET_WORKERS, worker_environment  # noqa: E402
 
 TRIM = "MALLOC_TRIM_THRESHOLD_"
 
 
-def docs_worker_command() -> str:
-    """The shell command docs/sweeps.md gives for quiet workers (the code block after "Start the workers quieter")."""
+def docs_command(after: str) -> str:
+    """The shell command of docs/sweeps.md's first code block after the words ``after``, on one line."""
     docs = (ROOT / "docs" / "sweeps.md").read_text()
-    tail = docs[docs.index("Start the workers quieter"):]
+    tail = docs[docs.index(after):]
     block = re.search(r"```\n(.*?)```", tail, re.S)
-    assert block, "docs/sweeps.md: no code block after 'Start the workers quieter'"
+    assert block, f"docs/sweeps.md: no code block after {after!r}"
     return block.group(1).replace("\\\n", " ").strip()
+
+
+def docs_worker_command() -> str:
+    """The shell command docs/sweeps.md gives for quiet workers."""
+    return docs_command("Start the workers quieter")
+
+
+def docs_scheduler_command() -> str:
+    """The shell command docs/sweeps.md gives for a quiet scheduler on a machine that runs workers too."""
+    return docs_command("start it quieter too")
 
 
 def test_the_quiet_worker_settings_are_dasks_own_keys():
@@ -48,6 +60,17 @@ def test_the_docs_command_sets_exactly_the_quiet_settings_as_dask_reads_them():
         assert dask.config.get(key, config=config) == value, key
     spawn = dask.config.get("distributed.nanny.pre-spawn-environ", config=config)
     assert spawn[TRIM] is None and spawn["OMP_NUM_THREADS"] == 1  # the nanny's other variables kept
+
+
+def test_the_docs_scheduler_command_sets_exactly_the_quiet_scheduler_settings():
+    words = shlex.split(docs_scheduler_command())
+    assert words[-2:] == ["dask", "scheduler"], words
+    env = dict(w.split("=", 1) for w in words[:-2])
+    assert env == worker_environment(QUIET_SCHEDULER)
+    # the docs say a LocalCluster made inside dask.config.set(QUIET_WORKERS) has a quiet scheduler too
+    assert QUIET_SCHEDULER and all(QUIET_WORKERS[k] == v for k, v in QUIET_SCHEDULER.items())
+    for key in QUIET_SCHEDULER:
+        assert dask.config.get(key) != QUIET_SCHEDULER[key], f"{key}: already Dask's default"
 
 
 def test_worker_environment_gives_a_mapping_entry_as_the_mappings_variable():
@@ -102,3 +125,43 @@ def test_a_dask_worker_started_as_the_docs_say_has_the_settings_and_no_malloc_tr
     defaults = _worker_facts(plain)
     assert defaults and all(trim == "65536" for _, trim, _ in defaults), defaults
     assert all(settings != QUIET_WORKERS for settings, _, _ in defaults)
+
+
+def _scheduler_facts(command: str, tmp_path) -> tuple:
+    """Start ``command`` (a ``dask scheduler`` line) on a free port and return its event loop's tick and its system
+    monitor's interval (s), as the running scheduler has them."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_")}
+    env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
+    info = tmp_path / f"scheduler-{time.monotonic_ns()}.json"
+    log = tempfile.TemporaryFile()
+    proc = subprocess.Popen(["bash", "-c", f"{command} --port 0 --no-dashboard --scheduler-file {info}"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (info.exists() and info.stat().st_size):
+            if proc.poll() is not None:
+                log.seek(0)
+                raise AssertionError(f"dask scheduler exited: {log.read().decode()[-2000:]}")
+            assert time.monotonic() < deadline, "no dask scheduler came up in 120 s"
+            time.sleep(0.2)
+        with distributed.Client(json.loads(info.read_text())["address"], timeout=60) as client:
+            return client.run_on_scheduler(
+                lambda dask_scheduler: (dask_scheduler._tick_interval,
+                                        dask_scheduler.periodic_callbacks["monitor"].callback_time / 1000))
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        log.close()
+
+
+def test_a_dask_scheduler_started_as_the_docs_say_ticks_and_monitors_less_often(tmp_path):
+    command = docs_scheduler_command()
+    want = tuple(dask.utils.parse_timedelta(QUIET_SCHEDULER[f"distributed.admin.{k}"])
+                 for k in ("tick.interval", "system-monitor.interval"))
+    assert _scheduler_facts(command, tmp_path) == want
+    # the control: the same command without the variables keeps Dask's 20 ms tick and 0.5 s monitor
+    assert _scheduler_facts("dask scheduler", tmp_path) == (0.02, 0.5)
