@@ -8,11 +8,12 @@ so nothing is skipped:
   efficiency ``(rate_2 / rate_1) / 2`` (target: >= 90 %);
 - a Dask ``LocalCluster`` of 2 worker processes x 1 thread (started before
   the clock), against 2 local workers: the overhead per run of the Dask
-  path, with the workers as ``dask worker`` starts them and with the quieter
-  settings docs/sweeps.md recommends for twin sweeps
+  path, with the cluster as ``dask scheduler`` and ``dask worker`` start it
+  and with the quieter settings docs/sweeps.md recommends for twin sweeps
   (:data:`scenarios.sweep.cluster.QUIET_WORKERS`: the profiler off, the
   other periodic work less often, and no ``MALLOC_TRIM_THRESHOLD_`` from
-  the nanny; what that variable alone costs a twin run is measured too, in
+  the nanny; the scheduler, which shares the machine's cores here, with
+  :data:`~scenarios.sweep.cluster.QUIET_SCHEDULER`; what that variable alone costs a twin run is measured too, in
   plain processes, runs alternating). Each cluster's workers import what a
   local worker's forkserver preloads (:data:`scenarios.sweep.pool.PRELOAD`)
   before the clock, and nothing else: the first run on a worker pays the
@@ -20,7 +21,9 @@ so nothing is skipped:
   speed drifts by more than the 5 % measured here over a minute, so this is
   ``--dask-rounds`` rounds of the 2 local workers and each cluster back to
   back (the order rotating), and the figure the median of the rounds'
-  ratios;
+  ratios. What a run itself costs inside a warm Dask worker is measured
+  apart, with that drift taken out: warm local and Dask workers, two runs at
+  a time, the lanes interleaved pair by pair;
 - on the twin, the same sweep in the twin's fast mode (``rig sweep
   --accuracy fast``) on 2 local workers, against the full accuracy's 2
   workers: what the fast mode is worth to a sweep (the whole run, its log
@@ -35,12 +38,14 @@ grows with two workers busy, the machine (other load, shared caches) is what
 limits the scaling, not the pool. Prints ratios measured in this run; no
 asserts.
 
-    python benchmarks/bench_sweep.py [--runs 8] [--backend twin|kinematic|both] [--repeat 2] [--dask-rounds 3]
+    python benchmarks/bench_sweep.py [--runs 8] [--backend twin|kinematic|both] [--repeat 2] [--dask-rounds 6]
                                      [--no-dask]
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib.util
 import os
 import shutil
 import sys
@@ -86,7 +91,7 @@ def make_sweep(tmp: Path, runs: int, backend: str) -> Path:
 
 REPEAT = [2]
 #: Rounds of the Dask comparison (set by --dask-rounds).
-DASK_ROUNDS = [3]
+DASK_ROUNDS = [6]
 
 
 def timed(sweep_path: Path, out: Path, accuracy: str | None = None, repeat: int | None = None,
@@ -136,52 +141,35 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
                               "each run whole: its log, metrics and verdicts"))
     if not dask:
         return figures
-    try:
-        from distributed import LocalCluster
-    except ImportError:
+    if importlib.util.find_spec("distributed") is None:
         print("  (Dask: the 'distributed' package is not installed; skipped)")
         return figures
-    import dask
 
-    def on_dask(config: dict) -> tuple[float, float, float, set]:
-        """One pass of the sweep on a fresh cluster whose nannies and workers have ``config`` (as ``dask worker``
-        has it from the environment docs/sweeps.md gives; the in-process scheduler keeps Dask's own) and the
-        imports a local worker starts with: its times (as :func:`timed`) and whether the workers say their
-        profiler is on."""
-        with dask.config.set(config):
-            spawn_env = {k: None if v is None else str(v)
-                         for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()}
-            tick = dask.utils.parse_timedelta(dask.config.get("distributed.admin.tick.interval"))
-        saved = dict(os.environ)  # each nanny (in this process) sets its worker's pre-spawn variables here too
-        try:
-            with LocalCluster(processes=True, n_workers=0, threads_per_worker=1, dashboard_address=None) as c:
-                client = c.get_client()
-                with dask.config.set(config):  # read by each nanny as it starts, and handed to its worker
-                    c.scale(2)
-                    client.wait_for_workers(2, timeout=120)
-                got = client.run(lambda: ({k: dask.config.get(k) for k in config},
-                                          {k: os.environ.get(k) for k in spawn_env}))
-                nannies = client.run(lambda dask_worker: dask_worker._tick_interval, nanny=True)
-                if any(v != (config, spawn_env) for v in got.values()) or set(nannies.values()) != {tick}:
-                    raise SystemExit(f"the Dask nannies and workers did not take the settings {config} and the "
-                                     f"environment {spawn_env}: workers {got}, the nannies' ticks {nannies}")
-                profiling = set(client.run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks).values())
-                client.run(_preload)  # what a local worker has imported before its first run, no more: both lanes pay
-                return (*timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address, repeat=1), profiling)
-        finally:
-            os.environ.clear()
-            os.environ.update(saved)
+    def on_dask(config: dict) -> tuple[float, float, float, set, float]:
+        """One pass of the sweep on a fresh cluster (:func:`_cluster`): its times (as :func:`timed`), whether the
+        workers say their profiler is on, and the CPU time this process (the scheduler, the client) took."""
+        with _cluster(config) as (c, client):
+            profiling = set(client.run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks).values())
+            cpu0 = _process_cpu()
+            got = timed(p, tmp / f"{backend}_dask", dask=c.scheduler_address, repeat=1)
+            return (*got, profiling, _process_cpu() - cpu0)
+
+    def on_local() -> tuple[float, float, float, None, float]:
+        """One pass of the sweep on 2 local workers, as :func:`on_dask` gives it."""
+        cpu0 = _process_cpu()
+        got = timed(p, tmp / f"{backend}_w2", workers=2, repeat=1)
+        return (*got, None, _process_cpu() - cpu0)
 
     if backend == "twin":
         figures += malloc_trim(DASK_ROUNDS[0] * 2)
+        figures += warm_runs(DASK_ROUNDS[0])
     lanes = ["local", *(label for label, _ in DASK_WORKERS)]
     config = dict(DASK_WORKERS)
     rounds = []
     for r in range(DASK_ROUNDS[0]):
         got = {}
         for lane in lanes[r % len(lanes):] + lanes[:r % len(lanes)]:  # the order rotates round by round
-            got[lane] = timed(p, tmp / f"{backend}_w2", workers=2, repeat=1) if lane == "local" \
-                else on_dask(config[lane])
+            got[lane] = on_local() if lane == "local" else on_dask(config[lane])
         rounds.append(got)
         print(f"  Dask round {r + 1}: 2 local workers {got['local'][0]:.2f} s; "
               + "; ".join(f"{label} {got[label][0]:.2f} s ({got[label][0] / got['local'][0]:.2f}x)"
@@ -193,21 +181,113 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
         inside = float(np.median([g[label][1] for g in rounds]))
         local_inside = float(np.median([g["local"][1] for g in rounds]))
         cpu, local_cpu = (float(np.median([g[lane][2] for g in rounds])) for lane in (label, "local"))
+        here, local_here = (float(np.median([g[lane][4] for g in rounds])) for lane in (label, "local"))
         print(f"  Dask LocalCluster 2 x 1 thread, {label} (as the workers report it: the profiler "
               f"{'on' if profiling == {True} else 'off' if profiling == {False} else profiling}): {ratio:.2f}x the "
               f"wall time of 2 local workers, median of {len(rounds)} rounds ({ratios[0]:.2f}-{ratios[-1]:.2f}); "
               f"one run inside its worker {inside:.2f} s, against {local_inside:.2f} s in a local one; its thread "
-              f"ran {cpu * 100:.1f} % of that time, in a local worker {local_cpu * 100:.1f} %")
+              f"ran {cpu * 100:.1f} % of that time, in a local worker {local_cpu * 100:.1f} %; this process (the "
+              f"scheduler and the client) took {here:.2f} s of CPU a sweep, against {local_here:.2f} s with local "
+              "workers")
         figures.append(Figure(f"sweep on a Dask LocalCluster (2 x 1 thread), {label}, against 2 local workers "
-                              f"({backend} runs)", ratio, "x", "<= 1.05",
+                              f"({backend} runs)", ratio, "x", TARGET if config[label] else "",
                               note=f"wall time of the same runs, median of {len(rounds)} rounds of the local "
                                    f"workers and the clusters back to back ({ratios[0]:.2f}-{ratios[-1]:.2f})"))
     return figures
 
 
+def _process_cpu() -> float:
+    """The CPU time this process's threads have taken so far (s)."""
+    import resource
+
+    use = resource.getrusage(resource.RUSAGE_SELF)
+    return use.ru_utime + use.ru_stime
+
+
+@contextlib.contextmanager
+def _cluster(config: dict):
+    """A fresh LocalCluster of 2 worker processes x 1 thread whose scheduler (in this process), nannies and workers
+    have ``config`` (as ``dask scheduler`` and ``dask worker`` have it from the environment docs/sweeps.md gives),
+    checked, with the imports a local worker starts with: yields (cluster, client)."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(config):
+        spawn_env = {k: None if v is None else str(v)
+                     for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()}
+        tick = dask.utils.parse_timedelta(dask.config.get("distributed.admin.tick.interval"))
+    saved = dict(os.environ)  # each nanny (in this process) sets its worker's pre-spawn variables here too
+    with dask.config.set(config):
+        c = LocalCluster(processes=True, n_workers=0, threads_per_worker=1, dashboard_address=None)
+    with c:
+        client = c.get_client()
+        try:
+            with dask.config.set(config):  # read by each nanny as it starts, and handed to its worker
+                c.scale(2)
+                client.wait_for_workers(2, timeout=120)
+        finally:
+            os.environ.clear()
+            os.environ.update(saved)
+        got = client.run(lambda: ({k: dask.config.get(k) for k in config},
+                                  {k: os.environ.get(k) for k in spawn_env}))
+        ticks = {"the scheduler": c.scheduler._tick_interval,
+                 **client.run(lambda dask_worker: dask_worker._tick_interval, nanny=True)}
+        if any(v != (config, spawn_env) for v in got.values()) or set(ticks.values()) != {tick}:
+            raise SystemExit(f"the Dask scheduler, nannies and workers did not take the settings {config} and the "
+                             f"environment {spawn_env}: workers {got}, the ticks {ticks}")
+        client.run(_preload)  # what a local worker has imported before its first run, no more: both lanes pay
+        yield c, client
+
+
+def warm_runs(rounds: int) -> list[Figure]:
+    """One twin run inside a warm Dask worker against one inside a warm local worker, two at a time (one a worker),
+    the lanes interleaved pair by pair (the order rotating) for ``rounds`` rounds after one pair each outside the
+    figure: what a run itself costs in each, with the machine's drift over a sweep's length taken out."""
+    import multiprocessing as mp
+
+    scenario = base_scenario()
+    ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
+    if ctx.get_start_method() == "forkserver":
+        from scenarios.sweep.pool import PRELOAD
+
+        ctx.set_forkserver_preload(list(PRELOAD))
+    lanes = ["local", *(label for label, _ in DASK_WORKERS)]
+    with contextlib.ExitStack() as stack:
+        pool = stack.enter_context(ctx.Pool(2))
+        clients = {label: stack.enter_context(_cluster(config))[1] for label, config in DASK_WORKERS}
+
+        def pair(lane: str) -> list:
+            if lane == "local":
+                return pool.map(_one_run, [scenario] * 2, chunksize=1)
+            return clients[lane].gather(clients[lane].map(_one_run, [scenario] * 2, pure=False))
+
+        for lane in lanes:
+            pair(lane)
+        got = {lane: [] for lane in lanes}
+        for r in range(rounds):
+            for lane in lanes[r % len(lanes):] + lanes[:r % len(lanes)]:
+                got[lane] += pair(lane)
+    med = {lane: np.median(np.array(v), axis=0) for lane, v in got.items()}
+    figures = []
+    for label, config in DASK_WORKERS:
+        ratio = med[label][0] / med["local"][0]
+        print(f"  one run inside a warm Dask worker, {label}: {med[label][0]:.3f} s (thread CPU {med[label][1]:.3f} s) "
+              f"against {med['local'][0]:.3f} s ({med['local'][1]:.3f} s) in a warm local worker: {ratio:.3f}x "
+              f"(medians of {2 * rounds} runs each, two at a time, interleaved)")
+        figures.append(Figure(f"one twin run inside a warm Dask worker, {label}, against one inside a warm local "
+                              "worker", ratio, "x", TARGET if config else "",
+                              note=f"wall time, medians of {2 * rounds} runs each, two at a time (one a worker), "
+                                   "the lanes interleaved pair by pair"))
+    return figures
+
+
 #: The Dask workers measured: as ``dask worker`` starts them, and as docs/sweeps.md recommends for twin
-#: runs (each periodic task of a worker takes the GIL from the run while it works).
-DASK_WORKERS = [("default workers", {}), ("quiet workers, as docs/sweeps.md starts them", QUIET_WORKERS)]
+#: runs (each periodic task of a worker takes the GIL from the run while it works). The target (Dask within 5 %
+#: of local workers) is held by the workers docs/sweeps.md starts; Dask's defaults are measured beside them, to
+#: show what those settings are worth.
+DASK_WORKERS = [("default workers", {}),
+                ("quiet workers and scheduler, as docs/sweeps.md starts them", QUIET_WORKERS)]
+TARGET = "<= 1.05"
 
 
 def _one_run(scenario: str) -> tuple[float, float, int]:
@@ -244,7 +324,6 @@ def malloc_trim(rounds: int) -> list[Figure]:
     """A twin run in a process started with Dask's ``MALLOC_TRIM_THRESHOLD_`` (what its nanny gives a worker unless
     told otherwise) against one started without it (as the quiet workers are), ``rounds`` runs each, alternating:
     the ratio of the medians of their threads' CPU time."""
-    import contextlib
     import multiprocessing as mp
 
     import dask
@@ -291,9 +370,9 @@ def main(argv=None) -> None:
     ap.add_argument("--backend", choices=["twin", "kinematic", "both"], default="both")
     ap.add_argument("--no-dask", action="store_true", help="skip the Dask measurement")
     ap.add_argument("--repeat", type=int, default=2, help="take the best of this many (default 2)")
-    ap.add_argument("--dask-rounds", type=int, default=3,
+    ap.add_argument("--dask-rounds", type=int, default=6,
                     help="rounds of 2 local workers and each Dask cluster back to back; the Dask figures are the "
-                         "medians of their ratios (default 3)")
+                         "medians of their ratios (default 6)")
     add_json_flag(ap)
     args = ap.parse_args(argv)
     REPEAT[0] = max(1, args.repeat)
