@@ -676,3 +676,41 @@ def test_realtime_is_a_priority_in_the_scenario_and_on_the_command_line(tmp_path
                             "--no-plots")
     assert code in (1, 2) and "Traceback" not in err
     assert json.loads((tmp_path / "run" / "log.meta.json").read_text())["backend"]["realtime"] == 50
+
+
+# ----------------------------------------------------------------------------- a run that never starts
+def _files(d: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir()) if p.is_file() and p.name != ".rig-run.lock"}
+
+
+def test_a_run_whose_port_does_not_open_leaves_the_earlier_run_as_it_was(tmp_path, capsys):
+    """The earlier run's files go only once the new run's backend has connected: an unplugged cable must not
+    cost the last good log, nor leave an empty one in its place."""
+    d = tmp_path / "D"
+    assert rig_main(capsys, "run", "--backend", "kinematic", "--out", d, "--quiet", "--no-plots")[0] == 0
+    before = _files(d)
+    assert {"log.csv", "log.meta.json", "summary.json"} <= set(before)
+    port = tmp_path / "ttyUSB-unplugged"
+    code, _, err = rig_main(capsys, "run", "--backend", "serial", "--port", port, "--out", d, "--quiet")
+    assert code == 2
+    assert_one_line(err, str(port), "cannot open the port")
+    assert _files(d) == before
+
+
+def test_a_run_that_never_starts_leaves_no_folder_behind(tmp_path, capsys):
+    d = tmp_path / "runs" / "new"
+    code, _, err = rig_main(capsys, "run", "--backend", "serial", "--port", tmp_path / "nope", "--out", d, "--quiet")
+    assert code == 2 and "cannot open the port" in err
+    assert not d.exists()
+    assert rig_main(capsys, "run", "--backend", "kinematic", "--out", d, "--quiet", "--no-plots")[0] == 0
+    assert (d / "log.csv").stat().st_size > 0  # the folder is made again, and kept, by a run that writes
+
+
+def test_a_second_run_clears_the_earlier_runs_files_once_it_has_connected(tmp_path, capsys):
+    d = tmp_path / "D"
+    assert rig_main(capsys, "run", "--backend", "kinematic", "--out", d, "--quiet")[0] == 0
+    assert (d / "joints.png").exists()
+    (d / "events-old.csv").write_text("an earlier run's\n")
+    assert rig_main(capsys, "run", "--backend", "kinematic", "--out", d, "--quiet", "--no-plots")[0] == 0
+    assert not (d / "joints.png").exists() and not (d / "events-old.csv").exists()
+    assert json.loads((d / "log.meta.json").read_text())["complete"] is True

@@ -47,3 +47,49 @@ def test_without_the_parquet_copy_the_log_is_read_from_the_file(tmp_path, reads,
     assert rec.log is None and reads == []
     assert rec.read_log(path).meta["complete"] is True
     assert reads == [path] and not (tmp_path / "log.parquet").exists()
+
+
+class _Refuses(KinematicRobot):
+    """A backend whose port does not open."""
+
+    def connect(self):
+        raise OSError("could not open port /dev/ttyUSB0")
+
+
+class _StopFails(KinematicRobot):
+    """A backend whose last stop, on close, is not acknowledged."""
+
+    def close(self):
+        super().close()
+        raise TimeoutError("no STOP ack")
+
+
+def test_a_backend_that_does_not_connect_writes_no_log(tmp_path):
+    called = []
+    with pytest.raises(OSError, match="could not open port"):
+        record(build_plan(ONE_BLOCK).sample(0.01), _Refuses(), tmp_path / "log.csv", {}, "x", progress=False,
+               on_connected=lambda: called.append(1))
+    assert called == [] and list(tmp_path.iterdir()) == []
+
+
+def test_the_log_opens_after_on_connected_and_a_failure_there_closes_the_robot(tmp_path):
+    robot, seen = KinematicRobot(), []
+    rec = record(build_plan(ONE_BLOCK).sample(0.01), robot, tmp_path / "log.csv", {}, "x", progress=False,
+                 on_connected=lambda: seen.append((robot.connected, (tmp_path / "log.csv").exists())))
+    assert seen == [(True, False)] and rec.read_log(tmp_path / "log.csv").meta["complete"] is True
+
+    def refuse():
+        raise PermissionError("run folder not writable")
+
+    robot = KinematicRobot()
+    with pytest.raises(PermissionError):
+        record(build_plan(ONE_BLOCK).sample(0.01), robot, tmp_path / "b.csv", {}, "x", progress=False,
+               on_connected=refuse)
+    assert not robot.connected and not (tmp_path / "b.csv").exists()
+
+
+def test_a_stop_that_fails_on_close_leaves_the_log_marked_incomplete(tmp_path):
+    """The robot disconnects before the log closes, so what goes wrong there reaches the log's metadata."""
+    with pytest.raises(TimeoutError, match="no STOP ack"):
+        record(build_plan(ONE_BLOCK).sample(0.01), _StopFails(), tmp_path / "log.csv", {}, "x", progress=False)
+    assert READ(tmp_path / "log.csv").meta["complete"] is False
