@@ -1,6 +1,7 @@
 """The Dask worker and scheduler settings docs/sweeps.md recommends for twin sweeps: Dask's own keys, the docs'
 commands give each, and a real ``dask worker`` (``dask scheduler``) started with that command has them (the worker no
 malloc trimming)."""
+import contextlib
 import copy
 import json
 import os
@@ -81,36 +82,49 @@ def test_worker_environment_gives_a_mapping_entry_as_the_mappings_variable():
                    "DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON": "{'MALLOC_TRIM_THRESHOLD_': None, 'OMP_NUM_THREADS': 2}"}
 
 
+@contextlib.contextmanager
+def _started(command: str, what: str):
+    """``command`` run by bash in a session of its own, with this environment's ``dask`` and none of the caller's
+    Dask or trim variables: yields ``wait_until(ready)``, which polls ``ready()`` for up to 120 s and fails with the
+    process's own words if it exits first. The process is stopped at the end (TERM, then KILL)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_") and k != TRIM}
+    env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
+    log = tempfile.TemporaryFile()  # (a file, not a pipe: a chatty process never blocks on it)
+    proc = subprocess.Popen(["bash", "-c", command], env=env, stdout=subprocess.DEVNULL, stderr=log,
+                            start_new_session=True)
+
+    def wait_until(ready) -> None:
+        deadline = time.monotonic() + 120
+        while not ready():
+            if proc.poll() is not None:
+                log.seek(0)
+                raise AssertionError(f"{what} exited: {log.read().decode()[-2000:]}")
+            assert time.monotonic() < deadline, f"no {what} came up in 120 s"
+            time.sleep(0.2)
+
+    try:
+        yield wait_until
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        log.close()
+
+
 def _worker_facts(command: str) -> list:
     """Start ``command`` (a ``dask worker`` line, SCHEDULER for the address) against a fresh scheduler and return, for
     each worker it starts, its settings and its malloc trim variable, and each nanny's event loop tick (s)."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_") and k != TRIM}
-    env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")  # this environment's `dask`
     with distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
         address = cluster.scheduler_address.split("://", 1)[1]
-        log = tempfile.TemporaryFile()  # (a file, not a pipe: a chatty worker never blocks on it)
-        proc = subprocess.Popen(["bash", "-c", command.replace("SCHEDULER:8786", address)], env=env,
-                                stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
-        try:
-            deadline = time.monotonic() + 120
-            while not client.scheduler_info()["workers"]:
-                if proc.poll() is not None:
-                    log.seek(0)
-                    raise AssertionError(f"dask worker exited: {log.read().decode()[-2000:]}")
-                assert time.monotonic() < deadline, "no dask worker came up in 120 s"
-                time.sleep(0.2)
+        with _started(command.replace("SCHEDULER:8786", address), "dask worker") as wait_until:
+            wait_until(lambda: client.scheduler_info()["workers"])
             workers = client.run(lambda: ({k: dask.config.get(k) for k in QUIET_WORKERS}, os.environ.get(TRIM)))
             ticks = client.run(lambda dask_worker: dask_worker._tick_interval, nanny=True)
             return [(*w, ticks.get(a)) for a, w in workers.items()]
-        finally:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(30)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-            log.close()
 
 
 def test_a_dask_worker_started_as_the_docs_say_has_the_settings_and_no_malloc_trim():
@@ -130,32 +144,13 @@ def test_a_dask_worker_started_as_the_docs_say_has_the_settings_and_no_malloc_tr
 def _scheduler_facts(command: str, tmp_path) -> tuple:
     """Start ``command`` (a ``dask scheduler`` line) on a free port and return its event loop's tick and its system
     monitor's interval (s), as the running scheduler has them."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_")}
-    env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
     info = tmp_path / f"scheduler-{time.monotonic_ns()}.json"
-    log = tempfile.TemporaryFile()
-    proc = subprocess.Popen(["bash", "-c", f"{command} --port 0 --no-dashboard --scheduler-file {info}"], env=env,
-                            stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 120
-        while not (info.exists() and info.stat().st_size):
-            if proc.poll() is not None:
-                log.seek(0)
-                raise AssertionError(f"dask scheduler exited: {log.read().decode()[-2000:]}")
-            assert time.monotonic() < deadline, "no dask scheduler came up in 120 s"
-            time.sleep(0.2)
+    with _started(f"{command} --port 0 --no-dashboard --scheduler-file {info}", "dask scheduler") as wait_until:
+        wait_until(lambda: info.exists() and info.stat().st_size)
         with distributed.Client(json.loads(info.read_text())["address"], timeout=60) as client:
             return client.run_on_scheduler(
                 lambda dask_scheduler: (dask_scheduler._tick_interval,
                                         dask_scheduler.periodic_callbacks["monitor"].callback_time / 1000))
-    finally:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        log.close()
 
 
 def test_a_dask_scheduler_started_as_the_docs_say_ticks_and_monitors_less_often(tmp_path):
