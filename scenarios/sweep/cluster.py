@@ -30,9 +30,12 @@ QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin
                  "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 
 #: The same for a scheduler whose machine runs workers too (one machine's cluster, a ``LocalCluster``): its event
-#: loop ticks every 20 ms and its system monitor runs every 500 ms by default, each time taking a core from a run.
-#: Keys of :data:`QUIET_WORKERS`, so a ``LocalCluster`` made inside ``dask.config.set(QUIET_WORKERS)`` has both.
-QUIET_SCHEDULER = {key: QUIET_WORKERS[key] for key in ("distributed.admin.tick.interval",
+#: loop ticks every 20 ms and its system monitor runs every 500 ms by default, and on Python 3.12 and later a
+#: profiler samples its event loop every 10 ms (Dask's worker profiling key turns that off too), each time taking a
+#: core from a run. Keys of :data:`QUIET_WORKERS`, so a ``LocalCluster`` made inside
+#: ``dask.config.set(QUIET_WORKERS)`` has both.
+QUIET_SCHEDULER = {key: QUIET_WORKERS[key] for key in ("distributed.worker.profile.enabled",
+                                                       "distributed.admin.tick.interval",
                                                        "distributed.admin.system-monitor.interval")}
 
 

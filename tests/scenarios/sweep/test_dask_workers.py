@@ -68,10 +68,17 @@ def test_the_docs_scheduler_command_sets_exactly_the_quiet_scheduler_settings():
     assert words[-2:] == ["dask", "scheduler"], words
     env = dict(w.split("=", 1) for w in words[:-2])
     assert env == worker_environment(QUIET_SCHEDULER)
-    # the docs say a LocalCluster made inside dask.config.set(QUIET_WORKERS) has a quiet scheduler too
-    assert QUIET_SCHEDULER and all(QUIET_WORKERS[k] == v for k, v in QUIET_SCHEDULER.items())
     for key in QUIET_SCHEDULER:
         assert dask.config.get(key) != QUIET_SCHEDULER[key], f"{key}: already Dask's default"
+
+
+def test_a_local_cluster_made_inside_the_quiet_worker_settings_has_a_quiet_scheduler():
+    """What docs/sweeps.md says of a LocalCluster from Python: QUIET_WORKERS quietens its scheduler too."""
+    with dask.config.set(QUIET_WORKERS):
+        with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
+            assert _facts(cluster.scheduler)[:2] == _quiet_scheduler()[:2]  # (profiling: this process's setting)
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
+        assert _facts(cluster.scheduler)[:2] == (0.02, 0.5)
 
 
 def test_worker_environment_gives_a_mapping_entry_as_the_mappings_variable():
@@ -148,15 +155,24 @@ def _scheduler_facts(command: str, tmp_path) -> tuple:
     with _started(f"{command} --port 0 --no-dashboard --scheduler-file {info}", "dask scheduler") as wait_until:
         wait_until(lambda: info.exists() and info.stat().st_size)
         with distributed.Client(json.loads(info.read_text())["address"], timeout=60) as client:
-            return client.run_on_scheduler(
-                lambda dask_scheduler: (dask_scheduler._tick_interval,
-                                        dask_scheduler.periodic_callbacks["monitor"].callback_time / 1000))
+            return client.run_on_scheduler(_facts)
 
 
-def test_a_dask_scheduler_started_as_the_docs_say_ticks_and_monitors_less_often(tmp_path):
-    command = docs_scheduler_command()
-    want = tuple(dask.utils.parse_timedelta(QUIET_SCHEDULER[f"distributed.admin.{k}"])
-                 for k in ("tick.interval", "system-monitor.interval"))
-    assert _scheduler_facts(command, tmp_path) == want
-    # the control: the same command without the variables keeps Dask's 20 ms tick and 0.5 s monitor
-    assert _scheduler_facts("dask scheduler", tmp_path) == (0.02, 0.5)
+#: A running scheduler's event loop tick and system monitor interval (s), and whether its process profiles. (A
+#: lambda: Dask sends it to the scheduler's process by value, where this test module cannot be imported.)
+_facts = lambda dask_scheduler: (  # noqa: E731
+    dask_scheduler._tick_interval, dask_scheduler.periodic_callbacks["monitor"].callback_time / 1000,
+    dask.config.get("distributed.worker.profile.enabled"))
+
+
+def _quiet_scheduler() -> tuple:
+    """:func:`_facts` of a scheduler with QUIET_SCHEDULER."""
+    return (*(dask.utils.parse_timedelta(QUIET_SCHEDULER[f"distributed.admin.{k}"])
+              for k in ("tick.interval", "system-monitor.interval")),
+            QUIET_SCHEDULER["distributed.worker.profile.enabled"])
+
+
+def test_a_dask_scheduler_started_as_the_docs_say_ticks_monitors_and_profiles_less(tmp_path):
+    assert _scheduler_facts(docs_scheduler_command(), tmp_path) == _quiet_scheduler()
+    # the control: the same command without the variables keeps Dask's 20 ms tick, 0.5 s monitor and profiling
+    assert _scheduler_facts("dask scheduler", tmp_path) == (0.02, 0.5, True)
