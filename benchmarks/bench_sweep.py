@@ -147,7 +147,8 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
 
     def on_dask(config: dict) -> tuple[float, float, float, set, float]:
         """One pass of the sweep on a fresh cluster (:func:`_cluster`): its times (as :func:`timed`), whether the
-        workers say their profiler is on, and the CPU time this process (the scheduler, the client) took."""
+        workers say their profiler is on, and the CPU time this process (the scheduler, the nannies, the client)
+        took."""
         with _cluster(config) as (c, client):
             profiling = set(client.run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks).values())
             cpu0 = _process_cpu()
@@ -187,8 +188,8 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
               f"wall time of 2 local workers, median of {len(rounds)} rounds ({ratios[0]:.2f}-{ratios[-1]:.2f}); "
               f"one run inside its worker {inside:.2f} s, against {local_inside:.2f} s in a local one; its thread "
               f"ran {cpu * 100:.1f} % of that time, in a local worker {local_cpu * 100:.1f} %; this process (the "
-              f"scheduler and the client) took {here:.2f} s of CPU a sweep, against {local_here:.2f} s with local "
-              "workers")
+              f"scheduler, the nannies and the client) took {here:.2f} s of CPU a sweep, against {local_here:.2f} s "
+              "with local workers")
         figures.append(Figure(f"sweep on a Dask LocalCluster (2 x 1 thread), {label}, against 2 local workers "
                               f"({backend} runs)", ratio, "x", TARGET if config[label] else "",
                               note=f"wall time of the same runs, median of {len(rounds)} rounds of the local "
@@ -216,6 +217,7 @@ def _cluster(config: dict):
         spawn_env = {k: None if v is None else str(v)
                      for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()}
         tick = dask.utils.parse_timedelta(dask.config.get("distributed.admin.tick.interval"))
+        monitor = dask.utils.parse_timedelta(dask.config.get("distributed.admin.system-monitor.interval"))
     saved = dict(os.environ)  # each nanny (in this process) sets its worker's pre-spawn variables here too
     with dask.config.set(config):
         c = LocalCluster(processes=True, n_workers=0, threads_per_worker=1, dashboard_address=None)
@@ -232,53 +234,59 @@ def _cluster(config: dict):
                                   {k: os.environ.get(k) for k in spawn_env}))
         ticks = {"the scheduler": c.scheduler._tick_interval,
                  **client.run(lambda dask_worker: dask_worker._tick_interval, nanny=True)}
-        if any(v != (config, spawn_env) for v in got.values()) or set(ticks.values()) != {tick}:
+        monitors = {"the scheduler": c.scheduler.periodic_callbacks["monitor"].callback_time / 1000}
+        if any(v != (config, spawn_env) for v in got.values()) or set(ticks.values()) != {tick} \
+                or set(monitors.values()) != {monitor}:
             raise SystemExit(f"the Dask scheduler, nannies and workers did not take the settings {config} and the "
-                             f"environment {spawn_env}: workers {got}, the ticks {ticks}")
+                             f"environment {spawn_env}: workers {got}, the ticks {ticks}, monitors {monitors}")
         client.run(_preload)  # what a local worker has imported before its first run, no more: both lanes pay
         yield c, client
 
 
 def warm_runs(rounds: int) -> list[Figure]:
-    """One twin run inside a warm Dask worker against one inside a warm local worker, two at a time (one a worker),
-    the lanes interleaved pair by pair (the order rotating) for ``rounds`` rounds after one pair each outside the
-    figure: what a run itself costs in each, with the machine's drift over a sweep's length taken out."""
-    import multiprocessing as mp
+    """One twin run inside a warm Dask worker against one inside a warm local worker, two at a time (one on each
+    worker), the two lanes interleaved pair by pair (the order alternating) for ``rounds`` rounds after one pair each
+    outside the figure: what a run itself costs in each, with the machine's drift over a sweep's length taken out.
+    One cluster at a time (each of :data:`DASK_WORKERS`), so no idle cluster runs beside the lanes."""
+    from scenarios.sweep.pool import worker_context
 
     scenario = base_scenario()
-    ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
-    if ctx.get_start_method() == "forkserver":
-        from scenarios.sweep.pool import PRELOAD
-
-        ctx.set_forkserver_preload(list(PRELOAD))
-    lanes = ["local", *(label for label, _ in DASK_WORKERS)]
-    with contextlib.ExitStack() as stack:
-        pool = stack.enter_context(ctx.Pool(2))
-        clients = {label: stack.enter_context(_cluster(config))[1] for label, config in DASK_WORKERS}
-
-        def pair(lane: str) -> list:
-            if lane == "local":
-                return pool.map(_one_run, [scenario] * 2, chunksize=1)
-            return clients[lane].gather(clients[lane].map(_one_run, [scenario] * 2, pure=False))
-
-        for lane in lanes:
-            pair(lane)
-        got = {lane: [] for lane in lanes}
-        for r in range(rounds):
-            for lane in lanes[r % len(lanes):] + lanes[:r % len(lanes)]:
-                got[lane] += pair(lane)
-    med = {lane: np.median(np.array(v), axis=0) for lane, v in got.items()}
     figures = []
-    for label, config in DASK_WORKERS:
-        ratio = med[label][0] / med["local"][0]
-        print(f"  one run inside a warm Dask worker, {label}: {med[label][0]:.3f} s (thread CPU {med[label][1]:.3f} s) "
-              f"against {med['local'][0]:.3f} s ({med['local'][1]:.3f} s) in a warm local worker: {ratio:.3f}x "
-              f"(medians of {2 * rounds} runs each, two at a time, interleaved)")
-        figures.append(Figure(f"one twin run inside a warm Dask worker, {label}, against one inside a warm local "
-                              "worker", ratio, "x", TARGET if config else "",
-                              note=f"wall time, medians of {2 * rounds} runs each, two at a time (one a worker), "
-                                   "the lanes interleaved pair by pair"))
+    with worker_context().Pool(2) as pool:
+        for label, config in DASK_WORKERS:
+            with _cluster(config) as (_, client):
+                def pair(lane: str) -> list:
+                    if lane == "local":
+                        got = pool.map(_run_here, [scenario] * 2, chunksize=1)
+                    else:
+                        got = client.gather([client.submit(_run_here, scenario, workers=[w], pure=False)
+                                             for w in client.scheduler_info()["workers"]])
+                    if len({pid for *_, pid in got}) != 2:
+                        raise SystemExit(f"warm_runs: the {lane} pair ran in one process: {got}")
+                    return [g[:-1] for g in got]
+
+                lanes = ("local", label)
+                for lane in lanes:
+                    pair(lane)
+                got = {lane: [] for lane in lanes}
+                for r in range(rounds):
+                    for lane in lanes if r % 2 == 0 else lanes[::-1]:
+                        got[lane] += pair(lane)
+            med = {lane: np.median(np.array(v), axis=0) for lane, v in got.items()}
+            ratio = med[label][0] / med["local"][0]
+            print(f"  one run inside a warm Dask worker, {label}: {med[label][0]:.3f} s (thread CPU "
+                  f"{med[label][1]:.3f} s) against {med['local'][0]:.3f} s ({med['local'][1]:.3f} s) in a warm local "
+                  f"worker: {ratio:.3f}x (medians of {2 * rounds} runs each, two at a time, interleaved)")
+            figures.append(Figure(f"one twin run inside a warm Dask worker, {label}, against one inside a warm local "
+                                  "worker", ratio, "x", TARGET if config else "",
+                                  note=f"wall time, medians of {2 * rounds} runs each, two at a time (one on each "
+                                       "worker), the two lanes interleaved pair by pair"))
     return figures
+
+
+def _run_here(scenario: str) -> tuple[float, float, int, int]:
+    """:func:`_one_run` and the process it ran in."""
+    return (*_one_run(scenario), os.getpid())
 
 
 #: The Dask workers measured: as ``dask worker`` starts them, and as docs/sweeps.md recommends for twin

@@ -23,6 +23,19 @@ def _worker_main(conn, fn) -> None:
 PRELOAD = ("scenarios.sweep", "scenarios.runner", "twin")
 
 
+def worker_context(start_method: str | None = None):
+    """The :mod:`multiprocessing` context local workers start from: ``forkserver`` where the platform has it (its
+    server imports :data:`PRELOAD` once, and every worker forks from it), else ``spawn``."""
+    import multiprocessing as mp
+
+    if start_method is None:
+        start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    ctx = mp.get_context(start_method)
+    if start_method == "forkserver":
+        ctx.set_forkserver_preload(list(PRELOAD))
+    return ctx
+
+
 class LocalPool:
     """``n`` long-lived worker processes, each fed one run at a time over its own pipe.
 
@@ -34,15 +47,9 @@ class LocalPool:
     """
 
     def __init__(self, n: int, fn=None, *, start_method: str | None = None, timeout: float | None = None):
-        import multiprocessing as mp
-
         self.n = max(int(n), 1)
         self.fn = fn or execute_run
-        if start_method is None:
-            start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-        self.ctx = mp.get_context(start_method)
-        if start_method == "forkserver":
-            self.ctx.set_forkserver_preload(list(PRELOAD))
+        self.ctx = worker_context(start_method)
         self.timeout = timeout
         self.started = 0
 
