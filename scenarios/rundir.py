@@ -1,16 +1,13 @@
 """A run folder belongs to one run: its name stays under ``runs/``, a lock keeps a second run out,
 and the files of an earlier run are removed before the new one writes.
 
-``claim(run_dir)`` is a context manager: it makes the folder and takes the
+``claim(run_dir)`` is a context manager: it makes the folder, takes the
 lock (a second run into the same folder fails at once with
-:class:`RunDirError`, naming the process that holds it). It yields a
-:class:`Claim` whose ``clear()`` removes what an earlier run left there (its
-log, Parquet copy, metadata, summary and plots), so that no reader ever
-mixes two runs. The runner clears once the new run's backend has connected:
-a run that never starts (a port that does not open) leaves the earlier run
-as it was, and a folder it made for nothing is removed again. The lock is
-released when the run ends, however it ends (a killed process releases it
-too: it is a ``flock``).
+:class:`RunDirError`, naming the process that holds it), and removes what
+an earlier run left there (its log, Parquet copy, metadata, summary and
+plots), so that no reader ever mixes two runs. The lock is released when
+the run ends, however it ends (a killed process releases it too: it is a
+``flock``).
 """
 from __future__ import annotations
 
@@ -58,17 +55,14 @@ def stale_files(run_dir: Path) -> list[Path]:
 
 @contextmanager
 def claim(run_dir):
-    """Make ``run_dir`` and hold its lock for the ``with`` block: yields its :class:`Claim`. A folder made here that
-    holds nothing but the lock at the end (the run never wrote) is removed."""
+    """Make ``run_dir``, hold its lock for the ``with`` block and clear an earlier run's files first."""
     import fcntl
 
     run_dir = Path(run_dir)
     if run_dir.exists() and not run_dir.is_dir():
         raise RunDirError(run_dir, "exists and is not a folder; --out names the run folder")
-    made = not run_dir.exists()
     run_dir.mkdir(parents=True, exist_ok=True)
     fd = os.open(run_dir / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-    locked = False
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -76,25 +70,11 @@ def claim(run_dir):
             holder = os.pread(fd, 512, 0).decode("utf-8", "replace").strip() or "another process"
             raise RunDirError(run_dir, f"another run is writing here ({holder}); wait for it or choose "
                                        "another --out", holder=holder) from None
-        locked = True
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}, since "
                       f"{datetime.now(timezone.utc).isoformat(timespec='seconds')}\n".encode(), 0)
-        yield Claim(run_dir)
-    finally:
-        if made and locked and [p.name for p in run_dir.iterdir()] == [LOCK_NAME]:
-            (run_dir / LOCK_NAME).unlink()
-            run_dir.rmdir()
-        os.close(fd)  # releases the lock
-
-
-class Claim:
-    """A run folder held by :func:`claim`: ``path``, and ``clear()`` to remove an earlier run's files from it."""
-
-    def __init__(self, path: Path):
-        self.path = path
-
-    def clear(self) -> None:
-        """Remove what an earlier run left at the top of the folder (:func:`stale_files`)."""
-        for p in stale_files(self.path):
+        for p in stale_files(run_dir):
             p.unlink()
+        yield run_dir
+    finally:
+        os.close(fd)  # releases the lock

@@ -125,15 +125,14 @@ def run_scenario(scn: Scenario, *, backend: str | None = None, port: str | None 
     samples = plan.sample(scn.control_period)
     run_dir = Path(out) if out is not None else default_run_dir(scn, kind)
     robot = robot if robot is not None else make_robot(scn, kind, port=port, gui=gui or scn.backend["gui"])
-    with rundir.claim(run_dir) as claimed:  # one run per folder, and only this run's files in it
+    with rundir.claim(run_dir):  # one run per folder; an earlier run's files are gone before this one writes
         return _execute(scn, kind, plan, samples, run_dir, robot=robot, progress=progress, plots=plots,
-                        t_wall=t_wall, on_connected=claimed.clear)
+                        t_wall=t_wall)
 
 
 def _execute(scn: Scenario, kind: str, plan, samples, run_dir: Path, *, robot, progress, plots,
-             t_wall, on_connected=None) -> RunOutcome:
-    """The run itself, in a claimed run folder: connect, record, evaluate, plot, summarise. ``on_connected`` is
-    called once the backend has connected, before the log opens (the runner clears an earlier run's files then)."""
+             t_wall) -> RunOutcome:
+    """The run itself, in a claimed run folder: connect, record, evaluate, plot, summarise."""
     log_path = run_dir / "log.csv"
     meta = {"scenario": {"name": scn.name, "path": str(scn.path), "chain": [str(p) for p in scn.chain],
                          "resolved": scn.data},
@@ -143,7 +142,7 @@ def _execute(scn: Scenario, kind: str, plan, samples, run_dir: Path, *, robot, p
                      "segments": [{"name": s.name, "block": s.block, "kind": s.kind, "t0": s.t0,
                                    "duration": s.duration} for s in plan.segments]}}
     rec = record(samples, robot, log_path, meta, f"{scn.name} on {kind}", progress=progress,
-                 snapshot=run_dir / "snapshot.png" if plots else None, on_connected=on_connected)
+                 snapshot=run_dir / "snapshot.png" if plots else None)
     fault, metrics, files = rec.fault, rec.metrics, {"log": log_path, **rec.files}
     events = label_events(rec.events, samples)
     files["events"] = write_events(run_dir / EVENTS_FILE, events)

@@ -363,8 +363,7 @@ def register(sub) -> None:
                                    "folder (log.csv, log.meta.json, events.csv, summary.json, plots, snapshot).\n\n"
                                    "A run folder holds one run: a second run into a folder in use fails at "
                                    "once, naming the holder, and what an earlier run left there is removed "
-                                   "once the backend has connected (a port that does not open leaves it as "
-                                   "it was).\n\n"
+                                   "first.\n\n"
                                    "Exit 0 when every expectation holds, 1 when one fails, the plan breaks a "
                                    "limit or the run stops on a robot fault (its expectations are then not "
                                    "evaluated), 2 for bad input or what the system refuses.")

@@ -6,8 +6,6 @@ the fault is kept.
 """
 from __future__ import annotations
 
-import contextlib
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -49,29 +47,18 @@ class Recorded:
 
 
 def record(samples, robot, log_path: Path, meta: dict, label: str, *, progress: bool = True,
-           snapshot: Path | None = None, check_limits: bool = True, on_connected=None) -> Recorded:
+           snapshot: Path | None = None, check_limits: bool = True) -> Recorded:
     """Stream ``samples`` to ``robot`` (connected here) while logging every tick to ``log_path``.
 
-    The log opens once the robot has connected (after ``on_connected()``, when
-    given): a backend that cannot connect writes nothing. A
-    :class:`RobotFault` ends the stream: it is written to the log's
+    A :class:`RobotFault` ends the stream: it is written to the log's
     metadata (which then says ``complete: false``) and returned, not raised,
     so the log up to the fault is kept and evaluated.
     """
+    bar = Progress(len(samples), label, scale=samples.control_period, enabled=progress)
     fault = error = None
     files = {}
-    robot.__enter__()  # connects: a backend that cannot raises here, before anything is written
-    with contextlib.ExitStack() as stack:
-        try:
-            if on_connected is not None:
-                on_connected()
-            writer = stack.enter_context(
-                LogWriter(log_path, meta, live=lambda: {"backend": {"kind": robot.name, **robot.metadata()}}))
-        except BaseException:
-            robot.__exit__(*sys.exc_info())
-            raise
-        stack.push(robot.__exit__)  # the robot disconnects before the log closes: a failed stop marks it incomplete
-        bar = Progress(len(samples), label, scale=samples.control_period, enabled=progress)
+    with LogWriter(log_path, meta, live=lambda: {"backend": {"kind": robot.name, **robot.metadata()}}) as writer, \
+            robot:
         writer.write_metadata(backend={"kind": robot.name, **robot.metadata()})
         try:
             run_plan(samples, robot, writer, progress=bar, check_limits=check_limits)
