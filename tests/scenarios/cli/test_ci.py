@@ -56,3 +56,16 @@ def test_run_junit_carries_the_gate_s_findings_where_the_scenario_expects_smooth
     assert r.returncode == 0 and "REPRODUCED" in r.stdout, r.stdout + r.stderr
     rr = ET.parse(tmp_path / "rr.xml").getroot()
     assert rr.get("failures") == "0" and len(list(rr.iter("testsuite"))) == 1
+
+
+def test_a_run_whose_port_does_not_open_replaces_the_earlier_run_so_check_fails_with_why(tmp_path):
+    """docs/log-format.md: the folder holds the latest attempt; a CI gate must never pass on the run before it."""
+    d = tmp_path / "run"
+    assert rig("run", "--backend", "kinematic", "--out", d, "--no-plots", "--quiet").returncode == 0
+    assert rig("check", d).returncode == 0  # the earlier run passes its gate
+    port = tmp_path / "ttyUSB-unplugged"
+    r = rig("run", "--backend", "serial", "--port", port, "--out", d, "--quiet")
+    assert r.returncode == 2 and "cannot open the port" in r.stderr, r.stderr
+    r = rig("check", d)
+    assert r.returncode == 1 and "incomplete log with no rows" in r.stdout, r.stdout + r.stderr
+    assert f"{port}: cannot open the port" in r.stdout, r.stdout
