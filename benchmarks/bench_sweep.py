@@ -4,8 +4,9 @@ Runs the same small sweep (the lift-sag scenario over joint 2 torque limits,
 ``--runs`` runs, on the twin by default) four ways, each into a fresh folder
 so nothing is skipped:
 
-- 1 local worker process, then 2: runs per minute and the scaling
-  efficiency ``(rate_2 / rate_1) / 2`` (target: >= 90 %);
+- 1 local worker process and 2 (alternating, ``--repeat`` passes each):
+  runs per minute and the scaling efficiency ``(rate_2 / rate_1) / 2``
+  (target: >= 90 %);
 - a Dask ``LocalCluster`` of 2 worker processes x 1 thread (started before
   the clock), against 2 local workers: the overhead per run of the Dask
   path, with the cluster as ``dask scheduler`` and ``dask worker`` start it
@@ -118,8 +119,11 @@ def timed(sweep_path: Path, out: Path, accuracy: str | None = None, repeat: int 
 def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
     """Time the sweep on 1 and 2 local workers and on Dask; print the report, return the figures."""
     p = make_sweep(tmp, runs, backend)
-    t1, in1, _ = timed(p, tmp / f"{backend}_w1", workers=1)
-    t2, in2, _ = timed(p, tmp / f"{backend}_w2", workers=2)
+    passes = {1: [], 2: []}
+    for _ in range(REPEAT[0]):  # 1 and 2 workers alternating, so the machine's drift falls on both
+        for n in passes:
+            passes[n].append(timed(p, tmp / f"{backend}_w{n}", workers=n, repeat=1))
+    (t1, in1, _), (t2, in2, _) = min(passes[1]), min(passes[2])
     r1, r2 = runs / t1 * 60, runs / t2 * 60
     print(f"\n{backend} backend, {runs} runs of the two-block task:")
     print(f"  1 local worker : {t1:7.2f} s  {r1:7.1f} runs/min  ({t1 / runs:.2f} s/run; one run inside its "
@@ -131,7 +135,7 @@ def bench(backend: str, runs: int, tmp: Path, dask: bool) -> list[Figure]:
     print(f"  where it goes: a run itself is {in2 / in1:.2f}x slower with 2 workers busy (CPU/memory contention "
           f"on this machine); the pool's own cost is {(t2 - runs * in2 / 2) / runs * 1000:+.0f} ms per run")
     figures = [Figure(f"sweep scaling, 2 local workers against 1 ({backend} runs)", (r2 / r1) / 2 * 100, "%",
-                      ">= 90", note=f"{runs} runs of the two-block task, best of {REPEAT[0]}")]
+                      ">= 90", note=f"{runs} runs of the two-block task, best of {REPEAT[0]} each, alternating")]
     if backend == "twin":
         tf, inf, _ = timed(p, tmp / f"{backend}_fast", accuracy="fast", workers=2)
         print(f"  fast mode, 2 local workers: {tf:7.2f} s  {runs / tf * 60:7.1f} runs/min  (one run inside its "
