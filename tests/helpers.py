@@ -1,7 +1,10 @@
 """Helpers shared by the tests (and the calibration benchmark); no test file imports another.
 
-- :func:`rig` runs the real ``rig`` command in a subprocess; :func:`emulated` serves ``rig emulate ARGS`` in one.
+- :func:`rig` runs the real ``rig`` command in a subprocess; :func:`emulated` serves ``rig emulate ARGS`` in one;
+  :func:`rig_main` runs it in this process, and :func:`assert_one_line` checks its one ``rig:`` error line;
+  :func:`scenario` writes a scenario file that extends ``seed_fixed`` (:data:`SEED`).
 - :func:`log_trace`: a run's log as the commands and feedback ``compare_traces`` checks.
+- :func:`recorded_states`: the twin's joint states on a fast move, for the servo formula's tests.
 - :func:`random_q` and :func:`wrap`: joint vectors for the kinematics tests.
 - Hardware-style logs made on the twin, for the replay and calibration tests:
 :func:`foreign_csv` records a task on the twin with a given profile and
@@ -26,6 +29,7 @@ from planner.conformance import Trace
 from scenarios.logs.importer import ColumnMap, import_log
 from scenarios.logs.format import write_log_frame
 from twin import TwinRobot, load_profile
+from twin.bullet import p as pybullet
 
 #: The repository's root folder and the tests' data files.
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -37,6 +41,36 @@ def rig(*args, cwd=None, timeout=600):
     exe = shutil.which("rig")
     cmd = [exe] if exe else [sys.executable, "-m", "scenarios.cli.main"]
     return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, cwd=cwd, timeout=timeout)
+
+
+#: The first line of a scenario file that changes the seed task.
+SEED = 'extends = "seed_fixed"\n'
+
+
+def scenario(tmp_path, body: str, name="s.toml") -> pathlib.Path:
+    """``tmp_path/name``: a scenario file of :data:`SEED` and ``body``."""
+    p = tmp_path / name
+    p.write_text(SEED + body, encoding="utf-8")
+    return p
+
+
+def rig_main(capsys, *args):
+    """``(exit code, stdout, stderr)`` of ``rig ARGS`` run in this process."""
+    from scenarios.cli.main import main
+
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line(err: str, *words) -> str:
+    """The one ``rig:`` line of ``err`` (no traceback), which holds every one of ``words``."""
+    assert "Traceback" not in err, err
+    lines = [ln for ln in err.splitlines() if ln.startswith("rig:")]
+    assert len(lines) == 1, err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
 
 
 @contextlib.contextmanager
@@ -143,6 +177,22 @@ def make_sdk():
 def broken_sdk():
     """A factory that fails as one does with no arm plugged in."""
     raise ConnectionError("no arm on /dev/ttyACM0")
+
+
+def recorded_states(seconds=0.6, accuracy="full"):
+    """Joint states of the nominal twin on a fast move (speeds, errors and saturation all occur), as the servo
+    reads them, and the commands: the input on which the servo's fast paths are compared with its formula."""
+    states, cmds = [], []
+    q1 = np.radians([20, 30, 40, -20, 30, 10])
+    with TwinRobot("nominal", accuracy=accuracy) as tw:
+        q = np.zeros(6)
+        for _ in range(int(seconds / tw.control_period)):
+            q = q + np.clip(q1 - q, -0.017, 0.017)
+            tw.send_setpoint(q, False)
+            tw.wait_tick()
+            states.append(pybullet.getJointStates(tw.arm_id, range(6), physicsClientId=tw.cid))  # the servo's input
+            cmds.append(q.copy())
+    return states, cmds
 
 
 def kinematic_log(path, plan):

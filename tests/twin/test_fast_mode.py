@@ -13,7 +13,7 @@ from twin import ConfigError, TwinRobot, load_profile
 from twin.accuracy import FAST_MASS_REUSE_RAD, FAST_PHYSICS_STEP, FULL_PHYSICS_STEP, servo_lead
 from twin.servo import compile_servo, implicit_torque, servo_reference
 
-from test_servo_model import recorded_states
+from helpers import recorded_states
 
 H = FAST_PHYSICS_STEP
 

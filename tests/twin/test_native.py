@@ -13,7 +13,7 @@ from twin import ConfigError, TwinFault, TwinRobot, load_profile
 from twin import native
 from twin.servo import servo_reference
 
-from test_servo_model import recorded_states
+from helpers import recorded_states
 
 #: A profile with every term of the formula the plugin computes: the pd_clip model, deadbands, and torques
 #: that clip.

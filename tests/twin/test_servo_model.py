@@ -13,6 +13,8 @@ from twin import ConfigError, TwinRobot, load_profile
 from twin.record import Recorder
 from twin.servo import compile_servo, servo_reference
 
+from helpers import recorded_states
+
 #: The cup over the stack, stretched out: block 2's place pose (arm.md).
 Q_TOP = solve_near([-0.35, 0.0, 0.25, np.pi, 0.0, -np.pi / 2], np.zeros(6))
 
@@ -28,21 +30,6 @@ def with_joint(profile, key, j, value):
     vals = list(getattr(profile.servo, key))
     vals[j - 1] = value
     return profile.with_overrides({"servo": {key: vals}})
-
-
-def recorded_states(seconds=0.6, accuracy="full"):
-    """Joint states of the nominal twin on a fast move (speeds, errors and saturation all occur)."""
-    states, cmds = [], []
-    q1 = np.radians([20, 30, 40, -20, 30, 10])
-    with TwinRobot("nominal", accuracy=accuracy) as tw:
-        q = np.zeros(6)
-        for k in range(int(seconds / tw.control_period)):
-            q = q + np.clip(q1 - q, -0.017, 0.017)
-            tw.send_setpoint(q, False)
-            tw.wait_tick()
-            states.append(p.getJointStates(tw.arm_id, range(6), physicsClientId=tw.cid))  # the servo's input
-            cmds.append(q.copy())
-    return states, cmds
 
 
 @pytest.mark.parametrize("model", ["motor", "pd_clip"])

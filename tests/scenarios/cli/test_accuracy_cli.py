@@ -1,7 +1,7 @@
 """``rig run --accuracy``: the twin's fast mode from the command line, and where it cannot apply."""
 import json
 
-from test_robust import assert_one_line, rig_main, scenario
+from helpers import assert_one_line, rig_main, scenario
 
 ONE_BLOCK = "[scene]\nblocks = [[0.40, 0.12]]\n"  # seed_fixed with one block: 18.5 s of plan
 
