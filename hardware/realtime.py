@@ -23,6 +23,7 @@ for its control loop (priority 50).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
@@ -90,6 +91,17 @@ class RealtimeThread:
             raise RealtimeError(self.priority, f"the kernel refused SCHED_FIFO ({e.strerror or e})",
                                 "leave realtime at 0 on this system") from None
         self._saved = saved
+
+    @contextlib.contextmanager
+    def entered(self):
+        """:meth:`enter`, and :meth:`leave` again if the block raises: what a robot's ``connect`` puts round
+        opening its port (a priority the system refuses then touches no port)."""
+        self.enter()
+        try:
+            yield
+        except BaseException:
+            self.leave()
+            raise
 
     def leave(self) -> None:
         """Put the thread raised by :meth:`enter` back to its old policy (from any thread); safe twice."""

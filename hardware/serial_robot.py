@@ -113,7 +113,8 @@ class SerialRobot(Robot):
     # ------------------------------------------------------------------ counters
     def _reset_counters(self):
         self._parser = P.FrameParser()
-        self._frames: collections.deque = collections.deque()  # parsed (Frames, or FeedbackMsgs decoded as read), not yet taken by _next
+        #: parsed, not yet taken by _next: Frames, or FeedbackMsgs decoded as they were read
+        self._frames: collections.deque = collections.deque()
         self._lost: BaseException | None = None  # the read error that ended the link
         self._tx_seq = 0
         self._sp_seq = None
@@ -405,12 +406,8 @@ class SerialRobot(Robot):
         """Open the port and handshake (HELLO, limits, faults, ENABLE); does nothing while the port is open."""
         if self._ser is not None:
             return
-        self._rt.enter()  # before the port: a priority the system refuses touches nothing
-        try:
+        with self._rt.entered():  # before the port: a priority the system refuses touches nothing
             self._start_port()
-        except BaseException:
-            self._rt.leave()
-            raise
         try:
             self._ser.reset_input_buffer()
             self._handshake()
@@ -472,7 +469,7 @@ class SerialRobot(Robot):
 
     def read_feedback(self) -> Feedback:
         self.require_connected()
-        if self._fresh:  # an unpaced wait_tick has just read the port for this tick's FEEDBACK: what came since, next tick
+        if self._fresh:  # an unpaced wait_tick has just read this tick's FEEDBACK: what came since, next tick
             self._fresh = False
             while self._frames:
                 self._dispatch(self._next(0))

@@ -347,12 +347,8 @@ class BusRobot(Robot):
         self.reads = self.writes = self.misses = self.max_consecutive_misses = 0
         self._misses = 0
         self._pacer = Pacer(self.control_period)
-        self._rt.enter()  # before the port: a priority the system refuses touches nothing
-        try:
+        with self._rt.entered():  # before the port: a priority the system refuses touches nothing
             self.driver.open()
-        except BaseException:
-            self._rt.leave()
-            raise
         self._open = True
         try:
             self._bring_up()

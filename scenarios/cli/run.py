@@ -175,27 +175,21 @@ def cmd_run(args) -> int:
     scn = load_scenario(args.scenario or "seed_fixed")
     robot, backend = None, args.backend
     kind = "vendor" if args.backend == "vendor" or args.sdk else args.backend or scn.backend["kind"]
+    given = _backend_given(args, kind, f"the scenario's backend {kind!r} ({scn.path}: backend.kind)")
     if args.gui and kind != "twin":  # the GUI is PyBullet's: no other backend has one to open
-        given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk else \
-            f"the scenario's backend {kind!r} ({scn.path}: backend.kind)"
         raise ScenarioError(f"--gui opens the twin's PyBullet window, and {given} has none: drop --gui, or run "
                             "--backend twin")
     if scn.backend["gui"] and kind != "twin":  # the file asks for the twin's GUI (its loader saw kind twin)
-        given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk else \
-            f"backend.kind {kind!r}"
-        raise scenario_key_error(scn, "backend.gui", f"gui = true opens the twin's PyBullet window, and {given} "
-                                                     "has none: run it on the twin, or set gui = false")
+        raise scenario_key_error(scn, "backend.gui", f"gui = true opens the twin's PyBullet window, and "
+                                                     f"{_backend_given(args, kind, f'backend.kind {kind!r}')} has "
+                                                     "none: run it on the twin, or set gui = false")
     if args.accuracy is not None:
-        given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk else \
-            f"the scenario's backend {kind!r} ({scn.path}: backend.kind)"
         scn = with_accuracy(scn, args.accuracy, kind, given)
-    if args.realtime:
-        if kind not in REALTIME_BACKENDS:
-            given = f"--backend {kind}" if args.backend else f"--sdk {args.sdk} (the vendor backend)" if args.sdk \
-                else f"the scenario's backend {kind!r} ({scn.path}: backend.kind)"
-            raise ScenarioError(f"--realtime {args.realtime} raises the control thread of a serial or bus run, and "
-                                f"{given} has none (it keeps {'simulated' if kind in ('twin', 'kinematic') else 'its own'} "
-                                "time): drop --realtime, or run --backend serial, dynamixel or feetech")
+    if args.realtime and kind not in REALTIME_BACKENDS:
+        clock = "simulated" if kind in ("twin", "kinematic") else "its own"
+        raise ScenarioError(f"--realtime {args.realtime} raises the control thread of a serial or bus run, and "
+                            f"{given} has none (it keeps {clock} time): drop --realtime, or run --backend serial, "
+                            "dynamixel or feetech")
     if args.realtime is not None:
         scn = dataclasses.replace(scn, backend={**scn.backend, "realtime": args.realtime})
     if kind == "vendor":
@@ -206,6 +200,13 @@ def cmd_run(args) -> int:
     if args.junit:
         print(f"JUnit report: {write_junit(outcome, args.junit)}")
     return EXIT_OK if outcome.passed else EXIT_FAIL
+
+
+def _backend_given(args, kind: str, from_file: str) -> str:
+    """How backend ``kind`` was chosen, for an error: its flag (--backend, --sdk), else ``from_file``."""
+    if args.backend:
+        return f"--backend {kind}"
+    return f"--sdk {args.sdk} (the vendor backend)" if args.sdk else from_file
 
 
 def with_accuracy(scn, accuracy: str, kind: str, given: str):
@@ -387,9 +388,8 @@ def register(sub) -> None:
     p.add_argument("--realtime", type=realtime_priority, metavar="PRIORITY",
                    help="run the control thread of a serial or bus run under SCHED_FIFO at PRIORITY (1-99; 50 is "
                         "ros2_control's; 0: off), ahead of the machine's other work, so that work does not make its "
-                        "ticks late; needs "
-                        "CAP_SYS_NICE or an rtprio limit (default: the scenario's backend.realtime, else 0; "
-                        "docs/serial-protocol.md)")
+                        "ticks late; needs CAP_SYS_NICE or an rtprio limit (default: the scenario's backend.realtime, "
+                        "else 0; docs/serial-protocol.md)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<backend>-<UTC time>)")
     p.add_argument("--gui", action="store_true",
                    help="open the PyBullet GUI (the twin backend only; needs a display)")
